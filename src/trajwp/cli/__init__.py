@@ -1,0 +1,1 @@
+"""The ``trajwp`` command line."""

@@ -1,0 +1,75 @@
+"""Pieces every subcommand shares: scene arguments, JSON output, progress bars."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+from typing import Any
+
+import numpy as np
+
+from trajwp.sim.scene import UP_AXES
+
+HEADING_HELP = "heading in degrees, a Habitat yaw: 0 faces -z, positive turns left (counter-clockwise seen from above)"
+
+
+def add_scene_arguments(parser: argparse.ArgumentParser) -> None:
+    """SCENE plus how to read a mesh file."""
+    parser.add_argument(
+        "scene",
+        metavar="SCENE",
+        help="a generated scene folder (scene.glb + scene.json) or any .glb/.gltf/.obj/.ply mesh",
+    )
+    parser.add_argument(
+        "--up",
+        choices=UP_AXES,
+        default="y",
+        help="the mesh file's up axis (glTF is y-up; MP3D/HM3D scans are z-up)",
+    )
+    parser.add_argument("--floor-height", type=float, default=None, help="floor y in metres (default: estimated)")
+
+
+def add_output_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--json", action="store_true", help="print the result as JSON")
+
+
+def add_snap_argument(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument(
+        "--snap",
+        action="store_true",
+        help="move positions off the navigable space to the nearest navigable point",
+    )
+
+
+def to_jsonable(value: Any) -> Any:
+    """numpy values and non-finite floats made JSON-safe (inf -> null)."""
+    if isinstance(value, dict):
+        return {k: to_jsonable(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [to_jsonable(v) for v in value]
+    if isinstance(value, np.ndarray):
+        return to_jsonable(value.tolist())
+    if isinstance(value, np.generic):
+        value = value.item()
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    return value
+
+
+def emit(result: dict[str, Any], as_json: bool, lines: list[str]) -> None:
+    """Print ``result`` as JSON, or the human-readable ``lines``."""
+    if as_json:
+        print(json.dumps(to_jsonable(result), indent=1))
+    else:
+        print("\n".join(lines))
+
+
+def progress(iterable=None, **kwargs):
+    """A tqdm progress bar on stderr, quiet when stderr is not a terminal unless forced."""
+    from tqdm import tqdm
+
+    kwargs.setdefault("disable", None if sys.stderr.isatty() else True)
+    kwargs.setdefault("leave", False)
+    return tqdm(iterable, **kwargs)

@@ -1,0 +1,238 @@
+"""``trajwp scene ...``: generate, render, geodesic, walk, topdown."""
+
+from __future__ import annotations
+
+import argparse
+import math
+import time
+from pathlib import Path
+
+import numpy as np
+
+from trajwp.cli.common import (
+    HEADING_HELP,
+    add_output_arguments,
+    add_scene_arguments,
+    add_snap_argument,
+    emit,
+)
+from trajwp.errors import NavigationError, TrajwpError
+from trajwp.sim.agent import Action, parse_action
+from trajwp.sim.config import AgentConfig, CameraConfig
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    scene = subparsers.add_parser("scene", help="procedural scenes and mesh files: generate, render, geodesics, maps")
+    commands = scene.add_subparsers(dest="scene_command", metavar="COMMAND", required=True)
+
+    gen = commands.add_parser("generate", help="generate a procedural apartment: DIR/scene.glb + DIR/scene.json")
+    gen.add_argument("--seed", type=int, default=0, help="random seed: the same seed gives the same apartment")
+    gen.add_argument("--out", required=True, help="output folder")
+    add_output_arguments(gen)
+    gen.set_defaults(func=cmd_generate)
+
+    render = commands.add_parser(
+        "render",
+        help="render the 12-view RGB-D-semantic panorama at a pose into an .npz",
+        epilog=HEADING_HELP,
+    )
+    add_scene_arguments(render)
+    render.add_argument(
+        "--position",
+        nargs=3,
+        type=float,
+        required=True,
+        metavar=("X", "Y", "Z"),
+        help="world position, metres (y up)",
+    )
+    render.add_argument("--heading", type=float, default=0.0, help=HEADING_HELP)
+    render.add_argument("--resolution", type=int, default=128, help="square image side in pixels (default 128)")
+    render.add_argument(
+        "--out",
+        required=True,
+        help="output .npz with rgb (12,N,N,3) uint8, depth (12,N,N) float32 m, semantic (12,N,N) int32",
+    )
+    add_snap_argument(render)
+    add_output_arguments(render)
+    render.set_defaults(func=cmd_render)
+
+    geo = commands.add_parser("geodesic", help="geodesic distance and shortest path between two points")
+    add_scene_arguments(geo)
+    geo.add_argument("--from", dest="start", nargs=3, type=float, required=True, metavar=("X", "Y", "Z"))
+    geo.add_argument("--to", dest="goal", nargs=3, type=float, required=True, metavar=("X", "Y", "Z"))
+    add_snap_argument(geo)
+    add_output_arguments(geo)
+    geo.set_defaults(func=cmd_geodesic)
+
+    walk = commands.add_parser(
+        "walk",
+        help="execute low-level actions from a pose and report where the agent ends",
+        epilog=HEADING_HELP,
+    )
+    add_scene_arguments(walk)
+    walk.add_argument("--position", nargs=3, type=float, required=True, metavar=("X", "Y", "Z"))
+    walk.add_argument("--heading", type=float, default=0.0, help=HEADING_HELP)
+    walk.add_argument(
+        "--actions",
+        nargs="+",
+        required=True,
+        help="actions by name or id: STOP (0), MOVE_FORWARD (1), TURN_LEFT (2), TURN_RIGHT (3)",
+    )
+    walk.add_argument("--no-sliding", action="store_true", help="stop at walls instead of sliding along them")
+    add_snap_argument(walk)
+    add_output_arguments(walk)
+    walk.set_defaults(func=cmd_walk)
+
+    top = commands.add_parser("topdown", help="a top-down PNG: navigable space, objects by category, room names")
+    add_scene_arguments(top)
+    top.add_argument("--out", required=True, help="output .png")
+    top.set_defaults(func=cmd_topdown)
+
+
+def _simulator(args: argparse.Namespace, camera: CameraConfig | None = None, agent: AgentConfig | None = None):
+    from trajwp.sim.embedded import EmbeddedSimulator
+
+    return EmbeddedSimulator.from_path(
+        args.scene,
+        up=args.up,
+        floor_height=args.floor_height,
+        camera=camera or CameraConfig(),
+        agent=agent or AgentConfig(),
+    )
+
+
+def _place(pathfinder, point: list[float], snap: bool, what: str) -> np.ndarray:
+    p = np.asarray(point, dtype=np.float64)
+    if pathfinder.is_navigable(p):
+        return np.array([p[0], pathfinder.floor_height, p[2]])
+    if not snap:
+        raise NavigationError(
+            f"{what} {p.round(3).tolist()} is off the navigable space (pass --snap to move it to the nearest navigable point)"
+        )
+    return pathfinder.snap_point(p)
+
+
+def cmd_generate(args: argparse.Namespace) -> int:
+    from trajwp.sim.procedural import generate_apartment
+    from trajwp.sim.scene import save_scene
+
+    start = time.perf_counter()
+    scene = generate_apartment(args.seed)
+    out = save_scene(scene, args.out)
+    result = {
+        "scene": str(out),
+        "seed": args.seed,
+        "rooms": [r.type for r in scene.rooms],
+        "objects": len(scene.objects),
+        "triangles": len(scene.faces),
+        "seconds": round(time.perf_counter() - start, 3),
+    }
+    emit(
+        result,
+        args.json,
+        [
+            f"wrote {out / 'scene.glb'} and {out / 'scene.json'}: {len(scene.rooms)} rooms ({', '.join(result['rooms'])}), {len(scene.objects)} objects, {len(scene.faces)} triangles"
+        ],
+    )
+    return 0
+
+
+def cmd_render(args: argparse.Namespace) -> int:
+    from trajwp.sim.scene import _atomic_write_bytes
+
+    camera = CameraConfig(resolution=args.resolution)
+    out = Path(args.out)
+    if out.suffix != ".npz":
+        raise TrajwpError(f"--out must end in .npz, got {out}")
+    sim = _simulator(args, camera)
+    position = _place(sim.pathfinder, args.position, args.snap, "--position")
+    sim.reset(position, math.radians(args.heading))
+    pano = sim.render()
+    import io
+
+    buffer = io.BytesIO()
+    np.savez_compressed(
+        buffer,
+        rgb=pano.rgb,
+        depth=pano.depth,
+        semantic=pano.semantic,
+        headings=pano.headings,
+        position=position,
+    )
+    _atomic_write_bytes(out, buffer.getvalue())
+    result = {
+        "out": str(out),
+        "position": position,
+        "heading_deg": args.heading,
+        "resolution": args.resolution,
+        "views": int(pano.rgb.shape[0]),
+    }
+    emit(
+        result,
+        args.json,
+        [
+            f"wrote {out}: {pano.rgb.shape[0]} views at {args.resolution}x{args.resolution} from {np.round(position, 3).tolist()}"
+        ],
+    )
+    return 0
+
+
+def cmd_geodesic(args: argparse.Namespace) -> int:
+    sim = _simulator(args)
+    pf = sim.pathfinder
+    start = _place(pf, args.start, args.snap, "--from")
+    goal = _place(pf, args.goal, args.snap, "--to")
+    distance = pf.geodesic_distance(start, goal)
+    path = pf.shortest_path(start, goal) if math.isfinite(distance) else np.zeros((0, 3))
+    result = {
+        "geodesic_distance": distance,
+        "euclidean_distance": float(np.linalg.norm(goal - start)),
+        "path": path,
+        "reachable": math.isfinite(distance),
+    }
+    lines = [
+        f"geodesic distance: {distance:.3f} m"
+        if math.isfinite(distance)
+        else "unreachable: the points are on different islands"
+    ]
+    lines += [f"  [{p[0]:.3f}, {p[1]:.3f}, {p[2]:.3f}]" for p in path]
+    emit(result, args.json, lines)
+    return 0
+
+
+def cmd_walk(args: argparse.Namespace) -> int:
+    actions = [parse_action(int(a) if a.isdigit() else a) for a in args.actions]
+    sim = _simulator(args, agent=AgentConfig(allow_sliding=not args.no_sliding))
+    sim.reset(_place(sim.pathfinder, args.position, args.snap, "--position"), math.radians(args.heading))
+    collided = []
+    for action in actions:
+        collided.append(sim.step(action))
+        if sim.done:
+            break
+    state = sim.get_state()
+    result = {
+        "position": state.position,
+        "heading_deg": math.degrees(state.heading),
+        "steps_taken": sim.steps_taken,
+        "collisions": sim.collisions,
+        "collided": collided,
+        "called_stop": actions[: len(collided)][-1] == Action.STOP,
+        "path": np.asarray(sim.path),
+    }
+    emit(
+        result,
+        args.json,
+        [
+            f"after {sim.steps_taken} actions: position {np.round(state.position, 3).tolist()}, heading {math.degrees(state.heading):.1f}°, {sim.collisions} collisions"
+        ],
+    )
+    return 0
+
+
+def cmd_topdown(args: argparse.Namespace) -> int:
+    from trajwp.viz.topdown import draw_topdown, save_figure
+
+    sim = _simulator(args)
+    out = save_figure(draw_topdown(sim.scene, sim.pathfinder, title=str(args.scene)), args.out)
+    print(f"wrote {out}")
+    return 0

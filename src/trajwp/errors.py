@@ -1,0 +1,17 @@
+"""Errors raised for a user's mistake (bad file, field or value).
+
+The command line turns a :class:`TrajwpError` into a one-line message and a non-zero exit, without a
+traceback; anything else is a bug and keeps its traceback.
+"""
+
+
+class TrajwpError(Exception):
+    """A user-facing error whose message names the file, field or value at fault."""
+
+
+class SceneError(TrajwpError):
+    """A scene or mesh file that is missing, corrupt, or has no floor where one is expected."""
+
+
+class NavigationError(TrajwpError):
+    """A position off the navigable space, an unknown action, or an episode that is already over."""

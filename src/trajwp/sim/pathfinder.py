@@ -1,0 +1,377 @@
+"""Navigable space: the scene rasterised into a grid, islands, geodesics and shortest paths.
+
+The grid (rows along +z, columns along +x, ``cell_size`` metres) marks a cell navigable where there is
+floor under its centre and no geometry in the agent's body band (``max_climb`` .. ``height`` above the
+floor) within the agent's radius. Geodesic distances are one-to-all fast-marching solutions
+(scikit-fmm, second order) on the goal's island, cached per goal; shortest paths descend that field
+and are then pulled taut by line-of-sight, so they are smooth polylines rather than staircases of cells.
+A narrow interface in the spirit of habitat-sim's PathFinder. Single-storey: the floor is one height.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from collections import OrderedDict
+
+import numpy as np
+from scipy import ndimage
+
+from trajwp.errors import NavigationError, SceneError
+from trajwp.sim.config import AgentConfig, NavGridConfig
+from trajwp.sim.raycast import RayCaster
+from trajwp.sim.scene import Scene
+
+logger = logging.getLogger(__name__)
+
+# How far above or below the floor a query point's y may be and still be "on" it (Habitat: 0.5 m).
+MAX_Y_DELTA = 0.5
+# Vertical spacing of the points sampled on triangles: fine enough that any triangle crossing the
+# agent's body band leaves a point inside it.
+_VERTICAL_SAMPLE_SPACING = 0.25
+
+
+def _surface_points(triangles: np.ndarray, spacing: float) -> np.ndarray:
+    """Points on triangles, at most ``spacing`` apart horizontally and 0.25 m vertically.
+
+    Args:
+        triangles: (F, 3, 3) vertex positions, metres.
+
+    Returns:
+        (P, 3) float32 points: a lattice over each triangle, its vertices included.
+    """
+    a = triangles[:, 0].astype(np.float64)
+    e1 = triangles[:, 1] - a
+    e2 = triangles[:, 2] - a
+    scale = np.array([1.0 / spacing, 1.0 / _VERTICAL_SAMPLE_SPACING, 1.0 / spacing])
+    n1 = np.maximum(1, np.ceil(np.linalg.norm(e1 * scale, axis=1))).astype(np.int64)
+    n2 = np.maximum(1, np.ceil(np.linalg.norm(e2 * scale, axis=1))).astype(np.int64)
+    counts = (n1 + 1) * (n2 + 1)
+    tri = np.repeat(np.arange(len(triangles)), counts)
+    local = np.arange(counts.sum()) - np.repeat(np.cumsum(counts) - counts, counts)
+    u = (local // (n2[tri] + 1)) / n1[tri]
+    v = (local % (n2[tri] + 1)) / n2[tri]
+    keep = u + v <= 1.0 + 1e-9
+    tri, u, v = tri[keep], u[keep, None], v[keep, None]
+    return (a[tri] + u * e1[tri] + v * e2[tri]).astype(np.float32)
+
+
+class PathFinder:
+    """The navigability grid of a scene and the queries on it.
+
+    Args:
+        scene: the scene.
+        agent: the agent's body (radius, height, max climb).
+        grid: grid settings (cell size, floor tolerance, sampling).
+        raycaster: an existing :class:`RayCaster` for the scene, to share Embree's build.
+
+    Raises:
+        SceneError: no navigable cell at all at the scene's floor height.
+    """
+
+    def __init__(
+        self,
+        scene: Scene,
+        agent: AgentConfig | None = None,
+        grid: NavGridConfig | None = None,
+        raycaster: RayCaster | None = None,
+        cache_size: int = 64,
+    ) -> None:
+        self.agent = agent or AgentConfig()
+        self.grid = grid or NavGridConfig()
+        self.floor_height = float(scene.floor_height)
+        cs = self.cell_size = self.grid.cell_size
+        lo, hi = scene.bounds
+        self.origin = np.array([lo[0] - 2 * cs, lo[2] - 2 * cs])  # (x, z) of the grid's corner
+        self.shape = (int(math.ceil((hi[2] - lo[2]) / cs)) + 4, int(math.ceil((hi[0] - lo[0]) / cs)) + 4)
+        caster = raycaster or RayCaster(scene)
+        self.floor = self._rasterise_floor(scene, caster)
+        self.occupied = self._rasterise_obstacles(scene)
+        blocked = self.occupied | ~self.floor
+        clearance = ndimage.distance_transform_edt(~blocked) * cs
+        self.navigable = clearance >= self.agent.radius + cs / 2
+        if not self.navigable.any():
+            raise SceneError(
+                f"no navigable space at floor height y={self.floor_height:.2f} m "
+                f"(floor cells: {int(self.floor.sum())}, occupied: {int(self.occupied.sum())})"
+            )
+        self.islands, count = ndimage.label(self.navigable)
+        self.island_sizes = np.bincount(self.islands.ravel(), minlength=count + 1)[1:]
+        self._island_slices = ndimage.find_objects(self.islands)
+        inside = ndimage.distance_transform_edt(self.navigable)
+        outside = ndimage.distance_transform_edt(~self.navigable)
+        # Signed distance to the navigable boundary (cells, + inside); its gradient is the wall normal.
+        self._normal_z, self._normal_x = np.gradient(inside - outside)
+        _, (self._nearest_r, self._nearest_c) = ndimage.distance_transform_edt(~self.navigable, return_indices=True)
+        self._fields: OrderedDict[tuple[int, int], np.ndarray] = OrderedDict()
+        self._cache_size = cache_size
+
+    # -- construction ---------------------------------------------------------------------------
+
+    def _cell_centres(self) -> tuple[np.ndarray, np.ndarray]:
+        rows, cols = np.indices(self.shape)
+        return self.origin[0] + (cols + 0.5) * self.cell_size, self.origin[1] + (rows + 0.5) * self.cell_size
+
+    def _rasterise_floor(self, scene: Scene, caster: RayCaster) -> np.ndarray:
+        """Floor under each cell centre: a downward ray from max_climb above the floor hits a near-
+        horizontal surface within ``floor_tolerance`` of the floor height."""
+        x, z = self._cell_centres()
+        top = self.floor_height + self.grid.floor_tolerance
+        origins = np.stack([x.ravel(), np.full(x.size, top), z.ravel()], axis=1)
+        directions = np.tile(np.array([0.0, -1.0, 0.0], np.float32), (x.size, 1))
+        t, tri = caster.cast(origins, directions)
+        hit = (tri >= 0) & (t <= 2 * self.grid.floor_tolerance)
+        hit[hit] &= np.abs(scene.face_normals[tri[hit], 1]) > 0.7
+        return hit.reshape(self.shape)
+
+    def _rasterise_obstacles(self, scene: Scene) -> np.ndarray:
+        """Cells holding any geometry in the body band (max_climb, height] above the floor."""
+        band_lo = self.floor_height + self.agent.max_climb
+        band_hi = self.floor_height + self.agent.height
+        triangles = scene.vertices[scene.faces]
+        y = triangles[:, :, 1]
+        crossing = (y.max(axis=1) > band_lo) & (y.min(axis=1) <= band_hi)
+        occupied = np.zeros(self.shape, bool)
+        chunk = 20000
+        candidates = triangles[crossing]
+        for start in range(0, len(candidates), chunk):
+            points = _surface_points(candidates[start : start + chunk], self.grid.sample_spacing)
+            points = points[(points[:, 1] > band_lo) & (points[:, 1] <= band_hi)]
+            rows, cols = self._cells(points[:, [0, 2]])
+            inside = (rows >= 0) & (rows < self.shape[0]) & (cols >= 0) & (cols < self.shape[1])
+            occupied[rows[inside], cols[inside]] = True
+        return occupied
+
+    # -- frames ---------------------------------------------------------------------------------
+
+    def _cells(self, xz: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(row, col) integer cells of (..., 2) floor points (x, z); may be out of the grid."""
+        cells = np.floor((np.asarray(xz, dtype=np.float64) - self.origin) / self.cell_size).astype(np.int64)
+        return cells[..., 1], cells[..., 0]
+
+    def cell_of(self, point: np.ndarray | list[float]) -> tuple[int, int]:
+        """(row, col) of a world point [x, y, z] (or a floor point [x, z])."""
+        xz = _xz(point)
+        r, c = self._cells(xz)
+        return int(r), int(c)
+
+    def cell_centre(self, row: int, col: int) -> np.ndarray:
+        """World point [x, floor, z] at a cell's centre."""
+        return np.array(
+            [
+                self.origin[0] + (col + 0.5) * self.cell_size,
+                self.floor_height,
+                self.origin[1] + (row + 0.5) * self.cell_size,
+            ]
+        )
+
+    @property
+    def extent(self) -> tuple[float, float, float, float]:
+        """(x_min, x_max, z_min, z_max) of the grid, metres (for imshow)."""
+        x0, z0 = self.origin
+        return (x0, x0 + self.shape[1] * self.cell_size, z0, z0 + self.shape[0] * self.cell_size)
+
+    def _navigable_xz(self, xz: np.ndarray) -> np.ndarray:
+        rows, cols = self._cells(xz)
+        inside = (rows >= 0) & (rows < self.shape[0]) & (cols >= 0) & (cols < self.shape[1])
+        result = np.zeros(rows.shape, bool)
+        result[inside] = self.navigable[rows[inside], cols[inside]]
+        return result
+
+    # -- the PathFinder interface ---------------------------------------------------------------
+
+    def is_navigable(self, point: np.ndarray | list[float]) -> bool:
+        """Whether the agent can stand at [x, y, z] (y within 0.5 m of the floor)."""
+        p = np.asarray(point, dtype=np.float64)
+        if abs(p[1] - self.floor_height) > MAX_Y_DELTA:
+            return False
+        return bool(self._navigable_xz(p[[0, 2]]))
+
+    def snap_point(self, point: np.ndarray | list[float]) -> np.ndarray:
+        """The nearest navigable point to [x, y, z] (the point itself, at floor height, if navigable)."""
+        p = np.asarray(point, dtype=np.float64)
+        r, c = self.cell_of(p)
+        if 0 <= r < self.shape[0] and 0 <= c < self.shape[1] and self.navigable[r, c]:
+            return np.array([p[0], self.floor_height, p[2]])
+        r = min(max(r, 0), self.shape[0] - 1)
+        c = min(max(c, 0), self.shape[1] - 1)
+        return self.cell_centre(int(self._nearest_r[r, c]), int(self._nearest_c[r, c]))
+
+    def island_of(self, point: np.ndarray | list[float]) -> int:
+        """Island label (1..) of a point, 0 if it is not navigable."""
+        r, c = self.cell_of(point)
+        if not (0 <= r < self.shape[0] and 0 <= c < self.shape[1]):
+            return 0
+        return int(self.islands[r, c])
+
+    @property
+    def largest_island(self) -> int:
+        return int(np.argmax(self.island_sizes)) + 1
+
+    def island_area(self, island: int) -> float:
+        """Area of an island in m²."""
+        return float(self.island_sizes[island - 1]) * self.cell_size**2
+
+    def random_navigable_point(self, rng: np.random.Generator, island: int | None = None) -> np.ndarray:
+        """A uniformly random navigable point [x, floor, z] on ``island`` (default: the largest)."""
+        cells = np.flatnonzero(self.islands.ravel() == (island or self.largest_island))
+        if len(cells) == 0:
+            raise NavigationError(f"island {island} has no navigable cells")
+        r, c = np.unravel_index(cells[rng.integers(len(cells))], self.shape)
+        jitter = rng.uniform(-0.5, 0.5, size=2) * self.cell_size
+        return self.cell_centre(int(r), int(c)) + np.array([jitter[0], 0.0, jitter[1]])
+
+    def distance_field(self, goal: np.ndarray | list[float]) -> np.ndarray:
+        """(rows, cols) geodesic distance in metres from every cell centre to ``goal`` (inf off the
+        goal's island), by fast marching; cached per goal.
+
+        Raises:
+            NavigationError: the goal is not navigable.
+        """
+        g = np.asarray(goal, dtype=np.float64)
+        key = (int(round(g[0] / self.cell_size * 4)), int(round(g[2] / self.cell_size * 4)))
+        field = self._fields.get(key)
+        if field is not None:
+            self._fields.move_to_end(key)
+            return field
+        import skfmm
+
+        island = self.island_of(g)
+        if island == 0:
+            raise NavigationError(f"goal {np.round(g, 3).tolist()} is not on the navigable space")
+        rows, cols = self._island_slices[island - 1]
+        member = self.islands[rows, cols] == island
+        x, z = self._cell_centres()
+        radius = self.cell_size
+        phi = np.hypot(x[rows, cols] - g[0], z[rows, cols] - g[2]) - radius
+        solved = skfmm.distance(np.ma.MaskedArray(phi, ~member), dx=self.cell_size, order=2)
+        field = np.full(self.shape, np.inf)
+        window = field[rows, cols]
+        window[member] = np.ma.getdata(solved)[member] + radius
+        self._fields[key] = field
+        if len(self._fields) > self._cache_size:
+            self._fields.popitem(last=False)
+        return field
+
+    def _field_at(self, field: np.ndarray, xz: np.ndarray) -> float:
+        """Bilinear interpolation of a cell-centred field at a floor point, over finite neighbours."""
+        f = (xz - self.origin) / self.cell_size - 0.5
+        c0, r0 = int(math.floor(f[0])), int(math.floor(f[1]))
+        fx, fz = f[0] - c0, f[1] - r0
+        total, weight = 0.0, 0.0
+        for dr, dc, w in (
+            (0, 0, (1 - fx) * (1 - fz)),
+            (0, 1, fx * (1 - fz)),
+            (1, 0, (1 - fx) * fz),
+            (1, 1, fx * fz),
+        ):
+            r, c = r0 + dr, c0 + dc
+            if 0 <= r < self.shape[0] and 0 <= c < self.shape[1] and math.isfinite(field[r, c]) and w > 0:
+                total += w * field[r, c]
+                weight += w
+        if weight > 0:
+            return total / weight
+        r, c = self._cells(xz)
+        inside = 0 <= r < self.shape[0] and 0 <= c < self.shape[1]
+        return float(field[r, c]) if inside else math.inf
+
+    def geodesic_distance(self, start: np.ndarray | list[float], goal: np.ndarray | list[float]) -> float:
+        """Geodesic distance in metres from ``start`` to ``goal`` (inf if they are on different islands).
+
+        Raises:
+            NavigationError: the goal is not navigable.
+        """
+        s = np.asarray(start, dtype=np.float64)
+        if self.island_of(s) != self.island_of(goal):
+            return math.inf
+        return self._field_at(self.distance_field(goal), s[[0, 2]])
+
+    def segment_is_navigable(self, a: np.ndarray, b: np.ndarray) -> bool:
+        """Whether the straight floor segment a -> b ((x, z) or [x, y, z]) stays on navigable cells."""
+        a, b = _xz(a), _xz(b)
+        n = max(2, int(math.ceil(np.linalg.norm(b - a) / (0.5 * self.cell_size))) + 1)
+        samples = a + np.linspace(0.0, 1.0, n)[:, None] * (b - a)
+        return bool(self._navigable_xz(samples).all())
+
+    def shortest_path(self, start: np.ndarray | list[float], goal: np.ndarray | list[float]) -> np.ndarray:
+        """(N, 3) polyline of world points from ``start`` to ``goal`` along the navigable space, pulled
+        taut (its corners touch the clearance boundary); empty (0, 3) if the goal is unreachable."""
+        s, g = np.asarray(start, dtype=np.float64), np.asarray(goal, dtype=np.float64)
+        field = self.distance_field(g)
+        r, c = self.cell_of(s)
+        if not (0 <= r < self.shape[0] and 0 <= c < self.shape[1]) or not math.isfinite(field[r, c]):
+            return np.zeros((0, 3))
+        goal_cell = self.cell_of(g)
+        cells = [(r, c)]
+        padded = np.pad(field, 1, constant_values=np.inf)
+        steps = np.array([(-1, -1), (-1, 0), (-1, 1), (0, -1), (0, 1), (1, -1), (1, 0), (1, 1)])
+        for _ in range(self.navigable.sum()):
+            if (r, c) == goal_cell or field[r, c] <= self.cell_size:
+                break
+            window = padded[r : r + 3, c : c + 3].ravel()[[0, 1, 2, 3, 5, 6, 7, 8]]
+            k = int(np.argmin(window))
+            if not window[k] < field[r, c]:
+                break
+            r, c = r + int(steps[k, 0]), c + int(steps[k, 1])
+            cells.append((r, c))
+        points = [s[[0, 2]], *(self.cell_centre(rr, cc)[[0, 2]] for rr, cc in cells[1:]), g[[0, 2]]]
+        taut = [points[0]]
+        i = 0
+        while i < len(points) - 1:
+            j = i + 1
+            while j + 1 < len(points) and self.segment_is_navigable(points[i], points[j + 1]):
+                j += 1
+            taut.append(points[j])
+            i = j
+        xz = np.array(taut)
+        return np.c_[xz[:, 0], np.full(len(xz), self.floor_height), xz[:, 1]]
+
+    def try_step(self, start: np.ndarray, end: np.ndarray, allow_sliding: bool = True) -> tuple[np.ndarray, bool]:
+        """Move a floor point (x, z) towards ``end`` under the collision rules.
+
+        Sub-steps of half a cell; a sub-step into a non-navigable cell is a collision. With sliding the
+        motion loses its component into the wall (the normal is the gradient of the signed distance to
+        the navigable boundary) and continues along it, as habitat-sim's navmesh sliding does; without
+        sliding the agent stops at the last free sub-step.
+
+        Returns:
+            The floor point (x, z) reached, and whether a collision happened.
+        """
+        pos = np.array(start, dtype=np.float64)
+        delta = np.asarray(end, dtype=np.float64) - pos
+        n = max(1, int(math.ceil(np.linalg.norm(delta) / (0.5 * self.cell_size))))
+        step = delta / n
+        collided = False
+        for _ in range(n):
+            candidate = pos + step
+            if self._navigable_xz(candidate):
+                pos = candidate
+                continue
+            collided = True
+            if not allow_sliding:
+                break
+            r, c = self._cells(pos)
+            normal = np.array([self._normal_x[r, c], self._normal_z[r, c]])
+            norm = np.linalg.norm(normal)
+            moved = False
+            if norm > 0:
+                normal /= norm
+                into = float(step @ normal)
+                tangent = step - min(into, 0.0) * normal
+                if self._navigable_xz(pos + tangent):
+                    pos = pos + tangent
+                    moved = True
+            if not moved:
+                for axis_step in (np.array([step[0], 0.0]), np.array([0.0, step[1]])):
+                    if np.any(axis_step) and self._navigable_xz(pos + axis_step):
+                        pos = pos + axis_step
+                        moved = True
+                        break
+            if not moved:
+                break
+        return pos, collided
+
+
+def _xz(point: np.ndarray | list[float]) -> np.ndarray:
+    p = np.asarray(point, dtype=np.float64)
+    return p[[0, 2]] if p.shape[-1] == 3 else p

@@ -1,0 +1,1 @@
+"""Pictures: top-down maps, panoramas."""
