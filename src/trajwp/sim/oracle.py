@@ -17,11 +17,15 @@ from trajwp.sim.pathfinder import PathFinder
 class ShortestPathFollower:
     """Next low-level action towards a goal.
 
+    The shortest path is planned once and followed; it is planned again when the agent has strayed
+    more than ``replan_distance`` from it (a collision slid it aside, say).
+
     Args:
         pathfinder: the navigable space.
         goal: [x, y, z] goal position (navigable).
         agent: the agent's actions (turn angle, step).
         stop_distance: STOP when the geodesic distance to the goal is below this, metres.
+        replan_distance: plan again when the agent is this far from the planned path, metres.
     """
 
     def __init__(
@@ -30,22 +34,38 @@ class ShortestPathFollower:
         goal: np.ndarray | list[float],
         agent: AgentConfig | None = None,
         stop_distance: float = 0.25,
+        replan_distance: float = 0.15,
     ) -> None:
         self.pathfinder = pathfinder
         self.goal = np.asarray(goal, dtype=np.float64)
         self.agent = agent or AgentConfig()
         self.stop_distance = stop_distance
+        self.replan_distance = replan_distance
+        self._path = np.zeros((0, 2))
+
+    def _progress(self, here: np.ndarray) -> tuple[float, int]:
+        """Distance from ``here`` to the planned path and the index of the nearest segment."""
+        a, b = self._path[:-1], self._path[1:]
+        ab = b - a
+        t = np.clip(np.einsum("ij,ij->i", here - a, ab) / np.maximum(np.einsum("ij,ij->i", ab, ab), 1e-12), 0, 1)
+        distances = np.linalg.norm(a + t[:, None] * ab - here, axis=1)
+        k = int(np.argmin(distances))
+        return float(distances[k]), k
 
     def next_action(self, state: AgentState) -> Action:
         """The action to take from ``state``; STOP at the goal or when it cannot be reached."""
         if self.pathfinder.geodesic_distance(state.position, self.goal) < self.stop_distance:
             return Action.STOP
-        path = self.pathfinder.shortest_path(state.position, self.goal)
-        if len(path) < 2:
-            return Action.STOP
         here = state.position[[0, 2]]
-        target = next((p for p in path[1:] if np.linalg.norm(p[[0, 2]] - here) > 0.05), path[-1])
-        delta = target[[0, 2]] - here
+        if len(self._path) < 2 or self._progress(here)[0] > self.replan_distance:
+            self._path = self.pathfinder.shortest_path(state.position, self.goal)[:, [0, 2]]
+            if len(self._path) < 2:
+                return Action.STOP
+        _, segment = self._progress(here)
+        ahead = self._path[segment + 1 :]
+        far = np.linalg.norm(ahead - here, axis=1) > 0.5 * self.agent.forward_step
+        target = ahead[int(np.argmax(far))] if far.any() else self._path[-1]
+        delta = target - here
         error = heading_error(state.heading, heading_towards(delta[0], delta[1]))
         if abs(error) <= 0.5 * self.agent.turn_angle + 1e-6:
             return Action.MOVE_FORWARD

@@ -10,6 +10,7 @@ A narrow interface in the spirit of habitat-sim's PathFinder. Single-storey: the
 
 from __future__ import annotations
 
+import itertools
 import logging
 import math
 from collections import OrderedDict
@@ -104,6 +105,7 @@ class PathFinder:
         self._normal_z, self._normal_x = np.gradient(inside - outside)
         _, (self._nearest_r, self._nearest_c) = ndimage.distance_transform_edt(~self.navigable, return_indices=True)
         self._fields: OrderedDict[tuple[int, int], np.ndarray] = OrderedDict()
+        self._gradients: dict[tuple[int, int], tuple[np.ndarray, np.ndarray]] = {}
         self._cache_size = cache_size
 
     # -- construction ---------------------------------------------------------------------------
@@ -229,7 +231,7 @@ class PathFinder:
             NavigationError: the goal is not navigable.
         """
         g = np.asarray(goal, dtype=np.float64)
-        key = (int(round(g[0] / self.cell_size * 4)), int(round(g[2] / self.cell_size * 4)))
+        key = self._goal_key(g)
         field = self._fields.get(key)
         if field is not None:
             self._fields.move_to_end(key)
@@ -250,8 +252,13 @@ class PathFinder:
         window[member] = np.ma.getdata(solved)[member] + radius
         self._fields[key] = field
         if len(self._fields) > self._cache_size:
-            self._fields.popitem(last=False)
+            evicted, _ = self._fields.popitem(last=False)
+            self._gradients.pop(evicted, None)
         return field
+
+    def _goal_key(self, goal: np.ndarray) -> tuple[int, int]:
+        """Goals within a quarter cell of each other share a cached field."""
+        return (int(round(goal[0] / self.cell_size * 4)), int(round(goal[2] / self.cell_size * 4)))
 
     def _field_at(self, field: np.ndarray, xz: np.ndarray) -> float:
         """Bilinear interpolation of a cell-centred field at a floor point, over finite neighbours."""
@@ -279,52 +286,169 @@ class PathFinder:
         """Geodesic distance in metres from ``start`` to ``goal`` (inf if they are on different islands).
 
         Raises:
-            NavigationError: the goal is not navigable.
+            NavigationError: the start or the goal is not navigable.
         """
         s = np.asarray(start, dtype=np.float64)
-        if self.island_of(s) != self.island_of(goal):
+        start_island, goal_island = self.island_of(s), self.island_of(goal)
+        if start_island == 0:
+            raise NavigationError(f"start {np.round(s, 3).tolist()} is not on the navigable space")
+        if start_island != goal_island:
+            self.distance_field(goal)  # raises for a goal off the navigable space
             return math.inf
         return self._field_at(self.distance_field(goal), s[[0, 2]])
 
     def segment_is_navigable(self, a: np.ndarray, b: np.ndarray) -> bool:
         """Whether the straight floor segment a -> b ((x, z) or [x, y, z]) stays on navigable cells."""
         a, b = _xz(a), _xz(b)
-        n = max(2, int(math.ceil(np.linalg.norm(b - a) / (0.5 * self.cell_size))) + 1)
-        samples = a + np.linspace(0.0, 1.0, n)[:, None] * (b - a)
-        return bool(self._navigable_xz(samples).all())
+        # Every cell the segment passes through: split it where it crosses a grid line and test the
+        # midpoint of each piece (exact, unlike sampling at a fixed spacing).
+        ga, gb = (a - self.origin) / self.cell_size, (b - self.origin) / self.cell_size
+        crossings = [np.zeros(1), np.ones(1)]
+        for axis in (0, 1):
+            lo, hi = sorted((ga[axis], gb[axis]))
+            lines = np.arange(math.floor(lo) + 1, math.ceil(hi))
+            if len(lines) and gb[axis] != ga[axis]:
+                crossings.append((lines - ga[axis]) / (gb[axis] - ga[axis]))
+        t = np.unique(np.concatenate(crossings))
+        midpoints = a + (0.5 * (t[:-1] + t[1:]))[:, None] * (b - a) if len(t) > 1 else a[None]
+        return bool(self._navigable_xz(midpoints).all() and self._navigable_xz(b[None]).all())
 
     def shortest_path(self, start: np.ndarray | list[float], goal: np.ndarray | list[float]) -> np.ndarray:
         """(N, 3) polyline of world points from ``start`` to ``goal`` along the navigable space, pulled
-        taut (its corners touch the clearance boundary); empty (0, 3) if the goal is unreachable."""
+        taut (its corners touch the clearance boundary); empty (0, 3) if the goal is unreachable.
+
+        The path follows the distance field's gradient (the geodesic flow) a cell at a time, falls back
+        to a descent over neighbouring cells where the flow stalls, and is then shortened by
+        line-of-sight shortcuts.
+        """
         s, g = np.asarray(start, dtype=np.float64), np.asarray(goal, dtype=np.float64)
         field = self.distance_field(g)
         r, c = self.cell_of(s)
         if not (0 <= r < self.shape[0] and 0 <= c < self.shape[1]) or not math.isfinite(field[r, c]):
             return np.zeros((0, 3))
-        goal_cell = self.cell_of(g)
-        cells = [(r, c)]
+        key = self._goal_key(g)
+        if key not in self._gradients:
+            self._gradients[key] = self._field_gradient(field)
+        points = self._gradient_flow(field, self._gradients[key], s[[0, 2]])
+        points += self._cell_descent(field, points[-1], self.cell_of(g))
+        points.append(g[[0, 2]])
+        xz = np.array(self._pull_taut(points))
+        return np.c_[xz[:, 0], np.full(len(xz), self.floor_height), xz[:, 1]]
+
+    def _field_gradient(self, field: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(d/dx, d/dz) of a distance field (central differences, one-sided beside unreachable cells)."""
+        finite = np.isfinite(field)
+        gradients = []
+        for axis in (1, 0):
+            before, after = np.full_like(field, np.inf), np.full_like(field, np.inf)
+            if axis == 1:
+                before[:, 1:], after[:, :-1] = field[:, :-1], field[:, 1:]
+            else:
+                before[1:], after[:-1] = field[:-1], field[1:]
+            has_before, has_after = np.isfinite(before) & finite, np.isfinite(after) & finite
+            with np.errstate(invalid="ignore"):
+                gradients.append(
+                    np.select(
+                        [has_before & has_after, has_after, has_before],
+                        [(after - before) / 2, after - field, field - before],
+                        0.0,
+                    )
+                )
+        return gradients[0], gradients[1]
+
+    def _gradient_flow(
+        self, field: np.ndarray, gradient: tuple[np.ndarray, np.ndarray], start: np.ndarray
+    ) -> list[np.ndarray]:
+        """Floor points from ``start`` down the field's ``gradient`` (d/dx, d/dz), a cell apart, until
+        near the goal or the flow stalls."""
+        grad_x, grad_z = gradient
+        pos, points = start.copy(), [start.copy()]
+        r, c = self._cells(pos)
+        for _ in range(int(4 * field[r, c] / self.cell_size) + 16):
+            r, c = self._cells(pos)
+            if field[r, c] <= 2 * self.cell_size:
+                break
+            direction = np.array([grad_x[r, c], grad_z[r, c]])
+            norm = float(np.hypot(*direction))
+            if norm < 1e-9:
+                break
+            step = -self.cell_size * direction / norm
+            candidate = pos + step
+            cr, cc = self._cells(candidate)
+            if not self.navigable[cr, cc]:
+                # Round a corner: keep the part of the step along the clearance boundary.
+                normal = np.array([self._normal_x[r, c], self._normal_z[r, c]])
+                normal /= max(float(np.hypot(*normal)), 1e-12)
+                candidate = pos + (step - min(float(step @ normal), 0.0) * normal)
+                cr, cc = self._cells(candidate)
+            if not self.navigable[cr, cc] or field[cr, cc] > field[r, c]:
+                break
+            pos = candidate
+            points.append(pos)
+        return points
+
+    def _cell_descent(self, field: np.ndarray, start: np.ndarray, goal_cell: tuple[int, int]) -> list[np.ndarray]:
+        """Cell centres from ``start`` to the goal's cell by steepest descent over 8 neighbours (no
+        corner cutting); empty when ``start`` is already next to the goal."""
+        r, c = (int(v) for v in self._cells(start))
+        centres: list[np.ndarray] = []
         padded = np.pad(field, 1, constant_values=np.inf)
         steps = np.array([(-1, -1), (-1, 0), (-1, 1), (0, -1), (0, 1), (1, -1), (1, 0), (1, 1)])
-        for _ in range(self.navigable.sum()):
+        for _ in range(int(self.navigable.sum())):
             if (r, c) == goal_cell or field[r, c] <= self.cell_size:
                 break
-            window = padded[r : r + 3, c : c + 3].ravel()[[0, 1, 2, 3, 5, 6, 7, 8]]
+            block = padded[r : r + 3, c : c + 3]
+            window = block.ravel()[[0, 1, 2, 3, 5, 6, 7, 8]]
+            sides = [
+                block[0, 1] + block[1, 0],
+                block[0, 1] + block[1, 2],
+                block[2, 1] + block[1, 0],
+                block[2, 1] + block[1, 2],
+            ]
+            window[[0, 2, 5, 7]] = np.where(np.isfinite(sides), window[[0, 2, 5, 7]], np.inf)
             k = int(np.argmin(window))
             if not window[k] < field[r, c]:
                 break
             r, c = r + int(steps[k, 0]), c + int(steps[k, 1])
-            cells.append((r, c))
-        points = [s[[0, 2]], *(self.cell_centre(rr, cc)[[0, 2]] for rr, cc in cells[1:]), g[[0, 2]]]
-        taut = [points[0]]
-        i = 0
-        while i < len(points) - 1:
-            j = i + 1
-            while j + 1 < len(points) and self.segment_is_navigable(points[i], points[j + 1]):
-                j += 1
-            taut.append(points[j])
-            i = j
-        xz = np.array(taut)
-        return np.c_[xz[:, 0], np.full(len(xz), self.floor_height), xz[:, 1]]
+            centres.append(self.cell_centre(r, c)[[0, 2]])
+        return centres
+
+    def _farthest_visible_chain(self, points: list[np.ndarray]) -> list[np.ndarray]:
+        """From each kept vertex, jump to the farthest later point it sees (galloping, then bisection)."""
+        chain, i, n = [points[0]], 0, len(points)
+        while i < n - 1:
+            good, stride = i + 1, 1
+            while good + stride < n and self.segment_is_navigable(points[i], points[good + stride]):
+                good += stride
+                stride *= 2
+            lo, hi = good, min(good + stride, n - 1)
+            while hi - lo > 1:
+                mid = (lo + hi) // 2
+                if self.segment_is_navigable(points[i], points[mid]):
+                    lo = mid
+                else:
+                    hi = mid
+            if hi > lo and self.segment_is_navigable(points[i], points[hi]):
+                lo = hi
+            chain.append(points[lo])
+            i = lo
+        return chain
+
+    def _pull_taut(self, points: list[np.ndarray], passes: int = 3) -> list[np.ndarray]:
+        """Shorten a walkable polyline of floor points by repeated line-of-sight shortcuts: each pass
+        keeps the farthest visible point from every vertex, then resamples the result every cell so the
+        next pass can cut its corners closer."""
+        taut = self._farthest_visible_chain(points)
+        for _ in range(passes - 1):
+            dense = [taut[0]]
+            for a, b in itertools.pairwise(taut):
+                count = max(1, int(np.linalg.norm(b - a) / self.cell_size))
+                dense.extend(a + (b - a) * (k / count) for k in range(1, count + 1))
+            shorter = self._farthest_visible_chain(dense)
+            if len(shorter) >= len(taut) and _length(shorter) >= _length(taut) - 1e-9:
+                break
+            taut = shorter
+        return taut
 
     def try_step(self, start: np.ndarray, end: np.ndarray, allow_sliding: bool = True) -> tuple[np.ndarray, bool]:
         """Move a floor point (x, z) towards ``end`` under the collision rules.
@@ -370,6 +494,10 @@ class PathFinder:
             if not moved:
                 break
         return pos, collided
+
+
+def _length(points: list[np.ndarray]) -> float:
+    return float(sum(np.linalg.norm(b - a) for a, b in itertools.pairwise(points)))
 
 
 def _xz(point: np.ndarray | list[float]) -> np.ndarray:
