@@ -132,7 +132,14 @@ class HabitatSimulator:
         )
         self._sim = habitat_sim.Simulator(habitat_sim.Configuration(backend, [agent_cfg]))
         if not self._sim.pathfinder.is_loaded:
-            raise TrajwpError(f"{scene_path}: habitat-sim found no navmesh for this scene")
+            # No .navmesh beside the scene (a generated apartment, say): build one for this agent.
+            settings = habitat_sim.NavMeshSettings()
+            settings.set_defaults()
+            settings.agent_radius = self.agent_config.radius
+            settings.agent_height = self.agent_config.height
+            settings.agent_max_climb = self.agent_config.max_climb
+            if not self._sim.recompute_navmesh(self._sim.pathfinder, settings):
+                raise TrajwpError(f"{scene_path}: habitat-sim could not build a navmesh for this scene")
         floor = float(self._sim.pathfinder.get_bounds()[0][1])
         self._pathfinder = HabitatPathFinder(self._sim.pathfinder, floor)
         self._agent = self._sim.get_agent(0)

@@ -2,13 +2,17 @@
 
 Like habitat-lab's ShortestPathFollower: face the next corner of the shortest path (within half a turn
 angle), else turn towards it; STOP once the geodesic distance to the goal is below ``stop_distance``.
+Where the heading quantisation points the next step into a corner that blocks it, the follower turns
+to the neighbouring heading whose step is free and takes it.
 """
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
-from trajwp.geometry import heading_towards
+from trajwp.geometry import heading_direction, heading_towards
 from trajwp.sim.agent import Action, AgentState, heading_error
 from trajwp.sim.config import AgentConfig
 from trajwp.sim.pathfinder import PathFinder
@@ -42,6 +46,7 @@ class ShortestPathFollower:
         self.stop_distance = stop_distance
         self.replan_distance = replan_distance
         self._path = np.zeros((0, 2))
+        self._escape_heading: float | None = None
 
     def _progress(self, here: np.ndarray) -> tuple[float, int]:
         """Distance from ``here`` to the planned path and the index of the nearest segment."""
@@ -66,7 +71,29 @@ class ShortestPathFollower:
         far = np.linalg.norm(ahead - here, axis=1) > 0.5 * self.agent.forward_step
         target = ahead[int(np.argmax(far))] if far.any() else self._path[-1]
         delta = target - here
-        error = heading_error(state.heading, heading_towards(delta[0], delta[1]))
+        desired = heading_towards(delta[0], delta[1])
+        error = heading_error(state.heading, desired)
+        if self._escape_heading is not None:
+            escape_error = heading_error(state.heading, self._escape_heading)
+            if abs(escape_error) > 1e-6:
+                return Action.TURN_LEFT if escape_error > 0 else Action.TURN_RIGHT
+            self._escape_heading = None
+            if self._step_is_free(state, state.heading):
+                return Action.MOVE_FORWARD
         if abs(error) <= 0.5 * self.agent.turn_angle + 1e-6:
-            return Action.MOVE_FORWARD
-        return Action.TURN_LEFT if error > 0 else Action.TURN_RIGHT
+            if self._step_is_free(state, state.heading):
+                return Action.MOVE_FORWARD
+            # Blocked: the free heading (in whole turns from this one) closest to the desired one.
+            turns = round(2 * math.pi / self.agent.turn_angle)
+            options = [state.heading + k * self.agent.turn_angle for k in range(1 - turns // 2, turns // 2 + 1) if k]
+            free = [h for h in options if self._step_is_free(state, h)]
+            if free:
+                self._escape_heading = min(free, key=lambda h: abs(heading_error(h, desired)))
+                return Action.TURN_LEFT if heading_error(state.heading, self._escape_heading) > 0 else Action.TURN_RIGHT
+        return Action.TURN_LEFT if error >= 0 else Action.TURN_RIGHT
+
+    def _step_is_free(self, state: AgentState, heading: float) -> bool:
+        """Whether a forward step at ``heading`` would cover at least half its length."""
+        here = state.position[[0, 2]]
+        end, _ = self.pathfinder.try_step(here, here + self.agent.forward_step * heading_direction(heading))
+        return float(np.linalg.norm(end - here)) >= 0.5 * self.agent.forward_step

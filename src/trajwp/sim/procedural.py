@@ -174,8 +174,9 @@ def _doors(rects: list[Rect], hallway: int | None, cfg: ApartmentConfig, rng: np
         if not joins and rng.random() >= extra:
             continue
         parent[find(a)] = find(b)
-        width = _snap(min(rng.uniform(*cfg.door_width), hi - lo - 2 * margin))
-        centre = _snap(rng.uniform(lo + margin + width / 2, hi - margin - width / 2))
+        widest = math.floor((hi - lo - 2 * margin) / GRID + 1e-9) * GRID
+        width = round(min(_snap(rng.uniform(*cfg.door_width)), widest), 4)
+        centre = _snap(rng.uniform(lo + margin + width / 2, max(lo + margin + width / 2, hi - margin - width / 2)))
         doors.append({"rooms": [a, b], "axis": axis, "line": line, "span": [centre - width / 2, centre + width / 2]})
     return doors
 
