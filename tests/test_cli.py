@@ -51,7 +51,7 @@ def test_generate_writes_the_scene_and_json_summary(tmp_path, capsys):
 
 def _navigable_point(scene_dir):
     from trajwp.sim.pathfinder import PathFinder
-    from trajwp.sim.scene import load_scene
+    from trajwp.sim.scene_io import load_scene
 
     pf = PathFinder(load_scene(scene_dir))
     return pf, pf.random_navigable_point(np.random.default_rng(0))

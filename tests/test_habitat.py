@@ -17,7 +17,7 @@ def both(tmp_path_factory):
     from trajwp.sim.embedded import EmbeddedSimulator
     from trajwp.sim.habitat import HabitatSimulator
     from trajwp.sim.procedural import generate_apartment
-    from trajwp.sim.scene import save_scene
+    from trajwp.sim.scene_io import save_scene
 
     folder = save_scene(generate_apartment(0), tmp_path_factory.mktemp("scene"))
     camera = CameraConfig(resolution=32)

@@ -10,7 +10,7 @@ import trimesh
 from trajwp.errors import SceneError
 from trajwp.sim.pathfinder import PathFinder
 from trajwp.sim.procedural import generate_apartment
-from trajwp.sim.scene import load_mesh, load_scene, save_scene
+from trajwp.sim.scene_io import load_mesh, load_scene, save_scene
 from trajwp.sim.semantics import FURNITURE_CATEGORIES, ROOM_TYPES
 
 GENERATOR_SEEDS = range(12)

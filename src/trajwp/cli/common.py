@@ -10,7 +10,7 @@ from typing import Any
 
 import numpy as np
 
-from trajwp.sim.scene import UP_AXES
+from trajwp.sim.scene_io import UP_AXES
 
 HEADING_HELP = "heading in degrees, a Habitat yaw: 0 faces -z, positive turns left (counter-clockwise seen from above)"
 

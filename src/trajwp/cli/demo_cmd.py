@@ -28,7 +28,7 @@ def cmd_demo(args: argparse.Namespace) -> int:
     from trajwp.sim.embedded import EmbeddedSimulator
     from trajwp.sim.oracle import ShortestPathFollower
     from trajwp.sim.procedural import generate_apartment
-    from trajwp.sim.scene import save_scene
+    from trajwp.sim.scene_io import save_scene
     from trajwp.viz.topdown import draw_topdown, panorama_strip, save_figure
 
     out = Path(args.out)

@@ -114,7 +114,7 @@ def _place(pathfinder, point: list[float], snap: bool, what: str) -> np.ndarray:
 
 def cmd_generate(args: argparse.Namespace) -> int:
     from trajwp.sim.procedural import generate_apartment
-    from trajwp.sim.scene import save_scene
+    from trajwp.sim.scene_io import save_scene
 
     start = time.perf_counter()
     scene = generate_apartment(args.seed)
@@ -138,7 +138,7 @@ def cmd_generate(args: argparse.Namespace) -> int:
 
 
 def cmd_render(args: argparse.Namespace) -> int:
-    from trajwp.sim.scene import _atomic_write_bytes
+    from trajwp.atomic import write_bytes_atomic
 
     camera = CameraConfig(resolution=args.resolution)
     out = Path(args.out)
@@ -159,7 +159,7 @@ def cmd_render(args: argparse.Namespace) -> int:
         headings=pano.headings,
         position=position,
     )
-    _atomic_write_bytes(out, buffer.getvalue())
+    write_bytes_atomic(out, buffer.getvalue())
     result = {
         "out": str(out),
         "position": position,

@@ -11,7 +11,8 @@ from trajwp.sim.pathfinder import PathFinder
 from trajwp.sim.procedural import ApartmentConfig, generate_apartment
 from trajwp.sim.protocol import NavigableSpace, Simulator
 from trajwp.sim.render import Panorama, PanoramaRenderer
-from trajwp.sim.scene import Room, Scene, SceneObject, load_mesh, load_scene, save_scene
+from trajwp.sim.scene import Room, Scene, SceneObject
+from trajwp.sim.scene_io import load_mesh, load_scene, save_scene
 
 __all__ = [
     "Action",

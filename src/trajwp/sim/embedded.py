@@ -11,7 +11,8 @@ from trajwp.sim.config import AgentConfig, CameraConfig, NavGridConfig
 from trajwp.sim.pathfinder import PathFinder
 from trajwp.sim.raycast import RayCaster
 from trajwp.sim.render import Panorama, PanoramaRenderer
-from trajwp.sim.scene import Scene, load_scene
+from trajwp.sim.scene import Scene
+from trajwp.sim.scene_io import load_scene
 
 
 class EmbeddedSimulator:

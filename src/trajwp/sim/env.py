@@ -65,7 +65,7 @@ class VLNCEEnv(gym.Env):
         self.success_reward = success_reward
         self._next = 0
         self.episode: NavEpisode | None = None
-        camera = simulator.camera  # type: ignore[attr-defined]
+        camera = simulator.camera
         n, views = camera.resolution, camera.num_views
         self.action_space = gym.spaces.Discrete(len(Action))
         self.observation_space = gym.spaces.Dict(

@@ -18,6 +18,7 @@ from trajwp.errors import NavigationError, TrajwpError
 from trajwp.geometry import heading_from_quaternion, heading_towards, panorama_view_headings, wrap_angle
 from trajwp.sim.agent import Action, AgentState, MoveResult, parse_action
 from trajwp.sim.config import AgentConfig, CameraConfig
+from trajwp.sim.render import Panorama
 
 try:
     import habitat_sim
@@ -143,11 +144,11 @@ class HabitatSimulator:
         floor = float(self._sim.pathfinder.get_bounds()[0][1])
         self._pathfinder = HabitatPathFinder(self._sim.pathfinder, floor)
         self._agent = self._sim.get_agent(0)
-        self.steps_taken_ = 0
-        self.collisions_ = 0
-        self.collided_ = False
+        self._steps_taken = 0
+        self._collisions = 0
+        self._collided = False
         self.called_stop = False
-        self.path_: list[np.ndarray] = []
+        self._path: list[np.ndarray] = []
 
     @property
     def pathfinder(self) -> HabitatPathFinder:
@@ -155,23 +156,23 @@ class HabitatSimulator:
 
     @property
     def previous_step_collided(self) -> bool:
-        return self.collided_
+        return self._collided
 
     @property
     def steps_taken(self) -> int:
-        return self.steps_taken_
+        return self._steps_taken
 
     @property
     def collisions(self) -> int:
-        return self.collisions_
+        return self._collisions
 
     @property
     def done(self) -> bool:
-        return self.called_stop or self.steps_taken_ >= self.agent_config.max_steps
+        return self.called_stop or self._steps_taken >= self.agent_config.max_steps
 
     @property
     def path(self) -> list[np.ndarray]:
-        return self.path_
+        return self._path
 
     def get_state(self) -> AgentState:
         state = self._agent.get_state()
@@ -193,19 +194,19 @@ class HabitatSimulator:
 
     def reset(self, position: np.ndarray | list[float], heading: float, snap: bool = False) -> None:
         self.set_state(AgentState(np.asarray(position, dtype=np.float64), heading), snap=snap)
-        self.steps_taken_ = self.collisions_ = 0
-        self.collided_ = self.called_stop = False
-        self.path_ = [self.get_state().position]
+        self._steps_taken = self._collisions = 0
+        self._collided = self.called_stop = False
+        self._path = [self.get_state().position]
 
     def _check_not_done(self) -> None:
         if self.done:
             raise NavigationError("the episode is over; reset before stepping")
 
     def _record(self, collided: bool) -> None:
-        self.steps_taken_ += 1
-        self.collisions_ += int(collided)
-        self.collided_ = collided
-        self.path_.append(self.get_state().position)
+        self._steps_taken += 1
+        self._collisions += int(collided)
+        self._collided = collided
+        self._path.append(self.get_state().position)
 
     def step(self, action: int | str | Action) -> bool:
         act = parse_action(action)
@@ -240,9 +241,7 @@ class HabitatSimulator:
         final = self.get_state()
         return MoveResult(final.position, final.heading, collisions > 0, collisions, steps, steps == len(xz))
 
-    def render(self):
-        from trajwp.sim.render import Panorama
-
+    def render(self) -> Panorama:
         obs = self._sim.get_sensor_observations()
         n = self.camera.num_views
         rgb = np.stack([np.asarray(obs[f"rgb_{i}"])[..., :3] for i in range(n)]).astype(np.uint8)

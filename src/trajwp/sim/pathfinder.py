@@ -20,6 +20,7 @@ from scipy import ndimage
 
 from trajwp.errors import NavigationError, SceneError
 from trajwp.sim.config import AgentConfig, NavGridConfig
+from trajwp.sim.navgrid import GridFrame, rasterise_floor, rasterise_obstacles
 from trajwp.sim.raycast import RayCaster
 from trajwp.sim.scene import Scene
 
@@ -27,34 +28,6 @@ logger = logging.getLogger(__name__)
 
 # How far above or below the floor a query point's y may be and still be "on" it (Habitat: 0.5 m).
 MAX_Y_DELTA = 0.5
-# Vertical spacing of the points sampled on triangles: fine enough that any triangle crossing the
-# agent's body band leaves a point inside it.
-_VERTICAL_SAMPLE_SPACING = 0.25
-
-
-def _surface_points(triangles: np.ndarray, spacing: float) -> np.ndarray:
-    """Points on triangles, at most ``spacing`` apart horizontally and 0.25 m vertically.
-
-    Args:
-        triangles: (F, 3, 3) vertex positions, metres.
-
-    Returns:
-        (P, 3) float32 points: a lattice over each triangle, its vertices included.
-    """
-    a = triangles[:, 0].astype(np.float64)
-    e1 = triangles[:, 1] - a
-    e2 = triangles[:, 2] - a
-    scale = np.array([1.0 / spacing, 1.0 / _VERTICAL_SAMPLE_SPACING, 1.0 / spacing])
-    n1 = np.maximum(1, np.ceil(np.linalg.norm(e1 * scale, axis=1))).astype(np.int64)
-    n2 = np.maximum(1, np.ceil(np.linalg.norm(e2 * scale, axis=1))).astype(np.int64)
-    counts = (n1 + 1) * (n2 + 1)
-    tri = np.repeat(np.arange(len(triangles)), counts)
-    local = np.arange(counts.sum()) - np.repeat(np.cumsum(counts) - counts, counts)
-    u = (local // (n2[tri] + 1)) / n1[tri]
-    v = (local % (n2[tri] + 1)) / n2[tri]
-    keep = u + v <= 1.0 + 1e-9
-    tri, u, v = tri[keep], u[keep, None], v[keep, None]
-    return (a[tri] + u * e1[tri] + v * e2[tri]).astype(np.float32)
 
 
 class PathFinder:
@@ -81,13 +54,14 @@ class PathFinder:
         self.agent = agent or AgentConfig()
         self.grid = grid or NavGridConfig()
         self.floor_height = float(scene.floor_height)
-        cs = self.cell_size = self.grid.cell_size
-        lo, hi = scene.bounds
-        self.origin = np.array([lo[0] - 2 * cs, lo[2] - 2 * cs])  # (x, z) of the grid's corner
-        self.shape = (int(math.ceil((hi[2] - lo[2]) / cs)) + 4, int(math.ceil((hi[0] - lo[0]) / cs)) + 4)
+        self.frame = GridFrame.around(scene, self.grid.cell_size)
+        cs = self.cell_size = self.frame.cell_size
+        self.origin = np.array(self.frame.origin)
+        self.shape = self.frame.shape
         caster = raycaster or RayCaster(scene)
-        self.floor = self._rasterise_floor(scene, caster)
-        self.occupied = self._rasterise_obstacles(scene)
+        self.floor = rasterise_floor(scene, self.frame, self.floor_height, self.grid.floor_tolerance, caster)
+        band = (self.floor_height + self.agent.max_climb, self.floor_height + self.agent.height)
+        self.occupied = rasterise_obstacles(scene, self.frame, band, self.grid.sample_spacing)
         blocked = self.occupied | ~self.floor
         clearance = ndimage.distance_transform_edt(~blocked) * cs
         self.navigable = clearance >= self.agent.radius + cs / 2
@@ -108,48 +82,10 @@ class PathFinder:
         self._gradients: dict[tuple[int, int], tuple[np.ndarray, np.ndarray]] = {}
         self._cache_size = cache_size
 
-    # -- construction ---------------------------------------------------------------------------
-
-    def _cell_centres(self) -> tuple[np.ndarray, np.ndarray]:
-        rows, cols = np.indices(self.shape)
-        return self.origin[0] + (cols + 0.5) * self.cell_size, self.origin[1] + (rows + 0.5) * self.cell_size
-
-    def _rasterise_floor(self, scene: Scene, caster: RayCaster) -> np.ndarray:
-        """Floor under each cell centre: a downward ray from max_climb above the floor hits a near-
-        horizontal surface within ``floor_tolerance`` of the floor height."""
-        x, z = self._cell_centres()
-        top = self.floor_height + self.grid.floor_tolerance
-        origins = np.stack([x.ravel(), np.full(x.size, top), z.ravel()], axis=1)
-        directions = np.tile(np.array([0.0, -1.0, 0.0], np.float32), (x.size, 1))
-        t, tri = caster.cast(origins, directions)
-        hit = (tri >= 0) & (t <= 2 * self.grid.floor_tolerance)
-        hit[hit] &= np.abs(scene.face_normals[tri[hit], 1]) > 0.7
-        return hit.reshape(self.shape)
-
-    def _rasterise_obstacles(self, scene: Scene) -> np.ndarray:
-        """Cells holding any geometry in the body band (max_climb, height] above the floor."""
-        band_lo = self.floor_height + self.agent.max_climb
-        band_hi = self.floor_height + self.agent.height
-        triangles = scene.vertices[scene.faces]
-        y = triangles[:, :, 1]
-        crossing = (y.max(axis=1) > band_lo) & (y.min(axis=1) <= band_hi)
-        occupied = np.zeros(self.shape, bool)
-        chunk = 20000
-        candidates = triangles[crossing]
-        for start in range(0, len(candidates), chunk):
-            points = _surface_points(candidates[start : start + chunk], self.grid.sample_spacing)
-            points = points[(points[:, 1] > band_lo) & (points[:, 1] <= band_hi)]
-            rows, cols = self._cells(points[:, [0, 2]])
-            inside = (rows >= 0) & (rows < self.shape[0]) & (cols >= 0) & (cols < self.shape[1])
-            occupied[rows[inside], cols[inside]] = True
-        return occupied
-
     # -- frames ---------------------------------------------------------------------------------
 
     def _cells(self, xz: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """(row, col) integer cells of (..., 2) floor points (x, z); may be out of the grid."""
-        cells = np.floor((np.asarray(xz, dtype=np.float64) - self.origin) / self.cell_size).astype(np.int64)
-        return cells[..., 1], cells[..., 0]
+        return self.frame.cells(xz)
 
     def cell_of(self, point: np.ndarray | list[float]) -> tuple[int, int]:
         """(row, col) of a world point [x, y, z] (or a floor point [x, z])."""
@@ -243,7 +179,7 @@ class PathFinder:
             raise NavigationError(f"goal {np.round(g, 3).tolist()} is not on the navigable space")
         rows, cols = self._island_slices[island - 1]
         member = self.islands[rows, cols] == island
-        x, z = self._cell_centres()
+        x, z = self.frame.centres()
         radius = self.cell_size
         phi = np.hypot(x[rows, cols] - g[0], z[rows, cols] - g[2]) - radius
         solved = skfmm.distance(np.ma.MaskedArray(phi, ~member), dx=self.cell_size, order=2)

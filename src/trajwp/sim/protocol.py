@@ -12,6 +12,7 @@ from typing import Protocol, runtime_checkable
 import numpy as np
 
 from trajwp.sim.agent import Action, AgentState, MoveResult
+from trajwp.sim.config import AgentConfig, CameraConfig
 from trajwp.sim.render import Panorama
 
 
@@ -38,7 +39,11 @@ class Simulator(Protocol):
 
     ``step`` and ``move_along`` follow the VLN-CE rules (0.25 m forward, 15° turns, collisions with
     sliding by default, a step limit); ``render`` returns the 12-view panorama at the agent's pose.
+    ``camera`` and ``agent_config`` are the settings it runs with.
     """
+
+    camera: CameraConfig
+    agent_config: AgentConfig
 
     @property
     def pathfinder(self) -> NavigableSpace: ...

@@ -1,0 +1,107 @@
+"""Rasterising a scene into the navigability grid's layers: floor and obstacles.
+
+The grid's rows run along +z and its columns along +x, ``cell_size`` metres apart, from ``origin``
+(the (x, z) of its corner). Floor: a downward ray from ``tolerance`` above the floor height hits a
+near-horizontal surface within ``tolerance`` of it. Obstacles: any geometry in the agent's body band,
+found by sampling every triangle that crosses the band finely enough to leave a point in each cell it
+touches.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from trajwp.sim.raycast import RayCaster
+from trajwp.sim.scene import Scene
+
+# Vertical spacing of the points sampled on triangles: fine enough that any triangle crossing the
+# agent's body band leaves a point inside it.
+_VERTICAL_SAMPLE_SPACING = 0.25
+
+
+def _surface_points(triangles: np.ndarray, spacing: float) -> np.ndarray:
+    """Points on triangles, at most ``spacing`` apart horizontally and 0.25 m vertically.
+
+    Args:
+        triangles: (F, 3, 3) vertex positions, metres.
+
+    Returns:
+        (P, 3) float32 points: a lattice over each triangle, its vertices included.
+    """
+    a = triangles[:, 0].astype(np.float64)
+    e1 = triangles[:, 1] - a
+    e2 = triangles[:, 2] - a
+    scale = np.array([1.0 / spacing, 1.0 / _VERTICAL_SAMPLE_SPACING, 1.0 / spacing])
+    n1 = np.maximum(1, np.ceil(np.linalg.norm(e1 * scale, axis=1))).astype(np.int64)
+    n2 = np.maximum(1, np.ceil(np.linalg.norm(e2 * scale, axis=1))).astype(np.int64)
+    counts = (n1 + 1) * (n2 + 1)
+    tri = np.repeat(np.arange(len(triangles)), counts)
+    local = np.arange(counts.sum()) - np.repeat(np.cumsum(counts) - counts, counts)
+    u = (local // (n2[tri] + 1)) / n1[tri]
+    v = (local % (n2[tri] + 1)) / n2[tri]
+    keep = u + v <= 1.0 + 1e-9
+    tri, u, v = tri[keep], u[keep, None], v[keep, None]
+    return (a[tri] + u * e1[tri] + v * e2[tri]).astype(np.float32)
+
+
+@dataclass(frozen=True)
+class GridFrame:
+    """Where the grid lies: ``origin`` (x, z) of its corner in metres, ``cell_size``, ``shape`` (rows, cols)."""
+
+    origin: tuple[float, float]
+    cell_size: float
+    shape: tuple[int, int]
+
+    @classmethod
+    def around(cls, scene: Scene, cell_size: float, margin_cells: int = 2) -> GridFrame:
+        """A frame covering the scene's floor-plane bounds with a margin."""
+        lo, hi = scene.bounds
+        pad = margin_cells * cell_size
+        shape = (
+            math.ceil((hi[2] - lo[2]) / cell_size) + 2 * margin_cells,
+            math.ceil((hi[0] - lo[0]) / cell_size) + 2 * margin_cells,
+        )
+        return cls((float(lo[0] - pad), float(lo[2] - pad)), cell_size, shape)
+
+    def cells(self, xz: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(row, col) integer cells of (..., 2) floor points (x, z); may be out of the grid."""
+        cells = np.floor((np.asarray(xz, dtype=np.float64) - self.origin) / self.cell_size).astype(np.int64)
+        return cells[..., 1], cells[..., 0]
+
+    def centres(self) -> tuple[np.ndarray, np.ndarray]:
+        """(rows, cols) x and z of every cell centre, metres."""
+        rows, cols = np.indices(self.shape)
+        return self.origin[0] + (cols + 0.5) * self.cell_size, self.origin[1] + (rows + 0.5) * self.cell_size
+
+
+def rasterise_floor(
+    scene: Scene, frame: GridFrame, floor_height: float, tolerance: float, caster: RayCaster
+) -> np.ndarray:
+    """(rows, cols) bool: floor under the cell centre, within ``tolerance`` metres of ``floor_height``."""
+    x, z = frame.centres()
+    origins = np.stack([x.ravel(), np.full(x.size, floor_height + tolerance), z.ravel()], axis=1)
+    directions = np.tile(np.array([0.0, -1.0, 0.0], np.float32), (x.size, 1))
+    t, tri = caster.cast(origins, directions)
+    hit = (tri >= 0) & (t <= 2 * tolerance)
+    hit[hit] &= np.abs(scene.face_normals[tri[hit], 1]) > 0.7
+    return hit.reshape(frame.shape)
+
+
+def rasterise_obstacles(scene: Scene, frame: GridFrame, band: tuple[float, float], spacing: float) -> np.ndarray:
+    """(rows, cols) bool: the cell holds geometry with lo < y <= hi, ``band`` = (lo, hi) in metres."""
+    band_lo, band_hi = band
+    triangles = scene.vertices[scene.faces]
+    y = triangles[:, :, 1]
+    candidates = triangles[(y.max(axis=1) > band_lo) & (y.min(axis=1) <= band_hi)]
+    occupied = np.zeros(frame.shape, bool)
+    chunk = 20000
+    for start in range(0, len(candidates), chunk):
+        points = _surface_points(candidates[start : start + chunk], spacing)
+        points = points[(points[:, 1] > band_lo) & (points[:, 1] <= band_hi)]
+        rows, cols = frame.cells(points[:, [0, 2]])
+        inside = (rows >= 0) & (rows < frame.shape[0]) & (cols >= 0) & (cols < frame.shape[1])
+        occupied[rows[inside], cols[inside]] = True
+    return occupied
