@@ -80,6 +80,14 @@ def test_render_writes_the_panorama_arrays(scene_dir, tmp_path, capsys):
     assert arrays["depth"].shape == (12, 24, 24) and arrays["depth"].dtype == np.float32
     assert arrays["semantic"].shape == (12, 24, 24) and np.issubdtype(arrays["semantic"].dtype, np.integer)
     assert 0.0 < arrays["depth"].max() <= 10.0
+    # Categories agree with the objects the semantic ids name.
+    from trajwp.sim.scene_io import load_scene
+
+    scene = load_scene(scene_dir)
+    names = arrays["category_names"]
+    ids = arrays["semantic"][arrays["semantic"] > 0]
+    expected = [scene.objects[int(i)].category for i in ids[:50]]
+    assert [names[c] for c in arrays["category"][arrays["semantic"] > 0][:50]] == expected
 
 
 def test_geodesic_json_matches_the_library(scene_dir, capsys):

@@ -19,6 +19,7 @@ from trajwp.cli.common import (
 from trajwp.errors import NavigationError, TrajwpError
 from trajwp.sim.agent import Action, parse_action
 from trajwp.sim.config import AgentConfig, CameraConfig
+from trajwp.sim.semantics import CATEGORIES
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -50,7 +51,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     render.add_argument(
         "--out",
         required=True,
-        help="output .npz with rgb (12,N,N,3) uint8, depth (12,N,N) float32 m, semantic (12,N,N) int32",
+        help="output .npz: rgb (12,N,N,3) uint8, depth (12,N,N) float32 metres, semantic (12,N,N) int32 object ids, category (12,N,N) uint8 ids into category_names",
     )
     add_snap_argument(render)
     add_output_arguments(render)
@@ -156,6 +157,8 @@ def cmd_render(args: argparse.Namespace) -> int:
         rgb=pano.rgb,
         depth=pano.depth,
         semantic=pano.semantic,
+        category=sim.scene.object_category_lut[pano.semantic].astype(np.uint8),
+        category_names=np.array(CATEGORIES),
         headings=pano.headings,
         position=position,
     )

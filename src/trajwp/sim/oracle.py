@@ -81,7 +81,23 @@ class ShortestPathFollower:
             if self._step_is_free(state, state.heading):
                 return Action.MOVE_FORWARD
         if abs(error) <= 0.5 * self.agent.turn_angle + 1e-6:
-            if self._step_is_free(state, state.heading):
+            end, collided = self._try(state, state.heading)
+            if not collided:
+                return Action.MOVE_FORWARD
+            # The step would scrape a wall: a neighbouring heading whose step is clean and still gets
+            # closer to the goal is better (fewer collisions for the same progress).
+            now = self.pathfinder.geodesic_distance(state.position, self.goal)
+            clean = []
+            for sign in (1.0, -1.0):
+                heading = state.heading + sign * self.agent.turn_angle
+                side_end, side_collided = self._try(state, heading)
+                gain = now - self.pathfinder.geodesic_distance([side_end[0], state.position[1], side_end[1]], self.goal)
+                if not side_collided and gain > 0.4 * self.agent.forward_step:
+                    clean.append((gain, heading))
+            if clean:
+                self._escape_heading = max(clean)[1]
+                return Action.TURN_LEFT if heading_error(state.heading, self._escape_heading) > 0 else Action.TURN_RIGHT
+            if np.linalg.norm(end - here) >= 0.5 * self.agent.forward_step:
                 return Action.MOVE_FORWARD
             # Blocked: the free heading (in whole turns from this one) closest to the desired one.
             turns = round(2 * math.pi / self.agent.turn_angle)
@@ -92,8 +108,12 @@ class ShortestPathFollower:
                 return Action.TURN_LEFT if heading_error(state.heading, self._escape_heading) > 0 else Action.TURN_RIGHT
         return Action.TURN_LEFT if error >= 0 else Action.TURN_RIGHT
 
+    def _try(self, state: AgentState, heading: float) -> tuple[np.ndarray, bool]:
+        """Where a forward step at ``heading`` would end (x, z) and whether it would collide."""
+        here = state.position[[0, 2]]
+        return self.pathfinder.try_step(here, here + self.agent.forward_step * heading_direction(heading))
+
     def _step_is_free(self, state: AgentState, heading: float) -> bool:
         """Whether a forward step at ``heading`` would cover at least half its length."""
-        here = state.position[[0, 2]]
-        end, _ = self.pathfinder.try_step(here, here + self.agent.forward_step * heading_direction(heading))
-        return float(np.linalg.norm(end - here)) >= 0.5 * self.agent.forward_step
+        end, _ = self._try(state, heading)
+        return float(np.linalg.norm(end - state.position[[0, 2]])) >= 0.5 * self.agent.forward_step
