@@ -10,7 +10,6 @@ A narrow interface in the spirit of habitat-sim's PathFinder. Single-storey: the
 
 from __future__ import annotations
 
-import itertools
 import logging
 import math
 from collections import OrderedDict
@@ -19,6 +18,7 @@ import numpy as np
 from scipy import ndimage
 
 from trajwp.errors import NavigationError, SceneError
+from trajwp.geometry.polyline import densify_polyline, polyline_length
 from trajwp.sim.config import AgentConfig, NavGridConfig
 from trajwp.sim.navgrid import GridFrame, rasterise_floor, rasterise_obstacles
 from trajwp.sim.raycast import RayCaster
@@ -117,6 +117,16 @@ class PathFinder:
         return result
 
     # -- the PathFinder interface ---------------------------------------------------------------
+
+    def wall_normal(self, point: np.ndarray | list[float]) -> np.ndarray:
+        """Unit floor-plane direction (x, z) away from the nearest edge of the navigable space at a
+        point (the gradient of the signed distance to it); zero far from any edge or off the grid."""
+        r, c = self.cell_of(point)
+        if not (0 <= r < self.shape[0] and 0 <= c < self.shape[1]):
+            return np.zeros(2)
+        normal = np.array([self._normal_x[r, c], self._normal_z[r, c]])
+        norm = float(np.hypot(*normal))
+        return normal / norm if norm > 1e-9 else np.zeros(2)
 
     def is_navigable(self, point: np.ndarray | list[float]) -> bool:
         """Whether the agent can stand at [x, y, z] (y within 0.5 m of the floor)."""
@@ -376,12 +386,8 @@ class PathFinder:
         next pass can cut its corners closer."""
         taut = self._farthest_visible_chain(points)
         for _ in range(passes - 1):
-            dense = [taut[0]]
-            for a, b in itertools.pairwise(taut):
-                count = max(1, int(np.linalg.norm(b - a) / self.cell_size))
-                dense.extend(a + (b - a) * (k / count) for k in range(1, count + 1))
-            shorter = self._farthest_visible_chain(dense)
-            if len(shorter) >= len(taut) and _length(shorter) >= _length(taut) - 1e-9:
+            shorter = self._farthest_visible_chain(densify_polyline(taut, self.cell_size))
+            if len(shorter) >= len(taut) and polyline_length(shorter) >= polyline_length(taut) - 1e-9:
                 break
             taut = shorter
         return taut
@@ -430,10 +436,6 @@ class PathFinder:
             if not moved:
                 break
         return pos, collided
-
-
-def _length(points: list[np.ndarray]) -> float:
-    return float(sum(np.linalg.norm(b - a) for a, b in itertools.pairwise(points)))
 
 
 def _xz(point: np.ndarray | list[float]) -> np.ndarray:

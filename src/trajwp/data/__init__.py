@@ -1,0 +1,1 @@
+"""Data: connectivity graphs, R2R-style episodes and instructions, datasets."""

@@ -1,0 +1,231 @@
+"""A connectivity graph over a scene, like Matterport's viewpoints.
+
+Nodes lie on the navigable space's main island, at least ``min_spacing`` apart and at least
+``wall_clearance`` from walls where the room allows, sampled until no room for another is left
+(so no point is much farther than ``min_spacing`` from a node), plus one in any room left without.
+An edge joins two nodes whose straight segment the agent walks without a collision and whose length
+lies in [0.25, 3.25) m, the range the 12 polar distance bins cover. Where that leaves the graph in
+pieces, nodes are added along the shortest path between them. The same graph gives the ground-truth
+waypoints of the predictors.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from scipy import ndimage
+from scipy.spatial import cKDTree
+
+from trajwp.atomic import write_bytes_atomic
+from trajwp.errors import TrajwpError
+from trajwp.geometry.polyline import densify_polyline
+from trajwp.sim.pathfinder import PathFinder
+from trajwp.sim.scene import Scene
+
+
+@dataclass(frozen=True)
+class GraphConfig:
+    """Settings of the connectivity graph (metres).
+
+    Attributes:
+        min_spacing: nodes are at least this far apart (R2R viewpoints: about 2 m).
+        wall_clearance: nodes keep this far from walls where the room allows (then half of it).
+        min_edge, max_edge: an edge's length lies in [min_edge, max_edge).
+        bridge_spacing: spacing of nodes added to join pieces of the graph.
+    """
+
+    min_spacing: float = 1.5
+    wall_clearance: float = 0.35
+    min_edge: float = 0.25
+    max_edge: float = 3.25
+    bridge_spacing: float = 2.0
+
+    def __post_init__(self) -> None:
+        if not 0 < self.min_edge < self.max_edge:
+            raise TrajwpError(f"GraphConfig edges need 0 < min_edge < max_edge, got {self.min_edge}, {self.max_edge}")
+        if not 0 < self.min_spacing < self.max_edge:
+            raise TrajwpError(f"GraphConfig.min_spacing must be in (0, max_edge), got {self.min_spacing}")
+
+
+@dataclass
+class ConnectivityGraph:
+    """Nodes (id -> [x, y, z]) and undirected edges (a, b, length in metres)."""
+
+    positions: np.ndarray  # (N, 3)
+    edges: list[tuple[int, int, float]]
+    rooms: list[str | None]
+
+    def to_networkx(self):
+        import networkx as nx
+
+        graph = nx.Graph()
+        for i, p in enumerate(self.positions):
+            graph.add_node(i, position=p, room=self.rooms[i])
+        graph.add_weighted_edges_from(self.edges)
+        return graph
+
+    def neighbours(self, node: int) -> list[int]:
+        return sorted({b for a, b, _ in self.edges if a == node} | {a for a, b, _ in self.edges if b == node})
+
+    def to_json(self) -> dict[str, Any]:
+        return {
+            "nodes": [
+                {"id": i, "position": [float(v) for v in p], "room": self.rooms[i]}
+                for i, p in enumerate(self.positions)
+            ],
+            "edges": [[a, b, round(length, 4)] for a, b, length in self.edges],
+        }
+
+    def save(self, path: str | os.PathLike[str]) -> Path:
+        return write_bytes_atomic(path, json.dumps(self.to_json()).encode())
+
+    @classmethod
+    def load(cls, path: str | os.PathLike[str]) -> ConnectivityGraph:
+        path = Path(path)
+        try:
+            data = json.loads(path.read_text())
+            nodes = sorted(data["nodes"], key=lambda n: n["id"])
+            positions = np.array([n["position"] for n in nodes], dtype=np.float64).reshape(-1, 3)
+            edges = [(int(a), int(b), float(length)) for a, b, length in data["edges"]]
+            rooms = [n.get("room") for n in nodes]
+        except (OSError, KeyError, TypeError, ValueError) as exc:
+            raise TrajwpError(f"{path}: not a connectivity graph ({exc})") from exc
+        return cls(positions, edges, rooms)
+
+
+def _room_name(scene: Scene, point: np.ndarray) -> str | None:
+    room = scene.room_at(point[0], point[2])
+    return room.type if room else None
+
+
+def build_connectivity_graph(
+    scene: Scene, pathfinder: PathFinder, rng: np.random.Generator, config: GraphConfig | None = None
+) -> ConnectivityGraph:
+    """The connectivity graph of a scene's main island (see the module docstring)."""
+    cfg = config or GraphConfig()
+    pf = pathfinder
+    cs = pf.cell_size
+    main = pf.islands == pf.largest_island
+    clearance = ndimage.distance_transform_edt(main) * cs
+    x, z = pf.frame.centres()
+    taken = np.zeros(pf.shape, bool)
+    radius_cells = int(np.ceil(cfg.min_spacing / cs))
+    yy, xx = np.mgrid[-radius_cells : radius_cells + 1, -radius_cells : radius_cells + 1]
+    disk = np.hypot(yy, xx) * cs < cfg.min_spacing
+    nodes: list[tuple[int, int]] = []
+
+    def stamp(r: int, c: int) -> None:
+        r0, c0 = r - radius_cells, c - radius_cells
+        rs, cs_ = (
+            slice(max(r0, 0), min(r0 + disk.shape[0], pf.shape[0])),
+            slice(max(c0, 0), min(c0 + disk.shape[1], pf.shape[1])),
+        )
+        taken[rs, cs_] |= disk[rs.start - r0 : rs.stop - r0, cs_.start - c0 : cs_.stop - c0]
+
+    for door in scene.doors:  # doorways first: they are where rooms join
+        centre = 0.5 * (door["span"][0] + door["span"][1])
+        xz = (door["line"], centre) if door["axis"] == "x" else (centre, door["line"])
+        r, c = pf.cell_of([xz[0], pf.floor_height, xz[1]])
+        if 0 <= r < pf.shape[0] and 0 <= c < pf.shape[1] and main[r, c] and not taken[r, c]:
+            nodes.append((r, c))
+            stamp(r, c)
+    for threshold in (cfg.wall_clearance, 0.5 * cfg.wall_clearance):
+        candidates = np.flatnonzero((clearance >= threshold).ravel())
+        for flat in rng.permutation(candidates):
+            r, c = divmod(int(flat), pf.shape[1])
+            if not taken[r, c]:
+                nodes.append((r, c))
+                stamp(r, c)
+    for room in scene.rooms:  # every room gets a node
+        x0, z0, x1, z1 = room.rect
+        inside = main & (x > x0) & (x < x1) & (z > z0) & (z < z1)
+        if inside.any() and not any(inside[r, c] for r, c in nodes):
+            r, c = np.unravel_index(int(np.argmax(np.where(inside, clearance, -1.0))), pf.shape)
+            nodes.append((int(r), int(c)))
+    positions = [pf.cell_centre(r, c) for r, c in nodes]
+    if not positions:
+        raise TrajwpError("the scene has no navigable space to put graph nodes on")
+    positions = _bridge(pf, positions, cfg)
+    points = np.array(positions)
+    return ConnectivityGraph(points, _edges(pf, points, cfg), [_room_name(scene, p) for p in points])
+
+
+def _edges(pf: PathFinder, points: np.ndarray, cfg: GraphConfig) -> list[tuple[int, int, float]]:
+    tree = cKDTree(points[:, [0, 2]])
+    edges = []
+    for a, b in sorted(tree.query_pairs(cfg.max_edge - 1e-9)):
+        length = float(np.linalg.norm(points[a] - points[b]))
+        if cfg.min_edge <= length < cfg.max_edge and pf.segment_is_navigable(points[a], points[b]):
+            edges.append((int(a), int(b), length))
+    return edges
+
+
+def _bridge(pf: PathFinder, positions: list[np.ndarray], cfg: GraphConfig) -> list[np.ndarray]:
+    """Add nodes along shortest paths until the graph is in one piece; pieces that cannot be joined
+    (nothing walkable links them) are dropped."""
+    import networkx as nx
+
+    while True:
+        points = np.array(positions)
+        graph = nx.Graph()
+        graph.add_nodes_from(range(len(points)))
+        graph.add_edges_from((a, b) for a, b, _ in _edges(pf, points, cfg))
+        pieces = sorted(nx.connected_components(graph), key=lambda p: (-len(p), min(p)))
+        if len(pieces) == 1:
+            return positions
+        main, other = sorted(pieces[0]), sorted(pieces[1])
+        gaps = np.linalg.norm(points[main][:, None, [0, 2]] - points[other][None, :, [0, 2]], axis=2)
+        i, j = np.unravel_index(int(np.argmin(gaps)), gaps.shape)
+        chain = _chain(pf, points[main[i]], points[other[j]], cfg)
+        trial = np.array(positions + chain)
+        joined = nx.Graph()
+        joined.add_edges_from((a, b) for a, b, _ in _edges(pf, trial, cfg))
+        if chain and joined.has_node(main[i]) and joined.has_node(other[j]) and nx.has_path(joined, main[i], other[j]):
+            positions = positions + chain
+        else:  # cannot be joined: drop the smaller piece
+            drop = set(other)
+            positions = [p for k, p in enumerate(positions) if k not in drop]
+
+
+def _chain(pf: PathFinder, a: np.ndarray, b: np.ndarray, cfg: GraphConfig) -> list[np.ndarray]:
+    """Intermediate nodes along the shortest path from a to b, each visible from the one before, at most
+    ``bridge_spacing`` and at least ``min_edge`` apart."""
+    path = pf.shortest_path(a, b)
+    if len(path) < 2:
+        return []
+    # Shortest paths hug the clearance boundary; nodes pushed off it see round the bends.
+    dense = densify_polyline(path, 0.25 * cfg.bridge_spacing)
+    dense = [a, *(_away_from_walls(pf, p, 0.5 * cfg.wall_clearance) for p in dense[1:-1]), b]
+    chain: list[np.ndarray] = []
+    last, i = a, 0
+    while True:
+        best = None
+        for j in range(i + 1, len(dense)):
+            d = float(np.linalg.norm(dense[j] - last))
+            if d > cfg.bridge_spacing:
+                break
+            if d >= cfg.min_edge and pf.segment_is_navigable(last, dense[j]):
+                best = j
+        if best is None or best == len(dense) - 1:
+            break
+        chain.append(dense[best])
+        last, i = dense[best], best
+    if chain and np.linalg.norm(b - chain[-1]) < cfg.min_edge:
+        chain.pop()
+    return chain
+
+
+def _away_from_walls(pf: PathFinder, point: np.ndarray, distance: float) -> np.ndarray:
+    """``point`` moved up to ``distance`` metres along the inward normal of the nearest wall, staying
+    navigable."""
+    normal = pf.wall_normal(point)
+    for fraction in (1.0, 0.5, 0.25):
+        moved = point + fraction * distance * np.array([normal[0], 0.0, normal[1]])
+        if pf.is_navigable(moved):
+            return moved
+    return point

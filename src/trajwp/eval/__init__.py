@@ -1,0 +1,1 @@
+"""Evaluation: navigation metrics and the harness that runs agents through episodes."""

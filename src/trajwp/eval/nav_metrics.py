@@ -1,0 +1,155 @@
+"""The VLN-CE navigation metrics, one function each, as habitat-lab / VLN-CE define them.
+
+Positions are world points [x, y, z] in metres. The success comparison is VLN-CE's strict ``<`` by
+default; ETPNav and Hong et al. use ``<=`` (``inclusive=True``). Everything is per episode; a split's
+figure is the plain mean over episodes (:func:`mean_metrics`).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+SUCCESS_DISTANCE = 3.0  # metres, R2R-CE's goal radius
+
+
+def _within(distance: float, radius: float, inclusive: bool) -> bool:
+    return distance <= radius if inclusive else distance < radius
+
+
+def path_length(positions: np.ndarray | Sequence[Sequence[float]]) -> float:
+    """Summed Euclidean length of the executed path (habitat-lab's PathLength), metres."""
+    p = np.asarray(positions, dtype=np.float64).reshape(-1, 3)
+    return float(np.linalg.norm(np.diff(p, axis=0), axis=1).sum()) if len(p) > 1 else 0.0
+
+
+def success(
+    called_stop: bool, distance_to_goal: float, radius: float = SUCCESS_DISTANCE, inclusive: bool = False
+) -> float:
+    """SR: 1 if the agent called STOP with the geodesic distance to the goal below ``radius``."""
+    return float(called_stop and _within(distance_to_goal, radius, inclusive))
+
+
+def oracle_success(
+    distances_to_goal: Iterable[float], radius: float = SUCCESS_DISTANCE, inclusive: bool = False
+) -> float:
+    """OSR: 1 if the geodesic distance to the goal was below ``radius`` at any step (start included)."""
+    return float(any(_within(d, radius, inclusive) for d in distances_to_goal))
+
+
+def spl(succeeded: float, shortest_distance: float, length: float) -> float:
+    """SPL = S · d0 / max(d0, L) (Anderson et al. 2018); an agent that never moves from a goal it starts
+    on (d0 = L = 0) scores S."""
+    longest = max(shortest_distance, length)
+    return float(succeeded) if longest <= 0 else float(succeeded) * shortest_distance / longest
+
+
+def dtw_distance(
+    path: np.ndarray | Sequence[Sequence[float]], reference: np.ndarray | Sequence[Sequence[float]]
+) -> float:
+    """Dynamic time warping distance between two point sequences with Euclidean point costs.
+
+    Exact DTW; VLN-CE calls ``fastdtw`` (an approximation that never falls below the exact value).
+    """
+    a = np.asarray(path, dtype=np.float64).reshape(-1, 3)
+    b = np.asarray(reference, dtype=np.float64).reshape(-1, 3)
+    if len(a) == 0 or len(b) == 0:
+        raise ValueError("DTW needs two non-empty sequences")
+    cost = np.linalg.norm(a[:, None, :] - b[None, :, :], axis=2)
+    acc = np.full((len(a) + 1, len(b) + 1), np.inf)
+    acc[0, 0] = 0.0
+    for i in range(1, len(a) + 1):
+        row, prev = acc[i], acc[i - 1]
+        # Vertical and diagonal moves come from the previous row; horizontal ones run along this row.
+        best = np.minimum(prev[1:], prev[:-1]) + cost[i - 1]
+        for j in range(1, len(b) + 1):
+            row[j] = min(best[j - 1], row[j - 1] + cost[i - 1, j - 1])
+    return float(acc[-1, -1])
+
+
+def ndtw(
+    path: np.ndarray | Sequence[Sequence[float]],
+    reference: np.ndarray | Sequence[Sequence[float]],
+    radius: float = SUCCESS_DISTANCE,
+) -> float:
+    """nDTW = exp(-DTW(path, reference) / (len(reference) · radius)) (Ilharco et al. 2019), against the
+    dense ground-truth locations of the ``_gt`` file."""
+    reference = np.asarray(reference, dtype=np.float64).reshape(-1, 3)
+    return math.exp(-dtw_distance(path, reference) / (len(reference) * radius))
+
+
+def collision_rate(collided: Sequence[bool]) -> float:
+    """CR: collided low-level actions / all low-level actions (0 for an episode without actions)."""
+    return float(np.mean(np.asarray(collided, dtype=float))) if len(collided) else 0.0
+
+
+@dataclass(frozen=True)
+class EpisodeMetrics:
+    """The metrics of one episode (keys as in the ``--json`` output)."""
+
+    ne: float
+    osr: float
+    sr: float
+    spl: float
+    ndtw: float
+    sdtw: float
+    path_length: float
+    steps: int
+    cr: float
+
+
+def episode_metrics(
+    positions: np.ndarray | Sequence[Sequence[float]],
+    distances_to_goal: Sequence[float],
+    called_stop: bool,
+    collided: Sequence[bool],
+    steps_taken: int,
+    shortest_distance: float,
+    gt_locations: np.ndarray | Sequence[Sequence[float]] | None,
+    radius: float = SUCCESS_DISTANCE,
+    inclusive: bool = False,
+) -> EpisodeMetrics:
+    """All metrics of one episode.
+
+    Args:
+        positions: (K, 3) the agent's position at the start and after every low-level action.
+        distances_to_goal: geodesic distance to the goal at each of those positions, metres.
+        called_stop: whether the episode ended by STOP (not by the step limit).
+        collided: per low-level action, whether it collided.
+        steps_taken: low-level actions taken, STOP included.
+        shortest_distance: the episode's geodesic start-goal distance d0, metres.
+        gt_locations: the dense ground-truth locations for nDTW (None: nDTW and SDTW are NaN).
+    """
+    ne = float(distances_to_goal[-1])
+    sr = success(called_stop, ne, radius, inclusive)
+    n = ndtw(positions, gt_locations, radius) if gt_locations is not None and len(gt_locations) else math.nan
+    length = path_length(positions)
+    return EpisodeMetrics(
+        ne=ne,
+        osr=oracle_success(distances_to_goal, radius, inclusive),
+        sr=sr,
+        spl=spl(sr, shortest_distance, length),
+        ndtw=n,
+        sdtw=sr * n,
+        path_length=length,
+        steps=int(steps_taken),
+        cr=collision_rate(collided),
+    )
+
+
+METRIC_KEYS = ("ne", "osr", "sr", "spl", "ndtw", "sdtw", "path_length", "steps", "cr")
+
+
+def mean_metrics(rows: Iterable[dict[str, float]]) -> dict[str, float]:
+    """Plain means over episodes of every metric (NaN-aware for nDTW / SDTW), plus ``episodes``."""
+    rows = list(rows)
+    means: dict[str, float] = {}
+    for key in METRIC_KEYS:
+        values = np.array([float(r[key]) for r in rows], dtype=float) if rows else np.zeros(0)
+        finite = values[np.isfinite(values)]
+        means[key] = float(finite.mean()) if len(finite) else math.nan
+    means["episodes"] = len(rows)
+    return means
