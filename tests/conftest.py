@@ -83,3 +83,14 @@ def l_corridor() -> Scene:
 @pytest.fixture(scope="session")
 def apartments() -> dict[int, Scene]:
     return {seed: generate_apartment(seed) for seed in range(4)}
+
+
+@pytest.fixture(scope="session")
+def small_dataset(tmp_path_factory):
+    """A small embedded benchmark: 2 train scenes, 1 val_unseen scene."""
+    from trajwp.data.dataset import DatasetConfig, generate_dataset
+
+    out = tmp_path_factory.mktemp("dataset")
+    config = DatasetConfig(train_scenes=2, val_unseen_scenes=1, episodes_per_scene=8, val_seen_per_scene=3, seed=3)
+    manifest = generate_dataset(out, config, workers=2)
+    return out, manifest

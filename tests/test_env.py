@@ -6,16 +6,22 @@ import numpy as np
 import pytest
 
 from trajwp.errors import NavigationError
+from trajwp.geometry import quaternion_from_heading
 from trajwp.sim.config import CameraConfig
 from trajwp.sim.embedded import EmbeddedSimulator
-from trajwp.sim.env import NavEpisode, VLNCEEnv
+from trajwp.sim.env import VLNCEEnv
+from trajwp.sim.episodes import Episode, Goal
 from trajwp.sim.protocol import Simulator
+
+
+def make_episode(start, heading, goal, text="", radius=3.0):
+    return Episode(1, 1, "box", start, tuple(quaternion_from_heading(heading)), text, goals=(Goal(goal, radius),))
 
 
 @pytest.fixture
 def env(box_room):
     sim = EmbeddedSimulator(box_room, camera=CameraConfig(resolution=16))
-    episode = NavEpisode(1, (0.0, 0.0, 1.5), 0.0, (0.0, 0.0, -1.5), "walk forward and stop", success_distance=1.0)
+    episode = make_episode((0.0, 0.0, 1.5), 0.0, (0.0, 0.0, -1.5), "walk forward and stop", radius=1.0)
     return VLNCEEnv(sim, [episode])
 
 
@@ -43,7 +49,7 @@ def test_turning_is_free_and_truncation_at_the_limit(box_room):
     from trajwp.sim.config import AgentConfig
 
     sim = EmbeddedSimulator(box_room, agent=AgentConfig(max_steps=3), camera=CameraConfig(resolution=8))
-    env = VLNCEEnv(sim, [NavEpisode(0, (0.0, 0.0, 0.0), math.pi, (1.0, 0.0, 1.0))])
+    env = VLNCEEnv(sim, [make_episode((0.0, 0.0, 0.0), math.pi, (1.0, 0.0, 1.0))])
     env.reset()
     _, reward, *_ = env.step(2)
     assert reward == pytest.approx(0.0)

@@ -96,7 +96,17 @@ def test_episode_metrics_edge_cases():
 def test_means_are_plain_means_over_episodes():
     rows = [
         {"ne": 1, "osr": 1, "sr": 1, "spl": 0.5, "ndtw": 0.8, "sdtw": 0.8, "path_length": 10, "steps": 40, "cr": 0.0},
-        {"ne": 3, "osr": 0, "sr": 0, "spl": 0.0, "ndtw": float("nan"), "sdtw": float("nan"), "path_length": 6, "steps": 20, "cr": 0.1},
+        {
+            "ne": 3,
+            "osr": 0,
+            "sr": 0,
+            "spl": 0.0,
+            "ndtw": float("nan"),
+            "sdtw": float("nan"),
+            "path_length": 6,
+            "steps": 20,
+            "cr": 0.1,
+        },
     ]
     means = mean_metrics(rows)
     assert means["ne"] == 2 and means["sr"] == 0.5 and means["spl"] == 0.25 and means["steps"] == 30

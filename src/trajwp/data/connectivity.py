@@ -150,7 +150,7 @@ def build_connectivity_graph(
     positions = [pf.cell_centre(r, c) for r, c in nodes]
     if not positions:
         raise TrajwpError("the scene has no navigable space to put graph nodes on")
-    positions = _bridge(pf, positions, cfg)
+    positions = _thin(pf, _bridge(pf, positions, cfg), cfg)
     points = np.array(positions)
     return ConnectivityGraph(points, _edges(pf, points, cfg), [_room_name(scene, p) for p in points])
 
@@ -190,6 +190,25 @@ def _bridge(pf: PathFinder, positions: list[np.ndarray], cfg: GraphConfig) -> li
         else:  # cannot be joined: drop the smaller piece
             drop = set(other)
             positions = [p for k, p in enumerate(positions) if k not in drop]
+
+
+def _thin(pf: PathFinder, positions: list[np.ndarray], cfg: GraphConfig) -> list[np.ndarray]:
+    """Drop nodes crowding another (closer than a third of ``min_spacing``) where the graph stays in
+    one piece without them."""
+    import networkx as nx
+
+    kept = list(positions)
+    i = len(kept) - 1
+    while i >= 0:
+        others = np.array([p for k, p in enumerate(kept) if k != i])
+        if len(others) and np.min(np.linalg.norm(others[:, [0, 2]] - kept[i][[0, 2]], axis=1)) < cfg.min_spacing / 3:
+            graph = nx.Graph()
+            graph.add_nodes_from(range(len(others)))
+            graph.add_edges_from((a, b) for a, b, _ in _edges(pf, others, cfg))
+            if nx.is_connected(graph):
+                kept.pop(i)
+        i -= 1
+    return kept
 
 
 def _chain(pf: PathFinder, a: np.ndarray, b: np.ndarray, cfg: GraphConfig) -> list[np.ndarray]:

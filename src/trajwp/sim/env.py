@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import math
 import string
-from dataclasses import dataclass
 from typing import Any, ClassVar
 
 import gymnasium as gym
@@ -19,35 +18,16 @@ import numpy as np
 
 from trajwp.errors import NavigationError
 from trajwp.sim.agent import Action
+from trajwp.sim.episodes import Episode
 from trajwp.sim.protocol import Simulator
 from trajwp.sim.render import Panorama
 
 MAX_INSTRUCTION_CHARS = 2000
 
 
-@dataclass(frozen=True)
-class NavEpisode:
-    """What the environment needs of an episode (a subset of the R2R-CE fields).
-
-    Attributes:
-        episode_id: the episode's id.
-        start_position: [x, y, z] metres.
-        start_heading: Habitat yaw, radians.
-        goal_position: [x, y, z] metres.
-        instruction: the instruction text.
-        success_distance: STOP within this geodesic distance (metres) of the goal succeeds (3.0).
-    """
-
-    episode_id: int | str
-    start_position: tuple[float, float, float]
-    start_heading: float
-    goal_position: tuple[float, float, float]
-    instruction: str = ""
-    success_distance: float = 3.0
-
-
 class VLNCEEnv(gym.Env):
-    """One agent following instructions; ``reset(options={"episode": NavEpisode})`` starts an episode.
+    """One agent following instructions; ``reset(options={"episode": Episode})`` starts an R2R-CE episode
+    (see :mod:`trajwp.sim.episodes`); without one, ``reset`` cycles through ``episodes``.
 
     Args:
         simulator: the backend.
@@ -58,13 +38,13 @@ class VLNCEEnv(gym.Env):
     metadata: ClassVar[dict[str, Any]] = {"render_modes": []}
 
     def __init__(
-        self, simulator: Simulator, episodes: list[NavEpisode] | None = None, success_reward: float = 2.5
+        self, simulator: Simulator, episodes: list[Episode] | None = None, success_reward: float = 2.5
     ) -> None:
         self.sim = simulator
         self.episodes = list(episodes or [])
         self.success_reward = success_reward
         self._next = 0
-        self.episode: NavEpisode | None = None
+        self.episode: Episode | None = None
         camera = simulator.camera
         n, views = camera.resolution, camera.num_views
         self.action_space = gym.spaces.Discrete(len(Action))
@@ -85,7 +65,7 @@ class VLNCEEnv(gym.Env):
         return {
             "rgb": panorama.rgb,
             "depth": panorama.depth,
-            "instruction": self.episode.instruction[:MAX_INSTRUCTION_CHARS],
+            "instruction": self.episode.instruction_text[:MAX_INSTRUCTION_CHARS],
             "pose": np.array([*state.position, state.heading], np.float32),
         }
 
@@ -103,11 +83,11 @@ class VLNCEEnv(gym.Env):
         episode = (options or {}).get("episode")
         if episode is None:
             if not self.episodes:
-                raise NavigationError("reset needs options={'episode': NavEpisode} or a list of episodes")
+                raise NavigationError("reset needs options={'episode': Episode} or a list of episodes")
             episode = self.episodes[self._next % len(self.episodes)]
             self._next += 1
         self.episode = episode
-        self.sim.reset(episode.start_position, episode.start_heading)
+        self.sim.reset(np.asarray(episode.start_position), episode.start_heading)
         self._distance = self.sim.pathfinder.geodesic_distance(self.sim.get_state().position, episode.goal_position)
         return self._observe(), self._info()
 
@@ -121,7 +101,7 @@ class VLNCEEnv(gym.Env):
         )
         reward = previous - self._distance if math.isfinite(previous - self._distance) else 0.0
         terminated = int(action) == Action.STOP
-        if terminated and self._distance < self.episode.success_distance:
+        if terminated and self._distance < self.episode.goals[0].radius:
             reward += self.success_reward
         truncated = not terminated and self.sim.done
         return self._observe(), float(reward), terminated, truncated, self._info(collided)

@@ -39,10 +39,12 @@ class EpisodeError(TrajwpError):
 
 
 def tokenize(text: str) -> list[str]:
-    """Words of an instruction as VLN-CE splits them."""
+    """Words of an instruction exactly as VLN-CE's ``VocabDict.tokenize`` splits them (so "'s" ends up
+    as "'" and "s")."""
     text = text.lower().replace("'s", " 's")
-    tokens = [t.strip() for t in _SPLIT.split(text)]
-    return [t for t in tokens if t and t not in (",", "?")]
+    for removed in (",", "?"):
+        text = text.replace(removed, "")
+    return [t.strip() for t in _SPLIT.split(text) if t.strip()]
 
 
 @dataclass(frozen=True)

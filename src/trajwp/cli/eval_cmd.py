@@ -1,0 +1,75 @@
+"""``trajwp eval nav``: run an agent through a split and report the VLN-CE metrics."""
+
+from __future__ import annotations
+
+import argparse
+
+from trajwp.cli.common import add_output_arguments, emit, progress
+
+_ORDER = ("ne", "osr", "sr", "spl", "ndtw", "sdtw", "path_length", "steps", "cr", "episodes")
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    evaluate = subparsers.add_parser("eval", help="evaluation: navigation metrics of an agent on a split")
+    commands = evaluate.add_subparsers(dest="eval_command", metavar="COMMAND", required=True)
+    nav = commands.add_parser(
+        "nav",
+        help="run an agent through a split's episodes; RUN/episodes.jsonl (resumable) and the mean metrics",
+        description="A rerun with the same --out skips the episodes RUN/episodes.jsonl already has.",
+    )
+    nav.add_argument("--data", required=True, help="dataset folder holding SPLIT/SPLIT.json.gz")
+    nav.add_argument("--split", required=True, help="train, val_seen, val_unseen, ...")
+    nav.add_argument("--agent", required=True, help="oracle, random or forward")
+    nav.add_argument("--episodes", type=int, default=None, help="only the first N episodes")
+    nav.add_argument("--workers", type=int, default=1, help="processes (default 1)")
+    nav.add_argument("--out", required=True, help="run folder")
+    nav.add_argument("--resolution", type=int, default=128, help="panorama image side in pixels (default 128)")
+    nav.add_argument("--seed", type=int, default=0, help="seeds the agent")
+    nav.add_argument(
+        "--success-inclusive", action="store_true", help="success at <= 3 m (ETPNav) instead of VLN-CE's < 3 m"
+    )
+    nav.add_argument("--backend", choices=("embedded", "habitat"), default="embedded", help="simulator backend")
+    nav.add_argument(
+        "--scenes", default=None, help="where scene_id resolves (default: --data; for R2R-CE the folder holding mp3d/)"
+    )
+    add_output_arguments(nav)
+    nav.set_defaults(func=cmd_nav)
+
+
+def format_table(metrics: dict[str, float]) -> list[str]:
+    header = "  ".join(f"{k:>11}" for k in _ORDER)
+    values = "  ".join(f"{metrics[k]:>11.3f}" if k != "episodes" else f"{int(metrics[k]):>11d}" for k in _ORDER)
+    return [header, values]
+
+
+def cmd_nav(args: argparse.Namespace) -> int:
+    from trajwp.eval.harness import EvalConfig, evaluate
+    from trajwp.sim.config import CameraConfig
+
+    CameraConfig(resolution=args.resolution)  # validates the resolution before any work
+    config = EvalConfig(
+        agent=args.agent,
+        resolution=args.resolution,
+        success_inclusive=args.success_inclusive,
+        backend=args.backend,
+        seed=args.seed,
+    )
+    bar = progress(desc=f"{args.agent} on {args.split}", unit="episode")
+
+    def report(done: int, total: int) -> None:
+        bar.total = total
+        bar.update(done - bar.n)
+
+    metrics = evaluate(
+        args.data,
+        args.split,
+        args.out,
+        config,
+        episodes=args.episodes,
+        workers=max(1, args.workers),
+        scenes_dir=args.scenes,
+        progress=report,
+    )
+    bar.close()
+    emit(metrics, args.json, format_table(metrics))
+    return 0

@@ -1,0 +1,178 @@
+"""The embedded benchmark: scenes and R2R-CE episode files for train / val_seen / val_unseen.
+
+Layout of ``DIR``::
+
+    dataset.json                          manifest: scene ids per split, seed, generator version, counts
+    scenes/apt_NNNN/scene.glb|json        the scenes (``scene_id`` in the episodes is relative to DIR)
+    scenes/apt_NNNN/connectivity.json     their connectivity graphs
+    {split}/{split}.json.gz               episodes in the R2R-CE schema
+    {split}/{split}_gt.json.gz            the oracle's dense ground truth
+
+``val_seen`` has new episodes in the train scenes; ``val_unseen`` scenes are never in train. The
+vocabulary comes from the train instructions and encodes every split (unseen words become UNK).
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import os
+import time
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from trajwp.atomic import write_bytes_atomic
+from trajwp.data.connectivity import build_connectivity_graph
+from trajwp.data.episode_generation import GeneratedPath, generate_paths
+from trajwp.errors import TrajwpError
+from trajwp.sim.episodes import Episode, GroundTruth, InstructionVocab, write_ground_truth, write_split
+from trajwp.sim.pathfinder import PathFinder
+from trajwp.sim.procedural import GENERATOR_VERSION, generate_apartment
+from trajwp.sim.scene_io import save_scene
+
+logger = logging.getLogger(__name__)
+
+SPLITS = ("train", "val_seen", "val_unseen")
+DATASET_VERSION = "trajwp-r2r-1"
+
+
+@dataclass(frozen=True)
+class DatasetConfig:
+    """Size of the embedded benchmark.
+
+    Attributes:
+        train_scenes: scenes of the train (and val_seen) split.
+        val_unseen_scenes: held-out scenes.
+        episodes_per_scene: train episodes per train scene and val_unseen episodes per held-out scene.
+        val_seen_per_scene: val_seen episodes per train scene.
+        seed: the seed every scene and episode derives from.
+    """
+
+    train_scenes: int = 60
+    val_unseen_scenes: int = 10
+    episodes_per_scene: int = 36
+    val_seen_per_scene: int = 6
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        for name in ("train_scenes", "val_unseen_scenes", "episodes_per_scene", "val_seen_per_scene"):
+            if getattr(self, name) < 0:
+                raise TrajwpError(f"DatasetConfig.{name} must be >= 0, got {getattr(self, name)}")
+        if self.train_scenes == 0:
+            raise TrajwpError("DatasetConfig.train_scenes must be > 0 (the vocabulary comes from train)")
+
+
+def scene_seed(dataset_seed: int, index: int) -> int:
+    """The apartment seed of scene ``index`` of a dataset."""
+    return dataset_seed * 100_003 + index
+
+
+@dataclass
+class _SceneResult:
+    index: int
+    scene_id: str
+    paths: dict[str, list[GeneratedPath]]
+
+
+def _build_scene(out: str, index: int, held_out: bool, cfg: DatasetConfig) -> _SceneResult:
+    """One scene: generate and save it, its graph and its episodes (runs in a worker process)."""
+    rng = np.random.default_rng([cfg.seed, index])
+    scene = generate_apartment(scene_seed(cfg.seed, index))
+    folder = Path(out) / "scenes" / f"apt_{index:04d}"
+    save_scene(scene, folder)
+    pathfinder = PathFinder(scene)
+    graph = build_connectivity_graph(scene, pathfinder, rng)
+    graph.save(folder / "connectivity.json")
+    scene_id = f"scenes/apt_{index:04d}/scene.glb"
+    used: set[tuple[int, int]] = set()
+    if held_out:
+        paths = {
+            "val_unseen": generate_paths(scene, pathfinder, graph, scene_id, cfg.episodes_per_scene, rng, exclude=used)
+        }
+    else:
+        paths = {
+            "train": generate_paths(scene, pathfinder, graph, scene_id, cfg.episodes_per_scene, rng, exclude=used),
+            "val_seen": generate_paths(scene, pathfinder, graph, scene_id, cfg.val_seen_per_scene, rng, exclude=used),
+        }
+    return _SceneResult(index, scene_id, paths)
+
+
+def generate_dataset(
+    out: str | os.PathLike[str], config: DatasetConfig | None = None, workers: int = 1, progress=None
+) -> dict[str, Any]:
+    """Generate the benchmark into ``out``; returns the manifest.
+
+    Args:
+        workers: processes building scenes in parallel.
+        progress: a callable taking the number of scenes done so far (for a progress bar).
+    """
+    cfg = config or DatasetConfig()
+    out = Path(out)
+    started = time.perf_counter()
+    jobs = [(i, False) for i in range(cfg.train_scenes)]
+    jobs += [(cfg.train_scenes + i, True) for i in range(cfg.val_unseen_scenes)]
+    results: list[_SceneResult] = []
+    if workers <= 1:
+        for index, held_out in jobs:
+            results.append(_build_scene(str(out), index, held_out, cfg))
+            if progress:
+                progress(len(results))
+    else:
+        with ProcessPoolExecutor(max_workers=workers) as pool:
+            futures = [pool.submit(_build_scene, str(out), index, held_out, cfg) for index, held_out in jobs]
+            for future in futures:
+                results.append(future.result())
+                if progress:
+                    progress(len(results))
+    results.sort(key=lambda r: r.index)
+    splits: dict[str, tuple[list[Episode], dict[int, GroundTruth]]] = {}
+    for split in SPLITS:
+        episodes: list[Episode] = []
+        truth: dict[int, GroundTruth] = {}
+        trajectories = 0
+        for result in results:
+            for path in result.paths.get(split, []):
+                for episode in path.episodes:
+                    eid = len(episodes) + 1
+                    episodes.append(_renumber(episode, eid, trajectories + 1))
+                    truth[eid] = path.ground_truth
+                trajectories += 1
+        splits[split] = (episodes, truth)
+    vocab = InstructionVocab.build([e.instruction_text for e in splits["train"][0]])
+    counts = {}
+    for split, (episodes, truth) in splits.items():
+        encoded = [_with_tokens(e, vocab) for e in episodes]
+        write_split(out / split / f"{split}.json.gz", encoded, vocab)
+        write_ground_truth(out / split / f"{split}_gt.json.gz", truth)
+        counts[split] = len(encoded)
+    manifest = {
+        "format": DATASET_VERSION,
+        "generator": GENERATOR_VERSION,
+        "config": asdict(cfg),
+        "scenes": {
+            "train": [r.scene_id for r in results if "train" in r.paths],
+            "val_seen": [r.scene_id for r in results if "val_seen" in r.paths],
+            "val_unseen": [r.scene_id for r in results if "val_unseen" in r.paths],
+        },
+        "episodes": counts,
+        "vocab_size": len(vocab.word_list),
+        "seconds": round(time.perf_counter() - started, 2),
+    }
+    write_bytes_atomic(out / "dataset.json", json.dumps(manifest, indent=1).encode())
+    return manifest
+
+
+def _renumber(episode: Episode, episode_id: int, trajectory_id: int) -> Episode:
+    from dataclasses import replace
+
+    return replace(episode, episode_id=episode_id, trajectory_id=trajectory_id)
+
+
+def _with_tokens(episode: Episode, vocab: InstructionVocab) -> Episode:
+    from dataclasses import replace
+
+    return replace(episode, instruction_tokens=tuple(vocab.encode(episode.instruction_text)))

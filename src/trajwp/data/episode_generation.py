@@ -1,0 +1,150 @@
+"""R2R-style episodes on a scene: paths on the connectivity graph, oracle ground truth, instructions.
+
+A path joins a start and a goal node by a shortest path on the graph of 4-7 nodes, with a geodesic
+distance of 5-20 m; it gets a random start heading, the node positions as its ``reference_path``,
+one goal of radius 3.0 and up to three instructions (one episode each, sharing the trajectory id,
+as R2R-CE has). Its ground truth is the shortest-path follower's run from the start to the goal:
+the start and the position after every forward step, and every action ending in STOP.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from trajwp.data.connectivity import ConnectivityGraph
+from trajwp.data.instructions import InstructionGenerator
+from trajwp.errors import TrajwpError
+from trajwp.geometry import quaternion_from_heading
+from trajwp.sim.agent import Action, Agent
+from trajwp.sim.episodes import Episode, Goal, GroundTruth
+from trajwp.sim.oracle import ShortestPathFollower
+from trajwp.sim.pathfinder import PathFinder
+from trajwp.sim.scene import Scene
+
+
+@dataclass(frozen=True)
+class EpisodeConfig:
+    """Settings of R2R-style episodes (metres).
+
+    Attributes:
+        min_nodes, max_nodes: nodes on the reference path (R2R: 4-7).
+        min_distance, max_distance: geodesic start-goal distance.
+        goal_radius: the success radius written in the goals (3.0).
+        instruction_weights: chances of 1, 2 or 3 instructions per path.
+    """
+
+    min_nodes: int = 4
+    max_nodes: int = 7
+    min_distance: float = 5.0
+    max_distance: float = 20.0
+    goal_radius: float = 3.0
+    instruction_weights: tuple[float, float, float] = (0.05, 0.15, 0.8)
+
+    def __post_init__(self) -> None:
+        if not 2 <= self.min_nodes <= self.max_nodes:
+            raise TrajwpError(
+                f"EpisodeConfig needs 2 <= min_nodes <= max_nodes, got {self.min_nodes}, {self.max_nodes}"
+            )
+        if not 0 <= self.min_distance < self.max_distance:
+            raise TrajwpError(
+                f"EpisodeConfig needs 0 <= min_distance < max_distance, got {self.min_distance}, {self.max_distance}"
+            )
+
+
+def oracle_ground_truth(agent: Agent, start: np.ndarray, heading: float, goal: np.ndarray) -> GroundTruth | None:
+    """The follower's run from ``start`` to ``goal``; None if it does not get there."""
+    agent.reset(start, heading)
+    follower = ShortestPathFollower(agent.pathfinder, goal, agent.config)
+    locations = [tuple(float(v) for v in agent.state.position)]
+    actions = []
+    while not agent.done:
+        action = follower.next_action(agent.get_state())
+        agent.step(action)
+        actions.append(int(action))
+        if action == Action.MOVE_FORWARD:
+            locations.append(tuple(float(v) for v in agent.state.position))
+    if (
+        not agent.called_stop
+        or agent.pathfinder.geodesic_distance(agent.state.position, goal) >= follower.stop_distance
+    ):
+        return None
+    return GroundTruth(tuple(locations), tuple(actions), sum(a == Action.MOVE_FORWARD for a in actions))  # type: ignore[arg-type]
+
+
+@dataclass(frozen=True)
+class GeneratedPath:
+    """A path with its episodes (ids local to the scene, from 0) and their shared ground truth."""
+
+    episodes: list[Episode]
+    ground_truth: GroundTruth
+
+
+def generate_paths(
+    scene: Scene,
+    pathfinder: PathFinder,
+    graph: ConnectivityGraph,
+    scene_id: str,
+    count: int,
+    rng: np.random.Generator,
+    config: EpisodeConfig | None = None,
+    exclude: set[tuple[int, int]] | None = None,
+) -> list[GeneratedPath]:
+    """Paths on ``scene`` until ``count`` episodes exist (or the graph has no more to give).
+
+    Args:
+        exclude: (start node, goal node) pairs not to use (another split's), updated with the new ones.
+    """
+    import networkx as nx
+
+    cfg = config or EpisodeConfig()
+    used = exclude if exclude is not None else set()
+    g = graph.to_networkx()
+    agent = Agent(pathfinder)
+    writer = InstructionGenerator(scene)
+    paths: list[GeneratedPath] = []
+    episodes = 0
+    nodes = list(g.nodes)
+    for _ in range(20 * count + 50):
+        if episodes >= count or not nodes:
+            break
+        start = int(nodes[int(rng.integers(len(nodes)))])
+        routes = nx.single_source_dijkstra_path(g, start, weight="weight")
+        start_pos = graph.positions[start]
+        candidates = []
+        for goal, route in routes.items():
+            if not cfg.min_nodes <= len(route) <= cfg.max_nodes or (start, goal) in used:
+                continue
+            distance = pathfinder.geodesic_distance(graph.positions[goal], start_pos)  # one field, from the start
+            if cfg.min_distance <= distance <= cfg.max_distance:
+                candidates.append((int(goal), route, distance))
+        if not candidates:
+            continue
+        goal, route, distance = candidates[int(rng.integers(len(candidates)))]
+        heading = float(rng.uniform(-math.pi, math.pi))
+        goal_pos = graph.positions[goal]
+        truth = oracle_ground_truth(agent, start_pos, heading, goal_pos)
+        if truth is None:
+            continue
+        used.add((start, goal))
+        reference = tuple(tuple(float(v) for v in graph.positions[n]) for n in route)
+        n_instructions = 1 + int(rng.choice(3, p=np.asarray(cfg.instruction_weights) / sum(cfg.instruction_weights)))
+        path_episodes = [
+            Episode(
+                episode_id=episodes + k,
+                trajectory_id=len(paths),
+                scene_id=scene_id,
+                start_position=tuple(float(v) for v in start_pos),  # type: ignore[arg-type]
+                start_rotation=tuple(quaternion_from_heading(heading)),  # type: ignore[arg-type]
+                instruction_text=writer.describe(graph.positions[route], heading, rng),
+                goals=(Goal(tuple(float(v) for v in goal_pos), cfg.goal_radius),),  # type: ignore[arg-type]
+                reference_path=reference,  # type: ignore[arg-type]
+                geodesic_distance=float(pathfinder.geodesic_distance(start_pos, goal_pos)),
+            )
+            for k in range(min(n_instructions, count - episodes))
+        ]
+        episodes += len(path_episodes)
+        paths.append(GeneratedPath(path_episodes, truth))
+    return paths

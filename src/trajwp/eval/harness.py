@@ -1,0 +1,279 @@
+"""The evaluation harness: runs an agent through a split's episodes and records the metrics.
+
+Results go to ``RUN/episodes.jsonl``, one JSON line per episode (its id, the metrics, the executed
+path and the actions), appended and flushed as each episode ends, so a killed run loses only the
+episodes in flight, and a rerun skips the episodes the file already has (a torn last line is dropped).
+``RUN/summary.json`` holds the means. Episodes of one scene share a simulator in each worker process.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import math
+import os
+from collections.abc import Callable
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from trajwp.atomic import write_bytes_atomic
+from trajwp.eval.nav_metrics import episode_metrics, mean_metrics
+from trajwp.nav.agents import make_agent
+from trajwp.sim.agent import AgentState
+from trajwp.sim.config import CameraConfig
+from trajwp.sim.episodes import Episode, EpisodeError, EpisodeSplit, GroundTruth, read_split
+from trajwp.sim.protocol import Simulator
+
+logger = logging.getLogger(__name__)
+
+BACKENDS = ("embedded", "habitat")
+
+
+@dataclass(frozen=True)
+class EvalConfig:
+    """How to run an evaluation.
+
+    Attributes:
+        agent: the agent's name (see ``trajwp.nav.agents.AGENTS``).
+        resolution: panorama image side, pixels.
+        success_inclusive: count a stop at exactly 3.0 m as a success (ETPNav's <=) instead of VLN-CE's <.
+        backend: "embedded" or "habitat".
+        seed: seeds the agent.
+    """
+
+    agent: str = "oracle"
+    resolution: int = 128
+    success_inclusive: bool = False
+    backend: str = "embedded"
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        if self.backend not in BACKENDS:
+            raise EpisodeError(f"unknown backend {self.backend!r} (choose from: {', '.join(BACKENDS)})")
+
+
+def resolve_scene(scene_id: str, scenes_dir: Path, episode_id: int) -> Path:
+    """The scene file an episode's ``scene_id`` names, relative to ``scenes_dir``."""
+    path = scenes_dir / scene_id
+    if not path.is_file():
+        raise EpisodeError(f"episode {episode_id}: scene_id {scene_id!r} does not resolve (no file {path})")
+    return path
+
+
+def _make_simulator(scene_path: Path, cfg: EvalConfig) -> Simulator:
+    camera = CameraConfig(resolution=cfg.resolution)
+    if cfg.backend == "habitat":
+        from trajwp.sim.habitat import HabitatSimulator
+
+        return HabitatSimulator(scene_path, camera=camera)
+    from trajwp.sim.embedded import EmbeddedSimulator
+
+    return EmbeddedSimulator.from_path(scene_path, camera=camera)
+
+
+def observe(sim: Simulator, episode: Episode) -> dict[str, Any]:
+    """The observation dict an agent acts on."""
+    panorama = sim.render()
+    state = sim.get_state()
+    return {
+        "rgb": panorama.rgb,
+        "depth": panorama.depth,
+        "instruction": episode.instruction_text,
+        "instruction_tokens": np.asarray(episode.instruction_tokens, dtype=np.int64),
+        "pose": np.array([*state.position, state.heading], np.float32),
+    }
+
+
+def run_episode(
+    sim: Simulator, agent, episode: Episode, truth: GroundTruth | None, inclusive: bool = False
+) -> dict[str, Any]:
+    """One episode: the agent acts until STOP or the step limit; returns its result row."""
+    pf = sim.pathfinder
+    goal = episode.goal_position
+    if not pf.is_navigable(goal):
+        raise EpisodeError(
+            f"episode {episode.episode_id}: goal {np.round(goal, 3).tolist()} is off the navigable space"
+        )
+    start = np.asarray(episode.start_position)
+    if not pf.is_navigable(start):
+        raise EpisodeError(
+            f"episode {episode.episode_id}: start_position {np.round(start, 3).tolist()} is off the navigable space"
+        )
+    sim.reset(start, episode.start_heading)
+    agent.reset(episode, sim)
+    actions: list[Any] = []
+    collided: list[bool] = []
+    while not sim.done:
+        output = agent.act(observe(sim, episode))
+        if isinstance(output, (int, np.integer)):
+            collided.append(sim.step(int(output)))
+            actions.append(int(output))
+        else:
+            points = np.asarray(output, dtype=np.float64)
+            result = sim.move_along(points)
+            collided.extend([True] * result.collisions + [False] * (result.steps - result.collisions))
+            actions.append({"trajectory": points.round(4).tolist()})
+    positions = np.asarray(sim.path)
+    distances = [pf.geodesic_distance(p, goal) for p in positions]
+    called_stop = bool(actions) and actions[-1] == 0
+    metrics = episode_metrics(
+        positions,
+        distances,
+        called_stop,
+        collided,
+        sim.steps_taken,
+        float(episode.geodesic_distance if episode.geodesic_distance is not None else distances[0]),
+        truth.locations if truth else None,
+        radius=episode.goals[0].radius,
+        inclusive=inclusive,
+    )
+    return {
+        "episode_id": episode.episode_id,
+        "scene_id": episode.scene_id,
+        **{k: (None if isinstance(v, float) and not math.isfinite(v) else v) for k, v in asdict(metrics).items()},
+        "called_stop": called_stop,
+        "collisions": int(sum(collided)),
+        "path": positions.round(4).tolist(),
+        "actions": actions,
+    }
+
+
+_WORKER_SIMS: dict[str, Simulator] = {}
+
+
+def _run_in_worker(
+    scene_path: str, episode: Episode, truth: GroundTruth | None, cfg: EvalConfig, agent_kwargs: dict
+) -> dict[str, Any]:
+    sim = _WORKER_SIMS.get(scene_path)
+    if sim is None:
+        _WORKER_SIMS.clear()  # one scene at a time per worker
+        sim = _WORKER_SIMS[scene_path] = _make_simulator(Path(scene_path), cfg)
+    agent = make_agent(cfg.agent, seed=cfg.seed + episode.episode_id, **agent_kwargs)
+    return run_episode(sim, agent, episode, truth, cfg.success_inclusive)
+
+
+def read_results(path: Path) -> dict[int, dict[str, Any]]:
+    """Rows of an ``episodes.jsonl`` by episode id; a torn last line (a killed run) is cut off the file."""
+    rows: dict[int, dict[str, Any]] = {}
+    if not path.is_file():
+        return rows
+    good = 0
+    with path.open("rb") as handle:
+        for line in handle:
+            try:
+                row = json.loads(line)
+            except json.JSONDecodeError:
+                break
+            if not line.endswith(b"\n"):
+                break
+            rows[int(row["episode_id"])] = row
+            good += len(line)
+    if good != path.stat().st_size:
+        logger.warning("%s: dropping a torn last line left by an interrupted run", path)
+        with path.open("r+b") as handle:
+            handle.truncate(good)
+    return rows
+
+
+def _append(handle, row: dict[str, Any]) -> None:
+    handle.write(json.dumps(row, separators=(",", ":")) + "\n")
+    handle.flush()
+    os.fsync(handle.fileno())
+
+
+def evaluate(
+    data_dir: str | os.PathLike[str],
+    split: str,
+    out_dir: str | os.PathLike[str],
+    config: EvalConfig | None = None,
+    episodes: int | None = None,
+    workers: int = 1,
+    scenes_dir: str | os.PathLike[str] | None = None,
+    progress: Callable[[int, int], None] | None = None,
+) -> dict[str, Any]:
+    """Evaluate an agent on a split; returns the means (``ne``, ``osr``, ``sr``, ``spl``, ``ndtw``,
+    ``sdtw``, ``path_length``, ``steps``, ``cr``, ``episodes``).
+
+    Args:
+        data_dir: the dataset folder holding ``{split}/{split}.json.gz``.
+        split: the split's name.
+        out_dir: the run folder (``episodes.jsonl``, ``summary.json``).
+        episodes: evaluate only the first N episodes of the split.
+        workers: processes.
+        scenes_dir: where ``scene_id`` resolves (default: ``data_dir``; for R2R-CE, the folder holding
+            ``mp3d/``).
+        progress: called with (done, total) as episodes finish.
+    """
+    cfg = config or EvalConfig()
+    data = Path(data_dir)
+    split_file = data / split / f"{split}.json.gz"
+    if not split_file.is_file():
+        available = (
+            sorted(p.name for p in data.iterdir() if (p / f"{p.name}.json.gz").is_file()) if data.is_dir() else []
+        )
+        raise EpisodeError(f"unknown split {split!r}: no {split_file} (splits here: {', '.join(available) or 'none'})")
+    loaded: EpisodeSplit = read_split(split_file)
+    chosen = loaded.episodes[:episodes] if episodes is not None else loaded.episodes
+    if any(not e.goals for e in chosen):
+        raise EpisodeError(f"{split_file}: the split has no goals (a test split cannot be scored)")
+    make_agent(cfg.agent, seed=cfg.seed)  # an unknown agent fails before any work
+    scenes = Path(scenes_dir) if scenes_dir else data
+    paths = {e.episode_id: resolve_scene(e.scene_id, scenes, e.episode_id) for e in chosen}
+    agent_kwargs: dict[str, Any] = {}
+    if cfg.agent == "forward" and loaded.ground_truth:
+        agent_kwargs["forward_steps"] = int(round(np.mean([g.forward_steps for g in loaded.ground_truth.values()])))
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    results_file = out / "episodes.jsonl"
+    done = read_results(results_file)
+    todo = sorted((e for e in chosen if e.episode_id not in done), key=lambda e: (e.scene_id, e.episode_id))
+    total, finished = len(chosen), len(chosen) - len(todo)
+    if progress:
+        progress(finished, total)
+    with results_file.open("a", encoding="utf-8") as handle:
+        if workers <= 1:
+            for episode in todo:
+                row = _run_in_worker(
+                    str(paths[episode.episode_id]),
+                    episode,
+                    loaded.ground_truth.get(episode.episode_id),
+                    cfg,
+                    agent_kwargs,
+                )
+                _append(handle, row)
+                finished += 1
+                if progress:
+                    progress(finished, total)
+        else:
+            with ProcessPoolExecutor(max_workers=workers) as pool:
+                futures = [
+                    pool.submit(
+                        _run_in_worker,
+                        str(paths[e.episode_id]),
+                        e,
+                        loaded.ground_truth.get(e.episode_id),
+                        cfg,
+                        agent_kwargs,
+                    )
+                    for e in todo
+                ]
+                for future in as_completed(futures):
+                    _append(handle, future.result())
+                    finished += 1
+                    if progress:
+                        progress(finished, total)
+    rows = read_results(results_file)
+    wanted = [rows[e.episode_id] for e in chosen if e.episode_id in rows]
+    summary = mean_metrics({k: (math.nan if v is None else v) for k, v in row.items()} for row in wanted)
+    write_bytes_atomic(
+        out / "summary.json",
+        json.dumps({"split": split, "agent": cfg.agent, "config": asdict(cfg), "metrics": summary}, indent=1).encode(),
+    )
+    return summary
+
+
+__all__ = ["AgentState", "EvalConfig", "evaluate", "observe", "read_results", "resolve_scene", "run_episode"]

@@ -1,0 +1,1 @@
+"""The agent loop: the interface every navigating agent fills, and the baseline agents."""

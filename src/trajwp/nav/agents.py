@@ -1,0 +1,97 @@
+"""The navigation agent interface and the baselines that calibrate the metrics.
+
+An agent is reset with the episode (and the simulator, which only privileged agents such as the
+oracle may query) and then acts on observations, returning either a low-level action id
+(0 STOP, 1 MOVE_FORWARD, 2 TURN_LEFT, 3 TURN_RIGHT) or a trajectory to execute: (K, 3) world points or
+(K, 2) floor points (x, z), each point one low-level step (see ``Simulator.move_along``).
+
+Observation dict: ``rgb`` (12, N, N, 3) uint8, ``depth`` (12, N, N) float32 metres, ``instruction``
+(text), ``instruction_tokens`` (200,) int, ``pose`` [x, y, z, heading] (metres, radians).
+"""
+
+from __future__ import annotations
+
+from typing import Any, Protocol, runtime_checkable
+
+import numpy as np
+
+from trajwp.errors import TrajwpError
+from trajwp.sim.agent import Action
+from trajwp.sim.episodes import Episode
+from trajwp.sim.oracle import ShortestPathFollower
+from trajwp.sim.protocol import Simulator
+
+AgentOutput = int | np.ndarray
+
+
+@runtime_checkable
+class NavAgent(Protocol):
+    """What the evaluation harness runs."""
+
+    def reset(self, episode: Episode, simulator: Simulator) -> None: ...
+
+    def act(self, observation: dict[str, Any]) -> AgentOutput: ...
+
+
+class OracleAgent:
+    """Follows the shortest path to the goal (privileged: it reads the goal and the navigable space)."""
+
+    def __init__(self, seed: int = 0) -> None:
+        self._follower: ShortestPathFollower | None = None
+        self._sim: Simulator | None = None
+
+    def reset(self, episode: Episode, simulator: Simulator) -> None:
+        self._sim = simulator
+        self._follower = ShortestPathFollower(simulator.pathfinder, episode.goal_position, simulator.agent_config)  # type: ignore[arg-type]
+
+    def act(self, observation: dict[str, Any]) -> AgentOutput:
+        assert self._follower is not None and self._sim is not None
+        return int(self._follower.next_action(self._sim.get_state()))
+
+
+class RandomAgent:
+    """Samples actions with VLN-CE's random-agent probabilities (STOP 0.02, FORWARD 0.68, LEFT 0.15,
+    RIGHT 0.15)."""
+
+    PROBABILITIES = (0.02, 0.68, 0.15, 0.15)
+
+    def __init__(self, seed: int = 0) -> None:
+        self._rng = np.random.default_rng(seed)
+
+    def reset(self, episode: Episode, simulator: Simulator) -> None:
+        self._rng = np.random.default_rng([int(self._rng.integers(2**31)), episode.episode_id])
+
+    def act(self, observation: dict[str, Any]) -> AgentOutput:
+        return int(self._rng.choice(4, p=self.PROBABILITIES))
+
+
+class ForwardAgent:
+    """VLN-CE's hand-crafted baseline: turn to a random heading, walk ``forward_steps`` forward, STOP.
+
+    Args:
+        forward_steps: forward steps before stopping (VLN-CE: the train split's mean, 37 on R2R-CE).
+    """
+
+    def __init__(self, seed: int = 0, forward_steps: int = 37) -> None:
+        self._rng = np.random.default_rng(seed)
+        self.forward_steps = forward_steps
+        self._plan: list[int] = []
+
+    def reset(self, episode: Episode, simulator: Simulator) -> None:
+        turns = int(self._rng.integers(24))
+        self._plan = (
+            [int(Action.TURN_LEFT)] * turns + [int(Action.MOVE_FORWARD)] * self.forward_steps + [int(Action.STOP)]
+        )
+
+    def act(self, observation: dict[str, Any]) -> AgentOutput:
+        return self._plan.pop(0) if self._plan else int(Action.STOP)
+
+
+AGENTS: dict[str, type] = {"oracle": OracleAgent, "random": RandomAgent, "forward": ForwardAgent}
+
+
+def make_agent(name: str, seed: int = 0, **kwargs: Any) -> NavAgent:
+    """An agent by name (one of :data:`AGENTS`)."""
+    if name not in AGENTS:
+        raise TrajwpError(f"unknown agent {name!r} (choose from: {', '.join(sorted(AGENTS))})")
+    return AGENTS[name](seed=seed, **kwargs)

@@ -1,0 +1,218 @@
+"""The evaluation harness and ``trajwp eval nav`` / ``dataset`` / ``viz episode`` on a small benchmark."""
+
+import gzip
+import json
+
+import pytest
+
+from trajwp.cli.main import main
+from trajwp.eval.harness import EvalConfig, evaluate, read_results
+from trajwp.sim.episodes import EpisodeError
+
+
+@pytest.mark.slow
+def test_oracle_calibrates_the_metrics(small_dataset, tmp_path):
+    out, _ = small_dataset
+    metrics = evaluate(out, "val_unseen", tmp_path / "run", EvalConfig(agent="oracle", resolution=16), workers=2)
+    assert metrics["episodes"] == 8
+    assert metrics["sr"] == 1.0 and metrics["spl"] >= 0.95 and metrics["osr"] == 1.0
+    assert metrics["ne"] < 0.5 and metrics["ndtw"] > 0.9 and metrics["cr"] < 0.05
+    summary = json.loads((tmp_path / "run" / "summary.json").read_text())
+    assert summary["metrics"]["sr"] == 1.0
+
+
+def test_baselines_are_worse_than_the_oracle(small_dataset, tmp_path):
+    out, _ = small_dataset
+    random = evaluate(out, "val_unseen", tmp_path / "random", EvalConfig(agent="random", resolution=8), episodes=4)
+    forward = evaluate(out, "val_unseen", tmp_path / "forward", EvalConfig(agent="forward", resolution=8), episodes=4)
+    for metrics in (random, forward):
+        assert metrics["spl"] < 0.9 and metrics["episodes"] == 4
+
+
+def test_a_rerun_skips_finished_episodes_and_survives_a_torn_line(small_dataset, tmp_path):
+    out, _ = small_dataset
+    run = tmp_path / "run"
+    evaluate(out, "val_seen", run, EvalConfig(agent="oracle", resolution=8), episodes=2)
+    lines = (run / "episodes.jsonl").read_text().splitlines()
+    assert len(lines) == 2
+    with (run / "episodes.jsonl").open("a") as handle:
+        handle.write('{"episode_id": 99, "ne": ')  # a killed run's half-written line
+    metrics = evaluate(out, "val_seen", run, EvalConfig(agent="oracle", resolution=8), episodes=4)
+    rows = (run / "episodes.jsonl").read_text().splitlines()
+    assert len(rows) == 4 and metrics["episodes"] == 4
+    assert rows[:2] == lines  # the finished episodes were not run again
+    row = json.loads(rows[-1])
+    for key in (
+        "episode_id",
+        "ne",
+        "osr",
+        "sr",
+        "spl",
+        "ndtw",
+        "sdtw",
+        "path_length",
+        "steps",
+        "cr",
+        "path",
+        "actions",
+    ):
+        assert key in row
+    assert row["actions"][-1] == 0 and len(row["path"]) == row["steps"] + 1
+    assert set(read_results(run / "episodes.jsonl")) == {json.loads(r)["episode_id"] for r in rows}
+
+
+def _corrupt_copy(src, dst, change):
+    (dst / "val_unseen").mkdir(parents=True)
+    with gzip.open(src / "val_unseen" / "val_unseen.json.gz", "rt") as handle:
+        data = json.load(handle)
+    change(data["episodes"][0])
+    with gzip.open(dst / "val_unseen" / "val_unseen.json.gz", "wt") as handle:
+        json.dump(data, handle)
+    (dst / "scenes").symlink_to(src / "scenes")
+    return data["episodes"][0]["episode_id"]
+
+
+@pytest.mark.parametrize(
+    ("change", "message"),
+    [
+        (lambda e: e.pop("goals"), "has no goals"),
+        (lambda e: e.update(trajectory_id="seven"), "field 'trajectory_id' must be int"),
+        (lambda e: e.update(scene_id="scenes/nowhere/scene.glb"), "does not resolve"),
+        (lambda e: e["goals"][0].update(position=[50.0, 0.0, 50.0]), "goal .* is off the navigable space"),
+    ],
+)
+def test_bad_episodes_get_one_line_naming_episode_and_field(small_dataset, tmp_path, capsys, change, message):
+    out, _ = small_dataset
+    data = tmp_path / "data"
+    episode_id = _corrupt_copy(out, data, change)
+    code = main(
+        [
+            "eval",
+            "nav",
+            "--data",
+            str(data),
+            "--split",
+            "val_unseen",
+            "--agent",
+            "oracle",
+            "--episodes",
+            "1",
+            "--resolution",
+            "8",
+            "--out",
+            str(tmp_path / "r"),
+        ]
+    )
+    err = capsys.readouterr().err.strip().splitlines()
+    assert code == 2 and len(err) == 1
+    assert str(episode_id) in err[0] or "has no goals" in message
+    import re
+
+    assert re.search(message, err[0]), err[0]
+
+
+def test_unknown_agent_and_split(small_dataset, tmp_path, capsys):
+    out, _ = small_dataset
+    assert (
+        main(
+            [
+                "eval",
+                "nav",
+                "--data",
+                str(out),
+                "--split",
+                "val_unseen",
+                "--agent",
+                "genius",
+                "--out",
+                str(tmp_path / "r"),
+            ]
+        )
+        == 2
+    )
+    assert "unknown agent 'genius'" in capsys.readouterr().err
+    assert (
+        main(["eval", "nav", "--data", str(out), "--split", "test", "--agent", "oracle", "--out", str(tmp_path / "r")])
+        == 2
+    )
+    assert "unknown split 'test'" in capsys.readouterr().err
+    with pytest.raises(EpisodeError, match="unknown backend"):
+        EvalConfig(backend="unity")
+
+
+def test_cli_eval_json_and_viz_episode(small_dataset, tmp_path, capsys):
+    out, _ = small_dataset
+    run = tmp_path / "run"
+    code = main(
+        [
+            "eval",
+            "nav",
+            "--data",
+            str(out),
+            "--split",
+            "val_seen",
+            "--agent",
+            "oracle",
+            "--episodes",
+            "2",
+            "--resolution",
+            "8",
+            "--out",
+            str(run),
+            "--json",
+        ]
+    )
+    assert code == 0
+    result = json.loads(capsys.readouterr().out)
+    assert set(result) == {"ne", "osr", "sr", "spl", "ndtw", "sdtw", "path_length", "steps", "cr", "episodes"}
+    first = json.loads((run / "episodes.jsonl").read_text().splitlines()[0])["episode_id"]
+    picture = tmp_path / "ep.png"
+    assert (
+        main(
+            [
+                "viz",
+                "episode",
+                "--data",
+                str(out),
+                "--split",
+                "val_seen",
+                "--episode",
+                str(first),
+                "--run",
+                str(run),
+                "--out",
+                str(picture),
+            ]
+        )
+        == 0
+    )
+    assert picture.stat().st_size > 10_000
+    assert (
+        main(["viz", "episode", "--data", str(out), "--split", "val_seen", "--episode", "9999", "--out", str(picture)])
+        == 2
+    )
+
+
+def test_cli_dataset_generate(tmp_path, capsys):
+    code = main(
+        [
+            "dataset",
+            "generate",
+            "--out",
+            str(tmp_path / "d"),
+            "--train-scenes",
+            "1",
+            "--val-unseen-scenes",
+            "1",
+            "--episodes-per-scene",
+            "3",
+            "--val-seen-per-scene",
+            "1",
+            "--workers",
+            "1",
+            "--json",
+        ]
+    )
+    assert code == 0
+    manifest = json.loads(capsys.readouterr().out)
+    assert manifest["episodes"] == {"train": 3, "val_seen": 1, "val_unseen": 3}
