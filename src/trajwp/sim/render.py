@@ -100,7 +100,14 @@ class PanoramaRenderer:
     def view_rays(self, heading: float) -> np.ndarray:
         """(V * N * N, 3) float32 world ray directions of every view for an agent at ``heading``,
         view-major then row-major pixels."""
-        return self._panorama_rays @ yaw_rotation_matrix(heading).T.astype(np.float32)
+        # Elementwise rather than a matmul: BLAS threads would fight the ray caster's for the cores.
+        c, s = np.float32(math.cos(heading)), np.float32(math.sin(heading))
+        base = self._panorama_rays
+        rays = np.empty_like(base)
+        rays[:, 0] = c * base[:, 0] + s * base[:, 2]
+        rays[:, 1] = base[:, 1]
+        rays[:, 2] = c * base[:, 2] - s * base[:, 0]
+        return rays
 
     def render(self, position: np.ndarray | list[float], heading: float) -> Panorama:
         """The panorama of an agent standing at ``position`` [x, y, z] (y on the floor) facing ``heading``
