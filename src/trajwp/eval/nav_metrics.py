@@ -13,6 +13,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from trajwp.geometry.polyline import polyline_length
+
 SUCCESS_DISTANCE = 3.0  # metres, R2R-CE's goal radius
 
 
@@ -22,8 +24,7 @@ def _within(distance: float, radius: float, inclusive: bool) -> bool:
 
 def path_length(positions: np.ndarray | Sequence[Sequence[float]]) -> float:
     """Summed Euclidean length of the executed path (habitat-lab's PathLength), metres."""
-    p = np.asarray(positions, dtype=np.float64).reshape(-1, 3)
-    return float(np.linalg.norm(np.diff(p, axis=0), axis=1).sum()) if len(p) > 1 else 0.0
+    return polyline_length(np.asarray(positions, dtype=np.float64).reshape(-1, 3))
 
 
 def success(

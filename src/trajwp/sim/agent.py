@@ -16,6 +16,7 @@ import numpy as np
 
 from trajwp.errors import NavigationError
 from trajwp.geometry import heading_direction, heading_towards, wrap_angle
+from trajwp.geometry.polyline import polyline_length
 from trajwp.sim.config import AgentConfig
 from trajwp.sim.pathfinder import PathFinder
 
@@ -38,6 +39,18 @@ def parse_action(action: int | str | Action) -> Action:
     except (KeyError, ValueError, TypeError):
         names = ", ".join(f"{a.value} {a.name}" for a in Action)
         raise NavigationError(f"unknown action {action!r} (expected one of: {names})") from None
+
+
+def trajectory_floor_points(points: np.ndarray | list[list[float]]) -> np.ndarray:
+    """(K, 2) floor points (x, z) of a trajectory given as (K, 3) world or (K, 2) floor points.
+
+    Raises:
+        NavigationError: not (K, 2) or (K, 3) finite numbers.
+    """
+    pts = np.asarray(points, dtype=np.float64)
+    if pts.ndim != 2 or pts.shape[1] not in (2, 3) or not np.all(np.isfinite(pts)):
+        raise NavigationError(f"move_along needs (K, 2) or (K, 3) finite points, got shape {pts.shape}")
+    return pts if pts.shape[1] == 2 else pts[:, [0, 2]]
 
 
 @dataclass
@@ -179,11 +192,8 @@ class Agent:
         Raises:
             NavigationError: the points are not (K, 2) or (K, 3) finite numbers, or the episode is over.
         """
-        pts = np.asarray(points, dtype=np.float64)
-        if pts.ndim != 2 or pts.shape[1] not in (2, 3) or not np.all(np.isfinite(pts)):
-            raise NavigationError(f"move_along needs (K, 2) or (K, 3) finite points, got shape {pts.shape}")
+        xz = trajectory_floor_points(points)
         self._check_not_done()
-        xz = pts if pts.shape[1] == 2 else pts[:, [0, 2]]
         collisions = steps = 0
         for target in xz:
             if self.done:
@@ -210,9 +220,7 @@ class Agent:
     @property
     def path_length(self) -> float:
         """Summed Euclidean length of the executed path, metres."""
-        if len(self.path) < 2:
-            return 0.0
-        return float(np.linalg.norm(np.diff(np.asarray(self.path), axis=0), axis=1).sum())
+        return polyline_length(self.path)
 
 
 def heading_error(current: float, desired: float) -> float:
@@ -220,4 +228,4 @@ def heading_error(current: float, desired: float) -> float:
     return float(wrap_angle(desired - current))
 
 
-__all__ = ["Action", "Agent", "AgentState", "MoveResult", "heading_error", "parse_action"]
+__all__ = ["Action", "Agent", "AgentState", "MoveResult", "heading_error", "parse_action", "trajectory_floor_points"]

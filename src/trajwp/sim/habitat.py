@@ -16,7 +16,7 @@ import numpy as np
 
 from trajwp.errors import NavigationError, TrajwpError
 from trajwp.geometry import heading_from_quaternion, heading_towards, panorama_view_headings, wrap_angle
-from trajwp.sim.agent import Action, AgentState, MoveResult, parse_action
+from trajwp.sim.agent import Action, AgentState, MoveResult, parse_action, trajectory_floor_points
 from trajwp.sim.config import AgentConfig, CameraConfig
 from trajwp.sim.render import Panorama
 
@@ -221,11 +221,8 @@ class HabitatSimulator:
         return collided
 
     def move_along(self, points: np.ndarray | list[list[float]]) -> MoveResult:
-        pts = np.asarray(points, dtype=np.float64)
-        if pts.ndim != 2 or pts.shape[1] not in (2, 3) or not np.all(np.isfinite(pts)):
-            raise NavigationError(f"move_along needs (K, 2) or (K, 3) finite points, got shape {pts.shape}")
+        xz = trajectory_floor_points(points)
         self._check_not_done()
-        xz = pts if pts.shape[1] == 2 else pts[:, [0, 2]]
         collisions = steps = 0
         for target in xz:
             if self.done:
