@@ -23,7 +23,6 @@ import numpy as np
 from trajwp.atomic import write_bytes_atomic
 from trajwp.eval.nav_metrics import episode_metrics, mean_metrics
 from trajwp.nav.agents import make_agent
-from trajwp.sim.agent import AgentState
 from trajwp.sim.config import CameraConfig
 from trajwp.sim.episodes import Episode, EpisodeError, EpisodeSplit, GroundTruth, read_split
 from trajwp.sim.protocol import Simulator
@@ -276,4 +275,4 @@ def evaluate(
     return summary
 
 
-__all__ = ["AgentState", "EvalConfig", "evaluate", "observe", "read_results", "resolve_scene", "run_episode"]
+__all__ = ["EvalConfig", "evaluate", "observe", "read_results", "resolve_scene", "run_episode"]
