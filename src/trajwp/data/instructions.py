@@ -138,7 +138,7 @@ class InstructionGenerator:
                     if turn:
                         sentences[-1].append(pick(_TURN[turn]))
             mark = self._passed(xz[i], xz[i + 1], mentioned)
-            if mark is not None and rng.random() < 0.8:
+            if mark is not None and rng.random() < 0.55:
                 mentioned.add(mark.phrase)
                 side = self._side(xz[i], xz[i + 1], mark.centre)
                 sentences[-1].append(pick(_PASS).format(thing=mark.phrase, side=side))
