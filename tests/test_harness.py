@@ -2,6 +2,7 @@
 
 import gzip
 import json
+import re
 
 import pytest
 
@@ -73,15 +74,17 @@ def _corrupt_copy(src, dst, change):
 
 
 @pytest.mark.parametrize(
-    ("change", "message"),
+    ("change", "message", "names_episode"),
     [
-        (lambda e: e.pop("goals"), "has no goals"),
-        (lambda e: e.update(trajectory_id="seven"), "field 'trajectory_id' must be int"),
-        (lambda e: e.update(scene_id="scenes/nowhere/scene.glb"), "does not resolve"),
-        (lambda e: e["goals"][0].update(position=[50.0, 0.0, 50.0]), "goal .* is off the navigable space"),
+        (lambda e: e.pop("goals"), "has no goals", False),  # a split-level error: a test split
+        (lambda e: e.update(trajectory_id="seven"), "field 'trajectory_id' must be int", True),
+        (lambda e: e.update(scene_id="scenes/nowhere/scene.glb"), "does not resolve", True),
+        (lambda e: e["goals"][0].update(position=[50.0, 0.0, 50.0]), "goal .* is off the navigable space", True),
     ],
 )
-def test_bad_episodes_get_one_line_naming_episode_and_field(small_dataset, tmp_path, capsys, change, message):
+def test_bad_episodes_get_one_line_naming_episode_and_field(
+    small_dataset, tmp_path, capsys, change, message, names_episode
+):
     out, _ = small_dataset
     data = tmp_path / "data"
     episode_id = _corrupt_copy(out, data, change)
@@ -105,9 +108,7 @@ def test_bad_episodes_get_one_line_naming_episode_and_field(small_dataset, tmp_p
     )
     err = capsys.readouterr().err.strip().splitlines()
     assert code == 2 and len(err) == 1
-    assert str(episode_id) in err[0] or "has no goals" in message
-    import re
-
+    assert not names_episode or f"episode {episode_id}" in err[0], err[0]
     assert re.search(message, err[0]), err[0]
 
 

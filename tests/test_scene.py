@@ -1,7 +1,6 @@
 """Scenes: the generator's promises, determinism, the glb round trip, mesh loading and its errors."""
 
 from collections import Counter
-from dataclasses import fields
 
 import numpy as np
 import pytest
@@ -147,4 +146,7 @@ def test_scene_validates_its_arrays(box_room):
 
     with pytest.raises(SceneError, match="face_object"):
         replace(box_room, face_object=box_room.face_object[:-1])
-    assert {f.name for f in fields(box_room)} >= {"vertices", "faces", "face_object", "objects", "rooms"}
+    with pytest.raises(SceneError, match="not in its objects"):
+        replace(box_room, face_object=np.full_like(box_room.face_object, 999))
+    with pytest.raises(SceneError, match="NaN"):
+        replace(box_room, vertices=np.where(np.arange(len(box_room.vertices))[:, None] == 0, np.nan, box_room.vertices))

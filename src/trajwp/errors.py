@@ -15,3 +15,9 @@ class SceneError(TrajwpError):
 
 class NavigationError(TrajwpError):
     """A position off the navigable space, an unknown action, or an episode that is already over."""
+
+
+def require(condition: bool, owner: str, field: str, value: object, rule: str) -> None:
+    """Config validation: raise a :class:`TrajwpError` naming ``owner.field``, the rule and the value."""
+    if not condition:
+        raise TrajwpError(f"{owner}.{field} must be {rule}, got {value!r}")

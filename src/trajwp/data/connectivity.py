@@ -22,7 +22,7 @@ from scipy import ndimage
 from scipy.spatial import cKDTree
 
 from trajwp.atomic import write_bytes_atomic
-from trajwp.errors import TrajwpError
+from trajwp.errors import TrajwpError, require
 from trajwp.geometry.polyline import densify_polyline
 from trajwp.sim.pathfinder import PathFinder
 from trajwp.sim.scene import Scene
@@ -46,10 +46,9 @@ class GraphConfig:
     bridge_spacing: float = 2.0
 
     def __post_init__(self) -> None:
-        if not 0 < self.min_edge < self.max_edge:
-            raise TrajwpError(f"GraphConfig edges need 0 < min_edge < max_edge, got {self.min_edge}, {self.max_edge}")
-        if not 0 < self.min_spacing < self.max_edge:
-            raise TrajwpError(f"GraphConfig.min_spacing must be in (0, max_edge), got {self.min_spacing}")
+        name = type(self).__name__
+        require(0 < self.min_edge < self.max_edge, name, "max_edge", self.max_edge, f"> min_edge ({self.min_edge}) > 0")
+        require(0 < self.min_spacing < self.max_edge, name, "min_spacing", self.min_spacing, "in (0, max_edge)")
 
 
 @dataclass
@@ -165,31 +164,38 @@ def _edges(pf: PathFinder, points: np.ndarray, cfg: GraphConfig) -> list[tuple[i
     return edges
 
 
+def _walk_graph(pf: PathFinder, points: np.ndarray, cfg: GraphConfig):
+    """The networkx graph of ``points`` (every node, the walkable edges)."""
+    import networkx as nx
+
+    graph = nx.Graph()
+    graph.add_nodes_from(range(len(points)))
+    graph.add_weighted_edges_from(_edges(pf, points, cfg))
+    return graph
+
+
 def _bridge(pf: PathFinder, positions: list[np.ndarray], cfg: GraphConfig) -> list[np.ndarray]:
     """Add nodes along shortest paths until the graph is in one piece; pieces that cannot be joined
     (nothing walkable links them) are dropped."""
     import networkx as nx
 
+    graph = _walk_graph(pf, np.array(positions), cfg)
     while True:
-        points = np.array(positions)
-        graph = nx.Graph()
-        graph.add_nodes_from(range(len(points)))
-        graph.add_edges_from((a, b) for a, b, _ in _edges(pf, points, cfg))
         pieces = sorted(nx.connected_components(graph), key=lambda p: (-len(p), min(p)))
         if len(pieces) == 1:
             return positions
+        points = np.array(positions)
         main, other = sorted(pieces[0]), sorted(pieces[1])
         gaps = np.linalg.norm(points[main][:, None, [0, 2]] - points[other][None, :, [0, 2]], axis=2)
         i, j = np.unravel_index(int(np.argmin(gaps)), gaps.shape)
         chain = _chain(pf, points[main[i]], points[other[j]], cfg)
-        trial = np.array(positions + chain)
-        joined = nx.Graph()
-        joined.add_edges_from((a, b) for a, b, _ in _edges(pf, trial, cfg))
-        if chain and joined.has_node(main[i]) and joined.has_node(other[j]) and nx.has_path(joined, main[i], other[j]):
-            positions = positions + chain
+        trial = _walk_graph(pf, np.array(positions + chain), cfg)
+        if chain and nx.has_path(trial, main[i], other[j]):
+            positions, graph = positions + chain, trial
         else:  # cannot be joined: drop the smaller piece
             drop = set(other)
             positions = [p for k, p in enumerate(positions) if k not in drop]
+            graph = _walk_graph(pf, np.array(positions), cfg)
 
 
 def _thin(pf: PathFinder, positions: list[np.ndarray], cfg: GraphConfig) -> list[np.ndarray]:
@@ -201,12 +207,11 @@ def _thin(pf: PathFinder, positions: list[np.ndarray], cfg: GraphConfig) -> list
     i = len(kept) - 1
     while i >= 0:
         others = np.array([p for k, p in enumerate(kept) if k != i])
-        if len(others) and np.min(np.linalg.norm(others[:, [0, 2]] - kept[i][[0, 2]], axis=1)) < cfg.min_spacing / 3:
-            graph = nx.Graph()
-            graph.add_nodes_from(range(len(others)))
-            graph.add_edges_from((a, b) for a, b, _ in _edges(pf, others, cfg))
-            if nx.is_connected(graph):
-                kept.pop(i)
+        crowded = (
+            len(others) and np.min(np.linalg.norm(others[:, [0, 2]] - kept[i][[0, 2]], axis=1)) < cfg.min_spacing / 3
+        )
+        if crowded and nx.is_connected(_walk_graph(pf, others, cfg)):
+            kept.pop(i)
         i -= 1
     return kept
 

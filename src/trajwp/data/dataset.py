@@ -19,7 +19,7 @@ import logging
 import os
 import time
 from concurrent.futures import ProcessPoolExecutor
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -28,7 +28,7 @@ import numpy as np
 from trajwp.atomic import write_bytes_atomic
 from trajwp.data.connectivity import build_connectivity_graph
 from trajwp.data.episode_generation import GeneratedPath, generate_paths
-from trajwp.errors import TrajwpError
+from trajwp.errors import require
 from trajwp.sim.episodes import Episode, GroundTruth, InstructionVocab, write_ground_truth, write_split
 from trajwp.sim.pathfinder import PathFinder
 from trajwp.sim.procedural import GENERATOR_VERSION, generate_apartment
@@ -59,11 +59,12 @@ class DatasetConfig:
     seed: int = 0
 
     def __post_init__(self) -> None:
-        for name in ("train_scenes", "val_unseen_scenes", "episodes_per_scene", "val_seen_per_scene"):
-            if getattr(self, name) < 0:
-                raise TrajwpError(f"DatasetConfig.{name} must be >= 0, got {getattr(self, name)}")
-        if self.train_scenes == 0:
-            raise TrajwpError("DatasetConfig.train_scenes must be > 0 (the vocabulary comes from train)")
+        owner = type(self).__name__
+        for name in ("val_unseen_scenes", "episodes_per_scene", "val_seen_per_scene"):
+            require(getattr(self, name) >= 0, owner, name, getattr(self, name), ">= 0")
+        require(
+            self.train_scenes > 0, owner, "train_scenes", self.train_scenes, "> 0 (the vocabulary comes from train)"
+        )
 
 
 def scene_seed(dataset_seed: int, index: int) -> int:
@@ -167,12 +168,8 @@ def generate_dataset(
 
 
 def _renumber(episode: Episode, episode_id: int, trajectory_id: int) -> Episode:
-    from dataclasses import replace
-
     return replace(episode, episode_id=episode_id, trajectory_id=trajectory_id)
 
 
 def _with_tokens(episode: Episode, vocab: InstructionVocab) -> Episode:
-    from dataclasses import replace
-
     return replace(episode, instruction_tokens=tuple(vocab.encode(episode.instruction_text)))

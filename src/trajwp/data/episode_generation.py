@@ -16,7 +16,7 @@ import numpy as np
 
 from trajwp.data.connectivity import ConnectivityGraph
 from trajwp.data.instructions import InstructionGenerator
-from trajwp.errors import TrajwpError
+from trajwp.errors import require
 from trajwp.geometry import quaternion_from_heading
 from trajwp.sim.agent import Action, Agent
 from trajwp.sim.episodes import Episode, Goal, GroundTruth
@@ -44,14 +44,21 @@ class EpisodeConfig:
     instruction_weights: tuple[float, float, float] = (0.05, 0.15, 0.8)
 
     def __post_init__(self) -> None:
-        if not 2 <= self.min_nodes <= self.max_nodes:
-            raise TrajwpError(
-                f"EpisodeConfig needs 2 <= min_nodes <= max_nodes, got {self.min_nodes}, {self.max_nodes}"
-            )
-        if not 0 <= self.min_distance < self.max_distance:
-            raise TrajwpError(
-                f"EpisodeConfig needs 0 <= min_distance < max_distance, got {self.min_distance}, {self.max_distance}"
-            )
+        name = type(self).__name__
+        require(
+            2 <= self.min_nodes <= self.max_nodes,
+            name,
+            "max_nodes",
+            self.max_nodes,
+            f">= min_nodes ({self.min_nodes}) >= 2",
+        )
+        require(
+            0 <= self.min_distance < self.max_distance,
+            name,
+            "max_distance",
+            self.max_distance,
+            f"> min_distance ({self.min_distance}) >= 0",
+        )
 
 
 def oracle_ground_truth(agent: Agent, start: np.ndarray, heading: float, goal: np.ndarray) -> GroundTruth | None:
@@ -131,6 +138,8 @@ def generate_paths(
         used.add((start, goal))
         reference = tuple(tuple(float(v) for v in graph.positions[n]) for n in route)
         n_instructions = 1 + int(rng.choice(3, p=np.asarray(cfg.instruction_weights) / sum(cfg.instruction_weights)))
+        # info.geodesic_distance is measured towards the goal, as the metrics measure it.
+        geodesic = float(pathfinder.geodesic_distance(start_pos, goal_pos))
         path_episodes = [
             Episode(
                 episode_id=episodes + k,
@@ -141,7 +150,7 @@ def generate_paths(
                 instruction_text=writer.describe(graph.positions[route], heading, rng),
                 goals=(Goal(tuple(float(v) for v in goal_pos), cfg.goal_radius),),  # type: ignore[arg-type]
                 reference_path=reference,  # type: ignore[arg-type]
-                geodesic_distance=float(pathfinder.geodesic_distance(start_pos, goal_pos)),
+                geodesic_distance=geodesic,
             )
             for k in range(min(n_instructions, count - episodes))
         ]

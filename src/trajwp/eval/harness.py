@@ -25,6 +25,7 @@ from trajwp.eval.nav_metrics import episode_metrics, mean_metrics
 from trajwp.nav.agents import make_agent
 from trajwp.sim.config import CameraConfig
 from trajwp.sim.episodes import Episode, EpisodeError, EpisodeSplit, GroundTruth, read_split
+from trajwp.sim.observation import observe as panorama_observation
 from trajwp.sim.protocol import Simulator
 
 logger = logging.getLogger(__name__)
@@ -75,16 +76,10 @@ def _make_simulator(scene_path: Path, cfg: EvalConfig) -> Simulator:
 
 
 def observe(sim: Simulator, episode: Episode) -> dict[str, Any]:
-    """The observation dict an agent acts on."""
-    panorama = sim.render()
-    state = sim.get_state()
-    return {
-        "rgb": panorama.rgb,
-        "depth": panorama.depth,
-        "instruction": episode.instruction_text,
-        "instruction_tokens": np.asarray(episode.instruction_tokens, dtype=np.int64),
-        "pose": np.array([*state.position, state.heading], np.float32),
-    }
+    """The observation dict an agent acts on: the simulator's, plus ``instruction_tokens`` (200,) int."""
+    observation = panorama_observation(sim, episode.instruction_text)
+    observation["instruction_tokens"] = np.asarray(episode.instruction_tokens, dtype=np.int64)
+    return observation
 
 
 def run_episode(

@@ -8,12 +8,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from trajwp.errors import TrajwpError
-
-
-def _require(condition: bool, cls: str, field: str, value: object, rule: str) -> None:
-    if not condition:
-        raise TrajwpError(f"{cls}.{field} must be {rule}, got {value!r}")
+from trajwp.errors import require as _require
 
 
 @dataclass(frozen=True)

@@ -19,8 +19,8 @@ import numpy as np
 from trajwp.errors import NavigationError
 from trajwp.sim.agent import Action
 from trajwp.sim.episodes import Episode
+from trajwp.sim.observation import observe
 from trajwp.sim.protocol import Simulator
-from trajwp.sim.render import Panorama
 
 MAX_INSTRUCTION_CHARS = 2000
 
@@ -59,15 +59,8 @@ class VLNCEEnv(gym.Env):
         self._distance = math.inf
 
     def _observe(self) -> dict[str, Any]:
-        panorama: Panorama = self.sim.render()
-        state = self.sim.get_state()
         assert self.episode is not None
-        return {
-            "rgb": panorama.rgb,
-            "depth": panorama.depth,
-            "instruction": self.episode.instruction_text[:MAX_INSTRUCTION_CHARS],
-            "pose": np.array([*state.position, state.heading], np.float32),
-        }
+        return observe(self.sim, self.episode.instruction_text[:MAX_INSTRUCTION_CHARS])
 
     def _info(self, collided: bool = False) -> dict[str, Any]:
         return {

@@ -62,11 +62,12 @@ class ShortestPathFollower:
         if self.pathfinder.geodesic_distance(state.position, self.goal) < self.stop_distance:
             return Action.STOP
         here = state.position[[0, 2]]
-        if len(self._path) < 2 or self._progress(here)[0] > self.replan_distance:
+        off_path, segment = self._progress(here) if len(self._path) >= 2 else (np.inf, 0)
+        if off_path > self.replan_distance:
             self._path = self.pathfinder.shortest_path(state.position, self.goal)[:, [0, 2]]
             if len(self._path) < 2:
                 return Action.STOP
-        _, segment = self._progress(here)
+            _, segment = self._progress(here)
         ahead = self._path[segment + 1 :]
         far = np.linalg.norm(ahead - here, axis=1) > 0.5 * self.agent.forward_step
         target = ahead[int(np.argmax(far))] if far.any() else self._path[-1]

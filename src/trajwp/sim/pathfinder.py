@@ -55,9 +55,8 @@ class PathFinder:
         self.grid = grid or NavGridConfig()
         self.floor_height = float(scene.floor_height)
         self.frame = GridFrame.around(scene, self.grid.cell_size)
-        cs = self.cell_size = self.frame.cell_size
-        self.origin = np.array(self.frame.origin)
-        self.shape = self.frame.shape
+        self._origin = np.asarray(self.frame.origin)
+        cs = self.cell_size
         caster = raycaster or RayCaster(scene)
         self.floor = rasterise_floor(scene, self.frame, self.floor_height, self.grid.floor_tolerance, caster)
         band = (self.floor_height + self.agent.max_climb, self.floor_height + self.agent.height)
@@ -83,6 +82,20 @@ class PathFinder:
         self._cache_size = cache_size
 
     # -- frames ---------------------------------------------------------------------------------
+
+    @property
+    def cell_size(self) -> float:
+        return self.frame.cell_size
+
+    @property
+    def origin(self) -> np.ndarray:
+        """(x, z) of the grid's corner, metres."""
+        return self._origin
+
+    @property
+    def shape(self) -> tuple[int, int]:
+        """(rows, cols) of the grid."""
+        return self.frame.shape
 
     def _cells(self, xz: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         return self.frame.cells(xz)

@@ -16,7 +16,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from trajwp.errors import TrajwpError
+from trajwp.errors import require
 from trajwp.sim.builder import SceneBuilder
 from trajwp.sim.furnishing import furnish_room
 from trajwp.sim.furniture import box_mesh, quad_mesh
@@ -64,14 +64,22 @@ class ApartmentConfig:
     low_wall_probability: float = 0.6
 
     def __post_init__(self) -> None:
-        if not 1 <= self.min_rooms <= self.max_rooms:
-            raise TrajwpError(
-                f"ApartmentConfig rooms must satisfy 1 <= min_rooms <= max_rooms, got {self.min_rooms}, {self.max_rooms}"
-            )
-        if not 0 < self.door_width[0] <= self.door_width[1]:
-            raise TrajwpError(f"ApartmentConfig.door_width must be an increasing positive range, got {self.door_width}")
-        if not self.door_height < self.wall_height[0]:
-            raise TrajwpError(f"ApartmentConfig.door_height must be below the walls, got {self.door_height}")
+        name = type(self).__name__
+        require(
+            1 <= self.min_rooms <= self.max_rooms,
+            name,
+            "max_rooms",
+            self.max_rooms,
+            f">= min_rooms ({self.min_rooms}) >= 1",
+        )
+        require(
+            0 < self.door_width[0] <= self.door_width[1],
+            name,
+            "door_width",
+            self.door_width,
+            "an increasing positive range",
+        )
+        require(self.door_height < self.wall_height[0], name, "door_height", self.door_height, "below the lowest wall")
 
 
 def _snap(v: float) -> float:

@@ -134,44 +134,45 @@ def _mesh_face_colors(mesh: Any) -> np.ndarray:
     return np.tile(np.array(UNKNOWN_STYLE.rgb, np.uint8), (len(mesh.faces), 1))
 
 
+def _horizontal_triangles(vertices: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Per triangle: mean y, area (m²) and whether it is near-horizontal (|n_y| > 0.95)."""
+    tri = vertices[faces].astype(np.float64)
+    cross = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+    double_area = np.linalg.norm(cross, axis=1)
+    horizontal = np.abs(cross[:, 1]) > 0.95 * np.maximum(double_area, 1e-12)
+    return tri[:, :, 1].mean(axis=1), 0.5 * double_area, horizontal
+
+
 def estimate_floor_height(vertices: np.ndarray, faces: np.ndarray) -> tuple[float, float]:
     """The floor's y and the area (m²) of horizontal surfaces there.
 
     The floor is the 5 cm height bin, in the lower half of the mesh, holding the most area of
     near-horizontal triangles; the returned height is their area-weighted mean.
     """
-    tri = vertices[faces].astype(np.float64)
-    cross = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
-    double_area = np.linalg.norm(cross, axis=1)
-    horizontal = np.abs(cross[:, 1]) > 0.95 * np.maximum(double_area, 1e-12)
-    y = tri[:, :, 1].mean(axis=1)
+    y, area, horizontal = _horizontal_triangles(vertices, faces)
     y_min, y_max = float(vertices[:, 1].min()), float(vertices[:, 1].max())
     candidates = horizontal & (y <= y_min + 0.5 * (y_max - y_min) + 0.05)
     if not np.any(candidates):
         return y_min, 0.0
     bins = np.floor((y[candidates] - y_min) / 0.05).astype(int)
-    area = 0.5 * double_area[candidates]
-    best = int(np.argmax(np.bincount(bins, weights=area)))
+    weights = area[candidates]
+    best = int(np.argmax(np.bincount(bins, weights=weights)))
     near = np.abs(bins - best) <= 1
-    height = float(np.average(y[candidates][near], weights=area[near]))
-    return height, float(area[near].sum())
+    height = float(np.average(y[candidates][near], weights=weights[near]))
+    return height, float(weights[near].sum())
 
 
 def _check_floor(path: Path, vertices: np.ndarray, faces: np.ndarray, floor_height: float | None) -> float:
     estimated, area = estimate_floor_height(vertices, faces)
     if floor_height is None:
-        floor_height = estimated
         if area < MIN_FLOOR_AREA:
             raise SceneError(
                 f"{path}: no floor found (horizontal surfaces in the lower half cover {area:.2f} m²); "
                 "is the up axis right? try --up z or --up y"
             )
-        return floor_height
-    tri_y = vertices[faces][:, :, 1].mean(axis=1)
-    normals = np.cross(vertices[faces[:, 1]] - vertices[faces[:, 0]], vertices[faces[:, 2]] - vertices[faces[:, 0]])
-    double_area = np.linalg.norm(normals, axis=1)
-    at_floor = (np.abs(tri_y - floor_height) < 0.1) & (np.abs(normals[:, 1]) > 0.95 * double_area)
-    if 0.5 * double_area[at_floor].sum() < MIN_FLOOR_AREA:
+        return estimated
+    y, areas, horizontal = _horizontal_triangles(vertices, faces)
+    if areas[horizontal & (np.abs(y - floor_height) < 0.1)].sum() < MIN_FLOOR_AREA:
         raise SceneError(
             f"{path}: no floor at the expected height y={floor_height:.2f} m "
             f"(the largest low horizontal surface is at y={estimated:.2f}); check --floor-height and --up"
