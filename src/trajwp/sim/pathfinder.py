@@ -202,9 +202,11 @@ class PathFinder:
             raise NavigationError(f"goal {np.round(g, 3).tolist()} is not on the navigable space")
         rows, cols = self._island_slices[island - 1]
         member = self.islands[rows, cols] == island
-        x, z = self.frame.centres()
+        # Cell centres of the island's window only: the full grid is not needed per goal.
+        centre_x = self.origin[0] + (np.arange(cols.start, cols.stop) + 0.5) * self.cell_size
+        centre_z = self.origin[1] + (np.arange(rows.start, rows.stop) + 0.5) * self.cell_size
         radius = self.cell_size
-        phi = np.hypot(x[rows, cols] - g[0], z[rows, cols] - g[2]) - radius
+        phi = np.hypot(centre_x[None, :] - g[0], centre_z[:, None] - g[2]) - radius
         solved = skfmm.distance(np.ma.MaskedArray(phi, ~member), dx=self.cell_size, order=2)
         field = np.full(self.shape, np.inf)
         window = field[rows, cols]
