@@ -17,6 +17,10 @@ class NavigationError(TrajwpError):
     """A position off the navigable space, an unknown action, or an episode that is already over."""
 
 
+class ObservationError(TrajwpError):
+    """An observation that cannot be used: NaN or negative depth, a panorama of the wrong shape."""
+
+
 def require(condition: bool, owner: str, field: str, value: object, rule: str) -> None:
     """Config validation: raise a :class:`TrajwpError` naming ``owner.field``, the rule and the value."""
     if not condition:

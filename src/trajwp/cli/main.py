@@ -11,11 +11,11 @@ from trajwp.errors import TrajwpError
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from trajwp.cli import dataset_cmd, demo_cmd, eval_cmd, scene_cmd, viz_cmd
+    from trajwp.cli import collect_cmd, dataset_cmd, demo_cmd, eval_cmd, scene_cmd, viz_cmd
 
     parser = argparse.ArgumentParser(
         prog="trajwp",
-        description="Trajectory Waypoint for VLN-CE: the embedded simulator, the R2R-CE-format benchmark, evaluation.",
+        description="Trajectory Waypoint for VLN-CE: the embedded simulator, the R2R-CE-format benchmark, TWP data, evaluation.",
     )
     parser.add_argument("--version", action="version", version=f"trajwp {__version__}")
     parser.add_argument("-v", "--verbose", action="count", default=0, help="log more (-v info, -vv debug)")
@@ -23,6 +23,7 @@ def build_parser() -> argparse.ArgumentParser:
     demo_cmd.register(commands)
     scene_cmd.register(commands)
     dataset_cmd.register(commands)
+    collect_cmd.register(commands)
     eval_cmd.register(commands)
     viz_cmd.register(commands)
     return parser

@@ -24,7 +24,7 @@ from trajwp.atomic import write_bytes_atomic
 from trajwp.eval.nav_metrics import episode_metrics, mean_metrics
 from trajwp.nav.agents import make_agent
 from trajwp.sim.config import CameraConfig
-from trajwp.sim.episodes import Episode, EpisodeError, EpisodeSplit, GroundTruth, read_split
+from trajwp.sim.episodes import Episode, EpisodeError, EpisodeSplit, GroundTruth, read_split, resolve_scene
 from trajwp.sim.observation import observe as panorama_observation
 from trajwp.sim.protocol import Simulator
 
@@ -54,14 +54,6 @@ class EvalConfig:
     def __post_init__(self) -> None:
         if self.backend not in BACKENDS:
             raise EpisodeError(f"unknown backend {self.backend!r} (choose from: {', '.join(BACKENDS)})")
-
-
-def resolve_scene(scene_id: str, scenes_dir: Path, episode_id: int) -> Path:
-    """The scene file an episode's ``scene_id`` names, relative to ``scenes_dir``."""
-    path = scenes_dir / scene_id
-    if not path.is_file():
-        raise EpisodeError(f"episode {episode_id}: scene_id {scene_id!r} does not resolve (no file {path})")
-    return path
 
 
 def _make_simulator(scene_path: Path, cfg: EvalConfig) -> Simulator:
@@ -270,4 +262,4 @@ def evaluate(
     return summary
 
 
-__all__ = ["EvalConfig", "evaluate", "observe", "read_results", "resolve_scene", "run_episode"]
+__all__ = ["EvalConfig", "evaluate", "observe", "read_results", "run_episode"]

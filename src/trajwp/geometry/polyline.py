@@ -21,3 +21,13 @@ def densify_polyline(points: Sequence[np.ndarray] | np.ndarray, spacing: float) 
         count = max(1, int(np.ceil(np.linalg.norm(b - a) / spacing)))
         out.extend(a + (b - a) * (k / count) for k in range(1, count + 1))
     return out
+
+
+def resample_polyline(points: Sequence[np.ndarray] | np.ndarray, spacing: float) -> np.ndarray:
+    """(M, D) points at arc lengths 0, spacing, 2·spacing, ... along a polyline (N, D), up to its length
+    (a remainder shorter than ``spacing`` is dropped); one point for a polyline of zero length."""
+    pts = np.asarray(points, dtype=np.float64)
+    lengths = np.linalg.norm(np.diff(pts, axis=0), axis=1)
+    arc = np.concatenate([[0.0], np.cumsum(lengths)])
+    targets = np.arange(int(np.floor(arc[-1] / spacing + 1e-9)) + 1) * spacing
+    return np.stack([np.interp(targets, arc, pts[:, d]) for d in range(pts.shape[1])], axis=1)

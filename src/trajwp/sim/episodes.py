@@ -305,3 +305,11 @@ def write_split(path: str | os.PathLike[str], episodes: list[Episode], vocab: In
 def write_ground_truth(path: str | os.PathLike[str], ground_truth: dict[int, GroundTruth]) -> Path:
     """Write ``{split}_gt.json.gz`` atomically."""
     return write_bytes_atomic(path, _gzip_json({str(k): v.to_json() for k, v in sorted(ground_truth.items())}))
+
+
+def resolve_scene(scene_id: str, scenes_dir: Path, episode_id: int) -> Path:
+    """The scene file an episode's ``scene_id`` names, relative to ``scenes_dir``."""
+    path = scenes_dir / scene_id
+    if not path.is_file():
+        raise EpisodeError(f"episode {episode_id}: scene_id {scene_id!r} does not resolve (no file {path})")
+    return path

@@ -62,8 +62,9 @@ class PathFinder:
         band = (self.floor_height + self.agent.max_climb, self.floor_height + self.agent.height)
         self.occupied = rasterise_obstacles(scene, self.frame, band, self.grid.sample_spacing)
         blocked = self.occupied | ~self.floor
-        clearance = ndimage.distance_transform_edt(~blocked) * cs
-        self.navigable = clearance >= self.agent.radius + cs / 2
+        # Distance (metres) from each cell centre to the nearest cell without floor or with geometry.
+        self.clearance = ndimage.distance_transform_edt(~blocked) * cs
+        self.navigable = self.clearance >= self.agent.radius + cs / 2
         if not self.navigable.any():
             raise SceneError(
                 f"no navigable space at floor height y={self.floor_height:.2f} m "
@@ -122,14 +123,22 @@ class PathFinder:
         x0, z0 = self.origin
         return (x0, x0 + self.shape[1] * self.cell_size, z0, z0 + self.shape[0] * self.cell_size)
 
-    def _navigable_xz(self, xz: np.ndarray) -> np.ndarray:
+    def _lookup(self, grid: np.ndarray, xz: np.ndarray, fill: float | bool) -> np.ndarray:
+        """Values of a per-cell ``grid`` at floor points (..., 2) [x, z]; ``fill`` off the grid."""
         rows, cols = self._cells(xz)
         inside = (rows >= 0) & (rows < self.shape[0]) & (cols >= 0) & (cols < self.shape[1])
-        result = np.zeros(rows.shape, bool)
-        result[inside] = self.navigable[rows[inside], cols[inside]]
+        result = np.full(rows.shape, fill, dtype=grid.dtype)
+        result[inside] = grid[rows[inside], cols[inside]]
         return result
 
-    # -- the PathFinder interface ---------------------------------------------------------------
+    def navigable_xz(self, xz: np.ndarray) -> np.ndarray:
+        """(...) bool: the floor points (..., 2) [x, z] lie on navigable cells (False off the grid)."""
+        return self._lookup(self.navigable, xz, False)
+
+    def clearance_xz(self, xz: np.ndarray) -> np.ndarray:
+        """(...) metres from the floor points (..., 2) [x, z] to the nearest geometry or floor edge (the
+        distance between cell centres of the grid; 0 off the grid)."""
+        return self._lookup(self.clearance, xz, 0.0)
 
     def wall_normal(self, point: np.ndarray | list[float]) -> np.ndarray:
         """Unit floor-plane direction (x, z) away from the nearest edge of the navigable space at a
@@ -146,7 +155,7 @@ class PathFinder:
         p = np.asarray(point, dtype=np.float64)
         if abs(p[1] - self.floor_height) > MAX_Y_DELTA:
             return False
-        return bool(self._navigable_xz(p[[0, 2]]))
+        return bool(self.navigable_xz(p[[0, 2]]))
 
     def snap_point(self, point: np.ndarray | list[float]) -> np.ndarray:
         """The nearest navigable point to [x, y, z] (the point itself, at floor height, if navigable)."""
@@ -272,7 +281,7 @@ class PathFinder:
                 crossings.append((lines - ga[axis]) / (gb[axis] - ga[axis]))
         t = np.unique(np.concatenate(crossings))
         midpoints = a + (0.5 * (t[:-1] + t[1:]))[:, None] * (b - a) if len(t) > 1 else a[None]
-        return bool(self._navigable_xz(midpoints).all() and self._navigable_xz(b[None]).all())
+        return bool(self.navigable_xz(midpoints).all() and self.navigable_xz(b[None]).all())
 
     def shortest_path(self, start: np.ndarray | list[float], goal: np.ndarray | list[float]) -> np.ndarray:
         """(N, 3) polyline of world points from ``start`` to ``goal`` along the navigable space, pulled
@@ -425,7 +434,7 @@ class PathFinder:
         collided = False
         for _ in range(n):
             candidate = pos + step
-            if self._navigable_xz(candidate):
+            if self.navigable_xz(candidate):
                 pos = candidate
                 continue
             collided = True
@@ -439,12 +448,12 @@ class PathFinder:
                 normal /= norm
                 into = float(step @ normal)
                 tangent = step - min(into, 0.0) * normal
-                if self._navigable_xz(pos + tangent):
+                if self.navigable_xz(pos + tangent):
                     pos = pos + tangent
                     moved = True
             if not moved:
                 for axis_step in (np.array([step[0], 0.0]), np.array([0.0, step[1]])):
-                    if np.any(axis_step) and self._navigable_xz(pos + axis_step):
+                    if np.any(axis_step) and self.navigable_xz(pos + axis_step):
                         pos = pos + axis_step
                         moved = True
                         break

@@ -1,0 +1,64 @@
+"""``trajwp collect``: the TWP training shards of a split (Algorithm 1, stitching, demonstrations)."""
+
+from __future__ import annotations
+
+import argparse
+import os
+
+from trajwp.cli.common import add_output_arguments, emit, progress
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    collect = subparsers.add_parser(
+        "collect",
+        help="TWP training shards of a split: TSDF-refined, stitched trajectories per source pose",
+        description=(
+            "For every scene of the split: per connectivity node, a panorama, its local TSDF and the "
+            "Algorithm 1 trajectories to its neighbours, stitched to the horizon; plus shortest-path "
+            "demonstrations from random poses. Writes OUT/<scene>.zarr.zip, OUT/index.json, OUT/stats.json; "
+            "a rerun resumes, re-collecting shards that are missing or fail their checksum."
+        ),
+    )
+    collect.add_argument("--data", required=True, help="dataset folder (trajwp dataset generate)")
+    collect.add_argument("--split", required=True, help="split whose scenes to collect (train, val_unseen, ...)")
+    collect.add_argument("--out", required=True, help="shard folder")
+    collect.add_argument("--workers", type=int, default=os.cpu_count() or 1, help="processes (default: all cores)")
+    collect.add_argument("--ray", action="store_true", help="run the scenes as Ray tasks (the 'ray' extra)")
+    collect.add_argument("--seed", type=int, default=0, help="random seed of headings and demonstrations")
+    collect.add_argument("--resolution", type=int, default=128, help="panorama image side in pixels (default 128)")
+    collect.add_argument(
+        "--demo-sources", type=int, default=8, help="shortest-path demonstration sources per scene (default 8)"
+    )
+    add_output_arguments(collect)
+    collect.set_defaults(func=cmd_collect)
+
+
+def cmd_collect(args: argparse.Namespace) -> int:
+    from trajwp.data.collect import collect
+    from trajwp.data.demonstrations import DemonstrationConfig
+    from trajwp.data.twp_samples import CollectConfig
+
+    config = CollectConfig(
+        resolution=args.resolution,
+        demonstrations=DemonstrationConfig(sources_per_scene=args.demo_sources),
+        seed=args.seed,
+    )
+    bar = progress(total=None, desc="scenes", unit="scene")
+
+    def advance(done: int, total: int) -> None:
+        bar.total = total
+        bar.update(done - bar.n)
+
+    stats = collect(args.data, args.split, args.out, config, max(1, args.workers), args.ray, advance)
+    bar.close()
+    emit(
+        stats,
+        args.json,
+        [
+            f"wrote {args.out}: {stats['shards']} shards, {stats['samples']} samples, {stats['trajectories']} trajectories",
+            f"min clearance raw {stats['mean_min_clearance_raw']:.3f} m -> adjusted {stats['mean_min_clearance_adjusted']:.3f} m, "
+            f"length ratio mean {stats['mean_length_ratio']:.3f} (max {stats['max_length_ratio']:.3f})",
+            f"rollouts: {stats['rollouts']}",
+        ],
+    )
+    return 0

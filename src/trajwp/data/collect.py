@@ -1,0 +1,162 @@
+"""``trajwp collect``: the TWP training shards of a split, scene by scene, in processes or Ray tasks.
+
+A scene is the unit of work: a worker collects its samples and writes its shard; the parent records
+the shard in ``index.json`` (atomically) as it arrives. A killed run therefore resumes at the scenes
+not yet indexed: a shard written but not indexed is simply collected again (the seed makes it
+identical), and an indexed shard whose checksum no longer matches is reported and collected again.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import resource
+import time
+from collections.abc import Callable, Iterator
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from dataclasses import asdict
+from pathlib import Path
+from typing import Any
+
+from trajwp.atomic import write_bytes_atomic
+from trajwp.data.shards import STATS_FILE, ShardError, ShardIndex, config_mismatch, shard_file_name, write_shard
+from trajwp.data.twp_samples import CollectConfig, SceneStats, collect_scene_samples
+from trajwp.errors import TrajwpError
+from trajwp.sim.episodes import read_split, resolve_scene
+
+logger = logging.getLogger(__name__)
+
+
+def split_scenes(data_dir: Path, split: str) -> dict[str, Path]:
+    """Scene name -> scene file of every scene the split's episodes use.
+
+    Raises:
+        TrajwpError: no split file, a split without episodes, or a scene that does not resolve.
+    """
+    split_file = Path(data_dir) / split / f"{split}.json.gz"
+    if not split_file.is_file():
+        raise TrajwpError(f"{split_file}: no such split file (is {data_dir} a dataset folder and {split!r} a split?)")
+    episodes = read_split(split_file).episodes
+    if not episodes:
+        raise TrajwpError(f"{split_file}: split {split!r} has no episodes, so no scenes to collect")
+    scenes: dict[str, Path] = {}
+    for episode in episodes:
+        path = resolve_scene(episode.scene_id, Path(data_dir), episode.episode_id)
+        scenes.setdefault(path.parent.name if path.name == "scene.glb" else path.stem, path)
+    return dict(sorted(scenes.items()))
+
+
+def collect_scene_shard(scene_path: str, scene_name: str, config: dict[str, Any], out: str) -> dict[str, Any]:
+    """Collect one scene and write its shard (runs in a worker process or a Ray task); its index entry."""
+    cfg = CollectConfig.from_json(config)
+    start = time.perf_counter()
+    samples, stats = collect_scene_samples(Path(scene_path), scene_name, cfg)
+    file = shard_file_name(scene_name)
+    checksum = write_shard(Path(out) / file, samples, {"scene": scene_name, "config": config})
+    return {
+        "file": file,
+        "scene": scene_name,
+        "scene_path": str(scene_path),
+        "samples": len(samples),
+        "trajectories": stats.trajectories,
+        "sha256": checksum,
+        "stats": asdict(stats),
+        "seconds": time.perf_counter() - start,
+        "worker_max_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0,
+    }
+
+
+def _run_processes(jobs: list[tuple[str, str, dict, str]], workers: int) -> Iterator[dict[str, Any]]:
+    if workers <= 1:
+        for job in jobs:
+            yield collect_scene_shard(*job)
+        return
+    with ProcessPoolExecutor(max_workers=workers) as pool:
+        futures = [pool.submit(collect_scene_shard, *job) for job in jobs]
+        for future in as_completed(futures):
+            yield future.result()
+
+
+def _run_ray(jobs: list[tuple[str, str, dict, str]], workers: int) -> Iterator[dict[str, Any]]:
+    try:
+        import ray
+    except ImportError as exc:
+        raise TrajwpError("--ray needs Ray: pip install 'trajwp[ray]'") from exc
+    started = not ray.is_initialized()
+    if started:
+        ray.init(num_cpus=workers, include_dashboard=False, logging_level=logging.WARNING)
+    try:
+        task = ray.remote(num_cpus=1)(collect_scene_shard)
+        pending = [task.remote(*job) for job in jobs]
+        while pending:
+            done, pending = ray.wait(pending, num_returns=1)
+            yield ray.get(done[0])
+    finally:
+        if started:
+            ray.shutdown()
+
+
+def summarise(index: ShardIndex) -> dict[str, Any]:
+    """The ``stats.json`` figures over every indexed shard."""
+    total = SceneStats()
+    for entry in index.shards.values():
+        total.merge(SceneStats(**entry["stats"]))
+    return total.summary() | {"shards": len(index.shards)}
+
+
+def collect(
+    data_dir: str | Path,
+    split: str,
+    out: str | Path,
+    config: CollectConfig | None = None,
+    workers: int = 1,
+    use_ray: bool = False,
+    progress: Callable[[int, int], None] | None = None,
+) -> dict[str, Any]:
+    """Collect (or finish collecting) the shards of ``split`` into ``out``; returns ``stats.json``.
+
+    Args:
+        data_dir: a dataset folder (``trajwp dataset generate``'s layout).
+        split: the split whose scenes to collect.
+        out: the shard folder.
+        config: the collection settings (must equal those of a run being resumed).
+        workers: processes (or Ray CPUs).
+        use_ray: run the scenes as Ray tasks instead of a process pool.
+        progress: called with (scenes done, scenes in all) as shards arrive.
+
+    Raises:
+        TrajwpError: a bad split, or ``out`` holding shards of another configuration.
+    """
+    cfg = config or CollectConfig()
+    out = Path(out)
+    scenes = split_scenes(Path(data_dir), split)
+    source = {"data": str(Path(data_dir).resolve()), "split": split}
+    index = ShardIndex.load(out)
+    if index is None:
+        index = ShardIndex(out, cfg.to_json(), source, {})
+    else:
+        mismatch = config_mismatch(cfg.to_json(), index.config)
+        if mismatch:
+            raise ShardError(
+                f"{out / 'index.json'}: collected with another configuration ({mismatch}); use a new --out"
+            )
+        for name in index.verify():
+            logger.warning("%s: shard %s is missing or fails its checksum; collecting it again", out, name)
+    index.source = source
+    index.save()
+    todo = [name for name in scenes if name not in index.shards]
+    logger.info("%s: %d of %d scenes to collect", out, len(todo), len(scenes))
+    jobs = [(str(scenes[name]), name, cfg.to_json(), str(out)) for name in todo]
+    runner = _run_ray if use_ray else _run_processes
+    done = len(scenes) - len(todo)
+    if progress:
+        progress(done, len(scenes))
+    for entry in runner(jobs, workers):
+        index.shards[entry["scene"]] = entry
+        index.save()
+        done += 1
+        if progress:
+            progress(done, len(scenes))
+    stats = summarise(index)
+    write_bytes_atomic(out / STATS_FILE, json.dumps(stats, indent=1).encode())
+    return stats

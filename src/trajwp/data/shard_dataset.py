@@ -1,0 +1,91 @@
+"""A PyTorch ``Dataset`` over TWP shards, loading one sample's chunks at a time.
+
+Each item is a dict of tensors: the per-sample fields of :data:`~trajwp.data.shards.SAMPLE_FIELDS`
+(``depth`` as float32 metres) and, per ground-truth waypoint, ``waypoints`` (M, 2) and the fields of
+:data:`~trajwp.data.twp_samples.TRAJECTORY_FIELDS`. :func:`collate_samples` pads the waypoint axis of
+a batch and adds ``waypoint_mask`` (B, M_max).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from torch.utils.data import Dataset
+
+from trajwp.data.shards import INDEX_FILE, ShardError, ShardIndex, ShardReader
+from trajwp.data.twp_samples import TRAJECTORY_FIELDS
+
+
+class TWPShardDataset(Dataset):
+    """The samples of every shard listed in ``root/index.json``, in index order.
+
+    Args:
+        root: a shard folder written by ``trajwp collect``.
+        horizon: if given, the shards' trajectory horizon T must equal it.
+        tsdf_size, tsdf_resolution: if given, the shards' TSDF grid must equal them (metres).
+
+    Raises:
+        ShardError: no index, or shards of another horizon or grid (naming the index and the field).
+    """
+
+    def __init__(
+        self,
+        root: str | Path,
+        horizon: int | None = None,
+        tsdf_size: float | None = None,
+        tsdf_resolution: float | None = None,
+    ) -> None:
+        self.root = Path(root)
+        index = ShardIndex.load(self.root)
+        if index is None:
+            raise ShardError(f"{self.root / INDEX_FILE}: no shard index (run `trajwp collect` first)")
+        self.config = index.config
+        expected = {
+            "horizon": (horizon, index.config["horizon"]),
+            "tsdf.size": (tsdf_size, index.config["tsdf"]["size"]),
+            "tsdf.resolution": (tsdf_resolution, index.config["tsdf"]["resolution"]),
+        }
+        for field, (wanted, found) in expected.items():
+            if wanted is not None and abs(float(wanted) - float(found)) > 1e-9:
+                raise ShardError(f"{self.root / INDEX_FILE}: shards have {field} = {found}, expected {wanted}")
+        self.readers = [ShardReader(self.root / entry["file"]) for _, entry in sorted(index.shards.items())]
+        counts = [entry["samples"] for _, entry in sorted(index.shards.items())]
+        self._starts = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
+
+    def __len__(self) -> int:
+        return int(self._starts[-1])
+
+    def locate(self, index: int) -> tuple[int, int]:
+        """(shard number, sample within it) of a dataset index."""
+        if not 0 <= index < len(self):
+            raise IndexError(f"sample {index} out of range [0, {len(self)})")
+        shard = int(np.searchsorted(self._starts, index, side="right") - 1)
+        return shard, index - int(self._starts[shard])
+
+    def __getitem__(self, index: int) -> dict[str, torch.Tensor]:
+        shard, local = self.locate(index)
+        sample = self.readers[shard].sample(local)
+        sample["depth"] = sample["depth"].astype(np.float32)
+        return {name: torch.from_numpy(np.ascontiguousarray(value)) for name, value in sample.items()}
+
+
+def collate_samples(batch: list[dict[str, torch.Tensor]]) -> dict[str, Any]:
+    """Stack a batch, padding the per-waypoint fields to the batch's largest M (zeros) with a mask."""
+    per_waypoint = {"waypoints", *TRAJECTORY_FIELDS}
+    out: dict[str, Any] = {}
+    for name in batch[0]:
+        if name not in per_waypoint:
+            out[name] = torch.stack([item[name] for item in batch])
+    counts = [len(item["waypoints"]) for item in batch]
+    longest = max(counts)
+    for name in per_waypoint:
+        first = batch[0][name]
+        padded = torch.zeros((len(batch), longest, *first.shape[1:]), dtype=first.dtype)
+        for i, item in enumerate(batch):
+            padded[i, : counts[i]] = item[name]
+        out[name] = padded
+    out["waypoint_mask"] = torch.arange(longest)[None, :] < torch.tensor(counts)[:, None]
+    return out

@@ -1,0 +1,187 @@
+"""TWP training shards: one zarr store per scene, zipped into one file, written atomically, checksummed.
+
+Layout of ``SHARDS``::
+
+    index.json              format, the CollectConfig, the source split, and per shard: file, scene,
+                            samples, trajectories, sha256 and its stats (rewritten atomically per shard)
+    stats.json              the figures over every shard (see ``SceneStats.summary``)
+    apt_0003.zarr.zip       one scene's samples (zarr v3 in a zip store)
+
+Inside a shard, per-sample arrays have a leading sample axis chunked one sample at a time (so reading
+sample i reads only its chunks); the per-waypoint arrays are flat over the shard's waypoints, sample i
+owning rows ``waypoint_offsets[i] : waypoint_offsets[i + 1]``.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from trajwp.atomic import write_bytes_atomic
+from trajwp.data.twp_samples import TRAJECTORY_FIELDS, SourceSample
+from trajwp.errors import TrajwpError
+
+SHARD_FORMAT = "trajwp-twp-shards-1"
+INDEX_FILE = "index.json"
+STATS_FILE = "stats.json"
+
+# Per-sample arrays: name -> dtype (the leading axis is the sample).
+SAMPLE_FIELDS: dict[str, str] = {
+    "kind": "int8",
+    "node": "int32",
+    "pose": "float64",
+    "rgb": "uint8",
+    "depth": "float16",  # metres; half precision keeps 4 mm at 5 m and halves the shards
+    "tsdf": "float32",
+    "navigable": "bool",
+    "free_travel": "float32",
+    "heatmap": "float32",
+}
+
+
+class ShardError(TrajwpError):
+    """A shard or shard index that is missing, corrupt, or from another configuration."""
+
+
+def shard_file_name(scene_name: str) -> str:
+    return f"{scene_name}.zarr.zip"
+
+
+def sha256_of(path: Path) -> str:
+    digest = hashlib.sha256()
+    with open(path, "rb") as handle:
+        for block in iter(lambda: handle.read(1 << 20), b""):
+            digest.update(block)
+    return digest.hexdigest()
+
+
+def write_shard(path: Path, samples: list[SourceSample], attributes: dict[str, Any]) -> str:
+    """Write one shard atomically (a temporary zip beside it, then a rename); returns its sha256."""
+    import zarr
+    from zarr.storage import ZipStore
+
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    try:
+        store = ZipStore(tmp, mode="w")
+        root = zarr.open_group(store, mode="w", attributes=attributes)
+        for name, dtype in SAMPLE_FIELDS.items():
+            data = np.stack([np.asarray(getattr(s, name)) for s in samples]).astype(dtype)
+            root.create_array(name, data=data, chunks=(1, *data.shape[1:]))
+        counts = [len(s.waypoints) for s in samples]
+        offsets = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
+        root.create_array("waypoint_offsets", data=offsets, chunks=offsets.shape)
+        flat = {"waypoints": np.concatenate([s.waypoints for s in samples]).astype(np.float32).reshape(-1, 2)}
+        for name, (dtype, _) in TRAJECTORY_FIELDS.items():
+            flat[name] = np.concatenate([s.trajectories[name] for s in samples]).astype(dtype)
+        for name, data in flat.items():
+            root.create_array(name, data=data, chunks=(max(1, len(data)), *data.shape[1:]))
+        store.close()
+        checksum = sha256_of(tmp)
+        os.replace(tmp, path)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
+    return checksum
+
+
+class ShardReader:
+    """Lazy reader of one shard: opens the zip on first use (and again in a forked worker)."""
+
+    def __init__(self, path: Path) -> None:
+        self.path = Path(path)
+        self._root: Any = None
+        self._pid = -1
+        self._offsets: np.ndarray | None = None
+
+    def _open(self) -> Any:
+        if self._root is None or self._pid != os.getpid():
+            import zarr
+            from zarr.storage import ZipStore
+
+            try:
+                self._root = zarr.open_group(ZipStore(self.path, mode="r"), mode="r")
+                self._offsets = np.asarray(self._root["waypoint_offsets"][:])
+            except Exception as exc:
+                raise ShardError(f"{self.path}: not a readable shard ({exc})") from exc
+            self._pid = os.getpid()
+        return self._root
+
+    @property
+    def attributes(self) -> dict[str, Any]:
+        return dict(self._open().attrs)
+
+    def __len__(self) -> int:
+        self._open()
+        assert self._offsets is not None
+        return len(self._offsets) - 1
+
+    def sample(self, index: int) -> dict[str, np.ndarray]:
+        """Sample ``index`` as numpy arrays: the per-sample fields, ``waypoints`` (M, 2) and the
+        per-waypoint fields of :data:`TRAJECTORY_FIELDS` (M, ...)."""
+        root = self._open()
+        assert self._offsets is not None
+        lo, hi = int(self._offsets[index]), int(self._offsets[index + 1])
+        out = {name: np.asarray(root[name][index]).reshape(root[name].shape[1:]) for name in SAMPLE_FIELDS}
+        out["waypoints"] = np.asarray(root["waypoints"][lo:hi])
+        for name in TRAJECTORY_FIELDS:
+            out[name] = np.asarray(root[name][lo:hi])
+        return out
+
+
+@dataclass
+class ShardIndex:
+    """The ``index.json`` of a shard folder."""
+
+    root: Path
+    config: dict[str, Any]
+    source: dict[str, Any]
+    shards: dict[str, dict[str, Any]]
+
+    @classmethod
+    def load(cls, root: Path) -> ShardIndex | None:
+        """The index of ``root``, or None where there is none yet."""
+        path = Path(root) / INDEX_FILE
+        if not path.is_file():
+            return None
+        try:
+            data = json.loads(path.read_text())
+            if data.get("format") != SHARD_FORMAT:
+                raise ShardError(f"{path}: format {data.get('format')!r}, expected {SHARD_FORMAT!r}")
+            return cls(Path(root), data["config"], data["source"], data["shards"])
+        except (OSError, ValueError, KeyError) as exc:
+            raise ShardError(f"{path}: not a shard index ({exc})") from exc
+
+    def save(self) -> None:
+        payload = {"format": SHARD_FORMAT, "config": self.config, "source": self.source, "shards": self.shards}
+        write_bytes_atomic(self.root / INDEX_FILE, json.dumps(payload, indent=1, sort_keys=True).encode())
+
+    def verify(self) -> list[str]:
+        """Drop the shards whose file is missing or whose checksum is wrong; returns their names."""
+        bad = []
+        for name, entry in list(self.shards.items()):
+            path = self.root / entry["file"]
+            if not path.is_file() or sha256_of(path) != entry["sha256"]:
+                bad.append(name)
+                del self.shards[name]
+        return bad
+
+
+def config_mismatch(expected: dict[str, Any], found: dict[str, Any], prefix: str = "") -> str | None:
+    """The first field (dotted) whose value differs between two config dicts, as a message."""
+    for key in sorted(set(expected) | set(found)):
+        a, b = expected.get(key), found.get(key)
+        if isinstance(a, dict) and isinstance(b, dict):
+            message = config_mismatch(a, b, f"{prefix}{key}.")
+            if message:
+                return message
+        elif a != b:
+            return f"{prefix}{key} is {b!r} there, {a!r} here"
+    return None
