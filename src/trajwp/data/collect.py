@@ -63,7 +63,17 @@ def collect_scene_shard(scene_path: str, scene_name: str, config: dict[str, Any]
         "stats": asdict(stats),
         "seconds": time.perf_counter() - start,
         "worker_max_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0,
+        "worker_rss_mb": _current_rss_mb(),
     }
+
+
+def _current_rss_mb() -> float | None:
+    """The worker's resident memory now (Linux ``/proc``; None elsewhere), to show it stays flat."""
+    try:
+        pages = int(Path("/proc/self/statm").read_text().split()[1])
+    except (OSError, IndexError, ValueError):
+        return None
+    return pages * resource.getpagesize() / 2**20
 
 
 def _run_processes(jobs: list[tuple[str, str, dict, str]], workers: int) -> Iterator[dict[str, Any]]:

@@ -130,5 +130,7 @@ def sample_demonstrations(
             chain.append(_path(pathfinder, end, chosen))
             total += polyline_length(chain[-1])
         points = resample_polyline(np.concatenate([chain[0], *[c[1:] for c in chain[1:]]]), step)[: horizon + 1]
+        if not pathfinder.navigable_xz(points).all():  # a resampled point that rounds off the grid
+            continue
         demonstrations.append(Demonstration(waypoint=waypoint, steps=steps, points=points))
     return demonstrations

@@ -17,6 +17,7 @@ from __future__ import annotations
 import hashlib
 import json
 import os
+import zipfile
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -84,12 +85,23 @@ def write_shard(path: Path, samples: list[SourceSample], attributes: dict[str, A
         for name, data in flat.items():
             root.create_array(name, data=data, chunks=(max(1, len(data)), *data.shape[1:]))
         store.close()
+        _normalise_zip(tmp)
         checksum = sha256_of(tmp)
         os.replace(tmp, path)
     except BaseException:
         tmp.unlink(missing_ok=True)
         raise
     return checksum
+
+
+def _normalise_zip(path: Path) -> None:
+    """Rewrite a zip with its members sorted and a fixed timestamp, so that the same samples give the
+    same bytes (and checksum) whenever they are collected."""
+    with zipfile.ZipFile(path) as source:
+        members = {info.filename: source.read(info) for info in source.infolist()}
+    with zipfile.ZipFile(path, "w", zipfile.ZIP_STORED) as target:
+        for name in sorted(members):
+            target.writestr(zipfile.ZipInfo(name, date_time=(1980, 1, 1, 0, 0, 0)), members[name])
 
 
 class ShardReader:

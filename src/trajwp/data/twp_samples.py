@@ -171,7 +171,7 @@ class SceneStats:
             "graph_sources": self.graph_sources,
             "demonstration_sources": self.demonstration_sources,
             "trajectories": self.trajectories,
-            "segments_refined": self.segments,
+            "segments": self.segments,
             "rollouts": dict(self.outcomes),
             "rollouts_rejected": {"collision": self.outcomes.get("collision", 0)},
             "kept_raw": {k: self.outcomes.get(k, 0) for k in ("short", "out_of_bounds", "off_navigable")},
