@@ -35,6 +35,7 @@ format: $(STAMP)
 
 bench: $(STAMP)
 	$(BIN)/python benchmarks/sim.py
+	$(BIN)/python benchmarks/collect.py
 
 clean:
 	rm -rf $(VENV) runs .pytest_cache .ruff_cache

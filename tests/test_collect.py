@@ -151,3 +151,21 @@ def test_bad_input_is_named(shards, dataset_dir, tmp_path):
         json.dump({"episodes": [], "instruction_vocab": {"word_list": ["<PAD>", "<UNK>"]}}, handle)
     with pytest.raises(TrajwpError, match="has no episodes"):
         collect(empty, "train", tmp_path / "y", SMALL)
+
+
+@pytest.mark.slow
+def test_cli_collect_and_viz_tsdf(dataset_dir, tmp_path, capsys):
+    from trajwp.cli.main import main
+
+    out = tmp_path / "cli"
+    argv = ["collect", "--data", str(dataset_dir), "--split", "val_unseen", "--out", str(out)]
+    assert main([*argv, "--workers", "1", "--resolution", "32", "--demo-sources", "1", "--json"]) == 0
+    stats = json.loads(capsys.readouterr().out)
+    assert stats["shards"] == 1 and stats["samples"] == len(TWPShardDataset(out))
+    picture = tmp_path / "tsdf.png"
+    assert main(["viz", "tsdf", "--shards", str(out), "--sample", "0", "--out", str(picture)]) == 0
+    assert picture.stat().st_size > 10_000
+    assert main(["viz", "tsdf", "--shards", str(out), "--sample", "10000", "--out", str(picture)]) == 2
+    assert "sample 10000" in capsys.readouterr().err
+    assert main(["collect", "--data", str(tmp_path / "nowhere"), "--split", "train", "--out", str(out)]) == 2
+    assert "no such split file" in capsys.readouterr().err

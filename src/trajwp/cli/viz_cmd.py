@@ -56,10 +56,13 @@ def cmd_episode(args: argparse.Namespace) -> int:
 
 def cmd_tsdf(args: argparse.Namespace) -> int:
     from trajwp.data.shard_dataset import TWPShardDataset
+    from trajwp.errors import TrajwpError
     from trajwp.viz.topdown import save_figure
     from trajwp.viz.tsdf import draw_tsdf
 
     dataset = TWPShardDataset(args.shards)
+    if not 0 <= args.sample < len(dataset):
+        raise TrajwpError(f"{args.shards}: sample {args.sample} out of range (it holds {len(dataset)} samples)")
     shard, local = dataset.locate(args.sample)
     sample = dataset.readers[shard].sample(local)
     kind = "graph node" if int(sample["kind"]) == 0 else "demonstration"
