@@ -19,8 +19,9 @@ from pathlib import Path
 from typing import Any
 
 from trajwp.atomic import write_bytes_atomic
+from trajwp.data.collection_stats import SceneStats
 from trajwp.data.shards import STATS_FILE, ShardError, ShardIndex, config_mismatch, shard_file_name, write_shard
-from trajwp.data.twp_samples import CollectConfig, SceneStats, collect_scene_samples
+from trajwp.data.twp_samples import CollectConfig, collect_scene_samples
 from trajwp.errors import TrajwpError
 from trajwp.sim.episodes import read_split, resolve_scene
 
