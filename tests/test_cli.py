@@ -27,6 +27,8 @@ def test_every_command_has_help(capsys):
         ["demo", "--help"],
         ["scene", "--help"],
         *[["scene", c, "--help"] for c in ("generate", "render", "geodesic", "walk", "topdown")],
+        ["collect", "--help"],
+        ["viz", "tsdf", "--help"],
     ):
         with pytest.raises(SystemExit) as exit_info:
             main(argv)

@@ -158,10 +158,15 @@ def test_cli_collect_and_viz_tsdf(dataset_dir, tmp_path, capsys):
     from trajwp.cli.main import main
 
     out = tmp_path / "cli"
-    argv = ["collect", "--data", str(dataset_dir), "--split", "val_unseen", "--out", str(out)]
-    assert main([*argv, "--workers", "1", "--resolution", "32", "--demo-sources", "1", "--json"]) == 0
+    config = tmp_path / "collect.yaml"
+    config.write_text("resolution: 32\nrefinement:\n  iterations: 5\n")
+    argv = ["collect", "--data", str(dataset_dir), "--split", "val_unseen", "--out", str(out), "--config", str(config)]
+    assert main([*argv, "--workers", "1", "--demo-sources", "1", "--json"]) == 0
     stats = json.loads(capsys.readouterr().out)
     assert stats["shards"] == 1 and stats["samples"] == len(TWPShardDataset(out))
+    index = ShardIndex.load(out)
+    assert index.config["refinement"]["iterations"] == 5 and index.config["resolution"] == 32
+    assert index.config["demonstrations"]["sources_per_scene"] == 1
     picture = tmp_path / "tsdf.png"
     assert main(["viz", "tsdf", "--shards", str(out), "--sample", "0", "--out", str(picture)]) == 0
     assert picture.stat().st_size > 10_000
@@ -169,3 +174,13 @@ def test_cli_collect_and_viz_tsdf(dataset_dir, tmp_path, capsys):
     assert "sample 10000" in capsys.readouterr().err
     assert main(["collect", "--data", str(tmp_path / "nowhere"), "--split", "train", "--out", str(out)]) == 2
     assert "no such split file" in capsys.readouterr().err
+
+
+def test_config_from_a_partial_mapping():
+    cfg = CollectConfig.from_json({"refinement": {"iterations": 30}, "seed": 4})
+    assert cfg.refinement.iterations == 30 and cfg.refinement.length_slack == 0.15 and cfg.seed == 4
+    assert CollectConfig.from_json(cfg.to_json()) == cfg
+    with pytest.raises(TrajwpError, match=r"CollectConfig\.refinement: unknown field 'eta'"):
+        CollectConfig.from_json({"refinement": {"eta": 0.1}})
+    with pytest.raises(TrajwpError, match=r"RefinementConfig\.initial_step"):
+        CollectConfig.from_json({"refinement": {"initial_step": -1}})

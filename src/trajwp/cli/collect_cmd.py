@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 import os
 
-from trajwp.cli.common import add_output_arguments, emit, progress
+from trajwp.cli.common import add_output_arguments, emit, progress, read_config_file
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -24,10 +24,15 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     collect.add_argument("--out", required=True, help="shard folder")
     collect.add_argument("--workers", type=int, default=os.cpu_count() or 1, help="processes (default: all cores)")
     collect.add_argument("--ray", action="store_true", help="run the scenes as Ray tasks (the 'ray' extra)")
-    collect.add_argument("--seed", type=int, default=0, help="random seed of headings and demonstrations")
-    collect.add_argument("--resolution", type=int, default=128, help="panorama image side in pixels (default 128)")
     collect.add_argument(
-        "--demo-sources", type=int, default=8, help="shortest-path demonstration sources per scene (default 8)"
+        "--config",
+        default=None,
+        help="YAML or JSON file of CollectConfig fields, e.g. 'refinement: {iterations: 30, length_slack: 0.2}'",
+    )
+    collect.add_argument("--seed", type=int, default=None, help="random seed of headings and demonstrations (0)")
+    collect.add_argument("--resolution", type=int, default=None, help="panorama image side in pixels (128)")
+    collect.add_argument(
+        "--demo-sources", type=int, default=None, help="shortest-path demonstration sources per scene (8)"
     )
     add_output_arguments(collect)
     collect.set_defaults(func=cmd_collect)
@@ -35,14 +40,15 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 def cmd_collect(args: argparse.Namespace) -> int:
     from trajwp.data.collect import collect
-    from trajwp.data.demonstrations import DemonstrationConfig
     from trajwp.data.twp_samples import CollectConfig
 
-    config = CollectConfig(
-        resolution=args.resolution,
-        demonstrations=DemonstrationConfig(sources_per_scene=args.demo_sources),
-        seed=args.seed,
-    )
+    overrides = read_config_file(args.config) if args.config else {}
+    for key, value in (("seed", args.seed), ("resolution", args.resolution)):
+        if value is not None:
+            overrides[key] = value
+    if args.demo_sources is not None:
+        overrides.setdefault("demonstrations", {})["sources_per_scene"] = args.demo_sources
+    config = CollectConfig.from_json(overrides)
     bar = progress(total=None, desc="scenes", unit="scene")
 
     def advance(done: int, total: int) -> None:

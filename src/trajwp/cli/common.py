@@ -73,3 +73,29 @@ def progress(iterable=None, **kwargs):
     kwargs.setdefault("disable", None if sys.stderr.isatty() else True)
     kwargs.setdefault("leave", False)
     return tqdm(iterable, **kwargs)
+
+
+def read_config_file(path: str) -> dict[str, Any]:
+    """A config mapping from a ``.yaml`` / ``.yml`` or ``.json`` file.
+
+    Raises:
+        TrajwpError: a missing or unparsable file, or one that is not a mapping.
+    """
+    from pathlib import Path
+
+    from trajwp.errors import TrajwpError
+
+    file = Path(path)
+    try:
+        text = file.read_text()
+        if file.suffix.lower() in (".yaml", ".yml"):
+            import yaml
+
+            data = yaml.safe_load(text)
+        else:
+            data = json.loads(text)
+    except Exception as exc:
+        raise TrajwpError(f"{file}: not a readable config file ({exc})") from exc
+    if not isinstance(data, dict):
+        raise TrajwpError(f"{file}: a config file must hold a mapping of fields, got {type(data).__name__}")
+    return data
