@@ -94,3 +94,23 @@ def small_dataset(tmp_path_factory):
     config = DatasetConfig(train_scenes=2, val_unseen_scenes=1, episodes_per_scene=8, val_seen_per_scene=3, seed=3)
     manifest = generate_dataset(out, config, workers=2)
     return out, manifest
+
+
+def _small_collect_config():
+    from trajwp.data.demonstrations import DemonstrationConfig
+    from trajwp.data.twp_samples import CollectConfig
+
+    return CollectConfig(resolution=32, demonstrations=DemonstrationConfig(sources_per_scene=2))
+
+
+SMALL_COLLECT = _small_collect_config()
+
+
+@pytest.fixture(scope="session")
+def small_shards(small_dataset, tmp_path_factory):
+    """TWP shards of the small benchmark's train split at 32² (and the collect stats)."""
+    from trajwp.data.collect import collect
+
+    out = tmp_path_factory.mktemp("shards")
+    stats = collect(small_dataset[0], "train", out, SMALL_COLLECT, workers=2)
+    return out, stats

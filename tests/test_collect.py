@@ -11,9 +11,9 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
+from conftest import SMALL_COLLECT as SMALL
 from trajwp.data.clearance_refinement import SegmentOutcome
 from trajwp.data.collect import collect
-from trajwp.data.demonstrations import DemonstrationConfig
 from trajwp.data.shard_dataset import TWPShardDataset, collate_samples
 from trajwp.data.shards import ShardError, ShardIndex, ShardReader
 from trajwp.data.twp_samples import DEMONSTRATION_SOURCE, GRAPH_SOURCE, CollectConfig
@@ -23,8 +23,6 @@ from trajwp.geometry.polar import egocentric_to_world, polar_bin_of
 from trajwp.sim.pathfinder import PathFinder
 from trajwp.sim.scene_io import load_scene
 
-SMALL = CollectConfig(resolution=32, demonstrations=DemonstrationConfig(sources_per_scene=2))
-
 
 @pytest.fixture(scope="module")
 def dataset_dir(small_dataset):
@@ -32,10 +30,8 @@ def dataset_dir(small_dataset):
 
 
 @pytest.fixture(scope="module")
-def shards(dataset_dir, tmp_path_factory):
-    out = tmp_path_factory.mktemp("shards")
-    stats = collect(dataset_dir, "train", out, SMALL, workers=2)
-    return out, stats
+def shards(small_shards):
+    return small_shards
 
 
 def test_index_stats_and_dataset(shards):

@@ -4,13 +4,16 @@ from __future__ import annotations
 
 import argparse
 
+from trajwp.cli import predictor_cmd
 from trajwp.cli.common import add_output_arguments, emit, progress
 
 _ORDER = ("ne", "osr", "sr", "spl", "ndtw", "sdtw", "path_length", "steps", "cr", "episodes")
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
-    evaluate = subparsers.add_parser("eval", help="evaluation: navigation metrics of an agent on a split")
+    evaluate = subparsers.add_parser(
+        "eval", help="evaluation: navigation metrics of an agent, waypoint-predictor metrics of a checkpoint"
+    )
     commands = evaluate.add_subparsers(dest="eval_command", metavar="COMMAND", required=True)
     nav = commands.add_parser(
         "nav",
@@ -34,6 +37,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     )
     add_output_arguments(nav)
     nav.set_defaults(func=cmd_nav)
+    predictor_cmd.register_eval(commands)
 
 
 def format_table(metrics: dict[str, float]) -> list[str]:

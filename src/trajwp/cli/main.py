@@ -11,7 +11,7 @@ from trajwp.errors import TrajwpError
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from trajwp.cli import collect_cmd, dataset_cmd, demo_cmd, eval_cmd, scene_cmd, viz_cmd
+    from trajwp.cli import collect_cmd, dataset_cmd, demo_cmd, eval_cmd, predictor_cmd, scene_cmd, train_cmd, viz_cmd
 
     parser = argparse.ArgumentParser(
         prog="trajwp",
@@ -24,7 +24,9 @@ def build_parser() -> argparse.ArgumentParser:
     scene_cmd.register(commands)
     dataset_cmd.register(commands)
     collect_cmd.register(commands)
+    train_cmd.register(commands)
     eval_cmd.register(commands)
+    predictor_cmd.register(commands)
     viz_cmd.register(commands)
     return parser
 

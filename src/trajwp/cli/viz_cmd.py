@@ -24,6 +24,17 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     tsdf.add_argument("--sample", type=int, required=True, help="sample index over the whole folder")
     tsdf.add_argument("--out", required=True, help="output .png")
     tsdf.set_defaults(func=cmd_tsdf)
+    candidates = commands.add_parser(
+        "candidates", help="Figure 3: a scene's candidates, node-centric vs trajectory waypoints (reachable yellow)"
+    )
+    candidates.add_argument("--shards", required=True, help="shards of the scene's split")
+    candidates.add_argument("--scene", required=True, help="scene name, as in the shards (e.g. apt_0061)")
+    candidates.add_argument("--twp", required=True, help="TWP run folder")
+    candidates.add_argument("--cwp", default=None, help="CWP run folder (the node-centric panel)")
+    candidates.add_argument("--sources", type=int, default=12, help="graph-node sources to draw (default 12)")
+    candidates.add_argument("--no-guidance", action="store_true", help="the TWP without TSDF guidance")
+    candidates.add_argument("--out", required=True, help="output .png")
+    candidates.set_defaults(func=cmd_candidates)
 
 
 def cmd_episode(args: argparse.Namespace) -> int:
@@ -69,5 +80,46 @@ def cmd_tsdf(args: argparse.Namespace) -> int:
     title = f"{dataset.readers[shard].path.name} sample {local} ({kind}): TSDF, raw and adjusted trajectories"
     cfg = dataset.config["tsdf"]
     save_figure(draw_tsdf(sample, cfg["size"], cfg["truncation"], title), Path(args.out))
+    print(f"wrote {args.out}")
+    return 0
+
+
+def cmd_candidates(args: argparse.Namespace) -> int:
+    import numpy as np
+    import torch
+
+    from trajwp.data.shards import ShardIndex, ShardReader
+    from trajwp.data.twp_samples import GRAPH_SOURCE
+    from trajwp.errors import TrajwpError
+    from trajwp.eval.predictor_eval import straight_line_path
+    from trajwp.models.checkpoint import load_checkpoint
+    from trajwp.sim.pathfinder import PathFinder
+    from trajwp.sim.scene_io import load_scene
+    from trajwp.viz.candidates import draw_candidates
+    from trajwp.viz.topdown import save_figure
+
+    index = ShardIndex.load(Path(args.shards))
+    if index is None or args.scene not in index.shards:
+        raise TrajwpError(f"{args.shards}: no shard for scene {args.scene!r}")
+    entry = index.shards[args.scene]
+    reader = ShardReader(Path(args.shards) / entry["file"])
+    samples = [s for s in (reader.sample(i) for i in range(len(reader))) if int(s["kind"]) == GRAPH_SOURCE]
+    samples = samples[: args.sources]
+    rgb = torch.from_numpy(np.stack([s["rgb"] for s in samples]))
+    depth = torch.from_numpy(np.stack([s["depth"] for s in samples]).astype(np.float32))
+    tsdf = torch.from_numpy(np.stack([s["tsdf"] for s in samples]))
+    panels = {}
+    if args.cwp:
+        _, cwp = load_checkpoint(args.cwp)
+        waypoints = cwp.predict_waypoints(rgb if cwp.config.encoder.rgb != "none" else None, depth)
+        panels["node-centric (CWP)"] = [[straight_line_path(w) for w in ws] for ws in waypoints]
+    _, twp = load_checkpoint(args.twp)
+    candidates = twp.predict(
+        rgb, depth, tsdf, guidance=not args.no_guidance, generator=torch.Generator().manual_seed(0)
+    )
+    panels["trajectory waypoints (TWP)"] = [[c.points for c in cs] for cs in candidates]
+    pathfinder = PathFinder(load_scene(entry["scene_path"]))
+    title = f"{args.scene}: {len(samples)} source nodes"
+    save_figure(draw_candidates(pathfinder, [s["pose"] for s in samples], panels, title), Path(args.out))
     print(f"wrote {args.out}")
     return 0

@@ -17,6 +17,16 @@ from trajwp.sim.scene import Scene
 _SKIP = {"floor", "ceiling", "wall", "unknown"}
 
 
+def navigability_image(pathfinder: PathFinder) -> np.ndarray:
+    """(rows, cols, 3) float RGB of the grid: white off the floor, grey floor, pale navigable space,
+    dark obstacles; show with ``extent=(x0, x1, z1, z0), origin="upper"``."""
+    image = np.full((*pathfinder.shape, 3), 1.0)
+    image[pathfinder.floor] = (0.86, 0.86, 0.86)
+    image[pathfinder.navigable] = (0.97, 0.99, 0.95)
+    image[pathfinder.occupied] = (0.35, 0.35, 0.38)
+    return image
+
+
 def draw_topdown(
     scene: Scene,
     pathfinder: PathFinder,
@@ -33,10 +43,7 @@ def draw_topdown(
     import matplotlib.pyplot as plt
     from matplotlib.patches import Circle, Rectangle
 
-    image = np.full((*pathfinder.shape, 3), 1.0)
-    image[pathfinder.floor] = (0.86, 0.86, 0.86)
-    image[pathfinder.navigable] = (0.97, 0.99, 0.95)
-    image[pathfinder.occupied] = (0.35, 0.35, 0.38)
+    image = navigability_image(pathfinder)
     x0, x1, z0, z1 = pathfinder.extent
     width, depth = x1 - x0, z1 - z0
     fig, ax = plt.subplots(figsize=(min(12.0, 2.0 + 0.6 * width), min(10.0, 1.5 + 0.6 * depth)), dpi=110)

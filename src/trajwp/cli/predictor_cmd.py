@@ -1,0 +1,97 @@
+"""``trajwp eval predictor`` and ``trajwp benchmark predictor``: the waypoint-predictor metrics and the
+paper's Tables 1 and 2."""
+
+from __future__ import annotations
+
+import argparse
+
+from trajwp.cli.common import add_output_arguments, emit, progress
+
+_ORDER = ("mean_abs_delta", "abs_mean_delta", "open_waypoints", "open_points", "d_c", "d_h", "near_obstacle", "nodes")
+
+
+def register_eval(commands: argparse._SubParsersAction) -> None:
+    predictor = commands.add_parser(
+        "predictor",
+        help="waypoint-predictor metrics of a checkpoint on shards: |Δ|, %%Open, d_C, d_H, points near obstacles",
+    )
+    predictor.add_argument("--shards", required=True, help="evaluation shards (e.g. val_unseen)")
+    predictor.add_argument("--ckpt", required=True, help="run folder of 'trajwp train twp'")
+    predictor.add_argument("--no-guidance", action="store_true", help="TWP without the TSDF guidance")
+    predictor.add_argument("--guidance-end", choices=("first", "last"), default=None, help="which end is guided")
+    predictor.add_argument("--guidance-steps", type=int, default=None, help="guided denoising steps")
+    predictor.add_argument("--limit", type=int, default=None, help="only the first N graph-node samples")
+    predictor.add_argument("--seed", type=int, default=0, help="seeds the diffusion noise")
+    add_output_arguments(predictor)
+    predictor.set_defaults(func=cmd_eval_predictor)
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    benchmark = subparsers.add_parser("benchmark", help="the paper's tables on the embedded benchmark")
+    commands = benchmark.add_subparsers(dest="benchmark_command", metavar="COMMAND", required=True)
+    table = commands.add_parser(
+        "predictor",
+        help="Table 1 (CWP baselines vs TWP) and Table 2 (encoder x guidance) as Markdown and JSON",
+    )
+    table.add_argument("--shards", required=True, help="evaluation shards (the embedded val_unseen split)")
+    table.add_argument("--twp", required=True, help="TWP run folder")
+    table.add_argument("--cwp-depth", default=None, help="depth-only CWP run folder (ETPNav's predictor)")
+    table.add_argument("--cwp-rgbd", default=None, help="RGB-D CWP run folder (RecBERT / SmartWay's)")
+    table.add_argument(
+        "--encoder", action="append", default=[], metavar="NAME=RUN", help="a Table 2 row: TWP run with that encoder"
+    )
+    table.add_argument("--out", required=True, help="folder for table1.md, table2.md, predictor_benchmark.json")
+    table.add_argument("--limit", type=int, default=None, help="only the first N graph-node samples")
+    add_output_arguments(table)
+    table.set_defaults(func=cmd_benchmark)
+
+
+def _overrides(args: argparse.Namespace) -> dict | None:
+    guidance = {}
+    if args.guidance_end:
+        guidance["end"] = args.guidance_end
+    if args.guidance_steps is not None:
+        guidance["steps"] = args.guidance_steps
+    return {"guidance": guidance} if guidance else None
+
+
+def cmd_eval_predictor(args: argparse.Namespace) -> int:
+    from trajwp.eval.predictor_eval import evaluate_predictor
+
+    result = evaluate_predictor(
+        args.ckpt, args.shards, not args.no_guidance, _overrides(args), args.limit, seed=args.seed
+    )
+    header = "  ".join(f"{k:>15}" for k in _ORDER)
+    values = "  ".join(f"{result[k]:>15.3f}" for k in _ORDER)
+    emit(result, args.json, [header, values])
+    return 0
+
+
+def cmd_benchmark(args: argparse.Namespace) -> int:
+    from trajwp.errors import TrajwpError
+    from trajwp.eval.predictor_benchmark import predictor_benchmark
+
+    baselines = {}
+    if args.cwp_depth:
+        baselines["CWP depth-only (ETPNav)"] = args.cwp_depth
+    if args.cwp_rgbd:
+        baselines["CWP RGB-D (RecBERT / SmartWay)"] = args.cwp_rgbd
+    encoders = {}
+    for item in args.encoder:
+        name, sep, run = item.partition("=")
+        if not sep or not name or not run:
+            raise TrajwpError(f"--encoder {item!r}: expected NAME=RUN")
+        encoders[name] = run
+    bar = progress(total=None, desc="evaluations", unit="run")
+
+    def advance(done: int, total: int) -> None:
+        bar.total = total
+        bar.update(done - bar.n)
+
+    result = predictor_benchmark(args.shards, args.out, args.twp, baselines, encoders or None, args.limit, advance)
+    bar.close()
+    from pathlib import Path
+
+    lines = [(Path(args.out) / "table1.md").read_text(), (Path(args.out) / "table2.md").read_text()]
+    emit(result, args.json, lines)
+    return 0

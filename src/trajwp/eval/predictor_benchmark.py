@@ -1,0 +1,114 @@
+"""Tables 1 and 2 of the paper on a split of TWP shards: the node-centric baselines against the TWP,
+and the TWP's encoders with and without TSDF guidance (both ends of the reverse process).
+
+Writes ``table1.md``, ``table2.md`` and ``predictor_benchmark.json`` (every figure of every row), with
+the paper's numbers beside ours for reference (theirs are R2R-CE val-unseen on MP3D; ours are the
+embedded benchmark's, so only the comparisons within a table carry over).
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any
+
+from trajwp.atomic import write_bytes_atomic
+from trajwp.eval.predictor_eval import evaluate_predictor
+
+# REFERENCE.md: Table 1 (|Δ|, %Open, d_C, d_H) and Table 2 (%Open, d_C, d_H) of the paper.
+PAPER_TABLE1 = {
+    "ETPNav (CWP, depth)": (1.39, 84.05, 1.04, 2.01),
+    "RecBERT (CWP, RGB-D)": (1.40, 79.86, 1.07, 2.00),
+    "SmartWay (CWP, RGB-D)": (1.41, 87.26, 1.03, 1.96),
+    "TWP": (1.47, 95.84, 0.54, 1.95),
+}
+PAPER_TABLE2 = {
+    ("resnet50", False): (86.87, 1.05, 2.16),
+    ("resnet50", True): (94.96, 0.64, 1.96),
+    ("dinov3", False): (88.34, 0.87, 2.06),
+    ("dinov3", True): (95.84, 0.54, 1.95),
+}
+COLUMNS = (
+    ("mean_abs_delta", "mean abs Δ", 2),
+    ("abs_mean_delta", "abs mean Δ", 2),
+    ("open_waypoints", "%Open (waypoints)", 2),
+    ("open_points", "%Open (all points)", 2),
+    ("d_c", "d_C", 3),
+    ("d_h", "d_H", 3),
+    ("near_obstacle", "% points < ε", 2),
+)
+
+
+def _guidance(end: str) -> dict[str, Any]:
+    return {"guidance": {"end": end}}
+
+
+def _markdown(rows: list[dict[str, Any]], first: str) -> str:
+    header = [first, *[title for _, title, _ in COLUMNS], "paper"]
+    lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+    for row in rows:
+        cells = [row["name"], *[f"{row['metrics'][key]:.{digits}f}" for key, _, digits in COLUMNS]]
+        paper = row.get("paper")
+        cells.append(" / ".join(f"{v:g}" for v in paper) if paper else "")
+        lines.append("| " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"
+
+
+def predictor_benchmark(
+    shards: str | Path,
+    out: str | Path,
+    twp: str | Path,
+    baselines: dict[str, str | Path],
+    encoders: dict[str, str | Path] | None = None,
+    limit: int | None = None,
+    progress=None,
+) -> dict[str, Any]:
+    """Build both tables.
+
+    Args:
+        shards: the evaluation shards (the embedded val_unseen split).
+        out: where the tables go.
+        twp: the TWP checkpoint of Table 1.
+        baselines: row name -> CWP checkpoint (e.g. the depth-only and the RGB-D one).
+        encoders: Table 2's rows: encoder name -> TWP checkpoint (default: {"cnn": twp}).
+        limit: only the first ``limit`` graph-node samples.
+    """
+    out = Path(out)
+    jobs: list[tuple[str, str, Path, bool, dict[str, Any] | None]] = []
+    for name, ckpt in baselines.items():
+        jobs.append(("table1", name, Path(ckpt), False, None))
+    jobs.append(("table1", "TWP without guidance", Path(twp), False, None))
+    jobs.append(("table1", "TWP (guidance on the first 3 steps)", Path(twp), True, _guidance("first")))
+    jobs.append(("table1", "TWP (guidance on the last 3 steps)", Path(twp), True, _guidance("last")))
+    for encoder, ckpt in (encoders or {"cnn": twp}).items():
+        jobs.append(("table2", f"{encoder}, no guidance", Path(ckpt), False, None))
+        jobs.append(("table2", f"{encoder}, guidance (first 3)", Path(ckpt), True, _guidance("first")))
+        jobs.append(("table2", f"{encoder}, guidance (last 3)", Path(ckpt), True, _guidance("last")))
+    tables: dict[str, list[dict[str, Any]]] = {"table1": [], "table2": []}
+    for i, (table, name, ckpt, guided, overrides) in enumerate(jobs):
+        metrics = evaluate_predictor(ckpt, shards, guidance=guided, overrides=overrides, limit=limit)
+        paper = _paper_row(table, name)
+        tables[table].append({"name": name, "checkpoint": str(ckpt), "metrics": metrics, "paper": paper})
+        if progress:
+            progress(i + 1, len(jobs))
+    result = {"shards": str(shards), "limit": limit, **tables}
+    out.mkdir(parents=True, exist_ok=True)
+    write_bytes_atomic(out / "table1.md", _markdown(tables["table1"], "predictor").encode())
+    write_bytes_atomic(out / "table2.md", _markdown(tables["table2"], "encoder, guidance").encode())
+    write_bytes_atomic(out / "predictor_benchmark.json", json.dumps(result, indent=1).encode())
+    return result
+
+
+def _paper_row(table: str, name: str) -> tuple[float, ...] | None:
+    """The paper's figures for a row: CWP rows by their input, the TWP with guidance on its first steps
+    (the paper's setting), Table 2 by encoder and guidance."""
+    lowered = name.lower()
+    if table == "table1":
+        if lowered.startswith("twp"):
+            return PAPER_TABLE1["TWP"] if "first" in lowered else None
+        if "rgb-d" in lowered:
+            return PAPER_TABLE1["SmartWay (CWP, RGB-D)"]
+        return PAPER_TABLE1["ETPNav (CWP, depth)"] if "depth" in lowered else None
+    if "last" in lowered:
+        return None
+    return PAPER_TABLE2.get((name.split(",")[0], "no guidance" not in lowered))

@@ -1,0 +1,91 @@
+"""Evaluating a waypoint predictor checkpoint on TWP shards (the graph-node samples of a split)."""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from torch.utils.data import DataLoader, Subset
+
+from trajwp.data.shard_dataset import TWPShardDataset, collate_samples
+from trajwp.data.twp_samples import GRAPH_SOURCE
+from trajwp.eval.predictor_metrics import PredictorMetrics
+from trajwp.geometry.polar import DISTANCE_BIN_SIZE
+from trajwp.models.checkpoint import load_checkpoint, read_checkpoint_config
+
+
+def straight_line_path(waypoint: np.ndarray) -> np.ndarray:
+    """The points (k, 2) a rotate-then-forward controller passes on its way to a node-centric waypoint:
+    one per 0.25 m step, the waypoint last."""
+    distance = float(np.linalg.norm(waypoint))
+    steps = max(1, round(distance / DISTANCE_BIN_SIZE))
+    return waypoint[None, :] * (np.arange(1, steps + 1) / steps)[:, None]
+
+
+def graph_samples(dataset: TWPShardDataset, limit: int | None = None) -> list[int]:
+    """Indices of the graph-node samples (their ground truth is the full neighbourhood)."""
+    chosen = []
+    for shard, reader in enumerate(dataset.readers):
+        kinds = np.asarray(reader._open()["kind"][:])
+        start = int(dataset._starts[shard])
+        chosen.extend(start + int(i) for i in np.flatnonzero(kinds == GRAPH_SOURCE))
+    return chosen[:limit] if limit else chosen
+
+
+def evaluate_predictor(
+    checkpoint: str | Path,
+    shards: str | Path,
+    guidance: bool = True,
+    overrides: dict[str, Any] | None = None,
+    limit: int | None = None,
+    batch_size: int = 16,
+    seed: int = 0,
+    threads: int = 2,
+) -> dict[str, Any]:
+    """The predictor metrics of a checkpoint over the graph-node samples of ``shards``.
+
+    Args:
+        guidance: TSDF guidance on (TWP only).
+        overrides: config fields changed at load (e.g. ``{"guidance": {...}}``).
+        limit: evaluate the first ``limit`` graph-node samples only.
+    """
+    torch.set_num_threads(threads)
+    kind, model = load_checkpoint(checkpoint, overrides)
+    horizon = read_checkpoint_config(checkpoint)["config"].get("horizon")
+    dataset = TWPShardDataset(shards, horizon=horizon)
+    size = float(dataset.config["tsdf"]["size"])
+    epsilon = model.config.guidance.epsilon if kind == "twp" else 0.3
+    metrics = PredictorMetrics(size=size, epsilon=epsilon)
+    subset = Subset(dataset, graph_samples(dataset, limit))
+    generator = torch.Generator().manual_seed(seed)
+    started = time.perf_counter()
+    for batch in DataLoader(subset, batch_size=batch_size, collate_fn=collate_samples):
+        rgb = batch["rgb"] if model.config.encoder.rgb != "none" else None
+        if kind == "twp":
+            candidates = model.predict(rgb, batch["depth"], batch["tsdf"], size, guidance, generator)
+            predictions = [
+                (np.array([c.waypoint for c in cs]).reshape(-1, 2), [c.points for c in cs]) for cs in candidates
+            ]
+        else:
+            predictions = [
+                (w, [straight_line_path(p) for p in w]) for w in model.predict_waypoints(rgb, batch["depth"])
+            ]
+        for i, (waypoints, paths) in enumerate(predictions):
+            count = int(batch["waypoint_mask"][i].sum())
+            sample = {
+                "waypoints": batch["waypoints"][i, :count].numpy(),
+                "navigable": batch["navigable"][i].numpy(),
+                "tsdf": batch["tsdf"][i].numpy(),
+            }
+            metrics.add(sample, waypoints, paths)
+    seconds = time.perf_counter() - started
+    return metrics.summary() | {
+        "model": kind,
+        "checkpoint": str(checkpoint),
+        "guidance": bool(guidance and kind == "twp"),
+        "seconds": seconds,
+        "ms_per_node": 1000 * seconds / max(1, metrics.nodes),
+    }

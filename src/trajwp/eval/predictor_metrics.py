@@ -1,0 +1,106 @@
+"""Waypoint-predictor metrics (Table 1 of the paper; definitions in REFERENCE.md), per source node.
+
+Every prediction is a waypoint and the path the agent executes to reach it: the straight line for a
+node-centric waypoint, the truncated trajectory for a trajectory waypoint. One rule judges both: the
+path, densified to half a cell, is checked against the true navigable space (agent radius) on the
+sample's egocentric grid.
+
+- Δ = #predicted − #ground truth per node; |mean Δ| and mean |Δ| are both reported.
+- %Open (waypoints): the share of predicted waypoints whose path reaches them in free space, pooled over
+  the split (for a straight line this is REFERENCE.md's stepping rule); ``open_waypoints_free`` only asks
+  that the waypoint itself lies in free space; ``open_points``: the share of all path points (one per
+  0.25 m step or trajectory point) in free space.
+- d_C = mean over nodes of ½ (mean over predictions of the distance to the nearest ground truth + mean
+  over ground truths of the distance to the nearest prediction); d_H = mean over nodes of the larger of
+  the two maxima. Nodes without a prediction or without a ground truth are left out of d_C and d_H.
+- ``near_obstacle``: the share of path points where the observed TSDF is below ε (the guidance's J_safe
+  criterion).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from trajwp.geometry.polyline import densify_polyline
+
+
+def chamfer_and_hausdorff(predicted: np.ndarray, truth: np.ndarray) -> tuple[float, float]:
+    """(d_C, d_H) of two point sets (n, 2), (m, 2), both non-empty (metres)."""
+    distances = np.linalg.norm(predicted[:, None, :] - truth[None, :, :], axis=-1)
+    to_truth, to_prediction = distances.min(axis=1), distances.min(axis=0)
+    return 0.5 * (to_truth.mean() + to_prediction.mean()), max(to_truth.max(), to_prediction.max())
+
+
+def grid_lookup(grid: np.ndarray, points: np.ndarray, size: float, fill) -> np.ndarray:
+    """Values of an egocentric (H, W) grid (rows forward, columns right, ``size`` metres, agent at the
+    centre) at points (..., 2), nearest cell; ``fill`` off the grid."""
+    n = grid.shape[0]
+    cell = size / n
+    cols = np.floor((points[..., 0] + size / 2) / cell).astype(np.int64)
+    rows = np.floor((points[..., 1] + size / 2) / cell).astype(np.int64)
+    inside = (rows >= 0) & (rows < n) & (cols >= 0) & (cols < n)
+    out = np.full(points.shape[:-1], fill, dtype=grid.dtype)
+    out[inside] = grid[rows[inside], cols[inside]]
+    return out
+
+
+@dataclass
+class PredictorMetrics:
+    """Accumulates the metrics over source nodes; :meth:`summary` gives the figures."""
+
+    size: float = 6.4
+    epsilon: float = 0.3
+    nodes: int = 0
+    deltas: list[int] = field(default_factory=list)
+    chamfer: list[float] = field(default_factory=list)
+    hausdorff: list[float] = field(default_factory=list)
+    waypoints: int = 0
+    open_waypoints: int = 0
+    open_waypoints_free: int = 0
+    points: int = 0
+    open_points: int = 0
+    near_obstacle_points: int = 0
+
+    def add(self, sample: Mapping[str, np.ndarray], waypoints: np.ndarray, paths: Sequence[np.ndarray]) -> None:
+        """One source node: its sample (``navigable``, ``tsdf``, ``waypoints``), the predicted waypoints
+        (n, 2) and, per waypoint, its executed path points after the origin (k, 2), ending at it."""
+        waypoints = np.asarray(waypoints, dtype=np.float64).reshape(-1, 2)
+        truth = np.asarray(sample["waypoints"], dtype=np.float64).reshape(-1, 2)
+        navigable, tsdf = np.asarray(sample["navigable"]), np.asarray(sample["tsdf"])
+        cell = self.size / navigable.shape[0]
+        self.nodes += 1
+        self.deltas.append(len(waypoints) - len(truth))
+        if len(waypoints) and len(truth):
+            d_c, d_h = chamfer_and_hausdorff(waypoints, truth)
+            self.chamfer.append(d_c)
+            self.hausdorff.append(d_h)
+        for waypoint, path in zip(waypoints, paths, strict=True):
+            path = np.asarray(path, dtype=np.float64).reshape(-1, 2)
+            dense = np.array(densify_polyline(np.vstack([np.zeros((1, 2)), path]), cell / 2))
+            self.waypoints += 1
+            self.open_waypoints += int(grid_lookup(navigable, dense, self.size, False).all())
+            self.open_waypoints_free += int(grid_lookup(navigable, waypoint[None], self.size, False)[0])
+            self.points += len(path)
+            self.open_points += int(grid_lookup(navigable, path, self.size, False).sum())
+            # Bilinear would be smoother; nearest cell is enough for a share of points.
+            self.near_obstacle_points += int((grid_lookup(tsdf, path, self.size, -np.inf) < self.epsilon).sum())
+
+    def summary(self) -> dict[str, float]:
+        deltas = np.array(self.deltas, dtype=np.float64)
+        return {
+            "nodes": self.nodes,
+            "abs_mean_delta": float(abs(deltas.mean())) if len(deltas) else float("nan"),
+            "mean_abs_delta": float(np.abs(deltas).mean()) if len(deltas) else float("nan"),
+            "mean_delta": float(deltas.mean()) if len(deltas) else float("nan"),
+            "open_waypoints": 100.0 * self.open_waypoints / max(1, self.waypoints),
+            "open_waypoints_free": 100.0 * self.open_waypoints_free / max(1, self.waypoints),
+            "open_points": 100.0 * self.open_points / max(1, self.points),
+            "d_c": float(np.mean(self.chamfer)) if self.chamfer else float("nan"),
+            "d_h": float(np.mean(self.hausdorff)) if self.hausdorff else float("nan"),
+            "near_obstacle": 100.0 * self.near_obstacle_points / max(1, self.points),
+            "predicted_waypoints": self.waypoints,
+            "nodes_scored": len(self.chamfer),
+        }

@@ -1,0 +1,1 @@
+"""Models: encoders, the Trajectory Waypoint Predictor (TWP) and the node-centric CWP baseline."""

@@ -1,0 +1,105 @@
+"""Checkpoints: ``model.safetensors`` (weights, the TWP's normaliser included) + ``config.json``.
+
+``config.json`` holds the model kind ("twp" or "cwp") and its config; loading rebuilds the model from
+the config and checks every tensor's shape against it, naming the first that does not fit.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import tempfile
+from pathlib import Path
+from typing import Any
+
+from torch import nn
+
+from trajwp.atomic import write_bytes_atomic
+from trajwp.errors import TrajwpError
+from trajwp.models.config import CWPConfig, TWPConfig, config_from_json, config_to_json
+
+WEIGHTS_FILE = "model.safetensors"
+CONFIG_FILE = "config.json"
+MODEL_KINDS = ("twp", "cwp")
+
+
+def build_model(kind: str, config: TWPConfig | CWPConfig) -> nn.Module:
+    from trajwp.models.cwp import CWP
+    from trajwp.models.twp import TWP
+
+    if kind not in MODEL_KINDS:
+        raise TrajwpError(f"unknown model {kind!r} (choose from: {', '.join(MODEL_KINDS)})")
+    return TWP(config) if kind == "twp" else CWP(config)  # type: ignore[arg-type]
+
+
+def config_class(kind: str) -> type:
+    return TWPConfig if kind == "twp" else CWPConfig
+
+
+def save_checkpoint(folder: str | Path, kind: str, model: nn.Module, extra: dict[str, Any] | None = None) -> Path:
+    """Write the weights and the config atomically into ``folder``."""
+    from safetensors.torch import save_file
+
+    folder = Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    state = {k: v.detach().contiguous() for k, v in model.state_dict().items()}
+    fd, tmp = tempfile.mkstemp(dir=folder, prefix=".model.", suffix=".tmp")
+    os.close(fd)
+    try:
+        save_file(state, tmp)
+        os.replace(tmp, folder / WEIGHTS_FILE)
+    finally:
+        Path(tmp).unlink(missing_ok=True)
+    payload = {"model": kind, "config": config_to_json(model.config)} | (extra or {})
+    write_bytes_atomic(folder / CONFIG_FILE, json.dumps(payload, indent=1).encode())
+    return folder
+
+
+def read_checkpoint_config(folder: str | Path) -> dict[str, Any]:
+    path = Path(folder) / CONFIG_FILE
+    try:
+        data = json.loads(path.read_text())
+        kind = data["model"]
+        config_from_json(config_class(kind), data["config"])
+    except (OSError, ValueError, KeyError) as exc:
+        raise TrajwpError(f"{path}: not a trajwp checkpoint config ({exc})") from exc
+    if kind not in MODEL_KINDS:
+        raise TrajwpError(f"{path}: model {kind!r} is not one of {MODEL_KINDS}")
+    return data
+
+
+def load_checkpoint(folder: str | Path, overrides: dict[str, Any] | None = None) -> tuple[str, nn.Module]:
+    """The model of a checkpoint folder, in eval mode.
+
+    Args:
+        overrides: config fields to change at load (inference-only ones such as ``guidance``).
+
+    Raises:
+        TrajwpError: a missing file, or a tensor missing, unexpected or of the wrong shape (named).
+    """
+    from safetensors import SafetensorError
+    from safetensors.torch import load_file
+
+    folder = Path(folder)
+    data = read_checkpoint_config(folder)
+    kind = data["model"]
+    merged = data["config"] | (overrides or {})
+    model = build_model(kind, config_from_json(config_class(kind), merged))
+    weights = folder / WEIGHTS_FILE
+    try:
+        state = load_file(weights)
+    except (OSError, SafetensorError) as exc:
+        raise TrajwpError(f"{weights}: cannot read the weights ({exc})") from exc
+    own = model.state_dict()
+    for name, tensor in state.items():
+        if name not in own:
+            raise TrajwpError(f"{weights}: tensor {name!r} is not in a {kind} model of this config")
+        if tuple(tensor.shape) != tuple(own[name].shape):
+            raise TrajwpError(
+                f"{weights}: tensor {name!r} has shape {tuple(tensor.shape)}, the config gives {tuple(own[name].shape)}"
+            )
+    missing = sorted(set(own) - set(state))
+    if missing:
+        raise TrajwpError(f"{weights}: tensor {missing[0]!r} is missing ({len(missing)} in all)")
+    model.load_state_dict(state)
+    return kind, model.eval()

@@ -1,0 +1,171 @@
+"""Typed configs of the predictors, with the paper's values as defaults (saved beside every checkpoint)."""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, field, fields
+from typing import Any
+
+from trajwp.errors import TrajwpError, require
+
+RGB_ENCODERS = ("cnn", "dinov3", "resnet50", "none")
+DEPTH_ENCODERS = ("cnn", "ddppo")
+GUIDANCE_ENDS = ("first", "last")
+DENOISERS = ("transformer", "unet")
+
+
+@dataclass(frozen=True)
+class EncoderConfig:
+    """The panorama encoder.
+
+    Attributes:
+        rgb: "cnn" (trained from scratch; the embedded default), "dinov3" or "resnet50" (frozen, from
+            ``rgb_weights``), or "none" (depth only, as ETPNav's waypoint predictor).
+        depth: "cnn" or "ddppo" (the DD-PPO ResNet-50; frozen when ``depth_weights`` is given).
+        rgb_weights, depth_weights: local paths of pretrained weights (nothing downloads).
+        image_size: side the views are resized to for the ``cnn`` encoders (pixels).
+        hidden: feature size H of F_env (12 x H).
+        layers, heads: the panorama transformer over the 12 views.
+    """
+
+    rgb: str = "cnn"
+    depth: str = "cnn"
+    rgb_weights: str | None = None
+    depth_weights: str | None = None
+    image_size: int = 64
+    hidden: int = 128
+    layers: int = 2
+    heads: int = 4
+
+    def __post_init__(self) -> None:
+        owner = type(self).__name__
+        require(self.rgb in RGB_ENCODERS, owner, "rgb", self.rgb, f"one of {RGB_ENCODERS}")
+        require(self.depth in DEPTH_ENCODERS, owner, "depth", self.depth, f"one of {DEPTH_ENCODERS}")
+        require(self.image_size >= 16, owner, "image_size", self.image_size, ">= 16 pixels")
+        require(self.hidden % self.heads == 0, owner, "hidden", self.hidden, f"a multiple of heads ({self.heads})")
+        require(self.layers >= 1, owner, "layers", self.layers, ">= 1")
+
+
+@dataclass(frozen=True)
+class GuidanceConfig:
+    """TSDF guidance (NaviDiffusor's constants; §4.1 and the appendix).
+
+    Attributes:
+        weight: the cost weight (0.003).
+        step: the update step on the normalised sample (1.0).
+        steps: guided denoising steps (3).
+        end: which end of the reverse process they are counted from: "first" (the noisiest steps) or
+            "last" (the final ones); the predictor benchmark decides the default.
+        epsilon: the hinge distance ε of J_safe, metres.
+        cost_in_cells: J_safe and the points in TSDF cells rather than metres (NaviDiffusor's cost map
+            is an image in pixel units, for which its constants were tuned); False: metres.
+    """
+
+    weight: float = 0.003
+    step: float = 1.0
+    steps: int = 3
+    end: str = "first"
+    epsilon: float = 0.3
+    cost_in_cells: bool = True
+
+    def __post_init__(self) -> None:
+        owner = type(self).__name__
+        require(self.weight >= 0, owner, "weight", self.weight, ">= 0")
+        require(self.step >= 0, owner, "step", self.step, ">= 0")
+        require(self.steps >= 0, owner, "steps", self.steps, ">= 0")
+        require(self.end in GUIDANCE_ENDS, owner, "end", self.end, f"one of {GUIDANCE_ENDS}")
+        require(self.epsilon > 0, owner, "epsilon", self.epsilon, "> 0 metres")
+
+
+@dataclass(frozen=True)
+class TWPConfig:
+    """The Trajectory Waypoint Predictor.
+
+    Attributes:
+        encoder: the panorama encoder.
+        horizon: T, displacements per trajectory (12; must divide by 2^(levels - 1)).
+        max_candidates: K, seeds per navigation step (at most 5).
+        nms_window: direction bins suppressed either side of a pick (5, wrapping round 360°).
+        nms_threshold: seeds below this prior probability are dropped.
+        diffusion_steps: DDPM steps, training and inference (10).
+        denoiser: "transformer" (the default: 10 steps for 5 seeds in about 15 ms on 2 CPU cores) or
+            "unet" (the 1-D temporal U-Net with FiLM of Diffusion Policy; about 4x slower here).
+        denoiser_width, denoiser_layers: the transformer's size.
+        unet_channels: channels of the 1-D U-Net's levels (3 levels for T = 12).
+        location_embedding: size of E_loc(θ, s).
+        guidance: the TSDF guidance at inference.
+    """
+
+    encoder: EncoderConfig = field(default_factory=EncoderConfig)
+    horizon: int = 12
+    max_candidates: int = 5
+    nms_window: int = 5
+    nms_threshold: float = 0.0
+    diffusion_steps: int = 10
+    denoiser: str = "transformer"
+    denoiser_width: int = 128
+    denoiser_layers: int = 3
+    unet_channels: tuple[int, ...] = (32, 64, 128)
+    location_embedding: int = 64
+    guidance: GuidanceConfig = field(default_factory=GuidanceConfig)
+
+    def __post_init__(self) -> None:
+        owner = type(self).__name__
+        levels = len(self.unet_channels)
+        require(self.denoiser in DENOISERS, owner, "denoiser", self.denoiser, f"one of {DENOISERS}")
+        require(
+            self.horizon > 0 and (self.denoiser != "unet" or self.horizon % 2 ** (levels - 1) == 0),
+            owner,
+            "horizon",
+            self.horizon,
+            f"a positive multiple of 2^(levels - 1) = {2 ** (levels - 1)} (the U-Net halves it per level)",
+        )
+        require(1 <= self.max_candidates <= 5, owner, "max_candidates", self.max_candidates, "in [1, 5]")
+        require(self.diffusion_steps >= 1, owner, "diffusion_steps", self.diffusion_steps, ">= 1")
+        require(
+            self.guidance.steps <= self.diffusion_steps,
+            owner,
+            "guidance.steps",
+            self.guidance.steps,
+            "<= diffusion_steps",
+        )
+
+
+@dataclass(frozen=True)
+class CWPConfig:
+    """The node-centric waypoint predictor of Hong et al. (CWP): a heatmap over 120 x 12 bins, MSE to
+    the target heatmap, box NMS; depth-only (``encoder.rgb = "none"``, ETPNav) or RGB-D (RecBERT /
+    SmartWay)."""
+
+    encoder: EncoderConfig = field(default_factory=lambda: EncoderConfig(rgb="none"))
+    max_candidates: int = 5
+    nms_window: int = 5
+    nms_threshold: float = 0.0
+
+    def __post_init__(self) -> None:
+        require(1 <= self.max_candidates <= 5, type(self).__name__, "max_candidates", self.max_candidates, "in [1, 5]")
+
+
+def config_to_json(config: Any) -> dict[str, Any]:
+    return asdict(config)
+
+
+def config_from_json(cls: type, data: dict[str, Any], section: str | None = None) -> Any:
+    """A config dataclass from a (partial) dict; nested dataclasses from nested dicts.
+
+    Raises:
+        TrajwpError: an unknown field, named with its section.
+    """
+    section = section or cls.__name__
+    known = {f.name: f for f in fields(cls)}
+    kwargs = {}
+    for key, value in data.items():
+        if key not in known:
+            raise TrajwpError(f"{section}: unknown field {key!r} (known: {', '.join(sorted(known))})")
+        default = known[key].default_factory() if callable(known[key].default_factory) else None
+        if hasattr(default, "__dataclass_fields__") and isinstance(value, dict):
+            kwargs[key] = config_from_json(type(default), value, f"{section}.{key}")
+        elif isinstance(value, list):
+            kwargs[key] = tuple(value)
+        else:
+            kwargs[key] = value
+    return cls(**kwargs)

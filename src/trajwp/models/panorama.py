@@ -1,0 +1,59 @@
+"""The panorama encoder: per-view RGB and depth features, the Feature Fusion Module, and a transformer
+over the 12 views giving F_env (12 x H).
+
+Feature fusion (SmartWay-style): each view's RGB feature is the query of a multi-head attention over
+the depth features of that view and its two neighbours (the panorama wraps round), added back to the
+RGB feature. Without an RGB encoder (the depth-only ETPNav predictor), the depth features go straight
+to the transformer.
+"""
+
+from __future__ import annotations
+
+import torch
+from torch import nn
+
+from trajwp.models.config import EncoderConfig
+from trajwp.models.encoders import build_depth_encoder, build_rgb_encoder
+
+
+class FeatureFusion(nn.Module):
+    """RGB view features attend to the depth features of views i-1, i, i+1.
+
+    Shapes: rgb, depth (B, V, H) -> (B, V, H).
+    """
+
+    def __init__(self, hidden: int, heads: int) -> None:
+        super().__init__()
+        self.attention = nn.MultiheadAttention(hidden, heads, batch_first=True)
+        self.norm = nn.LayerNorm(hidden)
+
+    def forward(self, rgb: torch.Tensor, depth: torch.Tensor) -> torch.Tensor:
+        b, v, h = rgb.shape
+        neighbours = torch.stack([depth.roll(1, dims=1), depth, depth.roll(-1, dims=1)], dim=2)  # (B, V, 3, H)
+        query = rgb.reshape(b * v, 1, h)
+        fused, _ = self.attention(query, neighbours.reshape(b * v, 3, h), neighbours.reshape(b * v, 3, h))
+        return self.norm(rgb + fused.reshape(b, v, h))
+
+
+class PanoramaEncoder(nn.Module):
+    """RGB (B, V, S, S, 3) uint8 and depth (B, V, S, S) metres -> F_env (B, V, H)."""
+
+    def __init__(self, config: EncoderConfig, views: int = 12) -> None:
+        super().__init__()
+        h = config.hidden
+        self.rgb = build_rgb_encoder(config.rgb, h, config.image_size, config.rgb_weights)
+        self.depth = build_depth_encoder(config.depth, h, config.image_size, config.depth_weights)
+        self.fusion = FeatureFusion(h, config.heads) if self.rgb is not None else None
+        self.view_embedding = nn.Parameter(torch.zeros(1, views, h))
+        nn.init.normal_(self.view_embedding, std=0.02)
+        layer = nn.TransformerEncoderLayer(h, config.heads, 2 * h, dropout=0.0, batch_first=True, norm_first=True)
+        self.transformer = nn.TransformerEncoder(layer, config.layers, enable_nested_tensor=False)
+        self.norm = nn.LayerNorm(h)
+
+    def forward(self, rgb: torch.Tensor | None, depth: torch.Tensor) -> torch.Tensor:
+        b, v = depth.shape[:2]
+        features = self.depth(depth.flatten(0, 1)).view(b, v, -1)
+        if self.rgb is not None and self.fusion is not None:
+            assert rgb is not None
+            features = self.fusion(self.rgb(rgb.flatten(0, 1)).view(b, v, -1), features)
+        return self.norm(self.transformer(features + self.view_embedding))

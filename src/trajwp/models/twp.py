@@ -1,0 +1,241 @@
+"""The Trajectory Waypoint Predictor (§4.1): panorama encoder -> location prior -> top-K seeds -> a
+diffusion policy generating a T-step trajectory per seed -> TSDF guidance -> truncation.
+
+For a seed (θ_k, s_k) the condition is S_k = F_target(the view containing θ_k) ⊕ E_loc(θ_k, s_k). The
+denoiser works on min-max normalised displacements (the statistics are buffers, so they travel in the
+checkpoint); DDPM through diffusers with squared-cosine betas, ε-prediction and clipped samples. At
+inference the K seeds of every observation are denoised as one batch, the guidance (see
+:mod:`trajwp.models.guidance`) runs after the chosen scheduler steps, and each trajectory is truncated
+to its seed's step count: the trajectory waypoint is the truncated trajectory's end point.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+from trajwp.geometry.polar import DIRECTION_BIN_SIZE, NUM_DIRECTION_BINS, NUM_DISTANCE_BINS
+from trajwp.models.config import TWPConfig
+from trajwp.models.denoiser import ConditionalUnet1D, TransformerDenoiser
+from trajwp.models.guidance import guidance_steps, tsdf_guidance
+from trajwp.models.location_prior import LocationPrior, box_nms
+from trajwp.models.panorama import PanoramaEncoder
+
+VIEWS = 12
+
+
+def view_of_direction(direction_bin: torch.Tensor) -> torch.Tensor:
+    """Panorama view whose 30° sector holds each direction bin (view i: bins 10i - 5 .. 10i + 4)."""
+    return torch.div(direction_bin + 5, NUM_DIRECTION_BINS // VIEWS, rounding_mode="floor") % VIEWS
+
+
+class LocationEmbedding(nn.Module):
+    """E_loc(θ, s): Fourier features of the direction angle and a learned step embedding, mixed.
+
+    Shapes: direction_bin (M,), steps (M,) in 1..12 -> (M, dim).
+    """
+
+    def __init__(self, dim: int, frequencies: int = 4) -> None:
+        super().__init__()
+        self.frequencies = frequencies
+        self.steps = nn.Embedding(NUM_DISTANCE_BINS + 1, dim)
+        self.mix = nn.Sequential(nn.Linear(4 * frequencies + dim, dim), nn.GELU(), nn.Linear(dim, dim))
+
+    def forward(self, direction_bin: torch.Tensor, steps: torch.Tensor) -> torch.Tensor:
+        angle = direction_bin.float()[:, None] * DIRECTION_BIN_SIZE * torch.arange(1, self.frequencies + 1)[None, :]
+        fourier = torch.cat([angle.sin(), angle.cos(), (angle / 2).sin(), (angle / 2).cos()], dim=-1)
+        return self.mix(torch.cat([fourier, self.steps(steps.clamp(0, NUM_DISTANCE_BINS))], dim=-1))
+
+
+@dataclass(frozen=True)
+class TrajectoryCandidate:
+    """One of the K candidates of a navigation step (egocentric metres, see ``trajwp.geometry.polar``).
+
+    Attributes:
+        points: (s, 2) the truncated trajectory's points (the cumulative displacements).
+        waypoint: (2,) its end point, the trajectory waypoint.
+        trajectory: (T, 2) the full generated trajectory's points.
+        direction_bin, steps: the seed (θ_k as a bin, ŝ_k).
+        probability: the seed's prior probability.
+    """
+
+    points: np.ndarray
+    waypoint: np.ndarray
+    trajectory: np.ndarray
+    direction_bin: int
+    steps: int
+    probability: float
+
+
+def make_scheduler(steps: int):
+    """diffusers' DDPM with the Diffusion Policy settings (never linear betas at 10 steps)."""
+    from diffusers import DDPMScheduler
+
+    return DDPMScheduler(
+        num_train_timesteps=steps, beta_schedule="squaredcos_cap_v2", clip_sample=True, prediction_type="epsilon"
+    )
+
+
+class TWP(nn.Module):
+    """The Trajectory Waypoint Predictor. Inputs: rgb (B, 12, S, S, 3) uint8, depth (B, 12, S, S) m."""
+
+    def __init__(self, config: TWPConfig | None = None) -> None:
+        super().__init__()
+        self.config = cfg = config or TWPConfig()
+        h = cfg.encoder.hidden
+        self.encoder = PanoramaEncoder(cfg.encoder, VIEWS)
+        self.prior = LocationPrior(h, VIEWS)
+        self.location = LocationEmbedding(cfg.location_embedding)
+        cond = h + cfg.location_embedding
+        if cfg.denoiser == "unet":
+            self.denoiser: nn.Module = ConditionalUnet1D(cond, cfg.unet_channels)
+        else:
+            self.denoiser = TransformerDenoiser(cond, cfg.horizon, cfg.denoiser_width, cfg.denoiser_layers)
+        # Min-max statistics of the training displacements, (2,) metres: set by ``fit_normaliser``.
+        self.register_buffer("delta_min", torch.full((2,), -0.25))
+        self.register_buffer("delta_max", torch.full((2,), 0.25))
+        self.scheduler = make_scheduler(cfg.diffusion_steps)
+
+    # -- normalisation ------------------------------------------------------------------------
+
+    def fit_normaliser(self, displacements: np.ndarray) -> None:
+        """Set the min-max statistics from training displacements (N, T, 2) metres."""
+        flat = torch.as_tensor(np.asarray(displacements, dtype=np.float32).reshape(-1, 2))
+        self.delta_min.copy_(flat.min(dim=0).values)
+        self.delta_max.copy_(torch.maximum(flat.max(dim=0).values, self.delta_min + 1e-3))
+
+    def normalise(self, deltas: torch.Tensor) -> torch.Tensor:
+        return 2.0 * (deltas - self.delta_min) / (self.delta_max - self.delta_min) - 1.0
+
+    def unnormalise(self, x: torch.Tensor) -> torch.Tensor:
+        return (x + 1.0) / 2.0 * (self.delta_max - self.delta_min) + self.delta_min
+
+    # -- training -------------------------------------------------------------------------------
+
+    def condition(
+        self, f_env: torch.Tensor, batch_index: torch.Tensor, direction_bin: torch.Tensor, steps: torch.Tensor
+    ) -> torch.Tensor:
+        """S_k (M, H + L) for seeds of observations ``batch_index`` (M,)."""
+        target = f_env[batch_index, view_of_direction(direction_bin)]
+        return torch.cat([target, self.location(direction_bin, steps)], dim=-1)
+
+    def losses(
+        self, batch: dict[str, torch.Tensor], generator: torch.Generator | None = None
+    ) -> dict[str, torch.Tensor]:
+        """The prior's soft cross-entropy to the normalised target heatmap and the denoiser's ε-MSE on
+        the adjusted ground-truth trajectories (collided rollouts and padding left out)."""
+        f_env = self.encoder(batch["rgb"], batch["depth"])
+        logits = self.prior(f_env).flatten(1)
+        target = batch["heatmap"].flatten(1)
+        mass = target.sum(dim=1, keepdim=True)
+        has_target = mass[:, 0] > 0
+        prior_loss = -(target / mass.clamp_min(1e-9) * F.log_softmax(logits, dim=1)).sum(dim=1)
+        prior_loss = prior_loss[has_target].mean() if has_target.any() else logits.sum() * 0
+        valid = batch["waypoint_mask"] & (batch["filled"] > 0)
+        batch_index = torch.nonzero(valid, as_tuple=True)[0]
+        x0 = self.normalise(batch["adjusted"][valid].float())
+        cond = self.condition(f_env, batch_index, batch["direction_bin"][valid].long(), batch["steps"][valid].long())
+        noise = torch.randn(x0.shape, generator=generator)
+        t = torch.randint(0, self.config.diffusion_steps, (len(x0),), generator=generator)
+        noisy = self.scheduler.add_noise(x0, noise, t)
+        diffusion_loss = F.mse_loss(self.denoiser(noisy, t, cond), noise)
+        return {"prior": prior_loss, "diffusion": diffusion_loss, "loss": prior_loss + diffusion_loss}
+
+    # -- inference ------------------------------------------------------------------------------
+
+    @torch.no_grad()
+    def location_prior(self, rgb: torch.Tensor | None, depth: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """F_env (B, 12, H) and the prior's probabilities (B, 120, 12)."""
+        f_env = self.encoder(rgb, depth)
+        logits = self.prior(f_env)
+        return f_env, logits.flatten(1).softmax(dim=1).view_as(logits)
+
+    def predict(
+        self,
+        rgb: torch.Tensor | None,
+        depth: torch.Tensor,
+        tsdf: torch.Tensor | None = None,
+        tsdf_size: float = 6.4,
+        guidance: bool = True,
+        generator: torch.Generator | None = None,
+    ) -> list[list[TrajectoryCandidate]]:
+        """The K candidates of every observation of a batch.
+
+        Args:
+            rgb, depth: the panoramas (see the class docstring).
+            tsdf: (B, H, W) local TSDFs in metres (needed for guidance).
+            tsdf_size: the TSDF maps' side in metres.
+            guidance: apply the TSDF guidance (when ``tsdf`` is given and the config has guided steps).
+            generator: the noise's random generator.
+        """
+        with torch.no_grad():
+            f_env = self.encoder(rgb, depth)
+        return self.candidates(f_env, tsdf, tsdf_size, guidance, generator)
+
+    def candidates(
+        self,
+        f_env: torch.Tensor,
+        tsdf: torch.Tensor | None = None,
+        tsdf_size: float = 6.4,
+        guidance: bool = True,
+        generator: torch.Generator | None = None,
+    ) -> list[list[TrajectoryCandidate]]:
+        """The TWP head on F_env (B, 12, H): prior, NMS seeds, guided denoising of all seeds as one
+        batch, truncation."""
+        cfg = self.config
+        with torch.no_grad():
+            logits = self.prior(f_env)
+            probabilities = logits.flatten(1).softmax(dim=1).view_as(logits)
+        seeds = [box_nms(p, cfg.max_candidates, cfg.nms_window, cfg.nms_threshold) for p in probabilities]
+        owner = torch.tensor([b for b, s in enumerate(seeds) for _ in s], dtype=torch.long)
+        if len(owner) == 0:
+            return [[] for _ in seeds]
+        bins = torch.tensor([k.direction_bin for s in seeds for k in s], dtype=torch.long)
+        steps = torch.tensor([k.steps for s in seeds for k in s], dtype=torch.long)
+        with torch.no_grad():
+            cond = self.condition(f_env, owner, bins, steps)
+        guided = guidance_steps(cfg.guidance, cfg.diffusion_steps) if guidance and tsdf is not None else set()
+        maps = tsdf[owner] if tsdf is not None else None
+        x = self.sample(cond, guided, maps, tsdf_size, generator)
+        with torch.no_grad():
+            points = torch.cumsum(self.unnormalise(x), dim=1).numpy().astype(np.float64)
+        out: list[list[TrajectoryCandidate]] = [[] for _ in seeds]
+        flat = [k for s in seeds for k in s]
+        for m, (b, seed) in enumerate(zip(owner.tolist(), flat, strict=True)):
+            s = min(seed.steps, cfg.horizon)
+            out[b].append(
+                TrajectoryCandidate(
+                    points=points[m, :s],
+                    waypoint=points[m, s - 1],
+                    trajectory=points[m],
+                    direction_bin=seed.direction_bin,
+                    steps=s,
+                    probability=seed.score,
+                )
+            )
+        return out
+
+    def sample(
+        self,
+        cond: torch.Tensor,
+        guided: set[int],
+        tsdf: torch.Tensor | None,
+        tsdf_size: float,
+        generator: torch.Generator | None = None,
+    ) -> torch.Tensor:
+        """The reverse process for M conditions at once: normalised trajectories (M, T, 2)."""
+        cfg = self.config
+        scheduler = self.scheduler
+        scheduler.set_timesteps(cfg.diffusion_steps)
+        x = torch.randn((len(cond), cfg.horizon, 2), generator=generator)
+        for i, t in enumerate(scheduler.timesteps):
+            with torch.no_grad():
+                eps = self.denoiser(x, t, cond)
+                x = scheduler.step(eps, t, x, generator=generator).prev_sample
+            if i in guided and tsdf is not None:
+                x = tsdf_guidance(x, self.unnormalise, tsdf, tsdf_size, cfg.guidance)
+        return x

@@ -1,0 +1,1 @@
+"""Training: the waypoint predictors (TWP and the CWP baseline)."""

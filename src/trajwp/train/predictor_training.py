@@ -1,0 +1,241 @@
+"""Training the waypoint predictors (TWP and the CWP baseline) on TWP shards.
+
+AdamW with a linear warm-up and a cosine decay over all steps; validation on a second shard folder
+(val_unseen) after every epoch; a checkpoint after every epoch (``model.safetensors`` + ``config.json``
+with the model config, and ``trainer.pt`` with the optimiser, the schedule and the random state), so a
+killed run resumes at the last finished epoch; ``log.csv`` gets one row per epoch. After the last
+epoch the NMS threshold is calibrated on training samples so that the mean number of predicted
+waypoints matches the ground truth's (the same rule for every model, never on the evaluation split).
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import logging
+import math
+import os
+import time
+from collections.abc import Callable
+from dataclasses import asdict, dataclass, replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from torch.utils.data import DataLoader, Subset
+
+from trajwp.data.shard_dataset import TWPShardDataset, collate_samples
+from trajwp.data.shards import ShardIndex, ShardReader
+from trajwp.errors import TrajwpError, require
+from trajwp.models.checkpoint import CONFIG_FILE, build_model, load_checkpoint, save_checkpoint
+from trajwp.models.location_prior import box_nms
+
+logger = logging.getLogger(__name__)
+
+TRAINER_STATE = "trainer.pt"
+LOG_FILE = "log.csv"
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    """Optimisation settings.
+
+    Attributes:
+        epochs: passes over the training shards.
+        batch_size: source poses per step.
+        lr, weight_decay: AdamW's.
+        warmup_steps: linear warm-up before the cosine decay.
+        val_samples: validation samples per epoch (at most; 0: no validation).
+        calibration_samples: training samples the NMS threshold is calibrated on.
+        seed: initialisation, shuffling and noise.
+        threads: torch CPU threads.
+    """
+
+    epochs: int = 6
+    batch_size: int = 16
+    lr: float = 5e-4
+    weight_decay: float = 1e-4
+    warmup_steps: int = 50
+    val_samples: int = 256
+    calibration_samples: int = 256
+    seed: int = 0
+    threads: int = 2
+
+    def __post_init__(self) -> None:
+        owner = type(self).__name__
+        for name in ("epochs", "batch_size", "threads"):
+            require(getattr(self, name) > 0, owner, name, getattr(self, name), "> 0")
+        require(self.lr > 0, owner, "lr", self.lr, "> 0")
+
+
+def _lr_factor(step: int, total: int, warmup: int) -> float:
+    if step < warmup:
+        return (step + 1) / warmup
+    progress = (step - warmup) / max(1, total - warmup)
+    return 0.5 * (1.0 + math.cos(math.pi * min(1.0, progress)))
+
+
+def training_displacements(shards: Path) -> np.ndarray:
+    """Every adjusted, non-collided ground-truth trajectory (N, T, 2) of a shard folder (for the
+    normaliser), read from the flat per-waypoint arrays without touching the images."""
+    index = ShardIndex.load(shards)
+    if index is None:
+        raise TrajwpError(f"{shards}: no shard index")
+    parts = []
+    for _, entry in sorted(index.shards.items()):
+        root = ShardReader(shards / entry["file"])._open()
+        adjusted, filled = np.asarray(root["adjusted"][:]), np.asarray(root["filled"][:])
+        parts.append(adjusted[filled > 0])
+    return np.concatenate(parts)
+
+
+def _batches(dataset, batch_size: int, shuffle: bool, seed: int) -> DataLoader:
+    generator = torch.Generator().manual_seed(seed)
+    return DataLoader(dataset, batch_size=batch_size, shuffle=shuffle, collate_fn=collate_samples, generator=generator)
+
+
+def _inputs(model_kind: str, model, batch: dict[str, Any]) -> dict[str, Any]:
+    if model_kind == "cwp" and model.config.encoder.rgb == "none":
+        return batch | {"rgb": None}
+    return batch
+
+
+def validate(model, kind: str, dataset, cfg: TrainConfig) -> dict[str, float]:
+    """Mean losses over (a prefix of) a validation dataset, with fixed noise."""
+    if cfg.val_samples <= 0 or dataset is None:
+        return {}
+    subset = Subset(dataset, range(min(len(dataset), cfg.val_samples)))
+    model.eval()
+    sums: dict[str, float] = {}
+    count = 0
+    generator = torch.Generator().manual_seed(cfg.seed + 1)
+    with torch.no_grad():
+        for batch in _batches(subset, cfg.batch_size, False, cfg.seed):
+            losses = model.losses(_inputs(kind, model, batch), generator)
+            n = len(batch["pose"])
+            for name, value in losses.items():
+                sums[name] = sums.get(name, 0.0) + float(value) * n
+            count += n
+    model.train()
+    return {f"val_{k}": v / max(1, count) for k, v in sums.items()}
+
+
+def calibrate_threshold(model, kind: str, dataset, cfg: TrainConfig) -> float:
+    """The NMS threshold (on the prior's probabilities or the CWP heatmap) for which the mean number of
+    predicted waypoints over training samples is closest to the mean number of ground-truth ones."""
+    subset = Subset(dataset, range(min(len(dataset), cfg.calibration_samples)))
+    scores, truth = [], []
+    model.eval()
+    with torch.no_grad():
+        for batch in _batches(subset, cfg.batch_size, False, cfg.seed):
+            b = _inputs(kind, model, batch)
+            maps = (
+                model.location_prior(b["rgb"], b["depth"])[1] if kind == "twp" else model.heatmap(b["rgb"], b["depth"])
+            )
+            for m in maps:
+                picks = box_nms(m, model.config.max_candidates, model.config.nms_window, float("-inf"))
+                scores.append([p.score for p in picks])
+            truth.extend(batch["waypoint_mask"].sum(dim=1).tolist())
+    model.train()
+    target = float(np.mean(truth))
+    candidates = sorted({s for row in scores for s in row})
+    best, best_gap = 0.0, math.inf
+    for threshold in [-math.inf, *candidates]:
+        mean_count = float(np.mean([sum(s > threshold for s in row) for row in scores]))
+        if abs(mean_count - target) < best_gap:
+            best, best_gap = threshold, abs(mean_count - target)
+    return float(best if math.isfinite(best) else min(candidates, default=0.0) - 1.0)
+
+
+def train_predictor(
+    kind: str,
+    shards: str | Path,
+    out: str | Path,
+    model_config,
+    train_config: TrainConfig | None = None,
+    val_shards: str | Path | None = None,
+    resume: bool = False,
+    progress: Callable[[int, int, dict[str, float]], None] | None = None,
+) -> dict[str, Any]:
+    """Train a predictor; returns the final log row (with the calibrated threshold).
+
+    Raises:
+        TrajwpError: ``out`` already holds a run and ``resume`` is not set, or shards of another horizon.
+    """
+    cfg = train_config or TrainConfig()
+    out = Path(out)
+    torch.set_num_threads(cfg.threads)
+    torch.manual_seed(cfg.seed)
+    horizon = getattr(model_config, "horizon", None)
+    train_set = TWPShardDataset(shards, horizon=horizon)
+    val_set = TWPShardDataset(val_shards, horizon=horizon) if val_shards else None
+    model = build_model(kind, model_config)
+    start_epoch = 0
+    state_file = out / TRAINER_STATE
+    if (out / CONFIG_FILE).exists() and not resume:
+        raise TrajwpError(f"{out}: already holds a run (use --resume to continue it, or a new --out)")
+    out.mkdir(parents=True, exist_ok=True)
+    if kind == "twp":
+        model.fit_normaliser(training_displacements(Path(shards)))
+    params = [p for p in model.parameters() if p.requires_grad]
+    optimiser = torch.optim.AdamW(params, lr=cfg.lr, weight_decay=cfg.weight_decay)
+    steps_per_epoch = math.ceil(len(train_set) / cfg.batch_size)
+    total = steps_per_epoch * cfg.epochs
+    schedule = torch.optim.lr_scheduler.LambdaLR(optimiser, lambda s: _lr_factor(s, total, cfg.warmup_steps))
+    if resume and state_file.is_file():
+        _, loaded = load_checkpoint(out)
+        model.load_state_dict(loaded.state_dict())
+        state = torch.load(state_file, weights_only=False)
+        optimiser.load_state_dict(state["optimiser"])
+        schedule.load_state_dict(state["schedule"])
+        torch.set_rng_state(state["rng"])
+        start_epoch = state["epoch"]
+        logger.info("%s: resuming after epoch %d", out, start_epoch)
+    generator = torch.Generator().manual_seed(cfg.seed + 7 * start_epoch)
+    row: dict[str, Any] = {}
+    model.train()
+    for epoch in range(start_epoch, cfg.epochs):
+        started, sums, seen = time.perf_counter(), {}, 0
+        for step, batch in enumerate(_batches(train_set, cfg.batch_size, True, cfg.seed + epoch)):
+            losses = model.losses(_inputs(kind, model, batch), generator)
+            optimiser.zero_grad(set_to_none=True)
+            losses["loss"].backward()
+            torch.nn.utils.clip_grad_norm_(params, 1.0)
+            optimiser.step()
+            schedule.step()
+            n = len(batch["pose"])
+            seen += n
+            for name, value in losses.items():
+                sums[name] = sums.get(name, 0.0) + float(value.detach()) * n
+            if progress:
+                progress(epoch * steps_per_epoch + step + 1, total, {k: v / seen for k, v in sums.items()})
+        seconds = time.perf_counter() - started
+        row = {"epoch": epoch + 1, "lr": schedule.get_last_lr()[0], "samples_per_s": seen / seconds}
+        row |= {f"train_{k}": v / seen for k, v in sums.items()} | validate(model, kind, val_set, cfg)
+        _append_log(out / LOG_FILE, row)
+        extra = {"train": asdict(cfg), "epoch": epoch + 1, "shards": str(shards)}
+        save_checkpoint(out, kind, model, extra)
+        tmp = state_file.with_suffix(".tmp")
+        rng = torch.get_rng_state()
+        torch.save(
+            {"optimiser": optimiser.state_dict(), "schedule": schedule.state_dict(), "rng": rng, "epoch": epoch + 1},
+            tmp,
+        )
+        os.replace(tmp, state_file)
+        logger.info("epoch %d: %s", epoch + 1, json.dumps(row))
+    threshold = calibrate_threshold(model, kind, train_set, cfg)
+    model.config = replace(model.config, nms_threshold=threshold)
+    save_checkpoint(out, kind, model, {"train": asdict(cfg), "epoch": cfg.epochs, "shards": str(shards)})
+    return row | {"nms_threshold": threshold}
+
+
+def _append_log(path: Path, row: dict[str, Any]) -> None:
+    new = not path.exists()
+    with open(path, "a", newline="") as handle:
+        writer = csv.DictWriter(handle, fieldnames=list(row))
+        if new:
+            writer.writeheader()
+        writer.writerow(row)
+        handle.flush()
+        os.fsync(handle.fileno())

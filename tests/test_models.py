@@ -1,0 +1,216 @@
+"""The predictors' parts: NMS, views, denoisers, guidance, truncation, encoders, checkpoints."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+from trajwp.errors import TrajwpError
+from trajwp.models.checkpoint import load_checkpoint, save_checkpoint
+from trajwp.models.config import EncoderConfig, GuidanceConfig, TWPConfig
+from trajwp.models.denoiser import ConditionalUnet1D, TransformerDenoiser
+from trajwp.models.encoders import DDPPO_PREFIX, DDPPODepthEncoder, DDPPOResNet50, PretrainedRGBEncoder
+from trajwp.models.guidance import guidance_steps, safety_cost, tsdf_guidance
+from trajwp.models.location_prior import box_nms
+from trajwp.models.twp import TWP, view_of_direction
+
+TINY = TWPConfig(
+    encoder=EncoderConfig(image_size=16, hidden=32, layers=1, heads=2), denoiser_width=32, denoiser_layers=1
+)
+
+
+def tiny_batch(batch: int = 2, waypoints: int = 3, resolution: int = 16, seed: int = 0) -> dict[str, torch.Tensor]:
+    g = torch.Generator().manual_seed(seed)
+    return {
+        "rgb": torch.randint(0, 255, (batch, 12, resolution, resolution, 3), dtype=torch.uint8, generator=g),
+        "depth": torch.rand((batch, 12, resolution, resolution), generator=g) * 5,
+        "tsdf": torch.rand((batch, 128, 128), generator=g) - 0.2,
+        "heatmap": torch.rand((batch, 120, 12), generator=g),
+        "waypoint_mask": torch.ones((batch, waypoints), dtype=torch.bool),
+        "filled": torch.full((batch, waypoints), 12, dtype=torch.int16),
+        "adjusted": torch.randn((batch, waypoints, 12, 2), generator=g) * 0.1,
+        "direction_bin": torch.randint(0, 120, (batch, waypoints), generator=g).to(torch.int16),
+        "steps": torch.randint(1, 13, (batch, waypoints), generator=g).to(torch.int16),
+    }
+
+
+def test_box_nms_picks_peaks_suppresses_a_wrapping_window_and_stops_at_the_threshold():
+    scores = torch.zeros(120, 12)
+    scores[118, 3] = 5.0
+    scores[2, 7] = 4.0  # within 5 bins of 118 across 0: suppressed
+    scores[60, 0] = 3.0
+    scores[66, 11] = 2.0
+    seeds = box_nms(scores, 5, 5, threshold=1.0)
+    assert [(s.direction_bin, s.steps) for s in seeds] == [(118, 4), (60, 1), (66, 12)]
+    assert len(box_nms(scores, 2, 5)) == 2
+    assert [s.score for s in seeds] == sorted((s.score for s in seeds), reverse=True)
+
+
+def test_view_of_direction_matches_the_panorama_sectors():
+    bins = torch.tensor([0, 4, 5, 115, 119, 30, 34, 35, 110])
+    assert view_of_direction(bins).tolist() == [0, 0, 1, 0, 0, 3, 3, 4, 11]
+
+
+def test_horizon_is_checked():
+    with pytest.raises(TrajwpError, match=r"TWPConfig\.horizon"):
+        TWPConfig(horizon=10, denoiser="unet", unet_channels=(32, 64, 128))
+    TWPConfig(horizon=10)  # the transformer takes any horizon
+    with pytest.raises(ValueError, match="horizon"):
+        TransformerDenoiser(8, horizon=12, width=16, layers=1)(
+            torch.zeros(1, 10, 2), torch.tensor(0), torch.zeros(1, 8)
+        )
+    unet = ConditionalUnet1D(8, (16, 32, 64))
+    assert unet(torch.zeros(3, 12, 2), torch.tensor([0, 1, 2]), torch.zeros(3, 8)).shape == (3, 12, 2)
+
+
+def test_guidance_steps_from_either_end():
+    assert guidance_steps(GuidanceConfig(steps=3, end="first"), 10) == {0, 1, 2}
+    assert guidance_steps(GuidanceConfig(steps=3, end="last"), 10) == {7, 8, 9}
+    assert guidance_steps(GuidanceConfig(steps=0), 10) == set()
+
+
+def wall_tsdf() -> torch.Tensor:
+    """A wall along x = 0.5 m (right of the agent): TSDF = 0.5 - x, truncated to [-1, 1]."""
+    coords = (torch.arange(128) + 0.5) * 0.05 - 3.2
+    return (0.5 - coords).clamp(-1, 1).expand(128, 128).clone()[None]
+
+
+def test_guidance_never_raises_the_cost_and_leaves_safe_trajectories_alone():
+    cfg = GuidanceConfig(weight=0.003, step=1.0, epsilon=0.3)
+    tsdf = wall_tsdf().expand(3, 128, 128)
+
+    def unnormalise(x):
+        return x * 0.25
+
+    x = torch.zeros(3, 12, 2)
+    x[0, :, 0] = 0.15  # drifts right into the wall
+    x[1, :, 1] = 0.8  # straight ahead, 0.5 m from the wall: never within ε
+    x[2, :, 0] = 0.1
+    x[2, :, 1] = 0.5
+    before = safety_cost(torch.cumsum(unnormalise(x), 1), tsdf, 6.4, cfg.epsilon)
+    guided = tsdf_guidance(x, unnormalise, tsdf, 6.4, cfg)
+    after = safety_cost(torch.cumsum(unnormalise(guided), 1), tsdf, 6.4, cfg.epsilon)
+    assert before[1] == 0 and torch.equal(guided[1], x[1])
+    assert (after <= before + 1e-6).all() and after[0] < before[0] and after[2] < before[2]
+    assert (guided[0, :, 0] < x[0, :, 0]).all()  # pushed left, away from the wall
+
+
+def test_normaliser_round_trip_and_truncation():
+    torch.manual_seed(0)
+    model = TWP(TINY).eval()
+    deltas = np.random.default_rng(0).normal(0, 0.1, (50, 12, 2))
+    model.fit_normaliser(deltas)
+    x = torch.as_tensor(deltas, dtype=torch.float32)
+    assert model.normalise(x).abs().max() <= 1.0 + 1e-6
+    torch.testing.assert_close(model.unnormalise(model.normalise(x)), x)
+    batch = tiny_batch()
+    candidates = model.predict(batch["rgb"], batch["depth"], batch["tsdf"], generator=torch.Generator().manual_seed(0))
+    assert len(candidates) == 2
+    for per_step in candidates:
+        assert 1 <= len(per_step) <= 5
+        probabilities = [c.probability for c in per_step]
+        assert probabilities == sorted(probabilities, reverse=True)
+        for c in per_step:
+            assert c.points.shape == (c.steps, 2) and c.trajectory.shape == (12, 2)
+            np.testing.assert_allclose(c.waypoint, c.trajectory[c.steps - 1])
+            np.testing.assert_allclose(c.points, c.trajectory[: c.steps])
+
+
+def test_losses_are_finite_and_the_denoiser_learns_a_batch():
+    torch.manual_seed(0)
+    model = TWP(TINY)
+    batch = tiny_batch(4)
+    model.fit_normaliser(batch["adjusted"].numpy())
+    optimiser = torch.optim.AdamW(model.parameters(), lr=3e-3)
+    g = torch.Generator().manual_seed(0)
+    first = None
+    for _ in range(60):
+        losses = model.losses(batch, g)
+        optimiser.zero_grad()
+        losses["loss"].backward()
+        optimiser.step()
+        first = first if first is not None else {k: float(v.detach()) for k, v in losses.items()}
+    assert np.isfinite(first["loss"])
+    assert float(losses["prior"]) < first["prior"]
+    assert float(losses["diffusion"]) < 0.8 * first["diffusion"]
+
+
+def test_checkpoint_round_trip_and_shape_errors(tmp_path):
+    torch.manual_seed(0)
+    model = TWP(TINY).eval()
+    model.fit_normaliser(np.random.default_rng(1).normal(0, 0.1, (20, 12, 2)))
+    save_checkpoint(tmp_path / "run", "twp", model)
+    kind, loaded = load_checkpoint(tmp_path / "run")
+    assert kind == "twp"
+    for (name, a), (_, b) in zip(model.state_dict().items(), loaded.state_dict().items(), strict=True):
+        assert torch.equal(a, b), name
+    assert torch.equal(loaded.delta_min, model.delta_min)
+    config = (tmp_path / "run" / "config.json").read_text().replace('"hidden": 32', '"hidden": 64')
+    (tmp_path / "run" / "config.json").write_text(config)
+    with pytest.raises(TrajwpError, match=r"tensor '.*' has shape .*, the config gives"):
+        load_checkpoint(tmp_path / "run")
+    with pytest.raises(TrajwpError, match=r"config\.json"):
+        load_checkpoint(tmp_path / "nowhere")
+
+
+def test_pretrained_rgb_encoders_load_frozen_from_a_local_folder(tmp_path):
+    from transformers import DINOv3ViTConfig, DINOv3ViTModel, ResNetConfig, ResNetModel
+
+    DINOv3ViTModel(
+        DINOv3ViTConfig(
+            hidden_size=32,
+            num_hidden_layers=1,
+            num_attention_heads=2,
+            intermediate_size=64,
+            image_size=32,
+            patch_size=16,
+        )
+    ).save_pretrained(tmp_path / "dinov3")
+    ResNetModel(ResNetConfig(embedding_size=8, hidden_sizes=[8, 16, 16, 32], depths=[1, 1, 1, 1])).save_pretrained(
+        tmp_path / "resnet"
+    )
+    rgb = torch.randint(0, 255, (3, 40, 40, 3), dtype=torch.uint8)
+    for kind, folder in (("dinov3", "dinov3"), ("resnet50", "resnet")):
+        encoder = PretrainedRGBEncoder(kind, tmp_path / folder, feature_dim=24, image_size=32).train()
+        assert not encoder.backbone.training
+        assert all(not p.requires_grad for p in encoder.backbone.parameters())
+        out = encoder(rgb)
+        assert out.shape == (3, 24)
+        out.sum().backward()
+        assert encoder.project.weight.grad is not None
+    with pytest.raises(TrajwpError, match="is a 'resnet' model, expected 'dinov3_vit'"):
+        PretrainedRGBEncoder("dinov3", tmp_path / "resnet", 24, 32)
+    with pytest.raises(TrajwpError, match=r"no config\.json"):
+        PretrainedRGBEncoder("dinov3", tmp_path / "missing", 24, 32)
+
+
+def test_ddppo_depth_encoder_loads_the_checkpoint_key_layout(tmp_path):
+    reference = DDPPOResNet50()
+    keys = set(reference.state_dict())
+    # habitat-lab's layout, pinned: conv1 Sequential, bottleneck ``convs``, ``downsample``, compression.
+    for key in (
+        "backbone.conv1.0.weight",
+        "backbone.conv1.1.bias",
+        "backbone.layer1.0.convs.0.weight",
+        "backbone.layer1.0.convs.7.weight",
+        "backbone.layer1.0.downsample.0.weight",
+        "backbone.layer4.2.convs.3.weight",
+        "compression.0.weight",
+        "compression.1.weight",
+    ):
+        assert key in keys, key
+    assert reference.state_dict()["backbone.layer4.0.convs.6.weight"].shape == (1024, 256, 1, 1)
+    state = {DDPPO_PREFIX + k: v.clone().normal_() for k, v in reference.state_dict().items()}
+    state["actor_critic.net.state_encoder.rnn.weight_ih_l0"] = torch.zeros(3)
+    torch.save({"state_dict": state, "config": None}, tmp_path / "gibson-2plus-resnet50.pth")
+    encoder = DDPPODepthEncoder(16, tmp_path / "gibson-2plus-resnet50.pth")
+    loaded = encoder.net.state_dict()
+    assert all(torch.equal(loaded[k], state[DDPPO_PREFIX + k]) for k in loaded)
+    assert encoder.net(torch.rand(2, 1, 128, 128)).shape == (2, 128, 4, 4)
+    assert encoder(torch.rand(2, 96, 96) * 10).shape == (2, 16)
+    bad = dict(state)
+    bad[DDPPO_PREFIX + "compression.0.weight"] = torch.zeros(64, 2048, 3, 3)
+    torch.save({"state_dict": bad}, tmp_path / "bad.pth")
+    with pytest.raises(TrajwpError, match=r"compression\.0\.weight has shape \(64, 2048, 3, 3\)"):
+        DDPPODepthEncoder(16, tmp_path / "bad.pth")

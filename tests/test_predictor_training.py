@@ -1,0 +1,144 @@
+"""Training, resuming, evaluating and benchmarking the predictors end to end on small shards."""
+
+from __future__ import annotations
+
+import csv
+import json
+
+import numpy as np
+import pytest
+
+from trajwp.errors import TrajwpError
+from trajwp.eval.predictor_eval import evaluate_predictor, straight_line_path
+from trajwp.eval.predictor_metrics import PredictorMetrics, chamfer_and_hausdorff
+from trajwp.models.checkpoint import load_checkpoint
+from trajwp.models.config import CWPConfig, EncoderConfig, TWPConfig
+from trajwp.train.predictor_training import TrainConfig, train_predictor
+
+ENCODER = EncoderConfig(image_size=16, hidden=32, layers=1, heads=2)
+TWP_TINY = TWPConfig(encoder=ENCODER, denoiser_width=32, denoiser_layers=1)
+CWP_TINY = CWPConfig(encoder=EncoderConfig(rgb="none", image_size=16, hidden=32, layers=1, heads=2))
+QUICK = TrainConfig(epochs=2, batch_size=8, val_samples=8, calibration_samples=16, warmup_steps=2)
+
+
+def test_chamfer_and_hausdorff_known_answer_and_symmetry():
+    p, g = np.array([[0.0, 1.0]]), np.array([[0.0, 1.0], [0.0, 3.0]])
+    d_c, d_h = chamfer_and_hausdorff(p, g)
+    assert d_c == pytest.approx(0.5) and d_h == pytest.approx(2.0)
+    assert chamfer_and_hausdorff(g, p) == pytest.approx((d_c, d_h))
+
+
+def test_open_counts_a_path_through_an_obstacle_as_closed():
+    navigable = np.ones((128, 128), bool)
+    navigable[64 + 10 : 64 + 12, :] = False  # a wall 0.5-0.6 m ahead
+    tsdf = np.ones((128, 128), np.float32)
+    tsdf[64 + 8 : 64 + 14, :] = 0.1  # close to it
+    sample = {"waypoints": np.array([[0.0, 1.0]]), "navigable": navigable, "tsdf": tsdf}
+    metrics = PredictorMetrics()
+    ahead, right = np.array([0.0, 1.0]), np.array([1.0, 0.0])
+    metrics.add(sample, np.array([ahead, right]), [straight_line_path(ahead), straight_line_path(right)])
+    s = metrics.summary()
+    assert s["open_waypoints"] == pytest.approx(50.0)  # the wall blocks the way ahead, not the one right
+    assert s["open_waypoints_free"] == pytest.approx(100.0)  # both end points are free
+    assert s["open_points"] == pytest.approx(100.0 * 7 / 8)  # 4 + 4 step points, one in the wall
+    assert s["mean_delta"] == 1.0 and s["d_c"] == pytest.approx(0.5 * (np.hypot(1, 1) / 2 + 0.0))
+
+
+@pytest.fixture(scope="module")
+def runs(small_shards, tmp_path_factory):
+    shards, _ = small_shards
+    root = tmp_path_factory.mktemp("runs")
+    twp = train_predictor("twp", shards, root / "twp", TWP_TINY, QUICK, val_shards=shards)
+    cwp = train_predictor("cwp", shards, root / "cwp", CWP_TINY, QUICK, val_shards=shards)
+    return root, twp, cwp
+
+
+def test_training_writes_checkpoints_logs_and_a_calibrated_threshold(runs):
+    root, twp, cwp = runs
+    for name, row in (("twp", twp), ("cwp", cwp)):
+        rows = list(csv.DictReader(open(root / name / "log.csv")))
+        assert [int(r["epoch"]) for r in rows] == [1, 2]
+        assert all(np.isfinite(float(r["train_loss"])) and np.isfinite(float(r["val_loss"])) for r in rows)
+        config = json.loads((root / name / "config.json").read_text())
+        assert config["model"] == name and config["epoch"] == 2
+        assert config["config"]["nms_threshold"] == pytest.approx(row["nms_threshold"])
+    _, model = load_checkpoint(root / "twp")
+    assert (model.delta_max > model.delta_min).all()
+
+
+def test_a_killed_run_resumes_and_an_existing_run_is_not_overwritten(small_shards, tmp_path):
+    shards, _ = small_shards
+
+    def kill_in_the_second_epoch(step, total, losses):
+        if step > total // 2 + 1:
+            raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        train_predictor("cwp", shards, tmp_path / "run", CWP_TINY, QUICK, progress=kill_in_the_second_epoch)
+    assert json.loads((tmp_path / "run" / "config.json").read_text())["epoch"] == 1
+    with pytest.raises(TrajwpError, match="--resume"):
+        train_predictor("cwp", shards, tmp_path / "run", CWP_TINY, QUICK)
+    row = train_predictor("cwp", shards, tmp_path / "run", CWP_TINY, QUICK, resume=True)
+    assert row["epoch"] == 2
+    assert [int(r["epoch"]) for r in csv.DictReader(open(tmp_path / "run" / "log.csv"))] == [1, 2]
+
+
+def test_evaluation_metrics_are_in_range_and_guidance_is_switchable(runs, small_shards):
+    root, _, _ = runs
+    shards, _ = small_shards
+    guided = evaluate_predictor(root / "twp", shards, guidance=True, limit=12)
+    unguided = evaluate_predictor(root / "twp", shards, guidance=False, limit=12)
+    baseline = evaluate_predictor(root / "cwp", shards, limit=12)
+    for result in (guided, unguided, baseline):
+        assert result["nodes"] == 12
+        for key in ("open_waypoints", "open_points", "near_obstacle", "open_waypoints_free"):
+            assert 0.0 <= result[key] <= 100.0
+        assert result["mean_abs_delta"] >= result["abs_mean_delta"]
+    assert guided["guidance"] and not unguided["guidance"] and not baseline["guidance"]
+    assert guided["predicted_waypoints"] == unguided["predicted_waypoints"]  # the same seeds
+
+
+@pytest.mark.slow
+def test_cli_train_eval_benchmark_and_figure(runs, small_shards, tmp_path, capsys):
+    from trajwp.cli.main import main
+
+    root, _, _ = runs
+    shards, _ = small_shards
+    config = tmp_path / "tiny.yaml"
+    config.write_text(
+        "model:\n  encoder: {image_size: 16, hidden: 32, layers: 1, heads: 2}\n  denoiser_width: 32\n  denoiser_layers: 1\n"
+        "train: {epochs: 1, batch_size: 8, val_samples: 0, calibration_samples: 8}\n"
+    )
+    assert (
+        main(
+            ["train", "twp", "--shards", str(shards), "--out", str(tmp_path / "cli"), "--config", str(config), "--json"]
+        )
+        == 0
+    )
+    assert json.loads(capsys.readouterr().out)["epoch"] == 1
+    assert (
+        main(["eval", "predictor", "--shards", str(shards), "--ckpt", str(tmp_path / "cli"), "--limit", "4", "--json"])
+        == 0
+    )
+    assert json.loads(capsys.readouterr().out)["nodes"] == 4
+    out = tmp_path / "tables"
+    argv = [
+        "benchmark",
+        "predictor",
+        "--shards",
+        str(shards),
+        "--twp",
+        str(root / "twp"),
+        "--cwp-depth",
+        str(root / "cwp"),
+    ]
+    assert main([*argv, "--out", str(out), "--limit", "4"]) == 0
+    table1 = (out / "table1.md").read_text()
+    assert "CWP depth-only" in table1 and "TWP without guidance" in table1 and "95.84" in table1
+    assert len(json.loads((out / "predictor_benchmark.json").read_text())["table2"]) == 3
+    scene = sorted(p.name.split(".")[0] for p in shards.glob("*.zarr.zip"))[0]
+    figure = tmp_path / "fig3.png"
+    argv = ["viz", "candidates", "--shards", str(shards), "--scene", scene, "--twp", str(root / "twp")]
+    assert main([*argv, "--cwp", str(root / "cwp"), "--sources", "3", "--out", str(figure)]) == 0
+    assert figure.stat().st_size > 10_000
+    assert main(["eval", "predictor", "--shards", str(shards), "--ckpt", str(tmp_path / "nowhere")]) == 2
