@@ -36,6 +36,7 @@ format: $(STAMP)
 bench: $(STAMP)
 	$(BIN)/python benchmarks/sim.py
 	$(BIN)/python benchmarks/collect.py
+	$(BIN)/python benchmarks/twp.py
 
 clean:
 	rm -rf $(VENV) runs .pytest_cache .ruff_cache

@@ -214,3 +214,24 @@ def test_ddppo_depth_encoder_loads_the_checkpoint_key_layout(tmp_path):
     torch.save({"state_dict": bad}, tmp_path / "bad.pth")
     with pytest.raises(TrajwpError, match=r"compression\.0\.weight has shape \(64, 2048, 3, 3\)"):
         DDPPODepthEncoder(16, tmp_path / "bad.pth")
+
+
+def test_nan_depth_is_named():
+    from trajwp.errors import ObservationError
+
+    model = TWP(TINY).eval()
+    batch = tiny_batch()
+    batch["depth"][1, 4, 2, 3] = float("nan")
+    with pytest.raises(ObservationError, match=r"observation 1, view 4, pixel \(row 2, col 3\)"):
+        model.predict(batch["rgb"], batch["depth"])
+
+
+def test_location_prior_places_each_views_output_in_its_sector():
+    from trajwp.models.location_prior import LocationPrior
+
+    prior = LocationPrior(8)
+    f_env = torch.zeros(1, 12, 8)
+    f_env[0, 3] = 1.0  # only view 3 (bins 25..34) differs from the others
+    logits, base = prior(f_env)[0], prior(torch.zeros(1, 12, 8))[0]
+    differs = (logits - base).abs().sum(dim=1) > 1e-6
+    assert differs.nonzero().flatten().tolist() == list(range(25, 35))

@@ -135,10 +135,19 @@ def test_cli_train_eval_benchmark_and_figure(runs, small_shards, tmp_path, capsy
     assert main([*argv, "--out", str(out), "--limit", "4"]) == 0
     table1 = (out / "table1.md").read_text()
     assert "CWP depth-only" in table1 and "TWP without guidance" in table1 and "95.84" in table1
-    assert len(json.loads((out / "predictor_benchmark.json").read_text())["table2"]) == 3
+    result = json.loads((out / "predictor_benchmark.json").read_text())
+    assert len(result["table2"]) == 3 and len(result["guidance_steps"]) == 6
     scene = sorted(p.name.split(".")[0] for p in shards.glob("*.zarr.zip"))[0]
     figure = tmp_path / "fig3.png"
     argv = ["viz", "candidates", "--shards", str(shards), "--scene", scene, "--twp", str(root / "twp")]
     assert main([*argv, "--cwp", str(root / "cwp"), "--sources", "3", "--out", str(figure)]) == 0
     assert figure.stat().st_size > 10_000
     assert main(["eval", "predictor", "--shards", str(shards), "--ckpt", str(tmp_path / "nowhere")]) == 2
+
+
+def test_shards_of_another_horizon_are_refused(small_shards, tmp_path):
+    from trajwp.data.shards import ShardError
+
+    shards, _ = small_shards
+    with pytest.raises(ShardError, match=r"horizon = 12, expected 8"):
+        train_predictor("twp", shards, tmp_path / "h8", TWPConfig(encoder=ENCODER, horizon=8), QUICK)

@@ -58,6 +58,14 @@ class TWPShardDataset(Dataset):
     def __len__(self) -> int:
         return int(self._starts[-1])
 
+    def indices_of_kind(self, kind: int) -> list[int]:
+        """Dataset indices of the samples of one source kind (graph node or demonstration)."""
+        found = []
+        for shard, reader in enumerate(self.readers):
+            start = int(self._starts[shard])
+            found.extend(start + int(i) for i in np.flatnonzero(reader.array("kind") == kind))
+        return found
+
     def locate(self, index: int) -> tuple[int, int]:
         """(shard number, sample within it) of a dataset index."""
         if not 0 <= index < len(self):

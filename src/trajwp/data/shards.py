@@ -135,6 +135,10 @@ class ShardReader:
         assert self._offsets is not None
         return len(self._offsets) - 1
 
+    def array(self, name: str) -> np.ndarray:
+        """A whole array of the shard (per-sample or per-waypoint), e.g. ``kind`` or ``adjusted``."""
+        return np.asarray(self._open()[name][:])
+
     def sample(self, index: int) -> dict[str, np.ndarray]:
         """Sample ``index`` as numpy arrays: the per-sample fields, ``waypoints`` (M, 2) and the
         per-waypoint fields of :data:`TRAJECTORY_FIELDS` (M, ...)."""

@@ -1,7 +1,7 @@
 """Tables 1 and 2 of the paper on a split of TWP shards: the node-centric baselines against the TWP,
 and the TWP's encoders with and without TSDF guidance (both ends of the reverse process).
 
-Writes ``table1.md``, ``table2.md`` and ``predictor_benchmark.json`` (every figure of every row), with
+Writes ``table1.md``, ``table2.md``, ``guidance_steps.md`` and ``predictor_benchmark.json`` (every figure of every row), with
 the paper's numbers beside ours for reference (theirs are R2R-CE val-unseen on MP3D; ours are the
 embedded benchmark's, so only the comparisons within a table carry over).
 """
@@ -39,8 +39,8 @@ COLUMNS = (
 )
 
 
-def _guidance(end: str) -> dict[str, Any]:
-    return {"guidance": {"end": end}}
+def _guidance(end: str, steps: int = 3) -> dict[str, Any]:
+    return {"guidance": {"end": end, "steps": steps}}
 
 
 def _markdown(rows: list[dict[str, Any]], first: str) -> str:
@@ -62,6 +62,7 @@ def predictor_benchmark(
     encoders: dict[str, str | Path] | None = None,
     limit: int | None = None,
     progress=None,
+    sweep: tuple[int, ...] = (1, 5, 10),
 ) -> dict[str, Any]:
     """Build both tables.
 
@@ -72,19 +73,24 @@ def predictor_benchmark(
         baselines: row name -> CWP checkpoint (e.g. the depth-only and the RGB-D one).
         encoders: Table 2's rows: encoder name -> TWP checkpoint (default: {"cnn": twp}).
         limit: only the first ``limit`` graph-node samples.
+        sweep: guided step counts of the guidance table (Figure 5's axis, at the predictor level;
+            3 steps are in Tables 1 and 2).
     """
     out = Path(out)
     jobs: list[tuple[str, str, Path, bool, dict[str, Any] | None]] = []
     for name, ckpt in baselines.items():
         jobs.append(("table1", name, Path(ckpt), False, None))
     jobs.append(("table1", "TWP without guidance", Path(twp), False, None))
-    jobs.append(("table1", "TWP (guidance on the first 3 steps)", Path(twp), True, _guidance("first")))
     jobs.append(("table1", "TWP (guidance on the last 3 steps)", Path(twp), True, _guidance("last")))
+    jobs.append(("table1", "TWP (guidance on the first 3 steps)", Path(twp), True, _guidance("first")))
     for encoder, ckpt in (encoders or {"cnn": twp}).items():
         jobs.append(("table2", f"{encoder}, no guidance", Path(ckpt), False, None))
-        jobs.append(("table2", f"{encoder}, guidance (first 3)", Path(ckpt), True, _guidance("first")))
         jobs.append(("table2", f"{encoder}, guidance (last 3)", Path(ckpt), True, _guidance("last")))
-    tables: dict[str, list[dict[str, Any]]] = {"table1": [], "table2": []}
+        jobs.append(("table2", f"{encoder}, guidance (first 3)", Path(ckpt), True, _guidance("first")))
+    for end in ("last", "first"):
+        for steps in sweep:
+            jobs.append(("guidance_steps", f"{end} {steps} of 10 steps", Path(twp), True, _guidance(end, steps)))
+    tables: dict[str, list[dict[str, Any]]] = {"table1": [], "table2": [], "guidance_steps": []}
     for i, (table, name, ckpt, guided, overrides) in enumerate(jobs):
         metrics = evaluate_predictor(ckpt, shards, guidance=guided, overrides=overrides, limit=limit)
         paper = _paper_row(table, name)
@@ -95,20 +101,21 @@ def predictor_benchmark(
     out.mkdir(parents=True, exist_ok=True)
     write_bytes_atomic(out / "table1.md", _markdown(tables["table1"], "predictor").encode())
     write_bytes_atomic(out / "table2.md", _markdown(tables["table2"], "encoder, guidance").encode())
+    write_bytes_atomic(out / "guidance_steps.md", _markdown(tables["guidance_steps"], "guided steps").encode())
     write_bytes_atomic(out / "predictor_benchmark.json", json.dumps(result, indent=1).encode())
     return result
 
 
 def _paper_row(table: str, name: str) -> tuple[float, ...] | None:
-    """The paper's figures for a row: CWP rows by their input, the TWP with guidance on its first steps
+    """The paper's figures for a row: CWP rows by their input, the TWP guided at our default end
     (the paper's setting), Table 2 by encoder and guidance."""
     lowered = name.lower()
     if table == "table1":
         if lowered.startswith("twp"):
-            return PAPER_TABLE1["TWP"] if "first" in lowered else None
+            return PAPER_TABLE1["TWP"] if "last" in lowered else None
         if "rgb-d" in lowered:
             return PAPER_TABLE1["SmartWay (CWP, RGB-D)"]
         return PAPER_TABLE1["ETPNav (CWP, depth)"] if "depth" in lowered else None
-    if "last" in lowered:
+    if table != "table2" or "first" in lowered:
         return None
     return PAPER_TABLE2.get((name.split(",")[0], "no guidance" not in lowered))

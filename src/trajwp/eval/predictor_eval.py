@@ -25,16 +25,6 @@ def straight_line_path(waypoint: np.ndarray) -> np.ndarray:
     return waypoint[None, :] * (np.arange(1, steps + 1) / steps)[:, None]
 
 
-def graph_samples(dataset: TWPShardDataset, limit: int | None = None) -> list[int]:
-    """Indices of the graph-node samples (their ground truth is the full neighbourhood)."""
-    chosen = []
-    for shard, reader in enumerate(dataset.readers):
-        kinds = np.asarray(reader._open()["kind"][:])
-        start = int(dataset._starts[shard])
-        chosen.extend(start + int(i) for i in np.flatnonzero(kinds == GRAPH_SOURCE))
-    return chosen[:limit] if limit else chosen
-
-
 def evaluate_predictor(
     checkpoint: str | Path,
     shards: str | Path,
@@ -59,7 +49,7 @@ def evaluate_predictor(
     size = float(dataset.config["tsdf"]["size"])
     epsilon = model.config.guidance.epsilon if kind == "twp" else 0.3
     metrics = PredictorMetrics(size=size, epsilon=epsilon)
-    subset = Subset(dataset, graph_samples(dataset, limit))
+    subset = Subset(dataset, dataset.indices_of_kind(GRAPH_SOURCE)[:limit])
     generator = torch.Generator().manual_seed(seed)
     started = time.perf_counter()
     for batch in DataLoader(subset, batch_size=batch_size, collate_fn=collate_samples):

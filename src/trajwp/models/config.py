@@ -54,7 +54,10 @@ class GuidanceConfig:
         step: the update step on the normalised sample (1.0).
         steps: guided denoising steps (3).
         end: which end of the reverse process they are counted from: "first" (the noisiest steps) or
-            "last" (the final ones); the predictor benchmark decides the default.
+            "last" (the final ones). The predictor benchmark decides the default, "last": on the
+            embedded val_unseen split, guiding the last 3 steps cuts the share of trajectory points
+            within ε of an obstacle from 25 % to 9 %, while guiding the first 3 barely moves it (the
+            later denoising steps undo early pushes).
         epsilon: the hinge distance ε of J_safe, metres.
         cost_in_cells: J_safe and the points in TSDF cells rather than metres (NaviDiffusor's cost map
             is an image in pixel units, for which its constants were tuned); False: metres.
@@ -63,7 +66,7 @@ class GuidanceConfig:
     weight: float = 0.003
     step: float = 1.0
     steps: int = 3
-    end: str = "first"
+    end: str = "last"
     epsilon: float = 0.3
     cost_in_cells: bool = True
 

@@ -11,18 +11,28 @@ from trajwp.geometry.polar import NUM_DIRECTION_BINS, NUM_DISTANCE_BINS
 
 
 class LocationPrior(nn.Module):
-    """An MLP over the flattened F_env: (B, V, H) -> logits (B, 120, 12), one softmax over all cells."""
+    """Logits over 120 directions x 12 step counts from F_env (one softmax over all cells).
 
-    def __init__(self, hidden: int, views: int = 12, width: int = 512) -> None:
+    As in CWP, every view predicts the 10 direction bins of its own 30° sector (bins 10i - 5 .. 10i + 4
+    for view i) with an MLP shared by all views, so the head turns with the panorama.
+
+    Shapes: f_env (B, V, H) -> (B, 120, 12).
+    """
+
+    def __init__(self, hidden: int, views: int = 12, width: int = 256) -> None:
         super().__init__()
+        self.bins_per_view = NUM_DIRECTION_BINS // views
         self.mlp = nn.Sequential(
-            nn.Linear(views * hidden, width),
+            nn.Linear(hidden, width),
             nn.GELU(),
-            nn.Linear(width, NUM_DIRECTION_BINS * NUM_DISTANCE_BINS),
+            nn.Linear(width, self.bins_per_view * NUM_DISTANCE_BINS),
         )
 
     def forward(self, f_env: torch.Tensor) -> torch.Tensor:
-        return self.mlp(f_env.flatten(1)).view(-1, NUM_DIRECTION_BINS, NUM_DISTANCE_BINS)
+        b, v, _ = f_env.shape
+        per_view = self.mlp(f_env).view(b, v * self.bins_per_view, NUM_DISTANCE_BINS)  # row 10i + j
+        # Row 10i + j holds direction bin 10i + j - 5 (view i is centred on bin 10i).
+        return torch.roll(per_view, shifts=-(self.bins_per_view // 2), dims=1)
 
 
 @dataclass(frozen=True)

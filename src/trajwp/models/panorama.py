@@ -12,6 +12,7 @@ from __future__ import annotations
 import torch
 from torch import nn
 
+from trajwp.errors import ObservationError
 from trajwp.models.config import EncoderConfig
 from trajwp.models.encoders import build_depth_encoder, build_rgb_encoder
 
@@ -35,6 +36,18 @@ class FeatureFusion(nn.Module):
         return self.norm(rgb + fused.reshape(b, v, h))
 
 
+def check_depth(depth: torch.Tensor) -> None:
+    """Raise :class:`ObservationError` naming the first observation, view and pixel whose depth is NaN,
+    infinite or negative (depth (B, V, S, S) metres)."""
+    bad = ~torch.isfinite(depth) | (depth < 0)
+    if bool(bad.any()):
+        b, v, r, c = (int(i) for i in torch.nonzero(bad)[0])
+        raise ObservationError(
+            f"depth: {int(bad.sum())} values are NaN, infinite or negative; first in observation {b}, view {v}, "
+            f"pixel (row {r}, col {c}) = {float(depth[b, v, r, c])}"
+        )
+
+
 class PanoramaEncoder(nn.Module):
     """RGB (B, V, S, S, 3) uint8 and depth (B, V, S, S) metres -> F_env (B, V, H)."""
 
@@ -51,6 +64,7 @@ class PanoramaEncoder(nn.Module):
         self.norm = nn.LayerNorm(h)
 
     def forward(self, rgb: torch.Tensor | None, depth: torch.Tensor) -> torch.Tensor:
+        check_depth(depth)
         b, v = depth.shape[:2]
         features = self.depth(depth.flatten(0, 1)).view(b, v, -1)
         if self.rgb is not None and self.fusion is not None:

@@ -84,8 +84,8 @@ def training_displacements(shards: Path) -> np.ndarray:
         raise TrajwpError(f"{shards}: no shard index")
     parts = []
     for _, entry in sorted(index.shards.items()):
-        root = ShardReader(shards / entry["file"])._open()
-        adjusted, filled = np.asarray(root["adjusted"][:]), np.asarray(root["filled"][:])
+        reader = ShardReader(shards / entry["file"])
+        adjusted, filled = reader.array("adjusted"), reader.array("filled")
         parts.append(adjusted[filled > 0])
     return np.concatenate(parts)
 
