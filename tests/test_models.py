@@ -132,8 +132,8 @@ def test_losses_are_finite_and_the_denoiser_learns_a_batch():
         optimiser.step()
         first = first if first is not None else {k: float(v.detach()) for k, v in losses.items()}
     assert np.isfinite(first["loss"])
-    assert float(losses["prior"]) < first["prior"]
-    assert float(losses["diffusion"]) < 0.8 * first["diffusion"]
+    assert float(losses["prior"].detach()) < first["prior"]
+    assert float(losses["diffusion"].detach()) < 0.8 * first["diffusion"]
 
 
 def test_checkpoint_round_trip_and_shape_errors(tmp_path):

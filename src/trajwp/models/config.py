@@ -11,6 +11,7 @@ RGB_ENCODERS = ("cnn", "dinov3", "resnet50", "none")
 DEPTH_ENCODERS = ("cnn", "ddppo")
 GUIDANCE_ENDS = ("first", "last")
 DENOISERS = ("transformer", "unet")
+PRIOR_LOSSES = ("mse", "cross_entropy")
 
 
 @dataclass(frozen=True)
@@ -95,6 +96,10 @@ class TWPConfig:
         denoiser_width, denoiser_layers: the transformer's size.
         unet_channels: channels of the 1-D U-Net's levels (3 levels for T = 12).
         location_embedding: size of E_loc(θ, s).
+        prior_loss: how the location prior learns the target heatmap: "mse" on its logits, as CWP
+            learns its heatmap (the default: after 8 epochs on the embedded benchmark it gives mean |Δ|
+            0.85 and d_C 0.63, where "cross_entropy" to the normalised heatmap gives 2.0 and 0.85), or
+            "cross_entropy". The seeds' probabilities are the softmax over all 1440 cells either way.
         guidance: the TSDF guidance at inference.
     """
 
@@ -109,12 +114,14 @@ class TWPConfig:
     denoiser_layers: int = 3
     unet_channels: tuple[int, ...] = (32, 64, 128)
     location_embedding: int = 64
+    prior_loss: str = "mse"
     guidance: GuidanceConfig = field(default_factory=GuidanceConfig)
 
     def __post_init__(self) -> None:
         owner = type(self).__name__
         levels = len(self.unet_channels)
         require(self.denoiser in DENOISERS, owner, "denoiser", self.denoiser, f"one of {DENOISERS}")
+        require(self.prior_loss in PRIOR_LOSSES, owner, "prior_loss", self.prior_loss, f"one of {PRIOR_LOSSES}")
         require(
             self.horizon > 0 and (self.denoiser != "unet" or self.horizon % 2 ** (levels - 1) == 0),
             owner,

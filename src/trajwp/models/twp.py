@@ -51,6 +51,21 @@ class LocationEmbedding(nn.Module):
         return self.mix(torch.cat([fourier, self.steps(steps.clamp(0, NUM_DISTANCE_BINS))], dim=-1))
 
 
+def prior_heatmap_loss(logits: torch.Tensor, heatmap: torch.Tensor, kind: str) -> torch.Tensor:
+    """The location prior's loss on logits (B, 120, 12) against target heatmaps (B, 120, 12):
+    "mse" on the logits (CWP's), or "cross_entropy" of the softmax over all cells to the heatmap
+    normalised to a distribution (samples with an empty heatmap left out)."""
+    if kind == "mse":
+        return F.mse_loss(logits, heatmap)
+    target = heatmap.flatten(1)
+    mass = target.sum(dim=1, keepdim=True)
+    keep = mass[:, 0] > 0
+    if not keep.any():
+        return logits.sum() * 0
+    loss = -(target / mass.clamp_min(1e-9) * F.log_softmax(logits.flatten(1), dim=1)).sum(dim=1)
+    return loss[keep].mean()
+
+
 @dataclass(frozen=True)
 class TrajectoryCandidate:
     """One of the K candidates of a navigation step (egocentric metres, see ``trajwp.geometry.polar``).
@@ -126,15 +141,11 @@ class TWP(nn.Module):
     def losses(
         self, batch: dict[str, torch.Tensor], generator: torch.Generator | None = None
     ) -> dict[str, torch.Tensor]:
-        """The prior's soft cross-entropy to the normalised target heatmap and the denoiser's ε-MSE on
-        the adjusted ground-truth trajectories (collided rollouts and padding left out)."""
+        """The prior's loss to the target heatmap (see ``TWPConfig.prior_loss``) and the denoiser's ε-MSE
+        on the adjusted ground-truth trajectories (collided rollouts and padding left out)."""
         f_env = self.encoder(batch["rgb"], batch["depth"])
-        logits = self.prior(f_env).flatten(1)
-        target = batch["heatmap"].flatten(1)
-        mass = target.sum(dim=1, keepdim=True)
-        has_target = mass[:, 0] > 0
-        prior_loss = -(target / mass.clamp_min(1e-9) * F.log_softmax(logits, dim=1)).sum(dim=1)
-        prior_loss = prior_loss[has_target].mean() if has_target.any() else logits.sum() * 0
+        logits = self.prior(f_env)
+        prior_loss = prior_heatmap_loss(logits, batch["heatmap"], self.config.prior_loss)
         valid = batch["waypoint_mask"] & (batch["filled"] > 0)
         batch_index = torch.nonzero(valid, as_tuple=True)[0]
         x0 = self.normalise(batch["adjusted"][valid].float())
