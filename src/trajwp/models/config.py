@@ -57,8 +57,8 @@ class GuidanceConfig:
         end: which end of the reverse process they are counted from: "first" (the noisiest steps) or
             "last" (the final ones). The predictor benchmark decides the default, "last": on the
             embedded val_unseen split, guiding the last 3 steps cuts the share of trajectory points
-            within ε of an obstacle from 25 % to 9 %, while guiding the first 3 barely moves it (the
-            later denoising steps undo early pushes).
+            within ε of an obstacle from 14.5 % to 9.3 %, while guiding the first 3 leaves it at 14.4 %
+            (the later denoising steps undo early pushes).
         epsilon: the hinge distance ε of J_safe, metres.
         cost_in_cells: J_safe and the points in TSDF cells rather than metres (NaviDiffusor's cost map
             is an image in pixel units, for which its constants were tuned); False: metres.
@@ -97,9 +97,9 @@ class TWPConfig:
         unet_channels: channels of the 1-D U-Net's levels (3 levels for T = 12).
         location_embedding: size of E_loc(θ, s).
         prior_loss: how the location prior learns the target heatmap: "mse" on its logits, as CWP
-            learns its heatmap (the default: after 8 epochs on the embedded benchmark it gives mean |Δ|
-            0.85 and d_C 0.63, where "cross_entropy" to the normalised heatmap gives 2.0 and 0.85), or
-            "cross_entropy". The seeds' probabilities are the softmax over all 1440 cells either way.
+            learns its heatmap (the default: after 8 epochs on the embedded benchmark the TWP has mean
+            |Δ| 1.03 and d_C 0.74 with it, 2.0 and 0.85 with "cross_entropy" to the normalised
+            heatmap), or "cross_entropy". The seeds' probabilities are the softmax over all 1440 cells either way.
         guidance: the TSDF guidance at inference.
     """
 
