@@ -13,14 +13,13 @@ from __future__ import annotations
 
 import argparse
 import json
-import statistics
 import tempfile
 import time
-from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
 
+from timing import median_seconds
 from trajwp.data.clearance_refinement import refine_trajectory
 from trajwp.data.collect import collect
 from trajwp.data.dataset import DatasetConfig, generate_dataset
@@ -31,17 +30,6 @@ from trajwp.sim.config import CameraConfig
 from trajwp.sim.pathfinder import PathFinder
 from trajwp.sim.procedural import generate_apartment
 from trajwp.sim.render import PanoramaRenderer
-
-
-def median_seconds(fn: Callable[[], object], repeats: int, warmup: int = 1) -> float:
-    for _ in range(warmup):
-        fn()
-    times = []
-    for _ in range(repeats):
-        start = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - start)
-    return statistics.median(times)
 
 
 def main() -> None:

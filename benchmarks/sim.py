@@ -12,29 +12,16 @@ from __future__ import annotations
 
 import argparse
 import json
-import statistics
-import time
-from collections.abc import Callable
 
 import numpy as np
 
+from timing import median_seconds
 from trajwp.sim.agent import Action
 from trajwp.sim.config import CameraConfig
 from trajwp.sim.embedded import EmbeddedSimulator
 from trajwp.sim.pathfinder import PathFinder
 from trajwp.sim.procedural import ApartmentConfig, generate_apartment
 from trajwp.sim.render import PanoramaRenderer
-
-
-def median_seconds(fn: Callable[[], object], repeats: int, warmup: int = 1) -> float:
-    for _ in range(warmup):
-        fn()
-    times = []
-    for _ in range(repeats):
-        start = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - start)
-    return statistics.median(times)
 
 
 def main() -> None:

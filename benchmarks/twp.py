@@ -12,26 +12,18 @@ from __future__ import annotations
 
 import argparse
 import json
-import statistics
-import time
 from collections.abc import Callable
 
 import torch
 
+from timing import median_seconds
 from trajwp.models.config import TWPConfig
 from trajwp.models.cwp import CWP
 from trajwp.models.twp import TWP
 
 
 def median_ms(fn: Callable[[], object], repeats: int, warmup: int = 3) -> float:
-    for _ in range(warmup):
-        fn()
-    times = []
-    for _ in range(repeats):
-        start = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - start)
-    return 1000 * statistics.median(times)
+    return 1000 * median_seconds(fn, repeats, warmup)
 
 
 def fake_batch(batch: int, resolution: int, waypoints: int = 4) -> dict[str, torch.Tensor]:

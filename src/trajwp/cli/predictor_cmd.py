@@ -73,9 +73,9 @@ def cmd_benchmark(args: argparse.Namespace) -> int:
 
     baselines = {}
     if args.cwp_depth:
-        baselines["CWP depth-only (ETPNav)"] = args.cwp_depth
+        baselines["CWP depth-only (ETPNav)"] = (args.cwp_depth, "ETPNav (CWP, depth)")
     if args.cwp_rgbd:
-        baselines["CWP RGB-D (RecBERT / SmartWay)"] = args.cwp_rgbd
+        baselines["CWP RGB-D (RecBERT / SmartWay)"] = (args.cwp_rgbd, "SmartWay (CWP, RGB-D)")
     encoders = {}
     for item in args.encoder:
         name, sep, run = item.partition("=")

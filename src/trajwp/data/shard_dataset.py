@@ -51,8 +51,9 @@ class TWPShardDataset(Dataset):
         for field, (wanted, found) in expected.items():
             if wanted is not None and abs(float(wanted) - float(found)) > 1e-9:
                 raise ShardError(f"{self.root / INDEX_FILE}: shards have {field} = {found}, expected {wanted}")
-        self.readers = [ShardReader(self.root / entry["file"]) for _, entry in sorted(index.shards.items())]
-        counts = [entry["samples"] for _, entry in sorted(index.shards.items())]
+        entries = [entry for _, entry in sorted(index.shards.items())]
+        self.readers = [ShardReader(self.root / entry["file"]) for entry in entries]
+        counts = [entry["samples"] for entry in entries]
         self._starts = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
 
     def __len__(self) -> int:

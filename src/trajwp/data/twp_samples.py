@@ -164,8 +164,7 @@ class _SceneCollector:
 
     def __init__(self, scene_path: Path, cfg: CollectConfig, rng: np.random.Generator) -> None:
         self.cfg = cfg
-        self.rng = rng
-        scene = load_scene(scene_path.parent if scene_path.name == "scene.glb" else scene_path)
+        scene = load_scene(scene_path)
         self.pathfinder = PathFinder(scene)
         self.camera = CameraConfig(resolution=cfg.resolution, threads=1)
         self.renderer = PanoramaRenderer(scene, self.camera)

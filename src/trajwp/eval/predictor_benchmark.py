@@ -58,7 +58,7 @@ def predictor_benchmark(
     shards: str | Path,
     out: str | Path,
     twp: str | Path,
-    baselines: dict[str, str | Path],
+    baselines: dict[str, tuple[str | Path, str | None]],
     encoders: dict[str, str | Path] | None = None,
     limit: int | None = None,
     progress=None,
@@ -70,30 +70,33 @@ def predictor_benchmark(
         shards: the evaluation shards (the embedded val_unseen split).
         out: where the tables go.
         twp: the TWP checkpoint of Table 1.
-        baselines: row name -> CWP checkpoint (e.g. the depth-only and the RGB-D one).
+        baselines: row name -> (CWP checkpoint, the ``PAPER_TABLE1`` row it stands beside, or None).
         encoders: Table 2's rows: encoder name -> TWP checkpoint (default: {"cnn": twp}).
         limit: only the first ``limit`` graph-node samples.
         sweep: guided step counts of the guidance table (Figure 5's axis, at the predictor level;
             3 steps are in Tables 1 and 2).
     """
     out = Path(out)
-    jobs: list[tuple[str, str, Path, bool, dict[str, Any] | None]] = []
-    for name, ckpt in baselines.items():
-        jobs.append(("table1", name, Path(ckpt), False, None))
-    jobs.append(("table1", "TWP without guidance", Path(twp), False, None))
-    jobs.append(("table1", "TWP (guidance on the last 3 steps)", Path(twp), True, _guidance("last")))
-    jobs.append(("table1", "TWP (guidance on the first 3 steps)", Path(twp), True, _guidance("first")))
+    # (table, row name, checkpoint, guided, config overrides, the paper's figures beside it)
+    jobs: list[tuple[str, str, Path, bool, dict[str, Any] | None, tuple[float, ...] | None]] = []
+    for name, (ckpt, paper_row) in baselines.items():
+        jobs.append(("table1", name, Path(ckpt), False, None, PAPER_TABLE1.get(paper_row) if paper_row else None))
+    jobs.append(("table1", "TWP without guidance", Path(twp), False, None, None))
+    jobs.append(
+        ("table1", "TWP (guidance on the last 3 steps)", Path(twp), True, _guidance("last"), PAPER_TABLE1["TWP"])
+    )
+    jobs.append(("table1", "TWP (guidance on the first 3 steps)", Path(twp), True, _guidance("first"), None))
     for encoder, ckpt in (encoders or {"cnn": twp}).items():
-        jobs.append(("table2", f"{encoder}, no guidance", Path(ckpt), False, None))
-        jobs.append(("table2", f"{encoder}, guidance (last 3)", Path(ckpt), True, _guidance("last")))
-        jobs.append(("table2", f"{encoder}, guidance (first 3)", Path(ckpt), True, _guidance("first")))
+        jobs.append(("table2", f"{encoder}, no guidance", Path(ckpt), False, None, PAPER_TABLE2.get((encoder, False))))
+        guided_row = PAPER_TABLE2.get((encoder, True))
+        jobs.append(("table2", f"{encoder}, guidance (last 3)", Path(ckpt), True, _guidance("last"), guided_row))
+        jobs.append(("table2", f"{encoder}, guidance (first 3)", Path(ckpt), True, _guidance("first"), None))
     for end in ("last", "first"):
         for steps in sweep:
-            jobs.append(("guidance_steps", f"{end} {steps} of 10 steps", Path(twp), True, _guidance(end, steps)))
+            jobs.append(("guidance_steps", f"{end} {steps} of 10 steps", Path(twp), True, _guidance(end, steps), None))
     tables: dict[str, list[dict[str, Any]]] = {"table1": [], "table2": [], "guidance_steps": []}
-    for i, (table, name, ckpt, guided, overrides) in enumerate(jobs):
+    for i, (table, name, ckpt, guided, overrides, paper) in enumerate(jobs):
         metrics = evaluate_predictor(ckpt, shards, guidance=guided, overrides=overrides, limit=limit)
-        paper = _paper_row(table, name)
         tables[table].append({"name": name, "checkpoint": str(ckpt), "metrics": metrics, "paper": paper})
         if progress:
             progress(i + 1, len(jobs))
@@ -104,18 +107,3 @@ def predictor_benchmark(
     write_bytes_atomic(out / "guidance_steps.md", _markdown(tables["guidance_steps"], "guided steps").encode())
     write_bytes_atomic(out / "predictor_benchmark.json", json.dumps(result, indent=1).encode())
     return result
-
-
-def _paper_row(table: str, name: str) -> tuple[float, ...] | None:
-    """The paper's figures for a row: CWP rows by their input, the TWP guided at our default end
-    (the paper's setting), Table 2 by encoder and guidance."""
-    lowered = name.lower()
-    if table == "table1":
-        if lowered.startswith("twp"):
-            return PAPER_TABLE1["TWP"] if "last" in lowered else None
-        if "rgb-d" in lowered:
-            return PAPER_TABLE1["SmartWay (CWP, RGB-D)"]
-        return PAPER_TABLE1["ETPNav (CWP, depth)"] if "depth" in lowered else None
-    if table != "table2" or "first" in lowered:
-        return None
-    return PAPER_TABLE2.get((name.split(",")[0], "no guidance" not in lowered))

@@ -162,8 +162,12 @@ class TWP(nn.Module):
     def location_prior(self, rgb: torch.Tensor | None, depth: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """F_env (B, 12, H) and the prior's probabilities (B, 120, 12)."""
         f_env = self.encoder(rgb, depth)
+        return f_env, self.prior_probabilities(f_env)
+
+    def prior_probabilities(self, f_env: torch.Tensor) -> torch.Tensor:
+        """The prior's probabilities (B, 120, 12): one softmax over all cells of its logits."""
         logits = self.prior(f_env)
-        return f_env, logits.flatten(1).softmax(dim=1).view_as(logits)
+        return logits.flatten(1).softmax(dim=1).view_as(logits)
 
     def predict(
         self,
@@ -199,8 +203,7 @@ class TWP(nn.Module):
         batch, truncation."""
         cfg = self.config
         with torch.no_grad():
-            logits = self.prior(f_env)
-            probabilities = logits.flatten(1).softmax(dim=1).view_as(logits)
+            probabilities = self.prior_probabilities(f_env)
         seeds = [box_nms(p, cfg.max_candidates, cfg.nms_window, cfg.nms_threshold) for p in probabilities]
         owner = torch.tensor([b for b, s in enumerate(seeds) for _ in s], dtype=torch.long)
         if len(owner) == 0:
