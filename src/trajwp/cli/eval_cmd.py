@@ -22,7 +22,16 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     )
     nav.add_argument("--data", required=True, help="dataset folder holding SPLIT/SPLIT.json.gz")
     nav.add_argument("--split", required=True, help="train, val_seen, val_unseen, ...")
-    nav.add_argument("--agent", required=True, help="oracle, random or forward")
+    nav.add_argument(
+        "--agent",
+        required=True,
+        help="oracle, random, forward, or a navigator agent from --ckpt: twp, twp-no-ten, twp-no-guidance, cwp",
+    )
+    nav.add_argument("--ckpt", default=None, help="navigator run folder of 'trajwp train ten' (navigator agents)")
+    nav.add_argument(
+        "--guidance-steps", type=int, default=None, help="TWP guided denoising steps (default: the checkpoint's)"
+    )
+    nav.add_argument("--guidance-end", choices=("first", "last"), default=None, help="which end they are counted from")
     nav.add_argument("--episodes", type=int, default=None, help="only the first N episodes")
     nav.add_argument("--workers", type=int, default=1, help="processes (default 1)")
     nav.add_argument("--out", required=True, help="run folder")
@@ -57,6 +66,9 @@ def cmd_nav(args: argparse.Namespace) -> int:
         success_inclusive=args.success_inclusive,
         backend=args.backend,
         seed=args.seed,
+        checkpoint=args.ckpt,
+        guidance_steps=args.guidance_steps,
+        guidance_end=args.guidance_end,
     )
     bar = progress(desc=f"{args.agent} on {args.split}", unit="episode")
 

@@ -44,6 +44,29 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     table.add_argument("--limit", type=int, default=None, help="only the first N graph-node samples")
     add_output_arguments(table)
     table.set_defaults(func=cmd_benchmark)
+    nav = commands.add_parser(
+        "nav",
+        help="Table 3 (val_seen / val_unseen), Table 4 (ablation) and Figure 5 (guided steps) of navigator agents",
+        description="Every evaluation is a resumable run folder under OUT/runs/; a rerun skips what is done.",
+    )
+    nav.add_argument("--data", required=True, help="dataset folder")
+    nav.add_argument(
+        "--agent",
+        action="append",
+        default=[],
+        metavar="NAME=RUN",
+        required=True,
+        help="an agent and its navigator run: twp=RUN (the full agent), twp-no-ten=RUN, twp-no-guidance=RUN, cwp=RUN",
+    )
+    nav.add_argument("--out", required=True, help="folder for table3.md, table4.md, figure5.png, nav_benchmark.json")
+    nav.add_argument("--episodes", type=int, default=None, help="only the first N episodes of each split")
+    nav.add_argument("--workers", type=int, default=1, help="processes (default 1)")
+    nav.add_argument("--resolution", type=int, default=128, help="panorama side in pixels (default 128)")
+    nav.add_argument(
+        "--sweep", type=int, nargs="*", default=[0, 1, 3, 5, 10], help="Figure 5's guided steps (none: no figure)"
+    )
+    add_output_arguments(nav)
+    nav.set_defaults(func=cmd_benchmark_nav)
 
 
 def _overrides(args: argparse.Namespace) -> dict | None:
@@ -93,5 +116,38 @@ def cmd_benchmark(args: argparse.Namespace) -> int:
     from pathlib import Path
 
     lines = [(Path(args.out) / "table1.md").read_text(), (Path(args.out) / "table2.md").read_text()]
+    emit(result, args.json, lines)
+    return 0
+
+
+def cmd_benchmark_nav(args: argparse.Namespace) -> int:
+    from trajwp.errors import TrajwpError
+    from trajwp.eval.nav_benchmark import nav_benchmark
+    from trajwp.nav.agents import NAVIGATOR_AGENTS
+
+    agents = {}
+    for item in args.agent:
+        name, sep, run = item.partition("=")
+        if not sep or name not in NAVIGATOR_AGENTS:
+            raise TrajwpError(f"--agent {item!r}: expected NAME=RUN with NAME one of {', '.join(NAVIGATOR_AGENTS)}")
+        agents[name] = run
+    bar = progress(total=None, desc="benchmark nav", unit="run")
+
+    def advance(done: int, total: int) -> None:
+        bar.total = total
+        bar.update(done - bar.n)
+
+    result = nav_benchmark(
+        args.data, args.out, agents, args.episodes, max(1, args.workers), args.resolution, tuple(args.sweep), advance
+    )
+    bar.close()
+    lines = [
+        f"wrote {args.out}/table3.md, table4.md, nav_benchmark.json" + (", figure5.png" if "twp" in agents else "")
+    ]
+    for name, run in result["runs"].items():
+        m = run["metrics"]
+        lines.append(
+            f"{name:>40}: SR {100 * m['sr']:.1f}  SPL {100 * m['spl']:.1f}  NE {m['ne']:.2f}  CR {m['cr']:.3f}"
+        )
     emit(result, args.json, lines)
     return 0

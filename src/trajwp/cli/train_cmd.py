@@ -1,4 +1,5 @@
-"""``trajwp train twp``: train the TWP (or, with ``--model cwp``, the node-centric baseline)."""
+"""``trajwp train twp``: train the TWP (or, with ``--model cwp``, the node-centric baseline);
+``trajwp train ten``: train the navigator on a frozen TWP."""
 
 from __future__ import annotations
 
@@ -8,7 +9,7 @@ from trajwp.cli.common import add_output_arguments, emit, progress, read_config_
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
-    train = subparsers.add_parser("train", help="train the predictors")
+    train = subparsers.add_parser("train", help="train the predictors and the navigator")
     commands = train.add_subparsers(dest="train_command", metavar="COMMAND", required=True)
     twp = commands.add_parser(
         "twp",
@@ -34,6 +35,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     twp.add_argument("--resume", action="store_true", help="continue the run in --out")
     add_output_arguments(twp)
     twp.set_defaults(func=cmd_train)
+    register_ten(commands)
 
 
 def cmd_train(args: argparse.Namespace) -> int:
@@ -74,4 +76,91 @@ def cmd_train(args: argparse.Namespace) -> int:
     )
     bar.close()
     emit(row, args.json, [f"wrote {args.out}: " + ", ".join(f"{k} {v:.4g}" for k, v in row.items())])
+    return 0
+
+
+def register_ten(commands: argparse._SubParsersAction) -> None:
+    ten = commands.add_parser(
+        "ten",
+        help="train the Trajectory-Enhanced Navigator on a frozen TWP: expert stage, then DAgger",
+        description=(
+            "Stage 1 caches the teacher's decisions on the train episodes (OUT/cache/expert) and trains on them; "
+            "stage 2 runs DAgger rounds. OUT/model.safetensors + OUT/config.json + OUT/trainer.pt after every epoch, "
+            "OUT/log.csv; --resume continues a killed run. --config takes YAML or JSON with 'model:' (TENConfig "
+            "fields), 'train:' (NavigatorTrainConfig) and 'agent:' (NavigatorAgentConfig). Several processes: "
+            "torchrun --nproc_per_node 2 -m trajwp.cli.main train ten ..."
+        ),
+    )
+    ten.add_argument("--data", required=True, help="dataset folder (train and val_unseen splits)")
+    ten.add_argument("--twp", required=True, help="TWP run folder (frozen: features and candidates)")
+    ten.add_argument("--cwp", default=None, help="CWP run folder: train the node-centric 'cwp' agent's navigator")
+    ten.add_argument("--out", required=True, help="run folder")
+    ten.add_argument("--config", default=None, help="YAML or JSON with 'model:', 'train:' and 'agent:' sections")
+    ten.add_argument("--text", choices=("word", "minilm", "bert"), default=None, help="instruction encoder")
+    ten.add_argument("--text-weights", default=None, help="local folder of a BERT-family model (--text bert)")
+    ten.add_argument("--no-trajectory", action="store_true", help="without the trajectory embedding (twp-no-ten)")
+    ten.add_argument("--episodes", type=int, default=None, help="train episodes the teacher walks (default all)")
+    ten.add_argument("--epochs", type=int, default=None, help="stage-1 epochs")
+    ten.add_argument("--dagger-rounds", type=int, default=None)
+    ten.add_argument("--dagger-episodes", type=int, default=None)
+    ten.add_argument("--val-episodes", type=int, default=None, help="val_unseen episodes navigated per epoch")
+    ten.add_argument("--workers", type=int, default=None, help="rollout processes")
+    ten.add_argument("--device", choices=("cpu", "cuda"), default=None)
+    ten.add_argument("--seed", type=int, default=None)
+    ten.add_argument("--resume", action="store_true", help="continue the run in --out")
+    add_output_arguments(ten)
+    ten.set_defaults(func=cmd_train_ten)
+
+
+def cmd_train_ten(args: argparse.Namespace) -> int:
+    from trajwp.models.config import config_from_json
+    from trajwp.models.navigator_config import TENConfig
+    from trajwp.nav.navigator_agent import NavigatorAgentConfig
+    from trajwp.train.navigator_training import NavigatorTrainConfig, train_navigator
+
+    sections = read_config_file(args.config) if args.config else {}
+    unknown = sorted(set(sections) - {"model", "train", "agent"})
+    if unknown:
+        from trajwp.errors import TrajwpError
+
+        raise TrajwpError(f"{args.config}: unknown section(s) {unknown} (known: model, train, agent)")
+    model_fields = dict(sections.get("model", {}))
+    text = dict(model_fields.get("text", {}))
+    if args.text:
+        text["kind"] = args.text
+    if args.text_weights:
+        text["weights"] = args.text_weights
+    if text:
+        model_fields["text"] = text
+    if args.no_trajectory:
+        model_fields |= {"trajectory_embedding": False, "trajectory_to_cell": False}
+    train_fields = dict(sections.get("train", {}))
+    for key in ("episodes", "epochs", "dagger_rounds", "dagger_episodes", "val_episodes", "workers", "device", "seed"):
+        if getattr(args, key) is not None:
+            train_fields[key] = getattr(args, key)
+    agent_fields = dict(sections.get("agent", {}))
+    if args.cwp:
+        agent_fields |= {"candidates": "cwp", "guidance": False}
+    bar = progress(total=None, desc="train ten", unit="step")
+
+    def advance(stage: str, step: int, total: int, losses: dict[str, float]) -> None:
+        if bar.total != total or bar.n > step:
+            bar.reset(total=total)
+        bar.set_description(f"train ten {stage}")
+        bar.update(step - bar.n)
+        bar.set_postfix({k: f"{v:.3f}" for k, v in losses.items()})
+
+    row = train_navigator(
+        args.data,
+        args.out,
+        args.twp,
+        config_from_json(TENConfig, model_fields),
+        config_from_json(NavigatorTrainConfig, train_fields),
+        config_from_json(NavigatorAgentConfig, agent_fields),
+        args.cwp,
+        args.resume,
+        advance,
+    )
+    bar.close()
+    emit(row, args.json, [f"wrote {args.out}: " + ", ".join(f"{k} {v}" for k, v in row.items())])
     return 0

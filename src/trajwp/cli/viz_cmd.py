@@ -9,7 +9,10 @@ from pathlib import Path
 def register(subparsers: argparse._SubParsersAction) -> None:
     viz = subparsers.add_parser("viz", help="pictures: episodes on the top-down map, TSDFs with trajectories")
     commands = viz.add_subparsers(dest="viz_command", metavar="COMMAND", required=True)
-    episode = commands.add_parser("episode", help="an episode's reference and executed paths on the top-down map")
+    episode = commands.add_parser(
+        "episode",
+        help="an episode's reference and executed paths on the top-down map; a navigator's decisions too",
+    )
     episode.add_argument("--data", required=True, help="dataset folder")
     episode.add_argument("--split", required=True)
     episode.add_argument("--episode", type=int, required=True, help="episode id")
@@ -52,15 +55,16 @@ def cmd_episode(args: argparse.Namespace) -> int:
             f"{split_file}: no episode {args.episode} (ids run {min(episodes, default=0)}..{max(episodes, default=0)})"
         )
     episode = episodes[args.episode]
-    agent_path, label = None, "agent"
+    agent_path, label, decisions = None, "agent", None
     if args.run:
         rows = read_results(Path(args.run) / "episodes.jsonl")
         if args.episode not in rows:
             raise EpisodeError(f"{args.run}: the run has no episode {args.episode}")
         agent_path = rows[args.episode]["path"]
+        decisions = rows[args.episode].get("decisions")
         label = f"agent (SR {rows[args.episode]['sr']:.0f}, SPL {rows[args.episode]['spl']:.2f})"
     scene = load_scene(resolve_scene(episode.scene_id, Path(args.scenes or args.data), episode.episode_id))
-    out = save_figure(draw_episode(scene, PathFinder(scene), episode, agent_path, label), args.out)
+    out = save_figure(draw_episode(scene, PathFinder(scene), episode, agent_path, label, decisions), args.out)
     print(f"wrote {out}")
     return 0
 
@@ -91,7 +95,7 @@ def cmd_candidates(args: argparse.Namespace) -> int:
     from trajwp.data.shards import ShardIndex, ShardReader
     from trajwp.data.twp_samples import GRAPH_SOURCE
     from trajwp.errors import TrajwpError
-    from trajwp.eval.predictor_eval import straight_line_path
+    from trajwp.geometry.polyline import straight_line_path
     from trajwp.models.checkpoint import load_checkpoint
     from trajwp.sim.pathfinder import PathFinder
     from trajwp.sim.scene_io import load_scene

@@ -11,6 +11,7 @@ from __future__ import annotations
 import json
 import logging
 import math
+import multiprocessing
 import os
 from collections.abc import Callable
 from concurrent.futures import ProcessPoolExecutor, as_completed
@@ -25,7 +26,7 @@ from trajwp.eval.nav_metrics import episode_metrics, mean_metrics
 from trajwp.nav.agents import make_agent
 from trajwp.sim.config import CameraConfig
 from trajwp.sim.episodes import Episode, EpisodeError, EpisodeSplit, GroundTruth, read_split, resolve_scene
-from trajwp.sim.observation import observe as panorama_observation
+from trajwp.sim.observation import observe_lazily
 from trajwp.sim.protocol import Simulator
 
 logger = logging.getLogger(__name__)
@@ -43,6 +44,8 @@ class EvalConfig:
         success_inclusive: count a stop at exactly 3.0 m as a success (ETPNav's <=) instead of VLN-CE's <.
         backend: "embedded" or "habitat".
         seed: seeds the agent.
+        checkpoint: the navigator run of a navigator agent (``twp``, ``cwp``, ...).
+        guidance_steps, guidance_end: override the TWP's guided denoising steps (Figure 5).
     """
 
     agent: str = "oracle"
@@ -50,6 +53,9 @@ class EvalConfig:
     success_inclusive: bool = False
     backend: str = "embedded"
     seed: int = 0
+    checkpoint: str | None = None
+    guidance_steps: int | None = None
+    guidance_end: str | None = None
 
     def __post_init__(self) -> None:
         if self.backend not in BACKENDS:
@@ -68,8 +74,9 @@ def _make_simulator(scene_path: Path, cfg: EvalConfig) -> Simulator:
 
 
 def observe(sim: Simulator, episode: Episode) -> dict[str, Any]:
-    """The observation dict an agent acts on: the simulator's, plus ``instruction_tokens`` (200,) int."""
-    observation = panorama_observation(sim, episode.instruction_text)
+    """The observation dict an agent acts on: the simulator's (the panorama rendered when first read),
+    plus ``instruction_tokens`` (200,) int."""
+    observation = observe_lazily(sim, episode.instruction_text)
     observation["instruction_tokens"] = np.asarray(episode.instruction_tokens, dtype=np.int64)
     return observation
 
@@ -125,7 +132,7 @@ def run_episode(
         "collisions": int(sum(collided)),
         "path": positions.round(4).tolist(),
         "actions": actions,
-    }
+    } | ({"decisions": agent.decision_log} if hasattr(agent, "decision_log") else {})
 
 
 _WORKER_SIMS: dict[str, Simulator] = {}
@@ -138,7 +145,14 @@ def _run_in_worker(
     if sim is None:
         _WORKER_SIMS.clear()  # one scene at a time per worker
         sim = _WORKER_SIMS[scene_path] = _make_simulator(Path(scene_path), cfg)
-    agent = make_agent(cfg.agent, seed=cfg.seed + episode.episode_id, **agent_kwargs)
+    agent = make_agent(
+        cfg.agent,
+        seed=cfg.seed + episode.episode_id,
+        checkpoint=cfg.checkpoint,
+        guidance_steps=cfg.guidance_steps,
+        guidance_end=cfg.guidance_end,
+        **agent_kwargs,
+    )
     return run_episode(sim, agent, episode, truth, cfg.success_inclusive)
 
 
@@ -206,7 +220,7 @@ def evaluate(
     chosen = loaded.episodes[:episodes] if episodes is not None else loaded.episodes
     if any(not e.goals for e in chosen):
         raise EpisodeError(f"{split_file}: the split has no goals (a test split cannot be scored)")
-    make_agent(cfg.agent, seed=cfg.seed)  # an unknown agent fails before any work
+    make_agent(cfg.agent, cfg.seed, cfg.checkpoint, cfg.guidance_steps, cfg.guidance_end)  # fail before any work
     scenes = Path(scenes_dir) if scenes_dir else data
     paths = {e.episode_id: resolve_scene(e.scene_id, scenes, e.episode_id) for e in chosen}
     agent_kwargs: dict[str, Any] = {}
@@ -235,7 +249,8 @@ def evaluate(
                 if progress:
                     progress(finished, total)
         else:
-            with ProcessPoolExecutor(max_workers=workers) as pool:
+            # spawn, not fork: a parent that already ran torch (a trainer validating) deadlocks forked workers
+            with ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("spawn")) as pool:
                 futures = [
                     pool.submit(
                         _run_in_worker,

@@ -13,16 +13,8 @@ from torch.utils.data import DataLoader, Subset
 from trajwp.data.shard_dataset import TWPShardDataset, collate_samples
 from trajwp.data.twp_samples import GRAPH_SOURCE
 from trajwp.eval.predictor_metrics import PredictorMetrics
-from trajwp.geometry.polar import DISTANCE_BIN_SIZE
+from trajwp.geometry.polyline import straight_line_path
 from trajwp.models.checkpoint import load_checkpoint, read_checkpoint_config
-
-
-def straight_line_path(waypoint: np.ndarray) -> np.ndarray:
-    """The points (k, 2) a rotate-then-forward controller passes on its way to a node-centric waypoint:
-    one per 0.25 m step, the waypoint last."""
-    distance = float(np.linalg.norm(waypoint))
-    steps = max(1, round(distance / DISTANCE_BIN_SIZE))
-    return waypoint[None, :] * (np.arange(1, steps + 1) / steps)[:, None]
 
 
 def evaluate_predictor(

@@ -31,3 +31,11 @@ def resample_polyline(points: Sequence[np.ndarray] | np.ndarray, spacing: float)
     arc = np.concatenate([[0.0], np.cumsum(lengths)])
     targets = np.arange(int(np.floor(arc[-1] / spacing + 1e-9)) + 1) * spacing
     return np.stack([np.interp(targets, arc, pts[:, d]) for d in range(pts.shape[1])], axis=1)
+
+
+def straight_line_path(waypoint: np.ndarray, step: float = 0.25) -> np.ndarray:
+    """The points (k, 2) a rotate-then-forward controller passes on its way from the origin to a
+    node-centric waypoint (2,): one per ``step`` metres (a VLN-CE forward step), the waypoint last."""
+    distance = float(np.linalg.norm(waypoint))
+    steps = max(1, round(distance / step))
+    return waypoint[None, :] * (np.arange(1, steps + 1) / steps)[:, None]

@@ -1,7 +1,9 @@
 """Checkpoints: ``model.safetensors`` (weights, the TWP's normaliser included) + ``config.json``.
 
-``config.json`` holds the model kind ("twp" or "cwp") and its config; loading rebuilds the model from
-the config and checks every tensor's shape against it, naming the first that does not fit.
+``config.json`` holds the model kind ("twp", "cwp" or "ten") and its config; loading rebuilds the model
+from the config and checks every tensor's shape against it, naming the first that does not fit. A
+model's ``frozen_prefixes`` (pretrained backbones loaded from their own folder, such as the navigator's
+text model) are neither saved nor expected.
 """
 
 from __future__ import annotations
@@ -20,20 +22,28 @@ from trajwp.models.config import CWPConfig, TWPConfig, config_from_json, config_
 
 WEIGHTS_FILE = "model.safetensors"
 CONFIG_FILE = "config.json"
-MODEL_KINDS = ("twp", "cwp")
+MODEL_KINDS = ("twp", "cwp", "ten")
 
 
-def build_model(kind: str, config: TWPConfig | CWPConfig) -> nn.Module:
+def build_model(kind: str, config: Any) -> nn.Module:
     from trajwp.models.cwp import CWP
+    from trajwp.models.ten import TEN
     from trajwp.models.twp import TWP
 
     if kind not in MODEL_KINDS:
         raise TrajwpError(f"unknown model {kind!r} (choose from: {', '.join(MODEL_KINDS)})")
-    return TWP(config) if kind == "twp" else CWP(config)  # type: ignore[arg-type]
+    return {"twp": TWP, "cwp": CWP, "ten": TEN}[kind](config)
 
 
 def config_class(kind: str) -> type:
-    return TWPConfig if kind == "twp" else CWPConfig
+    from trajwp.models.navigator_config import TENConfig
+
+    return {"twp": TWPConfig, "cwp": CWPConfig, "ten": TENConfig}.get(kind, TWPConfig)
+
+
+def _saved_state(model: nn.Module) -> dict[str, Any]:
+    frozen = tuple(getattr(model, "frozen_prefixes", ()))
+    return {k: v for k, v in model.state_dict().items() if not (frozen and k.startswith(frozen))}
 
 
 def save_checkpoint(folder: str | Path, kind: str, model: nn.Module, extra: dict[str, Any] | None = None) -> Path:
@@ -42,7 +52,7 @@ def save_checkpoint(folder: str | Path, kind: str, model: nn.Module, extra: dict
 
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
-    state = {k: v.detach().contiguous() for k, v in model.state_dict().items()}
+    state = {k: v.detach().contiguous() for k, v in _saved_state(model).items()}
     fd, tmp = tempfile.mkstemp(dir=folder, prefix=".model.", suffix=".tmp")
     os.close(fd)
     try:
@@ -90,7 +100,7 @@ def load_checkpoint(folder: str | Path, overrides: dict[str, Any] | None = None)
         state = load_file(weights)
     except (OSError, SafetensorError) as exc:
         raise TrajwpError(f"{weights}: cannot read the weights ({exc})") from exc
-    own = model.state_dict()
+    own = _saved_state(model)
     for name, tensor in state.items():
         if name not in own:
             raise TrajwpError(f"{weights}: tensor {name!r} is not in a {kind} model of this config")
@@ -101,5 +111,5 @@ def load_checkpoint(folder: str | Path, overrides: dict[str, Any] | None = None)
     missing = sorted(set(own) - set(state))
     if missing:
         raise TrajwpError(f"{weights}: tensor {missing[0]!r} is missing ({len(missing)} in all)")
-    model.load_state_dict(state)
+    model.load_state_dict(state, strict=False)
     return kind, model.eval()

@@ -1,6 +1,8 @@
 """Per-view image encoders: RGB (``cnn``, ``dinov3``, ``resnet50``) and depth (``cnn``, ``ddppo``).
 
-Every encoder maps a batch of views to one feature vector per view, ``(N, feature_dim)``. The
+Every encoder maps a batch of views to one feature vector per view, ``(N, feature_dim)``, and its
+``forward_spatial`` also gives the spatial feature map it pooled, ``(N, map_channels, h, w)`` (what the
+navigator's metric map projects through the depth). The
 pretrained ones are loaded from a local folder the user gives (nothing downloads), frozen, and followed
 by a trained linear projection; the images are normalised here, with ImageNet statistics, so that no
 torchvision is needed. ``cnn`` is a small network trained from scratch, the embedded default.
@@ -45,9 +47,15 @@ class SmallCNN(nn.Module):
             ]
         self.body = nn.Sequential(*layers)
         self.head = nn.Linear(channels[-1], feature_dim)
+        self.map_channels = channels[-1]
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        return self.head(self.body(x).mean(dim=(2, 3)))
+        return self.forward_spatial(x)[0]
+
+    def forward_spatial(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """The feature vectors (N, feature_dim) and the spatial feature map (N, 4·width, S/16, S/16)."""
+        feature_map = self.body(x)
+        return self.head(feature_map.mean(dim=(2, 3))), feature_map
 
 
 def _resize(x: torch.Tensor, size: int) -> torch.Tensor:
@@ -62,9 +70,15 @@ class CNNRGBEncoder(nn.Module):
         self.image_size = image_size
         self.cnn = SmallCNN(3, feature_dim)
 
+        self.map_channels = self.cnn.map_channels
+
     def forward(self, rgb: torch.Tensor) -> torch.Tensor:
+        return self.forward_spatial(rgb)[0]
+
+    def forward_spatial(self, rgb: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """(N, feature_dim) and the spatial map (N, C, h, w) (see :meth:`SmallCNN.forward_spatial`)."""
         x = rgb.permute(0, 3, 1, 2).float() / 127.5 - 1.0
-        return self.cnn(_resize(x, self.image_size))
+        return self.cnn.forward_spatial(_resize(x, self.image_size))
 
 
 class CNNDepthEncoder(nn.Module):
@@ -75,9 +89,15 @@ class CNNDepthEncoder(nn.Module):
         self.image_size = image_size
         self.cnn = SmallCNN(1, feature_dim)
 
+        self.map_channels = self.cnn.map_channels
+
     def forward(self, depth: torch.Tensor) -> torch.Tensor:
+        return self.forward_spatial(depth)[0]
+
+    def forward_spatial(self, depth: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """(N, feature_dim) and the spatial map (N, C, h, w)."""
         x = depth.clamp(0, 10).unsqueeze(1) / 5.0 - 1.0
-        return self.cnn(_resize(x, self.image_size))
+        return self.cnn.forward_spatial(_resize(x, self.image_size))
 
 
 class PretrainedRGBEncoder(nn.Module):
@@ -105,6 +125,10 @@ class PretrainedRGBEncoder(nn.Module):
         self.backbone = AutoModel.from_pretrained(path, local_files_only=True).eval()
         self.backbone.requires_grad_(False)
         width = config.hidden_size if kind == "dinov3" else config.hidden_sizes[-1]
+        self.kind = kind
+        self.map_channels = width
+        # DINOv3's sequence: the CLS token, the register tokens, then the patches.
+        self.prefix_tokens = 1 + int(getattr(config, "num_register_tokens", 0)) if kind == "dinov3" else 0
         self.project = nn.Linear(width, feature_dim)
         self.image_size = image_size
         self.register_buffer("mean", torch.tensor(IMAGENET_MEAN).view(1, 3, 1, 1), persistent=False)
@@ -116,10 +140,21 @@ class PretrainedRGBEncoder(nn.Module):
         return self
 
     def forward(self, rgb: torch.Tensor) -> torch.Tensor:
+        return self.forward_spatial(rgb)[0]
+
+    def forward_spatial(self, rgb: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """(N, feature_dim) and the spatial map (N, C, h, w): DINOv3's patch tokens laid out on the
+        patch grid, or the ResNet's last feature map."""
         x = (rgb.permute(0, 3, 1, 2).float() / 255.0 - self.mean) / self.std
         with torch.no_grad():
-            pooled = self.backbone(pixel_values=_resize(x, self.image_size)).pooler_output
-        return self.project(pooled.flatten(1))
+            output = self.backbone(pixel_values=_resize(x, self.image_size))
+        if self.kind == "dinov3":
+            patches = output.last_hidden_state[:, self.prefix_tokens :]
+            side = int(round(patches.shape[1] ** 0.5))
+            feature_map = patches.transpose(1, 2).reshape(len(x), -1, side, side)
+        else:
+            feature_map = output.last_hidden_state
+        return self.project(output.pooler_output.flatten(1)), feature_map
 
 
 class _Bottleneck(nn.Module):
@@ -229,12 +264,18 @@ class DDPPODepthEncoder(nn.Module):
         self.frozen = weights is not None
         self.project = nn.Linear(128 * 4 * 4, feature_dim)
 
+    map_channels = 128
+
     def forward(self, depth: torch.Tensor) -> torch.Tensor:
+        return self.forward_spatial(depth)[0]
+
+    def forward_spatial(self, depth: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """(N, feature_dim) and the compressed map (N, 128, 4, 4)."""
         x = (depth.clamp(0, 10) / 10.0).unsqueeze(1)
         x = F.avg_pool2d(_resize(x, 256), 2)
         with torch.set_grad_enabled(not self.frozen and torch.is_grad_enabled()):
             features = self.net(x)
-        return self.project(features.flatten(1))
+        return self.project(features.flatten(1)), features
 
 
 def build_rgb_encoder(kind: str, feature_dim: int, image_size: int, weights: str | None) -> nn.Module | None:

@@ -63,11 +63,24 @@ class PanoramaEncoder(nn.Module):
         self.transformer = nn.TransformerEncoder(layer, config.layers, enable_nested_tensor=False)
         self.norm = nn.LayerNorm(h)
 
+    @property
+    def map_channels(self) -> int:
+        """Channels of the spatial feature map (the RGB encoder's, or the depth encoder's without one)."""
+        return (self.rgb or self.depth).map_channels
+
     def forward(self, rgb: torch.Tensor | None, depth: torch.Tensor) -> torch.Tensor:
+        return self.forward_spatial(rgb, depth)[0]
+
+    def forward_spatial(self, rgb: torch.Tensor | None, depth: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """F_env (B, V, H) and the per-view spatial feature maps (B, V, C, h, w) of the RGB encoder (of
+        the depth encoder without one)."""
         check_depth(depth)
         b, v = depth.shape[:2]
-        features = self.depth(depth.flatten(0, 1)).view(b, v, -1)
+        features, spatial = self.depth.forward_spatial(depth.flatten(0, 1))
+        features = features.view(b, v, -1)
         if self.rgb is not None and self.fusion is not None:
             assert rgb is not None
-            features = self.fusion(self.rgb(rgb.flatten(0, 1)).view(b, v, -1), features)
-        return self.norm(self.transformer(features + self.view_embedding))
+            rgb_features, spatial = self.rgb.forward_spatial(rgb.flatten(0, 1))
+            features = self.fusion(rgb_features.view(b, v, -1), features)
+        f_env = self.norm(self.transformer(features + self.view_embedding))
+        return f_env, spatial.view(b, v, *spatial.shape[1:])

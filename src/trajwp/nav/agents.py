@@ -89,9 +89,57 @@ class ForwardAgent:
 
 AGENTS: dict[str, type] = {"oracle": OracleAgent, "random": RandomAgent, "forward": ForwardAgent}
 
+# The navigator agents (§5.3, Table 4), each from a navigator run (``--ckpt``): how it proposes and acts.
+NAVIGATOR_AGENTS: dict[str, dict[str, Any]] = {
+    "twp": {"candidates": "twp", "guidance": True},
+    "twp-no-ten": {"candidates": "twp", "guidance": True},
+    "twp-no-guidance": {"candidates": "twp", "guidance": False},
+    "cwp": {"candidates": "cwp", "guidance": False},
+}
+AGENT_NAMES = (*AGENTS, *NAVIGATOR_AGENTS)
 
-def make_agent(name: str, seed: int = 0, **kwargs: Any) -> NavAgent:
-    """An agent by name (one of :data:`AGENTS`)."""
+_BUNDLES: dict[tuple, Any] = {}
+
+
+def _navigator_bundle(name: str, checkpoint: str, guidance_steps: int | None, guidance_end: str | None):
+    """The bundle of a navigator agent, loaded once per process and kept."""
+    from dataclasses import replace
+
+    from trajwp.nav.navigator_checkpoint import load_bundle
+
+    key = (name, str(checkpoint), guidance_steps, guidance_end)
+    if key not in _BUNDLES:
+        bundle = load_bundle(checkpoint)
+        acting = replace(
+            bundle.agent_config, guidance_steps=guidance_steps, guidance_end=guidance_end, **NAVIGATOR_AGENTS[name]
+        )
+        ten = bundle.ten.config
+        if name == "twp-no-ten" and (ten.trajectory_embedding or ten.trajectory_to_cell):
+            raise TrajwpError(
+                f"--ckpt {checkpoint}: agent 'twp-no-ten' needs a navigator trained without the trajectory embedding "
+                "(trajectory_embedding: false, trajectory_to_cell: false)"
+            )
+        if name == "cwp" and bundle.cwp is None:
+            raise TrajwpError(f"--ckpt {checkpoint}: agent 'cwp' needs a navigator run that names a CWP checkpoint")
+        _BUNDLES.clear()  # one navigator per process at a time
+        _BUNDLES[key] = replace(bundle, agent_config=acting)
+    return _BUNDLES[key]
+
+
+def make_agent(
+    name: str,
+    seed: int = 0,
+    checkpoint: str | None = None,
+    guidance_steps: int | None = None,
+    guidance_end: str | None = None,
+    **kwargs: Any,
+) -> NavAgent:
+    """An agent by name: one of :data:`AGENTS`, or a navigator agent of :data:`NAVIGATOR_AGENTS` loaded
+    from the navigator run ``checkpoint`` (with the TWP's guided steps overridden when given)."""
+    if name in NAVIGATOR_AGENTS:
+        if checkpoint is None:
+            raise TrajwpError(f"agent {name!r} needs --ckpt: a navigator run folder of 'trajwp train ten'")
+        return _navigator_bundle(name, checkpoint, guidance_steps, guidance_end).agent(seed=seed)
     if name not in AGENTS:
-        raise TrajwpError(f"unknown agent {name!r} (choose from: {', '.join(sorted(AGENTS))})")
+        raise TrajwpError(f"unknown agent {name!r} (choose from: {', '.join(AGENT_NAMES)})")
     return AGENTS[name](seed=seed, **kwargs)

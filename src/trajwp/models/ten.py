@@ -1,0 +1,225 @@
+"""The Trajectory-Enhanced Navigator (TEN, §4.2): a dual-branch cross-modal transformer over the
+trajectory-enhanced topo-metric map that scores STOP and every ghost node.
+
+Topological branch (ETPNav): tokens [STOP, nodes...]; a node's embedding is its visual feature plus its
+type and its position relative to the agent, and a ghost's gets its trajectory edge feature e_τ
+(:mod:`trajwp.models.trajectory_encoding`). Each layer: cross-attention to the instruction, then
+graph-aware self-attention (GASA: a learned affine function of the pairwise graph distance / 30 added
+to every head's attention logits), then an FFN.
+
+Metric branch (BEVBert): tokens [STOP, G x G egocentric cells]; a cell's embedding is its projected
+visual feature plus a learned cell-position embedding, enhanced with the e_τ of the trajectories
+crossing it. Each layer: cross-attention, standard self-attention, FFN. A ghost's metric score is read
+at its end point (bilinear on the cell grid); ghosts outside the grid have none.
+
+Two FFN heads score each branch; the scores are blended by a learned sigmoid weight of the two STOP
+tokens (BEVBert's fusion), and a softmax over STOP and the ghosts picks. Batch keys (B decisions, N
+node slots with STOP at 0, P trajectory points, G² cells, L tokens; egocentric metres, x right,
+y forward):
+
+    texts (B,) str; tokens (B, L) int; node_features (B, N, H); node_kind (B, N) int (0 STOP,
+    1 visited, 2 current, 3 ghost); node_mask (B, N) bool; node_position (B, N, 3) [x, y, graph
+    distance from the current node]; graph_distance (B, N, N) m; traj_features (B, N, P, C);
+    traj_points (B, N, P, 2); traj_mask (B, N, P) bool; bev_features (B, G², C); bev_mask (B, G²) bool;
+    bev_crossing (B, G², N) points of each node's trajectory per cell; candidate_mask (B, N) bool;
+    target (B,) int (training).
+"""
+
+from __future__ import annotations
+
+import math
+
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+from trajwp.models.instruction_encoder import build_instruction_encoder
+from trajwp.models.navigator_config import TENConfig
+from trajwp.models.trajectory_encoding import TrajectoryEncoder, trajectory_to_cell
+
+NODE_KINDS = 4  # STOP, visited, current, ghost
+
+
+class GraphAwareSelfAttention(nn.Module):
+    """Multi-head self-attention with an additive bias a·(d / scale) + b from the pairwise graph
+    distances d (ETPNav's GASA). Shapes: x (B, N, D), distance (B, N, N) m, mask (B, N) -> (B, N, D)."""
+
+    def __init__(self, hidden: int, heads: int, scale: float, dropout: float, graph_aware: bool = True) -> None:
+        super().__init__()
+        self.heads, self.scale, self.dropout = heads, scale, dropout
+        self.qkv = nn.Linear(hidden, 3 * hidden)
+        self.out = nn.Linear(hidden, hidden)
+        # Without graph distances (the metric branch) it is standard self-attention, with no affine map.
+        self.distance_affine = nn.Linear(1, 1) if graph_aware else None
+
+    def distance_bias(self, distance: torch.Tensor) -> torch.Tensor:
+        """(B, N, N) the bias added to the logits: the learned affine map of distance / scale."""
+        return self.distance_affine((distance / self.scale).unsqueeze(-1)).squeeze(-1)
+
+    def forward(self, x: torch.Tensor, distance: torch.Tensor | None, mask: torch.Tensor) -> torch.Tensor:
+        b, n, d = x.shape
+        q, k, v = self.qkv(x).view(b, n, 3, self.heads, d // self.heads).permute(2, 0, 3, 1, 4)
+        use_distance = distance is not None and self.distance_affine is not None
+        bias = self.distance_bias(distance) if use_distance else torch.zeros((b, n, n), dtype=x.dtype)
+        bias = bias.masked_fill(~mask[:, None, :], float("-inf"))[:, None]  # (B, 1, N, N) for every head
+        attended = F.scaled_dot_product_attention(
+            q, k, v, attn_mask=bias, dropout_p=self.dropout if self.training else 0.0
+        )
+        return self.out(attended.transpose(1, 2).reshape(b, n, d))
+
+
+class CrossModalLayer(nn.Module):
+    """Cross-attention to the text, then (graph-aware) self-attention, then an FFN; post-norm residuals."""
+
+    def __init__(self, hidden: int, heads: int, scale: float, dropout: float, graph_aware: bool = True) -> None:
+        super().__init__()
+        self.cross = nn.MultiheadAttention(hidden, heads, dropout=dropout, batch_first=True)
+        self.self_attention = GraphAwareSelfAttention(hidden, heads, scale, dropout, graph_aware)
+        self.ffn = nn.Sequential(nn.Linear(hidden, 2 * hidden), nn.GELU(), nn.Linear(2 * hidden, hidden))
+        self.norms = nn.ModuleList([nn.LayerNorm(hidden) for _ in range(3)])
+        self.drop = nn.Dropout(dropout)
+
+    def forward(
+        self,
+        x: torch.Tensor,
+        mask: torch.Tensor,
+        text: torch.Tensor,
+        text_mask: torch.Tensor,
+        distance: torch.Tensor | None = None,
+    ) -> torch.Tensor:
+        attended, _ = self.cross(x, text, text, key_padding_mask=~text_mask, need_weights=False)
+        x = self.norms[0](x + self.drop(attended))
+        x = self.norms[1](x + self.drop(self.self_attention(x, distance, mask)))
+        return self.norms[2](x + self.drop(self.ffn(x)))
+
+
+def _score_head(hidden: int) -> nn.Module:
+    return nn.Sequential(nn.Linear(hidden, hidden), nn.GELU(), nn.LayerNorm(hidden), nn.Linear(hidden, 1))
+
+
+class TEN(nn.Module):
+    """The navigator: ``forward(batch)`` gives the fused logits (B, N) over STOP (slot 0) and the
+    ghosts (other slots -inf), and each branch's."""
+
+    def __init__(self, config: TENConfig | None = None) -> None:
+        super().__init__()
+        self.config = cfg = config or TENConfig()
+        # A pretrained text model is loaded from its own folder: checkpoints leave it out.
+        self.frozen_prefixes = ("text.backbone.",) if cfg.text.kind != "word" else ()
+        d = cfg.hidden
+        self.text = build_instruction_encoder(cfg.text, d, cfg.dropout)
+        self.node_visual = nn.Linear(cfg.node_feature_dim, d)
+        self.node_kind = nn.Embedding(NODE_KINDS, d)
+        self.node_position = nn.Sequential(nn.Linear(4, d), nn.GELU(), nn.Linear(d, d))
+        self.node_norm = nn.LayerNorm(d)
+        self.uses_trajectories = cfg.trajectory_embedding or (cfg.trajectory_to_cell and cfg.metric_branch)
+        if self.uses_trajectories:  # no unused parameters (DistributedDataParallel needs every one used)
+            self.trajectory = TrajectoryEncoder(cfg.map_feature_dim, d, cfg.max_trajectory_points, cfg.heads)
+        self.topo_layers = nn.ModuleList(
+            [CrossModalLayer(d, cfg.heads, cfg.graph_distance_scale, cfg.dropout) for _ in range(cfg.layers)]
+        )
+        self.topo_score = _score_head(d)
+        if cfg.metric_branch:
+            cells = cfg.metric_grid**2
+            self.cell_visual = nn.Linear(cfg.map_feature_dim, d)
+            self.cell_position = nn.Parameter(torch.zeros(1, cells, d))
+            self.cell_unobserved = nn.Parameter(torch.zeros(d))
+            self.metric_stop = nn.Parameter(torch.zeros(1, 1, d))
+            for p in (self.cell_position, self.metric_stop):
+                nn.init.normal_(p, std=0.02)
+            self.cell_norm = nn.LayerNorm(d)
+            self.metric_layers = nn.ModuleList(
+                [CrossModalLayer(d, cfg.heads, cfg.graph_distance_scale, cfg.dropout, False) for _ in range(cfg.layers)]
+            )
+            self.metric_score = _score_head(d)
+            self.fuse = nn.Linear(2 * d, 1)
+
+    # -- pieces ---------------------------------------------------------------------------------
+
+    def trajectory_edges(self, batch: dict) -> torch.Tensor:
+        """e_τ per node slot (B, N, D); zeros where a slot has no trajectory."""
+        b, n, p, c = batch["traj_features"].shape
+        flat_mask = batch["traj_mask"].reshape(b * n, p)
+        edges = torch.zeros((b * n, self.config.hidden), dtype=batch["traj_features"].dtype)
+        rows = flat_mask.any(dim=1).nonzero(as_tuple=True)[0]
+        if len(rows):
+            encoded = self.trajectory(
+                batch["traj_features"].reshape(b * n, p, c)[rows],
+                batch["traj_points"].reshape(b * n, p, 2)[rows],
+                flat_mask[rows],
+            )
+            edges = edges.index_copy(0, rows, encoded)
+        return edges.view(b, n, -1)
+
+    def node_embeddings(self, batch: dict, edges: torch.Tensor | None) -> torch.Tensor:
+        position = batch["node_position"]
+        distance = torch.linalg.norm(position[..., :2], dim=-1, keepdim=True)
+        geometry = torch.cat([position[..., :2] / 5.0, distance / 5.0, position[..., 2:3] / 10.0], dim=-1)
+        x = self.node_visual(batch["node_features"]) + self.node_kind(batch["node_kind"]) + self.node_position(geometry)
+        if edges is not None:
+            x = x + edges  # v̂_node = v_node + e_τ
+        return self.node_norm(x)
+
+    def metric_logits(
+        self, batch: dict, text: torch.Tensor, text_mask: torch.Tensor, edges: torch.Tensor | None
+    ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """Metric-branch logits (B, N) (NaN where a ghost lies off the grid), in-grid mask (B, N), and
+        the metric STOP token (B, D)."""
+        cfg = self.config
+        g = cfg.metric_grid
+        observed = batch["bev_mask"]
+        cells = torch.where(
+            observed[..., None], self.cell_visual(batch["bev_features"]), self.cell_unobserved.expand(1, 1, -1)
+        )
+        cells = cells + self.cell_position
+        if edges is not None and cfg.trajectory_to_cell:
+            cells = trajectory_to_cell(cells, batch["bev_crossing"], edges)
+        b = cells.shape[0]
+        x = self.cell_norm(torch.cat([self.metric_stop.expand(b, 1, -1), cells], dim=1))
+        mask = torch.ones(x.shape[:2], dtype=torch.bool)
+        for layer in self.metric_layers:
+            x = layer(x, mask, text, text_mask)
+        grid = x[:, 1:].transpose(1, 2).reshape(b, -1, g, g)  # rows forward y, columns right x
+        half = g * cfg.metric_cell / 2.0
+        points = batch["node_position"][..., :2]
+        inside = (points.abs() < half).all(dim=-1)
+        sampled = F.grid_sample(grid, (points / half).unsqueeze(1), align_corners=False)[:, :, 0].transpose(1, 2)
+        logits = self.metric_score(sampled).squeeze(-1)
+        logits[:, 0] = self.metric_score(x[:, 0]).squeeze(-1)
+        inside[:, 0] = True
+        return logits.masked_fill(~inside, math.nan), inside, x[:, 0]
+
+    # -- forward --------------------------------------------------------------------------------
+
+    def forward(self, batch: dict) -> dict[str, torch.Tensor]:
+        cfg = self.config
+        text, text_mask = self.text.encode(batch["texts"], batch["tokens"])
+        edges = self.trajectory_edges(batch) if self.uses_trajectories else None
+        x = self.node_embeddings(batch, edges if cfg.trajectory_embedding else None)
+        mask = batch["node_mask"]
+        for layer in self.topo_layers:
+            x = layer(x, mask, text, text_mask, batch["graph_distance"])
+        topo = self.topo_score(x).squeeze(-1)
+        candidates = batch["candidate_mask"]
+        out = {"topo": topo.masked_fill(~candidates, float("-inf"))}
+        if cfg.metric_branch:
+            metric, inside, metric_stop = self.metric_logits(batch, text, text_mask, edges)
+            weight = torch.sigmoid(self.fuse(torch.cat([x[:, 0], metric_stop], dim=-1)))  # (B, 1)
+            fused = torch.where(inside, weight * topo + (1 - weight) * torch.nan_to_num(metric), topo)
+            out["metric"] = metric.masked_fill(~candidates | ~inside, float("-inf"))
+            out["fuse_weight"] = weight.squeeze(-1)
+        else:
+            fused = topo
+        out["logits"] = fused.masked_fill(~candidates, float("-inf"))
+        return out
+
+    def loss(self, batch: dict) -> dict[str, torch.Tensor]:
+        """:func:`navigation_loss` of this batch's forward."""
+        return navigation_loss(self.forward(batch), batch["target"])
+
+
+def navigation_loss(out: dict[str, torch.Tensor], target: torch.Tensor) -> dict[str, torch.Tensor]:
+    """Cross-entropy of the fused logits (B, N) to the teacher's slots ``target`` (B,), and the accuracy."""
+    loss = F.cross_entropy(out["logits"], target)
+    accuracy = (out["logits"].argmax(dim=1) == target).float().mean()
+    return {"loss": loss, "accuracy": accuracy.detach()}

@@ -1,0 +1,164 @@
+"""Navigator run folders: the TEN checkpoint plus the predictors it runs on, loaded as one bundle.
+
+A navigator run holds ``model.safetensors`` + ``config.json`` (model "ten", its :class:`TENConfig`) and,
+in ``config.json``, ``twp`` (the TWP run whose encoder and candidates it uses), ``cwp`` (the node-centric
+predictor of the ``cwp`` agent, or null) and ``agent`` (the :class:`NavigatorAgentConfig` it was trained
+with). Relative predictor paths resolve against the current folder first, then the run folder.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import asdict, dataclass, replace
+from pathlib import Path
+from typing import Any
+
+from trajwp.errors import TrajwpError
+from trajwp.models.checkpoint import CONFIG_FILE, build_model, load_checkpoint, read_checkpoint_config, save_checkpoint
+from trajwp.models.config import config_from_json
+from trajwp.models.navigator_config import TENConfig
+from trajwp.nav.navigator_agent import NavigatorAgent, NavigatorAgentConfig, Policy, navigator_policy
+
+
+@dataclass
+class NavigatorBundle:
+    """The frozen predictors, the navigator and the acting settings of one run."""
+
+    twp: Any
+    ten: Any
+    agent_config: NavigatorAgentConfig
+    cwp: Any = None
+
+    def policy(self) -> Policy:
+        return navigator_policy(self.ten)
+
+    def agent(
+        self, policy: Policy | None = None, record: bool = False, teacher_radius: float | None = None, seed: int = 0
+    ) -> NavigatorAgent:
+        cfg = self.ten.config
+        return NavigatorAgent(
+            self.twp,
+            policy or self.policy(),
+            self.agent_config,
+            self.cwp,
+            cfg.metric_grid,
+            cfg.metric_cell,
+            cfg.max_trajectory_points,
+            record,
+            teacher_radius,
+            seed,
+        )
+
+
+def _predictor(path: str | Path, expected: str, owner: str) -> Any:
+    folder = Path(path)
+    if not (folder / CONFIG_FILE).is_file():
+        raise TrajwpError(f"{owner}: the {expected} checkpoint {folder} does not exist (no {CONFIG_FILE})")
+    kind, model = load_checkpoint(folder)
+    if kind != expected:
+        raise TrajwpError(f"{owner}: {folder} is a {kind!r} checkpoint, expected {expected!r}")
+    model.requires_grad_(False)
+    return model
+
+
+def build_navigator(
+    twp_checkpoint: str | Path, ten_config: TENConfig | None, vocab_size: int, cwp_checkpoint: str | Path | None = None
+) -> tuple[Any, TENConfig]:
+    """A new TEN sized to its TWP (feature widths, horizon) and the dataset's vocabulary."""
+    twp = _predictor(twp_checkpoint, "twp", "--twp")
+    if cwp_checkpoint is not None:
+        _predictor(cwp_checkpoint, "cwp", "--cwp")
+    cfg = ten_config or TENConfig()
+    cfg = replace(
+        cfg,
+        node_feature_dim=twp.config.encoder.hidden,
+        map_feature_dim=twp.encoder.map_channels,
+        max_trajectory_points=twp.config.horizon,
+        text=replace(cfg.text, vocab_size=vocab_size),
+    )
+    return build_model("ten", cfg), cfg
+
+
+def save_navigator(
+    folder: str | Path,
+    ten: Any,
+    twp_checkpoint: str | Path,
+    cwp_checkpoint: str | Path | None,
+    agent_config: NavigatorAgentConfig,
+    extra: dict[str, Any] | None = None,
+) -> Path:
+    """Write the navigator checkpoint with the predictors it runs on."""
+    references = {
+        "twp": str(twp_checkpoint),
+        "cwp": str(cwp_checkpoint) if cwp_checkpoint else None,
+        "agent": asdict(agent_config),
+    }
+    return save_checkpoint(folder, "ten", ten, references | (extra or {}))
+
+
+def _resolve(reference: str, folder: Path) -> Path:
+    path = Path(reference)
+    if path.is_absolute() or (path / CONFIG_FILE).is_file():
+        return path
+    return folder / path
+
+
+def load_bundle(
+    folder: str | Path | None = None,
+    *,
+    twp: str | Path | None = None,
+    cwp: str | Path | None = None,
+    ten_config: TENConfig | None = None,
+    agent_config: NavigatorAgentConfig | None = None,
+) -> NavigatorBundle:
+    """A navigator run folder as a bundle, or (without ``folder``) a fresh TEN of ``ten_config`` over the
+    given predictors (what the training's rollout workers use before loading the current weights).
+
+    Raises:
+        TrajwpError: a missing file, a checkpoint of another kind, or a navigator whose widths do not
+            match its TWP (named).
+    """
+    if folder is None:
+        if twp is None or ten_config is None:
+            raise TrajwpError("a navigator bundle needs a run folder, or a TWP checkpoint and a TEN config")
+        return NavigatorBundle(
+            _predictor(twp, "twp", "--twp"),
+            build_model("ten", ten_config).eval(),
+            agent_config or NavigatorAgentConfig(),
+            _predictor(cwp, "cwp", "--cwp") if cwp else None,
+        )
+    folder = Path(folder)
+    if not (folder / CONFIG_FILE).is_file():
+        raise TrajwpError(
+            f"--ckpt: {folder} is not a navigator run (no {CONFIG_FILE}); train one with 'trajwp train ten'"
+        )
+    data = read_checkpoint_config(folder)
+    if data["model"] != "ten":
+        raise TrajwpError(f"--ckpt: {folder} is a {data['model']!r} checkpoint, not a navigator ('ten')")
+    config_path = folder / CONFIG_FILE
+    twp_path = _resolve(str(twp or data.get("twp") or ""), folder)
+    twp_model = _predictor(twp_path, "twp", f"{config_path} field 'twp'")
+    ten_cfg = config_from_json(TENConfig, data["config"])
+    widths = {
+        "node_feature_dim": twp_model.config.encoder.hidden,
+        "map_feature_dim": twp_model.encoder.map_channels,
+    }
+    for name, width in widths.items():
+        if getattr(ten_cfg, name) != width:
+            raise TrajwpError(
+                f"{config_path}: field 'config.{name}' is {getattr(ten_cfg, name)} but its TWP {twp_path} gives {width}"
+                " (the navigator was trained on another predictor)"
+            )
+    _, ten = load_checkpoint(folder)
+    ten.requires_grad_(False)
+    cwp_reference = cwp or data.get("cwp")
+    cwp_model = (
+        _predictor(_resolve(str(cwp_reference), folder), "cwp", f"{config_path} field 'cwp'") if cwp_reference else None
+    )
+    saved_agent = config_from_json(NavigatorAgentConfig, data.get("agent") or {}) if data.get("agent") else None
+    return NavigatorBundle(twp_model, ten, agent_config or saved_agent or NavigatorAgentConfig(), cwp_model)
+
+
+def navigator_config_of(folder: str | Path) -> dict[str, Any]:
+    """The raw ``config.json`` of a navigator run (for reports)."""
+    return json.loads((Path(folder) / CONFIG_FILE).read_text())

@@ -1,0 +1,52 @@
+"""ETPNav's teacher for the navigator (REFERENCE.md): STOP within ``stop_radius`` (1.5 m) of the goal
+(geodesic), else the ghost geodesically closest to the goal. Privileged: it reads the navigable space."""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+
+from trajwp.nav.nav_state import KIND_GHOST, STOP_SLOT
+from trajwp.nav.topo_map import TopologicalMap
+from trajwp.sim.protocol import NavigableSpace
+
+
+def teacher_forcing_probability(iteration: int, decay_every: int = 3000, base: float = 0.75) -> float:
+    """DAgger's probability of executing the teacher's choice: base^(⌊iteration / decay_every⌋ + 1)."""
+    return base ** (iteration // decay_every + 1)
+
+
+class Teacher:
+    """Chooses the slot of a navigator state.
+
+    Args:
+        pathfinder: the scene's navigable space.
+        goal: [x, y, z] the episode's goal.
+        stop_radius: metres.
+    """
+
+    def __init__(self, pathfinder: NavigableSpace, goal: np.ndarray, stop_radius: float = 1.5) -> None:
+        self.pathfinder = pathfinder
+        self.goal = np.asarray(goal, np.float64)
+        self.stop_radius = stop_radius
+
+    def distance_to_goal(self, xz: np.ndarray, floor_y: float) -> float:
+        """Geodesic distance (metres) from a floor point (snapped onto the navigable space) to the goal."""
+        point = self.pathfinder.snap_point([float(xz[0]), floor_y, float(xz[1])])
+        return float(self.pathfinder.geodesic_distance(point, self.goal))
+
+    def choose(self, state: dict[str, Any], topo: TopologicalMap, agent_position: np.ndarray) -> int:
+        """The teacher's slot: STOP (0) or the ghost closest to the goal."""
+        y = float(agent_position[1])
+        if self.distance_to_goal(np.asarray(agent_position)[[0, 2]], y) <= self.stop_radius:
+            return STOP_SLOT
+        best, best_distance = STOP_SLOT, math.inf
+        for slot, (kind, node_id) in enumerate(zip(state["node_kind"], state["slot_ids"], strict=True)):
+            if kind != KIND_GHOST:
+                continue
+            distance = self.distance_to_goal(topo.ghosts[int(node_id)].position, y)
+            if distance < best_distance:
+                best, best_distance = slot, distance
+        return best

@@ -1,0 +1,470 @@
+"""Training the Trajectory-Enhanced Navigator (§5.1, ETPNav's two stages), with the TWP frozen.
+
+Stage 1, offline: the agent walks the train episodes under the teacher (teacher-forced graphs: every
+decision executes the teacher's choice, :class:`trajwp.nav.teacher.Teacher`), and every decision's
+navigator state is cached with the teacher's label (``OUT/cache/expert/<episode>.pt``). Because the
+TWP is frozen, the cached states hold everything it contributes (its candidates, F_env, the metric
+map's features), so the epochs that follow read the cache and never render, encode or denoise again.
+The navigator is trained on single-step action prediction (cross-entropy to the teacher's slot).
+
+Stage 2, DAgger: rounds of rollouts in the simulator in which each decision executes the teacher's
+choice with probability 0.75^(⌊iteration / decay⌋ + 1) and the navigator's otherwise; every state is
+labelled by the teacher and aggregated (``OUT/cache/dagger_<round>/``), and the navigator is trained on
+everything aggregated so far.
+
+Every epoch writes ``model.safetensors`` + ``config.json`` + ``trainer.pt`` (optimiser, schedule,
+random state, where the run is) and a row of ``log.csv`` (loss, accuracy, val SR / SPL); ``resume``
+continues a killed run at the last finished epoch, and the caches resume episode by episode.
+Under ``torchrun`` (``WORLD_SIZE`` > 1) each process takes its share of every global batch and of the
+rollouts, gradients are averaged by DistributedDataParallel (gloo on CPU, nccl on CUDA), and rank 0
+alone writes.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import logging
+import math
+import multiprocessing
+import os
+import random
+from collections.abc import Callable
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from trajwp.errors import TrajwpError, require
+from trajwp.models.checkpoint import CONFIG_FILE
+from trajwp.models.navigator_config import TENConfig
+from trajwp.models.ten import navigation_loss
+from trajwp.nav.nav_state import collate_states
+from trajwp.nav.navigator_agent import NavigatorAgentConfig
+from trajwp.nav.navigator_checkpoint import (
+    NavigatorBundle,
+    build_navigator,
+    load_bundle,
+    save_navigator,
+)
+from trajwp.nav.teacher import teacher_forcing_probability
+
+logger = logging.getLogger(__name__)
+
+TRAINER_STATE = "trainer.pt"
+LOG_FILE = "log.csv"
+
+
+@dataclass(frozen=True)
+class NavigatorTrainConfig:
+    """Settings of ``trajwp train ten``.
+
+    Attributes:
+        episodes: train episodes walked by the teacher for stage 1 (None: all).
+        epochs: stage-1 epochs over the expert cache.
+        dagger_rounds: DAgger rounds (0: stage 1 only).
+        dagger_episodes: episodes rolled out per round.
+        dagger_epochs: epochs over the aggregated states after each round.
+        teacher_decay: iterations (decisions) per decay of the teacher-forcing probability (ETPNav's 3000).
+        teacher_radius: the teacher's STOP radius, metres (1.5).
+        batch_size: decisions per (global) step.
+        lr, weight_decay: AdamW's.
+        val_episodes: val_unseen episodes navigated after each epoch for SR / SPL (0: none).
+        resolution: the panorama's side in pixels.
+        workers: processes building the caches.
+        seed: initialisation, shuffling, rollouts.
+        threads: torch CPU threads per process.
+        device: "cpu" or "cuda".
+    """
+
+    episodes: int | None = None
+    epochs: int = 10
+    dagger_rounds: int = 1
+    dagger_episodes: int = 200
+    dagger_epochs: int = 3
+    teacher_decay: int = 3000
+    teacher_radius: float = 1.5
+    batch_size: int = 32
+    lr: float = 5e-4
+    weight_decay: float = 1e-2
+    val_episodes: int = 20
+    resolution: int = 128
+    workers: int = 2
+    seed: int = 0
+    threads: int = 2
+    device: str = "cpu"
+
+    def __post_init__(self) -> None:
+        owner = type(self).__name__
+        for name in ("epochs", "batch_size", "threads", "workers"):
+            require(getattr(self, name) > 0, owner, name, getattr(self, name), "> 0")
+        for name in ("dagger_rounds", "dagger_episodes", "dagger_epochs", "val_episodes"):
+            require(getattr(self, name) >= 0, owner, name, getattr(self, name), ">= 0")
+        require(self.episodes is None or self.episodes > 0, owner, "episodes", self.episodes, "> 0 or None")
+        require(self.lr > 0, owner, "lr", self.lr, "> 0")
+        require(self.device in ("cpu", "cuda"), owner, "device", self.device, "'cpu' or 'cuda'")
+
+
+@dataclass
+class _Distributed:
+    rank: int = 0
+    world: int = 1
+
+    @property
+    def main(self) -> bool:
+        return self.rank == 0
+
+
+def _init_distributed(device: str) -> _Distributed:
+    world = int(os.environ.get("WORLD_SIZE", "1"))
+    if world <= 1:
+        return _Distributed()
+    import torch.distributed as dist
+
+    if not dist.is_initialized():
+        dist.init_process_group("nccl" if device == "cuda" else "gloo")
+    return _Distributed(dist.get_rank(), dist.get_world_size())
+
+
+def _barrier(ctx: _Distributed) -> None:
+    if ctx.world > 1:
+        import torch.distributed as dist
+
+        dist.barrier()
+
+
+# -- caches ---------------------------------------------------------------------------------------
+
+
+def _save_states(path: Path, states: list[dict[str, Any]], text: str, tokens: np.ndarray) -> None:
+    tmp = path.with_name(f".{path.name}.tmp")
+    torch.save({"states": states, "text": text, "tokens": tokens}, tmp)
+    os.replace(tmp, path)
+
+
+def load_cache(folders: list[Path]) -> list[tuple[dict[str, Any], str, np.ndarray]]:
+    """Every cached decision (state, instruction, tokens) of the folders, in a fixed order."""
+    out = []
+    for folder in folders:
+        for file in sorted(folder.glob("*.pt"), key=lambda p: int(p.stem)):
+            data = torch.load(file, weights_only=False)
+            out.extend((s, data["text"], data["tokens"]) for s in data["states"])
+    return out
+
+
+_WORKER: dict[str, Any] = {}
+
+
+def _rollout_worker_init(bundle_args: dict[str, Any], threads: int) -> None:
+    torch.set_num_threads(threads)
+    _WORKER["bundle"] = load_bundle(**bundle_args)
+
+
+def _rollout_episodes(
+    data: str,
+    split: str,
+    episode_ids: list[int],
+    out: str,
+    mode: str,
+    beta: float,
+    seed: int,
+    teacher_radius: float,
+    resolution: int,
+    ten_state: dict[str, torch.Tensor] | None,
+) -> int:
+    """Roll out episodes (teacher-forced, or DAgger with teacher probability ``beta``) and cache their
+    labelled states; returns the decisions cached. Runs in a worker or in the calling process."""
+    from trajwp.eval.harness import EvalConfig, _make_simulator, run_episode
+    from trajwp.sim.episodes import read_split, resolve_scene
+
+    bundle: NavigatorBundle = _WORKER["bundle"]
+    if ten_state is not None:
+        bundle.ten.load_state_dict(ten_state)
+    loaded = read_split(Path(data) / split / f"{split}.json.gz")
+    episodes = {e.episode_id: e for e in loaded.episodes}
+    rng = random.Random(seed)
+    decisions = 0
+    sims: dict[str, Any] = {}
+    for episode_id in episode_ids:
+        target = Path(out) / f"{episode_id}.pt"
+        if target.exists():
+            continue
+        episode = episodes[episode_id]
+        scene = str(resolve_scene(episode.scene_id, Path(data), episode.episode_id))
+        if scene not in sims:
+            sims.clear()
+            sims[scene] = _make_simulator(Path(scene), EvalConfig(resolution=resolution))
+        student = bundle.policy()
+
+        def policy(state, agent, student=student):
+            if mode == "expert" or rng.random() < beta:
+                return int(state["target"])
+            return student(state, agent)
+
+        agent = bundle.agent(policy, record=True, teacher_radius=teacher_radius, seed=seed + episode_id)
+        run_episode(sims[scene], agent, episode, None)
+        _save_states(target, agent.records, agent.instruction, agent.tokens)
+        decisions += len(agent.records)
+    return decisions
+
+
+def build_cache(
+    bundle_args: dict[str, Any],
+    data: str,
+    split: str,
+    episode_ids: list[int],
+    out: Path,
+    cfg: NavigatorTrainConfig,
+    mode: str = "expert",
+    beta: float = 1.0,
+    seed: int = 0,
+    ten_state: dict[str, torch.Tensor] | None = None,
+    ctx: _Distributed | None = None,
+) -> int:
+    """Cache the labelled decisions of ``episode_ids`` into ``out`` (episodes already there are kept)."""
+    ctx = ctx or _Distributed()
+    out.mkdir(parents=True, exist_ok=True)
+    mine = episode_ids[ctx.rank :: ctx.world]
+    todo = [e for e in mine if not (out / f"{e}.pt").exists()]
+    args = (data, split)
+    common = (str(out), mode, beta, seed, cfg.teacher_radius, cfg.resolution, ten_state)
+    decisions = 0
+    if cfg.workers <= 1 or len(todo) < 2:
+        if "bundle" not in _WORKER:
+            _WORKER["bundle"] = load_bundle(**bundle_args)
+        decisions = _rollout_episodes(*args, todo, *common)
+    else:
+        chunks = [todo[i :: cfg.workers] for i in range(cfg.workers)]
+        with ProcessPoolExecutor(
+            cfg.workers,
+            mp_context=multiprocessing.get_context("spawn"),
+            initializer=_rollout_worker_init,
+            initargs=(bundle_args, max(1, cfg.threads // cfg.workers)),
+        ) as pool:
+            futures = [pool.submit(_rollout_episodes, *args, chunk, *common) for chunk in chunks if chunk]
+            decisions = sum(f.result() for f in futures)
+    _barrier(ctx)
+    return decisions
+
+
+# -- training -------------------------------------------------------------------------------------
+
+
+def _lr_factor(step: int, warmup: int = 50) -> float:
+    """A linear warm-up, then constant (the DAgger rounds go on at the same rate, as ETPNav's)."""
+    return min(1.0, (step + 1) / warmup)
+
+
+def _to_device(batch: dict[str, Any], device: str) -> dict[str, Any]:
+    return {k: v.to(device) if isinstance(v, torch.Tensor) else v for k, v in batch.items()}
+
+
+def train_epoch(
+    model: torch.nn.Module,
+    optimiser: torch.optim.Optimizer,
+    schedule,
+    pool: list[tuple[dict[str, Any], str, np.ndarray]],
+    cfg: NavigatorTrainConfig,
+    epoch_seed: int,
+    ctx: _Distributed | None = None,
+    progress: Callable[[int, int, dict[str, float]], None] | None = None,
+) -> dict[str, float]:
+    """One epoch over ``pool`` in global batches of ``batch_size`` (each process takes its slice);
+    returns the mean loss and accuracy (of this process's slices)."""
+    ctx = ctx or _Distributed()
+    order = list(range(len(pool)))
+    random.Random(epoch_seed).shuffle(order)
+    model.train()
+    sums, seen = {"loss": 0.0, "accuracy": 0.0}, 0
+    steps = math.ceil(len(order) / cfg.batch_size)
+    for step in range(steps):
+        chunk = order[step * cfg.batch_size : (step + 1) * cfg.batch_size]
+        mine = chunk[ctx.rank :: ctx.world]
+        if not mine:
+            continue
+        items = [pool[i] for i in mine]
+        batch = _to_device(
+            collate_states([s for s, _, _ in items], [t for _, t, _ in items], [k for _, _, k in items]), cfg.device
+        )
+        losses = navigation_loss(model(batch), batch["target"])  # through the DDP wrapper, if any
+        optimiser.zero_grad(set_to_none=True)
+        losses["loss"].backward()
+        torch.nn.utils.clip_grad_norm_(model.parameters(), 1.0)
+        optimiser.step()
+        schedule.step()
+        for key in sums:
+            sums[key] += float(losses[key].detach()) * len(mine)
+        seen += len(mine)
+        if progress:
+            progress(step + 1, steps, {k: v / seen for k, v in sums.items()})
+    return {k: v / max(1, seen) for k, v in sums.items()}
+
+
+def _append_log(path: Path, row: dict[str, Any]) -> None:
+    new = not path.exists()
+    with open(path, "a", newline="") as handle:
+        writer = csv.DictWriter(handle, fieldnames=list(row))
+        if new:
+            writer.writeheader()
+        writer.writerow(row)
+        handle.flush()
+        os.fsync(handle.fileno())
+
+
+@dataclass
+class _Progress:
+    """Where a run is: finished epochs per stage (resumable)."""
+
+    stage1_epochs: int = 0
+    dagger_round: int = 0
+    dagger_epoch: int = 0
+    iterations: int = 0
+    history: list[dict[str, Any]] = field(default_factory=list)
+
+
+def _validate(out: Path, data: str, cfg: NavigatorTrainConfig) -> dict[str, float]:
+    if cfg.val_episodes <= 0:
+        return {}
+    from trajwp.eval.harness import EvalConfig, evaluate
+
+    folder = out / "val"
+    for file in folder.glob("*"):
+        file.unlink()
+    metrics = evaluate(
+        data,
+        "val_unseen",
+        folder,
+        EvalConfig(agent="twp", resolution=cfg.resolution, seed=cfg.seed, checkpoint=str(out)),
+        episodes=cfg.val_episodes,
+        workers=cfg.workers,
+    )
+    return {"val_sr": metrics["sr"], "val_spl": metrics["spl"]}
+
+
+def train_navigator(
+    data: str | Path,
+    out: str | Path,
+    twp_checkpoint: str | Path,
+    ten_config: TENConfig | None = None,
+    train_config: NavigatorTrainConfig | None = None,
+    agent_config: NavigatorAgentConfig | None = None,
+    cwp_checkpoint: str | Path | None = None,
+    resume: bool = False,
+    progress: Callable[[str, int, int, dict[str, float]], None] | None = None,
+) -> dict[str, Any]:
+    """Train TEN (stage 1, then DAgger); returns the last log row.
+
+    Raises:
+        TrajwpError: ``out`` holds a run and ``resume`` is not set; a checkpoint that does not fit.
+    """
+    cfg = train_config or NavigatorTrainConfig()
+    agent_cfg = agent_config or NavigatorAgentConfig()
+    data, out = str(data), Path(out)
+    ctx = _init_distributed(cfg.device)
+    torch.set_num_threads(cfg.threads)
+    torch.manual_seed(cfg.seed)
+    if (out / CONFIG_FILE).exists() and not resume:
+        raise TrajwpError(f"{out}: already holds a run (use --resume to continue it, or a new --out)")
+    from trajwp.sim.episodes import read_split
+
+    train_split = read_split(Path(data) / "train" / "train.json.gz")
+    ten, ten_cfg = build_navigator(twp_checkpoint, ten_config, len(train_split.vocab.word_list), cwp_checkpoint)
+    state_file = out / TRAINER_STATE
+    run = _Progress()
+    params = [p for p in ten.parameters() if p.requires_grad]
+    optimiser = torch.optim.AdamW(params, lr=cfg.lr, weight_decay=cfg.weight_decay)
+    if resume and state_file.is_file():
+        bundle = load_bundle(out)
+        ten.load_state_dict(bundle.ten.state_dict())
+        saved = torch.load(state_file, weights_only=False)
+        optimiser.load_state_dict(saved["optimiser"])
+        run = _Progress(**saved["progress"])
+        torch.set_rng_state(saved["rng"])
+        logger.info("%s: resuming after %s", out, saved["progress"])
+    ten.to(cfg.device)
+    model: torch.nn.Module = ten
+    if ctx.world > 1:
+        model = torch.nn.parallel.DistributedDataParallel(ten)
+    bundle_args = {
+        "twp": str(twp_checkpoint),
+        "cwp": str(cwp_checkpoint) if cwp_checkpoint else None,
+        "ten_config": ten_cfg,
+        "agent_config": agent_cfg,
+    }
+    if ctx.main:
+        save_navigator(out, ten, twp_checkpoint, cwp_checkpoint, agent_cfg, {"train": asdict(cfg)})
+    _barrier(ctx)
+    ids = [e.episode_id for e in train_split.episodes][: cfg.episodes]
+    expert = out / "cache" / "expert"
+    decisions = build_cache(bundle_args, data, "train", ids, expert, cfg, "expert", 1.0, cfg.seed, None, ctx)
+    folders = [expert]
+    pool = load_cache(folders)
+    if not pool:
+        raise TrajwpError(f"{expert}: the teacher produced no decisions to learn from")
+    logger.info("stage 1: %d decisions cached (%d new)", len(pool), decisions)
+    schedule = torch.optim.lr_scheduler.LambdaLR(optimiser, _lr_factor)
+    if resume and state_file.is_file():
+        schedule.load_state_dict(torch.load(state_file, weights_only=False)["schedule"])
+    row: dict[str, Any] = {}
+
+    def finish_epoch(stage: str, epoch: int, losses: dict[str, float]) -> dict[str, Any]:
+        row = {"stage": stage, "epoch": epoch, "decisions": len(pool), "lr": schedule.get_last_lr()[0]}
+        row |= {f"train_{k}": v for k, v in losses.items()}
+        if ctx.main:
+            save_navigator(out, ten, twp_checkpoint, cwp_checkpoint, agent_cfg, {"train": asdict(cfg)})
+            row |= _validate(out, data, cfg)
+            _append_log(out / LOG_FILE, row)
+            tmp = state_file.with_suffix(".tmp")
+            torch.save(
+                {
+                    "optimiser": optimiser.state_dict(),
+                    "schedule": schedule.state_dict(),
+                    "rng": torch.get_rng_state(),
+                    "progress": asdict(run),
+                },
+                tmp,
+            )
+            os.replace(tmp, state_file)
+            logger.info("%s epoch %d: %s", stage, epoch, json.dumps(row))
+        _barrier(ctx)
+        return row
+
+    def report(stage: str) -> Callable[[int, int, dict[str, float]], None] | None:
+        if progress is None or not ctx.main:
+            return None
+        return lambda step, steps, losses: progress(stage, step, steps, losses)
+
+    while run.stage1_epochs < cfg.epochs:
+        losses = train_epoch(model, optimiser, schedule, pool, cfg, cfg.seed + run.stage1_epochs, ctx, report("stage1"))
+        run.stage1_epochs += 1
+        row = finish_epoch("stage1", run.stage1_epochs, losses)
+    for round_index in range(cfg.dagger_rounds):
+        folder = out / "cache" / f"dagger_{round_index}"
+        folders.append(folder)
+        if round_index < run.dagger_round:
+            continue
+        if run.dagger_epoch == 0:
+            beta = teacher_forcing_probability(run.iterations, cfg.teacher_decay)
+            rng = np.random.default_rng([cfg.seed, round_index])
+            chosen = sorted(rng.choice(ids, size=min(cfg.dagger_episodes, len(ids)), replace=False).tolist())
+            state = {k: v.cpu() for k, v in ten.state_dict().items()}
+            new = build_cache(
+                bundle_args, data, "train", chosen, folder, cfg, "dagger", beta, cfg.seed + round_index, state, ctx
+            )
+            run.iterations += new
+            logger.info("DAgger round %d: %d decisions at teacher probability %.3f", round_index, new, beta)
+        pool = load_cache(folders)
+        while run.dagger_epoch < cfg.dagger_epochs:
+            seed = cfg.seed + 1000 * (round_index + 1) + run.dagger_epoch
+            losses = train_epoch(model, optimiser, schedule, pool, cfg, seed, ctx, report(f"dagger{round_index}"))
+            run.dagger_epoch += 1
+            row = finish_epoch(f"dagger{round_index}", run.dagger_epoch, losses)
+        run.dagger_round, run.dagger_epoch = round_index + 1, 0
+    if ctx.world > 1:
+        import torch.distributed as dist
+
+        dist.destroy_process_group()
+    return row

@@ -1,0 +1,167 @@
+"""End to end at tiny size: `trajwp train ten` (stage 1 + DAgger, resume), `eval nav` with the navigator
+agents, `benchmark nav`, `viz episode` with decisions, and the bad inputs of the navigator."""
+
+from __future__ import annotations
+
+import csv
+import json
+from pathlib import Path
+
+import pytest
+import yaml
+
+from test_navigator_model import TINY_TWP
+from trajwp.cli.main import main
+from trajwp.models.checkpoint import save_checkpoint
+from trajwp.models.config import CWPConfig, EncoderConfig
+from trajwp.models.cwp import CWP
+from trajwp.models.twp import TWP
+
+TINY_RUN = {
+    "model": {"hidden": 32, "layers": 1, "metric_grid": 5, "text": {"layers": 1}},
+    "train": {"resolution": 32, "batch_size": 8, "workers": 1, "dagger_epochs": 1},
+    "agent": {"max_decisions": 3},
+}
+
+
+def _lines(path: Path) -> list[dict]:
+    return [json.loads(line) for line in path.read_text().splitlines()]
+
+
+@pytest.fixture(scope="module")
+def navigator_run(small_dataset, tmp_path_factory):
+    """A tiny navigator trained on an untrained tiny TWP (and a CWP for the `cwp` agent's run)."""
+    data, _ = small_dataset
+    root = tmp_path_factory.mktemp("navigator")
+    save_checkpoint(root / "twp", "twp", TWP(TINY_TWP))
+    save_checkpoint(root / "cwp", "cwp", CWP(CWPConfig(encoder=EncoderConfig(rgb="none", image_size=16, hidden=32))))
+    config = root / "tiny.yaml"
+    config.write_text(yaml.safe_dump(TINY_RUN))
+    args = ["train", "ten", "--data", str(data), "--twp", str(root / "twp"), "--config", str(config)]
+    args += [
+        "--episodes",
+        "2",
+        "--epochs",
+        "1",
+        "--dagger-rounds",
+        "1",
+        "--dagger-episodes",
+        "1",
+        "--val-episodes",
+        "1",
+    ]
+    assert main([*args, "--out", str(root / "run")]) == 0
+    return data, root, args
+
+
+@pytest.mark.slow
+def test_train_ten_writes_a_resumable_run(navigator_run, capsys):
+    _, root, args = navigator_run
+    run = root / "run"
+    for name in ("model.safetensors", "config.json", "trainer.pt", "log.csv"):
+        assert (run / name).is_file(), name
+    rows = list(csv.DictReader((run / "log.csv").open()))
+    assert [r["stage"] for r in rows] == ["stage1", "dagger0"]
+    assert {"train_loss", "train_accuracy", "val_sr", "val_spl"} <= set(rows[0])
+    assert len(list((run / "cache" / "expert").glob("*.pt"))) == 2
+    config = json.loads((run / "config.json").read_text())
+    assert config["model"] == "ten" and Path(config["twp"]) == root / "twp"
+    assert main([*args, "--out", str(run)]) == 2  # a finished run is not overwritten
+    assert "already holds a run" in capsys.readouterr().err
+    before = (run / "log.csv").read_text()
+    assert main([*args, "--out", str(run), "--resume"]) == 0
+    assert (run / "log.csv").read_text() == before  # nothing redone, nothing duplicated
+
+
+@pytest.mark.slow
+def test_eval_nav_with_the_navigator_resumes_and_records_decisions(navigator_run, tmp_path, capsys):
+    data, root, _ = navigator_run
+    out = tmp_path / "eval"
+    args = ["eval", "nav", "--data", str(data), "--split", "val_unseen", "--agent", "twp", "--ckpt", str(root / "run")]
+    args += ["--episodes", "2", "--resolution", "32", "--out", str(out), "--json"]
+    assert main(args) == 0
+    rows = _lines(out / "episodes.jsonl")
+    assert len(rows) == 2
+    for row in rows:
+        assert 1 <= len(row["decisions"]) <= 4  # max_decisions 3, then STOP
+        executed = sum(len(a["trajectory"]) for a in row["actions"] if isinstance(a, dict))
+        assert row["steps"] == executed + sum(1 for a in row["actions"] if not isinstance(a, dict))
+    capsys.readouterr()
+    assert main(args) == 0
+    assert len(_lines(out / "episodes.jsonl")) == 2
+    picture = tmp_path / "decisions.png"
+    viz = ["viz", "episode", "--data", str(data), "--split", "val_unseen", "--episode", str(rows[0]["episode_id"])]
+    assert main([*viz, "--run", str(out), "--out", str(picture)]) == 0
+    assert picture.stat().st_size > 10_000
+
+
+@pytest.mark.slow
+def test_benchmark_nav_writes_the_tables_and_figure_5(navigator_run, tmp_path):
+    data, root, _ = navigator_run
+    out = tmp_path / "bench"
+    args = ["benchmark", "nav", "--data", str(data), "--agent", f"twp={root / 'run'}", "--agent"]
+    args += [f"twp-no-guidance={root / 'run'}", "--episodes", "1", "--resolution", "32", "--sweep", "0", "3"]
+    assert main([*args, "--out", str(out)]) == 0
+    table3 = (out / "table3.md").read_text()
+    assert "paper: TWP + TEN (R2R-CE)" in table3 and "| twp |" in table3
+    table4 = (out / "table4.md").read_text()
+    assert "w/o TSDF (`twp-no-guidance`)" in table4 and "4.67 / 67.1 / 59.2 / 50.7 / 0.05" in table4
+    assert (out / "figure5.png").stat().st_size > 5_000
+    result = json.loads((out / "nav_benchmark.json").read_text())
+    assert {"twp_val_seen", "twp_val_unseen", "twp_val_unseen_guided_first_0", "twp_val_unseen_guided_last_3"} <= set(
+        result["runs"]
+    )
+    assert result["runs"]["twp_val_unseen_guided_first_3"]["guidance_steps"] == 3
+
+
+@pytest.mark.slow
+def test_navigator_bad_inputs_get_one_line_and_exit_2(navigator_run, tmp_path, capsys):
+    data, root, _ = navigator_run
+    base = ["eval", "nav", "--data", str(data), "--split", "val_unseen", "--episodes", "1", "--resolution", "32"]
+    cases = [
+        (["--agent", "twp", "--out", str(tmp_path / "a")], "needs --ckpt"),
+        (["--agent", "teleport", "--out", str(tmp_path / "b")], "unknown agent 'teleport'"),
+        (["--agent", "twp", "--ckpt", str(tmp_path / "none"), "--out", str(tmp_path / "c")], "not a navigator run"),
+        (
+            ["--agent", "twp-no-ten", "--ckpt", str(root / "run"), "--out", str(tmp_path / "d")],
+            "without the trajectory",
+        ),
+        (["--agent", "cwp", "--ckpt", str(root / "run"), "--out", str(tmp_path / "e")], "names a CWP checkpoint"),
+    ]
+    wide = tmp_path / "wide"
+    wide.mkdir()
+    for name in ("model.safetensors", "config.json"):
+        (wide / name).write_bytes((root / "run" / name).read_bytes())
+    config = json.loads((wide / "config.json").read_text())
+    config["config"]["node_feature_dim"] = 64
+    (wide / "config.json").write_text(json.dumps(config))
+    cases.append((["--agent", "twp", "--ckpt", str(wide), "--out", str(tmp_path / "f")], "'config.node_feature_dim'"))
+    for extra, message in cases:
+        assert main(base + extra) == 2, extra
+        err = capsys.readouterr().err
+        assert message in err and err.count("\n") == 1, err
+    not_bert = tmp_path / "gpt"
+    not_bert.mkdir()
+    (not_bert / "config.json").write_text(json.dumps({"model_type": "gpt2"}))
+    args = ["train", "ten", "--data", str(data), "--twp", str(root / "twp"), "--text", "bert"]
+    assert main([*args, "--text-weights", str(not_bert), "--out", str(tmp_path / "g")]) == 2
+    assert "not a BERT-family" in capsys.readouterr().err
+    assert (
+        main(["train", "ten", "--data", str(data), "--twp", str(tmp_path / "none"), "--out", str(tmp_path / "h")]) == 2
+    )
+    assert "does not exist" in capsys.readouterr().err
+
+
+def test_an_empty_instruction_is_an_error_naming_the_episode(small_dataset):
+    from dataclasses import replace
+
+    from trajwp.nav.navigator_agent import NavigatorAgent
+    from trajwp.sim.embedded import EmbeddedSimulator
+    from trajwp.sim.episodes import EpisodeError, read_split, resolve_scene
+
+    data, _ = small_dataset
+    episode = read_split(Path(data) / "val_unseen" / "val_unseen.json.gz").episodes[0]
+    sim = EmbeddedSimulator.from_path(resolve_scene(episode.scene_id, Path(data), episode.episode_id))
+    agent = NavigatorAgent(TWP(TINY_TWP), lambda state, agent: 0)
+    with pytest.raises(EpisodeError, match=f"episode {episode.episode_id}: the instruction is empty"):
+        agent.reset(replace(episode, instruction_text="   "), sim)
