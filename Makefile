@@ -37,6 +37,7 @@ bench: $(STAMP)
 	$(BIN)/python benchmarks/sim.py
 	$(BIN)/python benchmarks/collect.py
 	$(BIN)/python benchmarks/twp.py
+	$(BIN)/python benchmarks/nav.py
 
 clean:
 	rm -rf $(VENV) runs .pytest_cache .ruff_cache

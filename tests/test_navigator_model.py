@@ -81,7 +81,7 @@ def batch_of(states) -> dict:
 
 def test_gasa_bias_is_the_affine_map_of_graph_distances_added_to_every_head():
     torch.manual_seed(0)
-    attention = GraphAwareSelfAttention(hidden=8, heads=2, scale=30.0, dropout=0.0)
+    attention = GraphAwareSelfAttention(hidden=8, heads=2, scale=30.0)
     with torch.no_grad():
         attention.distance_affine.weight.fill_(2.0)
         attention.distance_affine.bias.fill_(0.5)

@@ -23,7 +23,7 @@ import numpy as np
 
 from trajwp.atomic import write_bytes_atomic
 from trajwp.eval.nav_metrics import episode_metrics, mean_metrics
-from trajwp.nav.agents import make_agent
+from trajwp.nav.agents import NAVIGATOR_AGENTS, make_agent
 from trajwp.sim.config import CameraConfig
 from trajwp.sim.episodes import Episode, EpisodeError, EpisodeSplit, GroundTruth, read_split, resolve_scene
 from trajwp.sim.observation import observe_lazily
@@ -138,6 +138,14 @@ def run_episode(
 _WORKER_SIMS: dict[str, Simulator] = {}
 
 
+def _init_worker(uses_torch: bool, threads: int) -> None:
+    """A worker's share of the cores: torch threads, so that workers x threads stays within them."""
+    if uses_torch:
+        import torch
+
+        torch.set_num_threads(threads)
+
+
 def _run_in_worker(
     scene_path: str, episode: Episode, truth: GroundTruth | None, cfg: EvalConfig, agent_kwargs: dict
 ) -> dict[str, Any]:
@@ -250,7 +258,12 @@ def evaluate(
                     progress(finished, total)
         else:
             # spawn, not fork: a parent that already ran torch (a trainer validating) deadlocks forked workers
-            with ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("spawn")) as pool:
+            with ProcessPoolExecutor(
+                max_workers=workers,
+                mp_context=multiprocessing.get_context("spawn"),
+                initializer=_init_worker,
+                initargs=(cfg.agent in NAVIGATOR_AGENTS, max(1, (os.cpu_count() or 1) // workers)),
+            ) as pool:
                 futures = [
                     pool.submit(
                         _run_in_worker,

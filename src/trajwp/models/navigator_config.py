@@ -23,14 +23,14 @@ class TextConfig:
             frozen) or "bert" (any BERT-family model from ``weights``, a local folder, frozen).
         weights: the local model folder for "bert" (and optionally "minilm").
         vocab_size: words of the dataset vocabulary ("word"; PAD = 0, UNK = 1).
-        max_tokens: longer instructions are truncated (with a logged warning).
+        max_tokens: longer instructions are truncated, with a logged warning (200: R2R-CE's token padding).
         layers, heads: the word transformer's.
     """
 
     kind: str = "word"
     weights: str | None = None
     vocab_size: int = 2
-    max_tokens: int = 80
+    max_tokens: int = 200
     layers: int = 2
     heads: int = 4
 
@@ -62,7 +62,8 @@ class TENConfig:
         trajectory_embedding: add the trajectory edge feature e_τ to ghost nodes (off: ETPNav's map fusion).
         trajectory_to_cell: add e_τ to the metric cells each trajectory crosses.
         metric_branch: use the metric branch (off: the topological branch alone).
-        dropout: in the transformers.
+        dropout: on the residual branches and in the text transformer (0 by default: torch's CPU dropout
+            takes about 10 ms per (32, 122, 128) tensor here, half of a training step's time).
     """
 
     text: TextConfig = field(default_factory=TextConfig)
@@ -78,7 +79,7 @@ class TENConfig:
     trajectory_embedding: bool = True
     trajectory_to_cell: bool = True
     metric_branch: bool = True
-    dropout: float = 0.1
+    dropout: float = 0.0
 
     def __post_init__(self) -> None:
         owner = type(self).__name__

@@ -27,8 +27,6 @@ y forward):
 
 from __future__ import annotations
 
-import math
-
 import torch
 import torch.nn.functional as F
 from torch import nn
@@ -44,9 +42,9 @@ class GraphAwareSelfAttention(nn.Module):
     """Multi-head self-attention with an additive bias a·(d / scale) + b from the pairwise graph
     distances d (ETPNav's GASA). Shapes: x (B, N, D), distance (B, N, N) m, mask (B, N) -> (B, N, D)."""
 
-    def __init__(self, hidden: int, heads: int, scale: float, dropout: float, graph_aware: bool = True) -> None:
+    def __init__(self, hidden: int, heads: int, scale: float, graph_aware: bool = True) -> None:
         super().__init__()
-        self.heads, self.scale, self.dropout = heads, scale, dropout
+        self.heads, self.scale = heads, scale
         self.qkv = nn.Linear(hidden, 3 * hidden)
         self.out = nn.Linear(hidden, hidden)
         # Without graph distances (the metric branch) it is standard self-attention, with no affine map.
@@ -62,9 +60,7 @@ class GraphAwareSelfAttention(nn.Module):
         use_distance = distance is not None and self.distance_affine is not None
         bias = self.distance_bias(distance) if use_distance else torch.zeros((b, n, n), dtype=x.dtype)
         bias = bias.masked_fill(~mask[:, None, :], float("-inf"))[:, None]  # (B, 1, N, N) for every head
-        attended = F.scaled_dot_product_attention(
-            q, k, v, attn_mask=bias, dropout_p=self.dropout if self.training else 0.0
-        )
+        attended = F.scaled_dot_product_attention(q, k, v, attn_mask=bias)
         return self.out(attended.transpose(1, 2).reshape(b, n, d))
 
 
@@ -73,8 +69,10 @@ class CrossModalLayer(nn.Module):
 
     def __init__(self, hidden: int, heads: int, scale: float, dropout: float, graph_aware: bool = True) -> None:
         super().__init__()
-        self.cross = nn.MultiheadAttention(hidden, heads, dropout=dropout, batch_first=True)
-        self.self_attention = GraphAwareSelfAttention(hidden, heads, scale, dropout, graph_aware)
+        # Dropout on the residual branches only: on attention probabilities it costs more than the
+        # attention itself on a CPU (a random mask per logit).
+        self.cross = nn.MultiheadAttention(hidden, heads, batch_first=True)
+        self.self_attention = GraphAwareSelfAttention(hidden, heads, scale, graph_aware)
         self.ffn = nn.Sequential(nn.Linear(hidden, 2 * hidden), nn.GELU(), nn.Linear(2 * hidden, hidden))
         self.norms = nn.ModuleList([nn.LayerNorm(hidden) for _ in range(3)])
         self.drop = nn.Dropout(dropout)
@@ -163,8 +161,8 @@ class TEN(nn.Module):
     def metric_logits(
         self, batch: dict, text: torch.Tensor, text_mask: torch.Tensor, edges: torch.Tensor | None
     ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-        """Metric-branch logits (B, N) (NaN where a ghost lies off the grid), in-grid mask (B, N), and
-        the metric STOP token (B, D)."""
+        """Metric-branch logits (B, N) (meaningless where a ghost lies off the grid), the in-grid mask
+        (B, N) (STOP always in), and the metric STOP token (B, D)."""
         cfg = self.config
         g = cfg.metric_grid
         observed = batch["bev_mask"]
@@ -184,10 +182,10 @@ class TEN(nn.Module):
         points = batch["node_position"][..., :2]
         inside = (points.abs() < half).all(dim=-1)
         sampled = F.grid_sample(grid, (points / half).unsqueeze(1), align_corners=False)[:, :, 0].transpose(1, 2)
-        logits = self.metric_score(sampled).squeeze(-1)
-        logits[:, 0] = self.metric_score(x[:, 0]).squeeze(-1)
-        inside[:, 0] = True
-        return logits.masked_fill(~inside, math.nan), inside, x[:, 0]
+        stop = self.metric_score(x[:, :1]).squeeze(-1)  # slot 0 scores the metric STOP token
+        logits = torch.cat([stop, self.metric_score(sampled[:, 1:]).squeeze(-1)], dim=1)
+        inside = torch.cat([torch.ones_like(inside[:, :1]), inside[:, 1:]], dim=1)
+        return logits, inside, x[:, 0]
 
     # -- forward --------------------------------------------------------------------------------
 
@@ -205,7 +203,7 @@ class TEN(nn.Module):
         if cfg.metric_branch:
             metric, inside, metric_stop = self.metric_logits(batch, text, text_mask, edges)
             weight = torch.sigmoid(self.fuse(torch.cat([x[:, 0], metric_stop], dim=-1)))  # (B, 1)
-            fused = torch.where(inside, weight * topo + (1 - weight) * torch.nan_to_num(metric), topo)
+            fused = torch.where(inside, weight * topo + (1 - weight) * metric, topo)
             out["metric"] = metric.masked_fill(~candidates | ~inside, float("-inf"))
             out["fuse_weight"] = weight.squeeze(-1)
         else:

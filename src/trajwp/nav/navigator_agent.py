@@ -24,7 +24,7 @@ from __future__ import annotations
 
 import itertools
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
@@ -131,8 +131,6 @@ class NavigatorAgent:
         self.records: list[dict[str, Any]] = []
         self.teacher: Teacher | None = None
         if cfg.guidance_steps is not None or cfg.guidance_end is not None:
-            from dataclasses import replace
-
             guidance = replace(
                 twp.config.guidance,
                 steps=twp.config.guidance.steps if cfg.guidance_steps is None else cfg.guidance_steps,
@@ -249,31 +247,5 @@ class NavigatorAgent:
             if len(back_points):
                 self._plan.append(("points", back_points))
             self._plan.append(("waypoint", trajectory[-1]))
-            return self.act_from_plan(observation)
+            return self.act(observation)
         return np.vstack([back_points, trajectory])
-
-    def act_from_plan(self, observation: dict[str, Any]):
-        """Start the plan the decision just made (the next action or points)."""
-        kind, value = self._plan.pop(0)
-        if kind == "points":
-            return value
-        self._controller = RotateThenForward(value)
-        pose = np.asarray(observation["pose"], np.float64)
-        action = self._controller.next_action(pose[[0, 2]], float(pose[3]), False)
-        if action is None:
-            self._controller = None
-            return self.act_from_plan(observation) if self._plan else self._decide(observation, pose[[0, 2]], pose[3])
-        return action
-
-
-def sampled_policy(ten, temperature: float = 1.0) -> Policy:
-    """A policy sampling TEN's softmax (for exploration in DAgger)."""
-
-    def choose(state: dict[str, Any], agent: NavigatorAgent) -> int:
-        batch = collate_states([state], [agent.instruction], [agent.tokens])
-        with torch.no_grad():
-            logits = ten(batch)["logits"][0] / max(temperature, 1e-6)
-        probabilities = torch.softmax(logits, dim=0)
-        return int(torch.multinomial(probabilities, 1, generator=agent.generator))
-
-    return choose

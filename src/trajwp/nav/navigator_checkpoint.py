@@ -8,7 +8,6 @@ with). Relative predictor paths resolve against the current folder first, then t
 
 from __future__ import annotations
 
-import json
 from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 from typing import Any
@@ -157,8 +156,3 @@ def load_bundle(
     )
     saved_agent = config_from_json(NavigatorAgentConfig, data.get("agent") or {}) if data.get("agent") else None
     return NavigatorBundle(twp_model, ten, agent_config or saved_agent or NavigatorAgentConfig(), cwp_model)
-
-
-def navigator_config_of(folder: str | Path) -> dict[str, Any]:
-    """The raw ``config.json`` of a navigator run (for reports)."""
-    return json.loads((Path(folder) / CONFIG_FILE).read_text())

@@ -22,7 +22,6 @@ alone writes.
 
 from __future__ import annotations
 
-import csv
 import json
 import logging
 import math
@@ -31,7 +30,7 @@ import os
 import random
 from collections.abc import Callable
 from concurrent.futures import ProcessPoolExecutor
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
 
@@ -51,11 +50,9 @@ from trajwp.nav.navigator_checkpoint import (
     save_navigator,
 )
 from trajwp.nav.teacher import teacher_forcing_probability
+from trajwp.train.run_files import LOG_FILE, TRAINER_STATE, append_log_row
 
 logger = logging.getLogger(__name__)
-
-TRAINER_STATE = "trainer.pt"
-LOG_FILE = "log.csv"
 
 
 @dataclass(frozen=True)
@@ -72,7 +69,8 @@ class NavigatorTrainConfig:
         teacher_radius: the teacher's STOP radius, metres (1.5).
         batch_size: decisions per (global) step.
         lr, weight_decay: AdamW's.
-        val_episodes: val_unseen episodes navigated after each epoch for SR / SPL (0: none).
+        val_episodes: val_unseen episodes navigated for SR / SPL (0: none).
+        val_every: validate after every this many epochs of a stage, and after each stage's last.
         resolution: the panorama's side in pixels.
         workers: processes building the caches.
         seed: initialisation, shuffling, rollouts.
@@ -91,6 +89,7 @@ class NavigatorTrainConfig:
     lr: float = 5e-4
     weight_decay: float = 1e-2
     val_episodes: int = 20
+    val_every: int = 1
     resolution: int = 128
     workers: int = 2
     seed: int = 0
@@ -99,7 +98,7 @@ class NavigatorTrainConfig:
 
     def __post_init__(self) -> None:
         owner = type(self).__name__
-        for name in ("epochs", "batch_size", "threads", "workers"):
+        for name in ("epochs", "batch_size", "threads", "workers", "val_every"):
             require(getattr(self, name) > 0, owner, name, getattr(self, name), "> 0")
         for name in ("dagger_rounds", "dagger_episodes", "dagger_epochs", "val_episodes"):
             require(getattr(self, name) >= 0, owner, name, getattr(self, name), ">= 0")
@@ -233,8 +232,8 @@ def build_cache(
     common = (str(out), mode, beta, seed, cfg.teacher_radius, cfg.resolution, ten_state)
     decisions = 0
     if cfg.workers <= 1 or len(todo) < 2:
-        if "bundle" not in _WORKER:
-            _WORKER["bundle"] = load_bundle(**bundle_args)
+        if _WORKER.get("args") != bundle_args:  # this process's bundle, for these predictors
+            _WORKER.update(bundle=load_bundle(**bundle_args), args=bundle_args)
         decisions = _rollout_episodes(*args, todo, *common)
     else:
         chunks = [todo[i :: cfg.workers] for i in range(cfg.workers)]
@@ -303,17 +302,6 @@ def train_epoch(
     return {k: v / max(1, seen) for k, v in sums.items()}
 
 
-def _append_log(path: Path, row: dict[str, Any]) -> None:
-    new = not path.exists()
-    with open(path, "a", newline="") as handle:
-        writer = csv.DictWriter(handle, fieldnames=list(row))
-        if new:
-            writer.writeheader()
-        writer.writerow(row)
-        handle.flush()
-        os.fsync(handle.fileno())
-
-
 @dataclass
 class _Progress:
     """Where a run is: finished epochs per stage (resumable)."""
@@ -322,10 +310,10 @@ class _Progress:
     dagger_round: int = 0
     dagger_epoch: int = 0
     iterations: int = 0
-    history: list[dict[str, Any]] = field(default_factory=list)
 
 
-def _validate(out: Path, data: str, cfg: NavigatorTrainConfig) -> dict[str, float]:
+def _validate(out: Path, data: str, cfg: NavigatorTrainConfig, agent: str) -> dict[str, float]:
+    """SR and SPL of the run's current checkpoint on the first val_unseen episodes, as ``agent``."""
     if cfg.val_episodes <= 0:
         return {}
     from trajwp.eval.harness import EvalConfig, evaluate
@@ -337,7 +325,7 @@ def _validate(out: Path, data: str, cfg: NavigatorTrainConfig) -> dict[str, floa
         data,
         "val_unseen",
         folder,
-        EvalConfig(agent="twp", resolution=cfg.resolution, seed=cfg.seed, checkpoint=str(out)),
+        EvalConfig(agent=agent, resolution=cfg.resolution, seed=cfg.seed, checkpoint=str(out)),
         episodes=cfg.val_episodes,
         workers=cfg.workers,
     )
@@ -371,14 +359,20 @@ def train_navigator(
     from trajwp.sim.episodes import read_split
 
     train_split = read_split(Path(data) / "train" / "train.json.gz")
-    ten, ten_cfg = build_navigator(twp_checkpoint, ten_config, len(train_split.vocab.word_list), cwp_checkpoint)
     state_file = out / TRAINER_STATE
+    resuming = resume and state_file.is_file()
+    if resuming:  # the run's own navigator and config, whatever the command line says now
+        ten = load_bundle(out).ten.train()
+        ten.requires_grad_(True)
+        if ten.config.text.kind != "word":
+            ten.text.backbone.requires_grad_(False)
+        ten_cfg = ten.config
+    else:
+        ten, ten_cfg = build_navigator(twp_checkpoint, ten_config, len(train_split.vocab.word_list), cwp_checkpoint)
     run = _Progress()
     params = [p for p in ten.parameters() if p.requires_grad]
     optimiser = torch.optim.AdamW(params, lr=cfg.lr, weight_decay=cfg.weight_decay)
-    if resume and state_file.is_file():
-        bundle = load_bundle(out)
-        ten.load_state_dict(bundle.ten.state_dict())
+    if resuming:
         saved = torch.load(state_file, weights_only=False)
         optimiser.load_state_dict(saved["optimiser"])
         run = _Progress(**saved["progress"])
@@ -398,6 +392,12 @@ def train_navigator(
         save_navigator(out, ten, twp_checkpoint, cwp_checkpoint, agent_cfg, {"train": asdict(cfg)})
     _barrier(ctx)
     ids = [e.episode_id for e in train_split.episodes][: cfg.episodes]
+    if agent_cfg.candidates == "cwp":
+        val_agent = "cwp"
+    elif not (ten_cfg.trajectory_embedding or ten_cfg.trajectory_to_cell):
+        val_agent = "twp-no-ten"
+    else:
+        val_agent = "twp" if agent_cfg.guidance else "twp-no-guidance"
     expert = out / "cache" / "expert"
     decisions = build_cache(bundle_args, data, "train", ids, expert, cfg, "expert", 1.0, cfg.seed, None, ctx)
     folders = [expert]
@@ -406,17 +406,18 @@ def train_navigator(
         raise TrajwpError(f"{expert}: the teacher produced no decisions to learn from")
     logger.info("stage 1: %d decisions cached (%d new)", len(pool), decisions)
     schedule = torch.optim.lr_scheduler.LambdaLR(optimiser, _lr_factor)
-    if resume and state_file.is_file():
-        schedule.load_state_dict(torch.load(state_file, weights_only=False)["schedule"])
+    if resuming:
+        schedule.load_state_dict(saved["schedule"])
     row: dict[str, Any] = {}
 
-    def finish_epoch(stage: str, epoch: int, losses: dict[str, float]) -> dict[str, Any]:
+    def finish_epoch(stage: str, epoch: int, losses: dict[str, float], last: bool) -> dict[str, Any]:
         row = {"stage": stage, "epoch": epoch, "decisions": len(pool), "lr": schedule.get_last_lr()[0]}
         row |= {f"train_{k}": v for k, v in losses.items()}
         if ctx.main:
             save_navigator(out, ten, twp_checkpoint, cwp_checkpoint, agent_cfg, {"train": asdict(cfg)})
-            row |= _validate(out, data, cfg)
-            _append_log(out / LOG_FILE, row)
+            validated = _validate(out, data, cfg, val_agent) if last or epoch % cfg.val_every == 0 else {}
+            row |= {"val_sr": validated.get("val_sr", ""), "val_spl": validated.get("val_spl", "")}
+            append_log_row(out / LOG_FILE, row)
             tmp = state_file.with_suffix(".tmp")
             torch.save(
                 {
@@ -440,7 +441,7 @@ def train_navigator(
     while run.stage1_epochs < cfg.epochs:
         losses = train_epoch(model, optimiser, schedule, pool, cfg, cfg.seed + run.stage1_epochs, ctx, report("stage1"))
         run.stage1_epochs += 1
-        row = finish_epoch("stage1", run.stage1_epochs, losses)
+        row = finish_epoch("stage1", run.stage1_epochs, losses, run.stage1_epochs == cfg.epochs)
     for round_index in range(cfg.dagger_rounds):
         folder = out / "cache" / f"dagger_{round_index}"
         folders.append(folder)
@@ -461,7 +462,7 @@ def train_navigator(
             seed = cfg.seed + 1000 * (round_index + 1) + run.dagger_epoch
             losses = train_epoch(model, optimiser, schedule, pool, cfg, seed, ctx, report(f"dagger{round_index}"))
             run.dagger_epoch += 1
-            row = finish_epoch(f"dagger{round_index}", run.dagger_epoch, losses)
+            row = finish_epoch(f"dagger{round_index}", run.dagger_epoch, losses, run.dagger_epoch == cfg.dagger_epochs)
         run.dagger_round, run.dagger_epoch = round_index + 1, 0
     if ctx.world > 1:
         import torch.distributed as dist

@@ -10,7 +10,6 @@ waypoints matches the ground truth's (the same rule for every model, never on th
 
 from __future__ import annotations
 
-import csv
 import json
 import logging
 import math
@@ -30,11 +29,9 @@ from trajwp.data.shards import ShardIndex, ShardReader
 from trajwp.errors import TrajwpError, require
 from trajwp.models.checkpoint import CONFIG_FILE, build_model, load_checkpoint, save_checkpoint
 from trajwp.models.location_prior import box_nms
+from trajwp.train.run_files import LOG_FILE, TRAINER_STATE, append_log_row
 
 logger = logging.getLogger(__name__)
-
-TRAINER_STATE = "trainer.pt"
-LOG_FILE = "log.csv"
 
 
 @dataclass(frozen=True)
@@ -213,7 +210,7 @@ def train_predictor(
         seconds = time.perf_counter() - started
         row = {"epoch": epoch + 1, "lr": schedule.get_last_lr()[0], "samples_per_s": seen / seconds}
         row |= {f"train_{k}": v / seen for k, v in sums.items()} | validate(model, kind, val_set, cfg)
-        _append_log(out / LOG_FILE, row)
+        append_log_row(out / LOG_FILE, row)
         extra = {"train": asdict(cfg), "epoch": epoch + 1, "shards": str(shards)}
         save_checkpoint(out, kind, model, extra)
         tmp = state_file.with_suffix(".tmp")
@@ -228,14 +225,3 @@ def train_predictor(
     model.config = replace(model.config, nms_threshold=threshold)
     save_checkpoint(out, kind, model, {"train": asdict(cfg), "epoch": cfg.epochs, "shards": str(shards)})
     return row | {"nms_threshold": threshold}
-
-
-def _append_log(path: Path, row: dict[str, Any]) -> None:
-    new = not path.exists()
-    with open(path, "a", newline="") as handle:
-        writer = csv.DictWriter(handle, fieldnames=list(row))
-        if new:
-            writer.writeheader()
-        writer.writerow(row)
-        handle.flush()
-        os.fsync(handle.fileno())
