@@ -281,9 +281,9 @@ def train_epoch(
     steps = math.ceil(len(order) / cfg.batch_size)
     for step in range(steps):
         chunk = order[step * cfg.batch_size : (step + 1) * cfg.batch_size]
-        mine = chunk[ctx.rank :: ctx.world]
-        if not mine:
+        if len(chunk) < ctx.world:  # a tail too short to give every process a share: every process skips it
             continue
+        mine = chunk[ctx.rank :: ctx.world]
         items = [pool[i] for i in mine]
         batch = _to_device(
             collate_states([s for s, _, _ in items], [t for _, t, _ in items], [k for _, _, k in items]), cfg.device
