@@ -200,7 +200,7 @@ def _free_port() -> int:
 
 def _one_step(rank: int, world: int, port: int, out: str) -> None:
     """One training step of a tiny TEN on 8 fixed states, as rank ``rank`` of ``world`` processes."""
-    from trajwp.train.navigator_training import NavigatorTrainConfig, _init_distributed, train_epoch
+    from trajwp.train.navigator_training import NavigatorTrainConfig, _init_distributed, distributed_model, train_epoch
 
     if world > 1:
         os.environ.update(MASTER_ADDR="127.0.0.1", MASTER_PORT=str(port), WORLD_SIZE=str(world), RANK=str(rank))
@@ -208,7 +208,7 @@ def _one_step(rank: int, world: int, port: int, out: str) -> None:
     ctx = _init_distributed("cpu")
     torch.manual_seed(0)
     ten = TEN(tiny_ten())
-    model = torch.nn.parallel.DistributedDataParallel(ten) if world > 1 else ten
+    model = distributed_model(ten) if world > 1 else ten
     optimiser = torch.optim.SGD(ten.parameters(), lr=0.5)
     schedule = torch.optim.lr_scheduler.LambdaLR(optimiser, lambda s: 1.0)
     cfg = NavigatorTrainConfig(batch_size=8)

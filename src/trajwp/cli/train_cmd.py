@@ -4,6 +4,7 @@
 from __future__ import annotations
 
 import argparse
+import os
 
 from trajwp.cli.common import add_output_arguments, emit, progress, read_config_file
 
@@ -162,5 +163,6 @@ def cmd_train_ten(args: argparse.Namespace) -> int:
         advance,
     )
     bar.close()
-    emit(row, args.json, [f"wrote {args.out}: " + ", ".join(f"{k} {v}" for k, v in row.items())])
+    if int(os.environ.get("RANK", "0")) == 0:  # under torchrun, one process reports
+        emit(row, args.json, [f"wrote {args.out}: " + ", ".join(f"{k} {v}" for k, v in row.items())])
     return 0

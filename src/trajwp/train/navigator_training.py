@@ -128,6 +128,13 @@ def _init_distributed(device: str) -> _Distributed:
     return _Distributed(dist.get_rank(), dist.get_world_size())
 
 
+def distributed_model(ten: torch.nn.Module) -> torch.nn.Module:
+    """TEN wrapped for DistributedDataParallel. A decision with no ghost trajectory leaves the trajectory
+    encoder out of the forward, so unused parameters must be expected: otherwise the process whose
+    batch used them waits for the other's gradient forever."""
+    return torch.nn.parallel.DistributedDataParallel(ten, find_unused_parameters=True)
+
+
 def _barrier(ctx: _Distributed) -> None:
     if ctx.world > 1:
         import torch.distributed as dist
@@ -381,7 +388,7 @@ def train_navigator(
     ten.to(cfg.device)
     model: torch.nn.Module = ten
     if ctx.world > 1:
-        model = torch.nn.parallel.DistributedDataParallel(ten)
+        model = distributed_model(ten)
     bundle_args = {
         "twp": str(twp_checkpoint),
         "cwp": str(cwp_checkpoint) if cwp_checkpoint else None,
