@@ -165,3 +165,22 @@ def test_an_empty_instruction_is_an_error_naming_the_episode(small_dataset):
     agent = NavigatorAgent(TWP(TINY_TWP), lambda state, agent: 0)
     with pytest.raises(EpisodeError, match=f"episode {episode.episode_id}: the instruction is empty"):
         agent.reset(replace(episode, instruction_text="   "), sim)
+
+
+@pytest.mark.slow
+def test_train_ten_under_torchrun_with_two_gloo_processes(navigator_run, tmp_path):
+    import subprocess
+    import sys
+
+    data, root, _ = navigator_run
+    config = root / "tiny.yaml"
+    out = tmp_path / "ddp"
+    command = [sys.executable, "-m", "torch.distributed.run", "--nproc_per_node", "2", "-m", "trajwp.cli.main"]
+    command += ["train", "ten", "--data", str(data), "--twp", str(root / "twp"), "--config", str(config)]
+    command += ["--episodes", "3", "--epochs", "1", "--dagger-rounds", "0", "--val-episodes", "0", "--out", str(out)]
+    done = subprocess.run(command, capture_output=True, text=True, timeout=600)
+    assert done.returncode == 0, done.stderr[-2000:]
+    rows = list(csv.DictReader((out / "log.csv").open()))
+    assert [r["stage"] for r in rows] == ["stage1"]  # one process writes
+    assert len(list((out / "cache" / "expert").glob("*.pt"))) == 3  # the processes shared the episodes
+    assert done.stdout.count("wrote ") == 1
