@@ -244,7 +244,7 @@ class ShortestPathProposals(NavigatorAgent):
         super().reset(episode, simulator)
         self._simulator = simulator
 
-    def _propose(self, observation, f_env, depth):
+    def _propose(self, observation, f_env, depth, rgb):
         pose = np.asarray(observation["pose"], np.float64)
         path = self._simulator.pathfinder.shortest_path(pose[:3], self.episode.goal_position)
         proposals = []
@@ -261,7 +261,7 @@ class ShortestPathProposals(NavigatorAgent):
 
 @pytest.mark.slow
 def test_the_navigator_overfits_a_handful_of_episodes_to_success_rate_one(small_dataset):
-    from trajwp.eval.harness import EvalConfig, _make_simulator, run_episode
+    from trajwp.eval.harness import EvalConfig, make_simulator, run_episode
     from trajwp.sim.episodes import read_split, resolve_scene
     from trajwp.train.navigator_training import NavigatorTrainConfig, train_epoch
 
@@ -269,7 +269,7 @@ def test_the_navigator_overfits_a_handful_of_episodes_to_success_rate_one(small_
     data, _ = small_dataset
     split = read_split(Path(data) / "train" / "train.json.gz")
     episodes = split.episodes[:3]
-    sim = _make_simulator(resolve_scene(episodes[0].scene_id, Path(data), 0), EvalConfig(resolution=32))
+    sim = make_simulator(resolve_scene(episodes[0].scene_id, Path(data), 0), EvalConfig(resolution=32))
     twp = TWP(TINY_TWP).eval()
     ten = TEN(
         tiny_ten(

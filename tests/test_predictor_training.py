@@ -9,8 +9,9 @@ import numpy as np
 import pytest
 
 from trajwp.errors import TrajwpError
-from trajwp.eval.predictor_eval import evaluate_predictor, straight_line_path
+from trajwp.eval.predictor_eval import evaluate_predictor
 from trajwp.eval.predictor_metrics import PredictorMetrics, chamfer_and_hausdorff
+from trajwp.geometry.polyline import straight_line_path
 from trajwp.models.checkpoint import load_checkpoint
 from trajwp.models.config import CWPConfig, EncoderConfig, TWPConfig
 from trajwp.train.predictor_training import TrainConfig, train_predictor

@@ -7,6 +7,7 @@ import argparse
 import os
 
 from trajwp.cli.common import add_output_arguments, emit, progress, read_config_file
+from trajwp.errors import TrajwpError
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -122,8 +123,6 @@ def cmd_train_ten(args: argparse.Namespace) -> int:
     sections = read_config_file(args.config) if args.config else {}
     unknown = sorted(set(sections) - {"model", "train", "agent"})
     if unknown:
-        from trajwp.errors import TrajwpError
-
         raise TrajwpError(f"{args.config}: unknown section(s) {unknown} (known: model, train, agent)")
     model_fields = dict(sections.get("model", {}))
     text = dict(model_fields.get("text", {}))

@@ -62,7 +62,8 @@ class EvalConfig:
             raise EpisodeError(f"unknown backend {self.backend!r} (choose from: {', '.join(BACKENDS)})")
 
 
-def _make_simulator(scene_path: Path, cfg: EvalConfig) -> Simulator:
+def make_simulator(scene_path: Path, cfg: EvalConfig) -> Simulator:
+    """The simulator of a scene for an evaluation's backend and resolution (also what training rolls out in)."""
     camera = CameraConfig(resolution=cfg.resolution)
     if cfg.backend == "habitat":
         from trajwp.sim.habitat import HabitatSimulator
@@ -152,7 +153,7 @@ def _run_in_worker(
     sim = _WORKER_SIMS.get(scene_path)
     if sim is None:
         _WORKER_SIMS.clear()  # one scene at a time per worker
-        sim = _WORKER_SIMS[scene_path] = _make_simulator(Path(scene_path), cfg)
+        sim = _WORKER_SIMS[scene_path] = make_simulator(Path(scene_path), cfg)
     agent = make_agent(
         cfg.agent,
         seed=cfg.seed + episode.episode_id,
@@ -290,4 +291,4 @@ def evaluate(
     return summary
 
 
-__all__ = ["EvalConfig", "evaluate", "observe", "read_results", "run_episode"]
+__all__ = ["EvalConfig", "evaluate", "make_simulator", "observe", "read_results", "run_episode"]

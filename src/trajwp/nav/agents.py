@@ -11,6 +11,7 @@ Observation dict: ``rgb`` (12, N, N, 3) uint8, ``depth`` (12, N, N) float32 metr
 
 from __future__ import annotations
 
+from dataclasses import replace
 from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
@@ -103,8 +104,6 @@ _BUNDLES: dict[tuple, Any] = {}
 
 def _navigator_bundle(name: str, checkpoint: str, guidance_steps: int | None, guidance_end: str | None):
     """The bundle of a navigator agent, loaded once per process and kept."""
-    from dataclasses import replace
-
     from trajwp.nav.navigator_checkpoint import load_bundle
 
     key = (name, str(checkpoint), guidance_steps, guidance_end)

@@ -181,24 +181,25 @@ class NavigatorAgent:
 
     # -- one decision ---------------------------------------------------------------------------
 
-    def _encode(self, observation: dict[str, Any]) -> tuple[torch.Tensor, torch.Tensor, np.ndarray]:
+    def _encode(self, observation: dict[str, Any]) -> tuple[torch.Tensor, torch.Tensor, np.ndarray, torch.Tensor]:
+        """F_env (1, 12, H), the spatial maps (1, 12, C, h, w), the depth (12, S, S) m and the RGB (1, 12,
+        S, S, 3) tensor (for the CWP)."""
         depth = np.asarray(observation["depth"], np.float32)
         rgb = torch.from_numpy(np.ascontiguousarray(observation["rgb"]))[None]
-        depth_t = torch.from_numpy(depth)[None]
         with torch.no_grad():
             f_env, spatial = self.twp.encoder.forward_spatial(
-                rgb if self.twp.encoder.rgb is not None else None, depth_t
+                rgb if self.twp.encoder.rgb is not None else None, torch.from_numpy(depth)[None]
             )
-        return f_env, spatial, depth
+        return f_env, spatial, depth, rgb
 
-    def _propose(self, observation, f_env: torch.Tensor, depth: np.ndarray) -> list[tuple[np.ndarray, int]]:
-        """Candidates as (egocentric points (k, 2), direction bin)."""
+    def _propose(
+        self, observation: dict[str, Any], f_env: torch.Tensor, depth: np.ndarray, rgb: torch.Tensor
+    ) -> list[tuple[np.ndarray, int]]:
+        """Candidates as (egocentric points (k, 2), direction bin) at the observation's pose."""
         cfg = self.config
         if cfg.candidates == "cwp":
-            rgb = torch.from_numpy(np.ascontiguousarray(observation["rgb"]))[None]
-            depth_t = torch.from_numpy(depth)[None]
             uses_rgb = self.cwp.config.encoder.rgb != "none"
-            waypoints = self.cwp.predict_waypoints(rgb if uses_rgb else None, depth_t)[0]
+            waypoints = self.cwp.predict_waypoints(rgb if uses_rgb else None, torch.from_numpy(depth)[None])[0]
             return [(straight_line_path(w), int(polar_bin_of(w)[0])) for w in waypoints]
         tsdf = None
         if cfg.guidance:
@@ -211,14 +212,15 @@ class NavigatorAgent:
         self.decisions += 1
         if self.decisions > self.config.max_decisions:
             return int(Action.STOP)
-        f_env, spatial, depth = self._encode(observation)
+        f_env, spatial, depth, rgb = self._encode(observation)
         self.metric.add_panorama(spatial[0].numpy(), depth, xz, heading, self.camera.hfov_deg)
         self.topo.add_visited(xz, f_env[0].mean(dim=0).numpy(), self._last_path)
-        proposals = self._propose(observation, f_env, depth)
-        for points, direction_bin in proposals:
+        candidates_world = []
+        for points, direction_bin in self._propose(observation, f_env, depth, rgb):
             world = egocentric_to_world(points, xz, heading)
             view = int(view_of_direction(torch.tensor(direction_bin)))
             self.topo.add_candidate(world, f_env[0, view].numpy(), self.metric.sample(world)[0])
+            candidates_world.append(world.round(3).tolist())
         state = build_state(self.topo, self.metric, xz, heading, self.map_grid, self.map_grid_cell, self.max_points)
         if self.teacher is not None:
             state["target"] = self.teacher.choose(state, self.topo, self._position)
@@ -228,7 +230,7 @@ class NavigatorAgent:
         self.decision_log.append(
             {
                 "position": xz.round(3).tolist(),
-                "candidates": [egocentric_to_world(p, xz, heading).round(3).tolist() for p, _ in proposals],
+                "candidates": candidates_world,
                 "ghosts": [g.position.round(3).tolist() for g in self.topo.ghosts.values()],
                 "chosen": int(slot),
             }

@@ -183,7 +183,7 @@ def _rollout_episodes(
 ) -> int:
     """Roll out episodes (teacher-forced, or DAgger with teacher probability ``beta``) and cache their
     labelled states; returns the decisions cached. Runs in a worker or in the calling process."""
-    from trajwp.eval.harness import EvalConfig, _make_simulator, run_episode
+    from trajwp.eval.harness import EvalConfig, make_simulator, run_episode
     from trajwp.sim.episodes import read_split, resolve_scene
 
     bundle: NavigatorBundle = _WORKER["bundle"]
@@ -202,7 +202,7 @@ def _rollout_episodes(
         scene = str(resolve_scene(episode.scene_id, Path(data), episode.episode_id))
         if scene not in sims:
             sims.clear()
-            sims[scene] = _make_simulator(Path(scene), EvalConfig(resolution=resolution))
+            sims[scene] = make_simulator(Path(scene), EvalConfig(resolution=resolution))
         student = bundle.policy()
 
         def policy(state, agent, student=student):
