@@ -48,7 +48,7 @@ def test_generate_writes_the_scene_and_json_summary(tmp_path, capsys):
     assert code == 0
     summary = json.loads(out)
     assert (tmp_path / "s" / "scene.glb").is_file() and (tmp_path / "s" / "scene.json").is_file()
-    assert 3 <= len(summary["rooms"]) <= 8 and summary["seed"] == 2
+    assert 5 <= len(summary["rooms"]) <= 10 and summary["seed"] == 2 and summary["style"] == "cluttered"
 
 
 def _navigable_point(scene_dir):

@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 
 from trajwp.data.dataset import SPLITS, DatasetConfig, generate_dataset
+from trajwp.data.episode_generation import EpisodeConfig
 from trajwp.geometry import heading_from_quaternion
 from trajwp.sim.episodes import MAX_INSTRUCTION_TOKENS, read_split
 from trajwp.sim.pathfinder import PathFinder
@@ -34,7 +35,7 @@ def test_episodes_follow_the_r2r_rules(small_dataset):
         for e in data.episodes:
             scene_file = out / e.scene_id
             assert scene_file.is_file()
-            assert 4 <= len(e.reference_path) <= 7
+            assert EpisodeConfig().min_nodes <= len(e.reference_path) <= EpisodeConfig().max_nodes
             assert 5.0 <= e.geodesic_distance <= 20.0
             assert e.goals[0].radius == 3.0
             assert np.allclose(e.reference_path[0], e.start_position) and np.allclose(

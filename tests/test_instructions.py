@@ -4,7 +4,7 @@ import math
 
 import numpy as np
 
-from trajwp.data.instructions import InstructionGenerator, _turn_word
+from trajwp.data.instructions import _STOP_AT, _STOP_BARE, _STOP_IN, ROOM_WORDS, InstructionGenerator, _turn_word
 
 
 def test_turn_words_follow_the_heading_convention():
@@ -22,9 +22,12 @@ def test_instruction_names_rooms_turns_and_the_stop(apartments):
     nodes = np.array([[a.center[0], 0.0, a.center[1]], [b.center[0], 0.0, b.center[1]]])
     towards = math.atan2(-(nodes[1, 0] - nodes[0, 0]), -(nodes[1, 2] - nodes[0, 2]))
     text = writer.describe(nodes, towards + math.pi, np.random.default_rng(0))
-    assert "around" in text.lower() or "back" in text.lower()
-    assert a.type in text
-    assert text.lower().count("stop") + text.lower().count("wait") >= 1
+    lower = text.lower()
+    assert any(word in lower for word in ("around", "back", "opposite direction", "u-turn", "reverse"))
+    assert any(name in lower for name in ROOM_WORDS[a.type])
+    last = text.rsplit(". ", 1)[-1].lower()
+    stops = [t.split("{")[0] for t in (*_STOP_AT, *_STOP_IN, *_STOP_BARE)]
+    assert any(last.startswith(prefix) for prefix in stops), last
 
 
 def test_landmark_side_is_geometric(apartments):

@@ -8,7 +8,7 @@ import trimesh
 
 from trajwp.errors import SceneError
 from trajwp.sim.pathfinder import PathFinder
-from trajwp.sim.procedural import generate_apartment
+from trajwp.sim.procedural import ApartmentConfig, generate_apartment
 from trajwp.sim.scene_io import load_mesh, load_scene, save_scene
 from trajwp.sim.semantics import FURNITURE_CATEGORIES, ROOM_TYPES
 
@@ -30,14 +30,16 @@ def test_same_seed_same_scene_other_seed_other_scene():
 
 def test_apartments_keep_the_generator_promises(many_apartments):
     categories, room_types = Counter(), Counter()
+    cfg = ApartmentConfig.preset("cluttered")
     for scene in many_apartments:
-        assert 3 <= len(scene.rooms) <= 8
+        assert cfg.min_rooms <= len(scene.rooms) <= cfg.max_rooms
         lo, hi = scene.bounds
-        assert hi[0] - lo[0] <= 20.0 + 1e-3 and hi[2] - lo[2] <= 15.0 + 1e-3
+        assert hi[0] - lo[0] <= cfg.max_footprint[0] + 1e-3 and hi[2] - lo[2] <= cfg.max_footprint[1] + 1e-3
         assert 2.5 - 1e-6 <= scene.metadata["wall_height"] <= 3.0 + 1e-6
         assert hi[1] == pytest.approx(scene.metadata["wall_height"], abs=1e-4)
         for door in scene.doors:
-            assert 0.8 - 1e-6 <= door["span"][1] - door["span"][0] <= 1.2 + 1e-6
+            width = door["span"][1] - door["span"][0]
+            assert 0.8 - 1e-6 <= width <= 1.2 + 1e-6 or (door.get("open_plan") and width > 1.2)
         categories.update(o.category for o in scene.objects.values())
         room_types.update(r.type for r in scene.rooms)
         # Every triangle has an object, hence a category and a room.

@@ -31,6 +31,29 @@ def add_scene_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--floor-height", type=float, default=None, help="floor y in metres (default: estimated)")
 
 
+def add_style_arguments(parser: argparse.ArgumentParser) -> None:
+    """The procedural apartments' style and clutter."""
+    from trajwp.sim.procedural import STYLES
+
+    parser.add_argument(
+        "--style",
+        choices=STYLES,
+        default="cluttered",
+        help="scene style: cluttered (default; yawed and round furniture, low partitions, MP3D-like) or clean "
+        "(axis-aligned boxes: the first benchmark)",
+    )
+    parser.add_argument(
+        "--clutter-density", type=float, default=0.5, help="0-1, floor clutter of cluttered scenes (default 0.5)"
+    )
+
+
+def apartment_config(args: argparse.Namespace):
+    """The :class:`ApartmentConfig` of ``--style`` / ``--clutter-density``."""
+    from trajwp.sim.procedural import ApartmentConfig
+
+    return ApartmentConfig.preset(args.style, args.clutter_density)
+
+
 def add_output_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--json", action="store_true", help="print the result as JSON")
 

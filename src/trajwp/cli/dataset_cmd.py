@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 import os
 
-from trajwp.cli.common import add_output_arguments, emit, progress
+from trajwp.cli.common import add_output_arguments, add_style_arguments, emit, progress
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -25,8 +25,19 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     gen.add_argument("--val-seen-per-scene", type=int, default=6, help="val_seen episodes per train scene (default 6)")
     gen.add_argument("--seed", type=int, default=0, help="random seed: the same seed gives the same dataset")
     gen.add_argument("--workers", type=int, default=os.cpu_count() or 1, help="processes (default: all cores)")
+    add_style_arguments(gen)
     add_output_arguments(gen)
     gen.set_defaults(func=cmd_generate)
+    stats = commands.add_parser(
+        "stats",
+        help="graph, episode and language statistics of a split beside Matterport3D's and R2R-CE's",
+        description="Prints the split's connectivity-graph figures beside the real MP3D graphs' and its "
+        "episodes' lengths and language beside R2R-CE v1-3's, with the calibration targets.",
+    )
+    stats.add_argument("--data", required=True, help="dataset folder (trajwp dataset generate)")
+    stats.add_argument("--split", default="val_unseen", help="split (default val_unseen)")
+    add_output_arguments(stats)
+    stats.set_defaults(func=cmd_stats)
 
 
 def cmd_generate(args: argparse.Namespace) -> int:
@@ -38,6 +49,8 @@ def cmd_generate(args: argparse.Namespace) -> int:
         episodes_per_scene=args.episodes_per_scene,
         val_seen_per_scene=args.val_seen_per_scene,
         seed=args.seed,
+        style=args.style,
+        clutter_density=args.clutter_density,
     )
     bar = progress(total=config.train_scenes + config.val_unseen_scenes, desc="scenes", unit="scene")
     manifest = generate_dataset(
@@ -54,4 +67,21 @@ def cmd_generate(args: argparse.Namespace) -> int:
             f"vocabulary {manifest['vocab_size']} words, {manifest['seconds']:.1f} s",
         ],
     )
+    return 0
+
+
+def cmd_stats(args: argparse.Namespace) -> int:
+    from trajwp.data.benchmark_stats import dataset_statistics, format_rows
+
+    result = dataset_statistics(args.data, args.split)
+    language = result["language_targets"]
+    lines = [f"{args.data} {args.split} (style {result['style']})"]
+    lines += format_rows("connectivity graph vs MP3D", result["graph_vs_mp3d"])
+    lines += format_rows("episodes vs R2R-CE v1-3", result["episodes_vs_r2rce"])
+    lines.append(
+        f"language: {language['words_mean']:.1f} words per instruction (target 20-35: "
+        f"{'ok' if language['words_within'] else 'MISSED'}), vocabulary {language['vocabulary']} "
+        f"(target >= 500: {'ok' if language['vocabulary_within'] else 'MISSED'})"
+    )
+    emit(result, args.json, lines)
     return 0

@@ -22,6 +22,11 @@ def register_eval(commands: argparse._SubParsersAction) -> None:
     predictor.add_argument("--guidance-steps", type=int, default=None, help="guided denoising steps")
     predictor.add_argument("--limit", type=int, default=None, help="only the first N graph-node samples")
     predictor.add_argument("--seed", type=int, default=0, help="seeds the diffusion noise")
+    predictor.add_argument(
+        "--reference-decoding",
+        action="store_true",
+        help="score d_C / d_H with the reference CWP evaluation's mirrored decoding (its known defect)",
+    )
     add_output_arguments(predictor)
     predictor.set_defaults(func=cmd_eval_predictor)
 
@@ -42,6 +47,11 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     )
     table.add_argument("--out", required=True, help="folder for table1.md, table2.md, predictor_benchmark.json")
     table.add_argument("--limit", type=int, default=None, help="only the first N graph-node samples")
+    table.add_argument(
+        "--reference-decoding",
+        action="store_true",
+        help="add a Table 1 row per CWP scored with the reference evaluation's mirrored decoding",
+    )
     add_output_arguments(table)
     table.set_defaults(func=cmd_benchmark)
     nav = commands.add_parser(
@@ -82,7 +92,13 @@ def cmd_eval_predictor(args: argparse.Namespace) -> int:
     from trajwp.eval.predictor_eval import evaluate_predictor
 
     result = evaluate_predictor(
-        args.ckpt, args.shards, not args.no_guidance, _overrides(args), args.limit, seed=args.seed
+        args.ckpt,
+        args.shards,
+        not args.no_guidance,
+        _overrides(args),
+        args.limit,
+        seed=args.seed,
+        reference_decoding=args.reference_decoding,
     )
     header = "  ".join(f"{k:>15}" for k in _ORDER)
     values = "  ".join(f"{result[k]:>15.3f}" for k in _ORDER)
@@ -111,7 +127,16 @@ def cmd_benchmark(args: argparse.Namespace) -> int:
         bar.total = total
         bar.update(done - bar.n)
 
-    result = predictor_benchmark(args.shards, args.out, args.twp, baselines, encoders or None, args.limit, advance)
+    result = predictor_benchmark(
+        args.shards,
+        args.out,
+        args.twp,
+        baselines,
+        encoders or None,
+        args.limit,
+        advance,
+        reference_decoding=args.reference_decoding,
+    )
     bar.close()
     from pathlib import Path
 

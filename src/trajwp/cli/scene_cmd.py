@@ -14,6 +14,8 @@ from trajwp.cli.common import (
     add_output_arguments,
     add_scene_arguments,
     add_snap_argument,
+    add_style_arguments,
+    apartment_config,
     emit,
 )
 from trajwp.errors import NavigationError, TrajwpError
@@ -29,6 +31,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     gen = commands.add_parser("generate", help="generate a procedural apartment: DIR/scene.glb + DIR/scene.json")
     gen.add_argument("--seed", type=int, default=0, help="random seed: the same seed gives the same apartment")
     gen.add_argument("--out", required=True, help="output folder")
+    add_style_arguments(gen)
     add_output_arguments(gen)
     gen.set_defaults(func=cmd_generate)
 
@@ -118,11 +121,12 @@ def cmd_generate(args: argparse.Namespace) -> int:
     from trajwp.sim.scene_io import save_scene
 
     start = time.perf_counter()
-    scene = generate_apartment(args.seed)
+    scene = generate_apartment(args.seed, apartment_config(args))
     out = save_scene(scene, args.out)
     result = {
         "scene": str(out),
         "seed": args.seed,
+        "style": args.style,
         "rooms": [r.type for r in scene.rooms],
         "objects": len(scene.objects),
         "triangles": len(scene.faces),

@@ -3,10 +3,18 @@
 Nodes lie on the navigable space's main island, at least ``min_spacing`` apart and at least
 ``wall_clearance`` from walls where the room allows, sampled until no room for another is left
 (so no point is much farther than ``min_spacing`` from a node), plus one in any room left without.
-An edge joins two nodes whose straight segment the agent walks without a collision and whose length
-lies in [0.25, 3.25) m, the range the 12 polar distance bins cover. Where that leaves the graph in
-pieces, nodes are added along the shortest path between them. The same graph gives the ground-truth
-waypoints of the predictors.
+
+Edges follow one of two rules:
+
+- ``sight`` (the default, as Matterport3D's graph was built): two nodes within ``max_range`` whose
+  cameras (``camera_height`` above the floor) see each other, kept where no third node that both see
+  lies in the circle on the pair as diameter (a Gabriel graph of the visible pairs: mean degree about 4,
+  as MP3D's). An edge may pass over a low wall or a sofa that the agent cannot walk through.
+- ``walk`` (the first benchmark's): two nodes whose straight segment the agent walks without a
+  collision, with a length in [0.25, 3.25) m, the range the 12 polar distance bins cover.
+
+Where the rule leaves the graph in pieces, nodes are added along the shortest path between them. The
+same graph gives the ground-truth waypoints of the predictors (its edges in the polar grid's range).
 """
 
 from __future__ import annotations
@@ -23,9 +31,16 @@ from scipy.spatial import cKDTree
 
 from trajwp.atomic import write_bytes_atomic
 from trajwp.errors import TrajwpError, require
+from trajwp.geometry.polar import DISTANCE_BIN_SIZE, NUM_DISTANCE_BINS
 from trajwp.geometry.polyline import densify_polyline
 from trajwp.sim.pathfinder import PathFinder
+from trajwp.sim.raycast import RayCaster
 from trajwp.sim.scene import Scene
+
+
+GRAPH_RULES = ("sight", "walk")
+MIN_WAYPOINT_DISTANCE = DISTANCE_BIN_SIZE  # 0.25 m
+MAX_WAYPOINT_DISTANCE = DISTANCE_BIN_SIZE * (NUM_DISTANCE_BINS + 1)  # 3.25 m
 
 
 @dataclass(frozen=True)
@@ -33,22 +48,42 @@ class GraphConfig:
     """Settings of the connectivity graph (metres).
 
     Attributes:
-        min_spacing: nodes are at least this far apart (R2R viewpoints: about 2 m).
+        rule: ``sight`` (line of sight at camera height, Gabriel-pruned: MP3D's way) or ``walk``.
+        min_spacing: nodes are at least this far apart (MP3D viewpoints: nearest neighbour 1.3 m median).
         wall_clearance: nodes keep this far from walls where the room allows (then half of it).
-        min_edge, max_edge: an edge's length lies in [min_edge, max_edge).
+        min_edge: no edge is shorter.
+        max_edge: ``walk``: edges are shorter than this (the polar grid's 3.25 m); ``sight``: the most a
+            camera sees another (MP3D: 92 % of the edges are under 4 m).
+        camera_height: height of the line of sight above the floor (the panorama cameras', 1.25).
+        witness_radius: ``sight``: a visible pair is dropped where a node both see lies within this
+            fraction of the half-length from its middle (1: the Gabriel graph; 0.5 matches MP3D's mean
+            degree and edge length).
         bridge_spacing: spacing of nodes added to join pieces of the graph.
     """
 
-    min_spacing: float = 1.5
+    rule: str = "sight"
+    min_spacing: float = 1.3
     wall_clearance: float = 0.35
     min_edge: float = 0.25
-    max_edge: float = 3.25
+    max_edge: float = 5.0
+    camera_height: float = 1.25
+    witness_radius: float = 0.5
     bridge_spacing: float = 2.0
 
     def __post_init__(self) -> None:
         name = type(self).__name__
+        require(self.rule in GRAPH_RULES, name, "rule", self.rule, f"one of {', '.join(GRAPH_RULES)}")
         require(0 < self.min_edge < self.max_edge, name, "max_edge", self.max_edge, f"> min_edge ({self.min_edge}) > 0")
         require(0 < self.min_spacing < self.max_edge, name, "min_spacing", self.min_spacing, "in (0, max_edge)")
+        require(self.camera_height > 0, name, "camera_height", self.camera_height, "> 0 metres")
+        require(0 <= self.witness_radius <= 1, name, "witness_radius", self.witness_radius, "in [0, 1]")
+
+    @classmethod
+    def for_style(cls, style: str) -> GraphConfig:
+        """The graph of a scene style: ``clean`` keeps the first benchmark's walk rule and spacing."""
+        if style == "clean":
+            return cls(rule="walk", min_spacing=1.5, max_edge=3.25)
+        return cls()
 
 
 @dataclass
@@ -68,8 +103,24 @@ class ConnectivityGraph:
         graph.add_weighted_edges_from(self.edges)
         return graph
 
+    def walkable_subgraph(self, pathfinder: PathFinder):
+        """The networkx graph of the edges whose straight segment the agent walks (every node kept)."""
+        graph = self.to_networkx()
+        graph.remove_edges_from(
+            [(a, b) for a, b, _ in self.edges if not pathfinder.segment_is_navigable(self.positions[a], self.positions[b])]
+        )
+        return graph
+
     def neighbours(self, node: int) -> list[int]:
         return sorted({b for a, b, _ in self.edges if a == node} | {a for a, b, _ in self.edges if b == node})
+
+    def waypoint_neighbours(self, node: int) -> list[int]:
+        """The neighbours the polar grid covers (horizontal distance in [0.25, 3.25) m): a node's
+        ground-truth waypoints (REFERENCE.md; a ``sight`` graph's longer edges are not waypoints)."""
+        xz = self.positions[:, [0, 2]]
+        return [
+            n for n in self.neighbours(node) if MIN_WAYPOINT_DISTANCE <= np.linalg.norm(xz[n] - xz[node]) < MAX_WAYPOINT_DISTANCE
+        ]
 
     def to_json(self) -> dict[str, Any]:
         return {
@@ -103,11 +154,20 @@ def _room_name(scene: Scene, point: np.ndarray) -> str | None:
 
 
 def build_connectivity_graph(
-    scene: Scene, pathfinder: PathFinder, rng: np.random.Generator, config: GraphConfig | None = None
+    scene: Scene,
+    pathfinder: PathFinder,
+    rng: np.random.Generator,
+    config: GraphConfig | None = None,
+    raycaster: RayCaster | None = None,
 ) -> ConnectivityGraph:
-    """The connectivity graph of a scene's main island (see the module docstring)."""
+    """The connectivity graph of a scene's main island (see the module docstring).
+
+    Args:
+        raycaster: the scene's :class:`RayCaster` for the ``sight`` rule (built when not given).
+    """
     cfg = config or GraphConfig()
     pf = pathfinder
+    edges = _EdgeRule(pf, cfg, raycaster or (RayCaster(scene) if cfg.rule == "sight" else None))
     cs = pf.cell_size
     main = pf.islands == pf.largest_island
     clearance = ndimage.distance_transform_edt(main) * cs
@@ -149,37 +209,92 @@ def build_connectivity_graph(
     positions = [pf.cell_centre(r, c) for r, c in nodes]
     if not positions:
         raise TrajwpError("the scene has no navigable space to put graph nodes on")
-    positions = _thin(pf, _bridge(pf, positions, cfg), cfg)
+    positions = _thin(edges, _bridge(pf, edges, positions, cfg), cfg)
     points = np.array(positions)
-    return ConnectivityGraph(points, _edges(pf, points, cfg), [_room_name(scene, p) for p in points])
+    return ConnectivityGraph(points, edges(points), [_room_name(scene, p) for p in points])
 
 
-def _edges(pf: PathFinder, points: np.ndarray, cfg: GraphConfig) -> list[tuple[int, int, float]]:
-    tree = cKDTree(points[:, [0, 2]])
-    edges = []
-    for a, b in sorted(tree.query_pairs(cfg.max_edge - 1e-9)):
-        length = float(np.linalg.norm(points[a] - points[b]))
-        if cfg.min_edge <= length < cfg.max_edge and pf.segment_is_navigable(points[a], points[b]):
-            edges.append((int(a), int(b), length))
-    return edges
+def connectivity_edges(
+    pathfinder: PathFinder, points: np.ndarray, config: GraphConfig, raycaster: RayCaster | None = None
+) -> list[tuple[int, int, float]]:
+    """The edges (a, b, length) of nodes ``points`` (N, 3) under ``config.rule`` (``sight`` needs the
+    scene's ``raycaster``)."""
+    return _EdgeRule(pathfinder, config, raycaster)(np.asarray(points, dtype=np.float64))
 
 
-def _walk_graph(pf: PathFinder, points: np.ndarray, cfg: GraphConfig):
-    """The networkx graph of ``points`` (every node, the walkable edges)."""
-    import networkx as nx
+class _EdgeRule:
+    """The edges of a set of nodes under ``cfg.rule`` (see the module docstring)."""
 
-    graph = nx.Graph()
-    graph.add_nodes_from(range(len(points)))
-    graph.add_weighted_edges_from(_edges(pf, points, cfg))
-    return graph
+    def __init__(self, pf: PathFinder, cfg: GraphConfig, raycaster: RayCaster | None) -> None:
+        self.pf, self.cfg, self.raycaster = pf, cfg, raycaster
+
+    def __call__(self, points: np.ndarray) -> list[tuple[int, int, float]]:
+        if self.cfg.rule == "walk":
+            return self._walkable(points)
+        return self._gabriel(points, self._visible(points), self.cfg.witness_radius)
+
+    def _pairs(self, points: np.ndarray) -> list[tuple[int, int, float]]:
+        tree = cKDTree(points[:, [0, 2]])
+        pairs = []
+        for a, b in sorted(tree.query_pairs(self.cfg.max_edge - 1e-9)):
+            length = float(np.linalg.norm(points[a] - points[b]))
+            if self.cfg.min_edge <= length < self.cfg.max_edge:
+                pairs.append((int(a), int(b), length))
+        return pairs
+
+    def _walkable(self, points: np.ndarray) -> list[tuple[int, int, float]]:
+        return [(a, b, d) for a, b, d in self._pairs(points) if self.pf.segment_is_navigable(points[a], points[b])]
+
+    def _visible(self, points: np.ndarray) -> list[tuple[int, int, float]]:
+        """Pairs within range whose cameras see each other (nothing hit short of the other camera)."""
+        pairs = self._pairs(points)
+        if not pairs or self.raycaster is None:
+            return []
+        index = np.array([(a, b) for a, b, _ in pairs])
+        eyes = points + np.array([0.0, self.cfg.camera_height, 0.0])
+        delta = eyes[index[:, 1]] - eyes[index[:, 0]]
+        distance = np.linalg.norm(delta, axis=1)
+        t, triangle = self.raycaster.cast(eyes[index[:, 0]], delta / distance[:, None])
+        seen = (triangle < 0) | (t >= distance - 0.05)
+        return [pair for pair, ok in zip(pairs, seen, strict=True) if ok]
+
+    @staticmethod
+    def _gabriel(
+        points: np.ndarray, visible: list[tuple[int, int, float]], witness_radius: float
+    ) -> list[tuple[int, int, float]]:
+        """Visible pairs with no node seen by both inside the circle on the pair as diameter (floor plane)."""
+        seen: dict[int, set[int]] = {}
+        for a, b, _ in visible:
+            seen.setdefault(a, set()).add(b)
+            seen.setdefault(b, set()).add(a)
+        xz = points[:, [0, 2]]
+        kept = []
+        for a, b, length in visible:
+            witnesses = list(seen[a] & seen[b])
+            if witnesses:
+                middle = 0.5 * (xz[a] + xz[b])
+                radius = witness_radius * 0.5 * float(np.linalg.norm(xz[a] - xz[b]))
+                if (np.linalg.norm(xz[witnesses] - middle, axis=1) < radius - 1e-9).any():
+                    continue
+            kept.append((a, b, length))
+        return kept
+
+    def graph(self, points: np.ndarray):
+        """The networkx graph of ``points`` (every node, the rule's edges)."""
+        import networkx as nx
+
+        graph = nx.Graph()
+        graph.add_nodes_from(range(len(points)))
+        graph.add_weighted_edges_from(self(points))
+        return graph
 
 
-def _bridge(pf: PathFinder, positions: list[np.ndarray], cfg: GraphConfig) -> list[np.ndarray]:
+def _bridge(pf: PathFinder, edges: _EdgeRule, positions: list[np.ndarray], cfg: GraphConfig) -> list[np.ndarray]:
     """Add nodes along shortest paths until the graph is in one piece; pieces that cannot be joined
     (nothing walkable links them) are dropped."""
     import networkx as nx
 
-    graph = _walk_graph(pf, np.array(positions), cfg)
+    graph = edges.graph(np.array(positions))
     while True:
         pieces = sorted(nx.connected_components(graph), key=lambda p: (-len(p), min(p)))
         if len(pieces) == 1:
@@ -189,16 +304,16 @@ def _bridge(pf: PathFinder, positions: list[np.ndarray], cfg: GraphConfig) -> li
         gaps = np.linalg.norm(points[main][:, None, [0, 2]] - points[other][None, :, [0, 2]], axis=2)
         i, j = np.unravel_index(int(np.argmin(gaps)), gaps.shape)
         chain = _chain(pf, points[main[i]], points[other[j]], cfg)
-        trial = _walk_graph(pf, np.array(positions + chain), cfg)
+        trial = edges.graph(np.array(positions + chain))
         if chain and nx.has_path(trial, main[i], other[j]):
             positions, graph = positions + chain, trial
         else:  # cannot be joined: drop the smaller piece
             drop = set(other)
             positions = [p for k, p in enumerate(positions) if k not in drop]
-            graph = _walk_graph(pf, np.array(positions), cfg)
+            graph = edges.graph(np.array(positions))
 
 
-def _thin(pf: PathFinder, positions: list[np.ndarray], cfg: GraphConfig) -> list[np.ndarray]:
+def _thin(edges: _EdgeRule, positions: list[np.ndarray], cfg: GraphConfig) -> list[np.ndarray]:
     """Drop nodes crowding another (closer than a third of ``min_spacing``) where the graph stays in
     one piece without them."""
     import networkx as nx
@@ -210,7 +325,7 @@ def _thin(pf: PathFinder, positions: list[np.ndarray], cfg: GraphConfig) -> list
         crowded = (
             len(others) and np.min(np.linalg.norm(others[:, [0, 2]] - kept[i][[0, 2]], axis=1)) < cfg.min_spacing / 3
         )
-        if crowded and nx.is_connected(_walk_graph(pf, others, cfg)):
+        if crowded and nx.is_connected(edges.graph(others)):
             kept.pop(i)
         i -= 1
     return kept

@@ -26,12 +26,12 @@ from typing import Any
 import numpy as np
 
 from trajwp.atomic import write_bytes_atomic
-from trajwp.data.connectivity import build_connectivity_graph
+from trajwp.data.connectivity import GraphConfig, build_connectivity_graph
 from trajwp.data.episode_generation import GeneratedPath, generate_paths
 from trajwp.errors import require
 from trajwp.sim.episodes import Episode, GroundTruth, InstructionVocab, write_ground_truth, write_split
 from trajwp.sim.pathfinder import PathFinder
-from trajwp.sim.procedural import GENERATOR_VERSION, generate_apartment
+from trajwp.sim.procedural import CLUTTERED_VERSION, GENERATOR_VERSION, ApartmentConfig, generate_apartment
 from trajwp.sim.scene_io import save_scene
 
 logger = logging.getLogger(__name__)
@@ -50,6 +50,9 @@ class DatasetConfig:
         episodes_per_scene: train episodes per train scene and val_unseen episodes per held-out scene.
         val_seen_per_scene: val_seen episodes per train scene.
         seed: the seed every scene and episode derives from.
+        style: the apartments' style, ``cluttered`` (the default benchmark, with the ``sight`` graph) or
+            ``clean`` (the first benchmark's scenes and ``walk`` graph).
+        clutter_density: 0-1, floor clutter of cluttered scenes.
     """
 
     train_scenes: int = 60
@@ -57,6 +60,8 @@ class DatasetConfig:
     episodes_per_scene: int = 36
     val_seen_per_scene: int = 6
     seed: int = 0
+    style: str = "cluttered"
+    clutter_density: float = 0.5
 
     def __post_init__(self) -> None:
         owner = type(self).__name__
@@ -65,6 +70,11 @@ class DatasetConfig:
         require(
             self.train_scenes > 0, owner, "train_scenes", self.train_scenes, "> 0 (the vocabulary comes from train)"
         )
+        self.apartment()  # validates style and clutter density
+
+    def apartment(self) -> ApartmentConfig:
+        """The generator settings of the scenes."""
+        return ApartmentConfig.preset(self.style, self.clutter_density)
 
 
 def scene_seed(dataset_seed: int, index: int) -> int:
@@ -82,11 +92,11 @@ class _SceneResult:
 def _build_scene(out: str, index: int, held_out: bool, cfg: DatasetConfig) -> _SceneResult:
     """One scene: generate and save it, its graph and its episodes (runs in a worker process)."""
     rng = np.random.default_rng([cfg.seed, index])
-    scene = generate_apartment(scene_seed(cfg.seed, index))
+    scene = generate_apartment(scene_seed(cfg.seed, index), cfg.apartment())
     folder = Path(out) / "scenes" / f"apt_{index:04d}"
     save_scene(scene, folder)
     pathfinder = PathFinder(scene)
-    graph = build_connectivity_graph(scene, pathfinder, rng)
+    graph = build_connectivity_graph(scene, pathfinder, rng, GraphConfig.for_style(cfg.style))
     graph.save(folder / "connectivity.json")
     scene_id = f"scenes/apt_{index:04d}/scene.glb"
     used: set[tuple[int, int]] = set()
@@ -152,7 +162,7 @@ def generate_dataset(
         counts[split] = len(encoded)
     manifest = {
         "format": DATASET_VERSION,
-        "generator": GENERATOR_VERSION,
+        "generator": GENERATOR_VERSION if cfg.style == "clean" else CLUTTERED_VERSION,
         "config": asdict(cfg),
         "scenes": {
             "train": [r.scene_id for r in results if "train" in r.paths],

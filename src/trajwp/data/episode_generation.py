@@ -1,7 +1,9 @@
 """R2R-style episodes on a scene: paths on the connectivity graph, oracle ground truth, instructions.
 
-A path joins a start and a goal node by a shortest path on the graph of 4-7 nodes, with a geodesic
-distance of 5-20 m; it gets a random start heading, the node positions as its ``reference_path``,
+A path joins a start and a goal node by a shortest path of 4-8 nodes over the graph's walkable edges
+(those whose straight segment the agent walks: a line-of-sight edge over a low wall is not a step of a
+reference path), with a geodesic distance of 5-20 m (R2R's least is 5 m) drawn after R2R-CE's (val_unseen quantiles: 5.75 / 8.43 / 12.8 m at
+10 / 50 / 90 %; the goal nearest a drawn distance, a straighter route breaking near-ties); it gets a random start heading, the node positions as its ``reference_path``,
 one goal of radius 3.0 and up to three instructions (one episode each, sharing the trajectory id,
 as R2R-CE has). Its ground truth is the shortest-path follower's run from the start to the goal:
 the start and the position after every forward step, and every action ending in STOP.
@@ -30,16 +32,19 @@ class EpisodeConfig:
     """Settings of R2R-style episodes (metres).
 
     Attributes:
-        min_nodes, max_nodes: nodes on the reference path (R2R: 4-7).
+        min_nodes, max_nodes: nodes on the reference path (R2R: 4-7; 8 here, whose walkable edges are shorter).
         min_distance, max_distance: geodesic start-goal distance.
+        geodesic_quantiles: (probability, metres) points of the distribution a path's geodesic distance
+            is drawn from (piecewise linear; R2R-CE v1-3 val_unseen's).
         goal_radius: the success radius written in the goals (3.0).
         instruction_weights: chances of 1, 2 or 3 instructions per path.
     """
 
     min_nodes: int = 4
-    max_nodes: int = 7
+    max_nodes: int = 8
     min_distance: float = 5.0
     max_distance: float = 20.0
+    geodesic_quantiles: tuple[tuple[float, float], ...] = ((0.0, 5.0), (0.1, 5.75), (0.5, 8.43), (0.9, 12.8), (1.0, 20.0))
     goal_radius: float = 3.0
     instruction_weights: tuple[float, float, float] = (0.05, 0.15, 0.8)
 
@@ -108,7 +113,7 @@ def generate_paths(
 
     cfg = config or EpisodeConfig()
     used = exclude if exclude is not None else set()
-    g = graph.to_networkx()
+    g = graph.walkable_subgraph(pathfinder)
     agent = Agent(pathfinder)
     writer = InstructionGenerator(scene)
     paths: list[GeneratedPath] = []
@@ -129,7 +134,14 @@ def generate_paths(
                 candidates.append((int(goal), route, distance))
         if not candidates:
             continue
-        goal, route, distance = candidates[int(rng.integers(len(candidates)))]
+        probability, metres = np.asarray(cfg.geodesic_quantiles).T
+        wanted = float(np.interp(rng.random(), probability, metres))
+        # the goal nearest the drawn distance; of near ties, the route with the least detour
+        score = [
+            abs(d - wanted) + 0.1 * (float(np.linalg.norm(np.diff(graph.positions[r], axis=0), axis=1).sum()) - d)
+            for _, r, d in candidates
+        ]
+        goal, route, distance = candidates[int(np.argmin(score))]
         heading = float(rng.uniform(-math.pi, math.pi))
         goal_pos = graph.positions[goal]
         truth = oracle_ground_truth(agent, start_pos, heading, goal_pos)

@@ -1,11 +1,16 @@
 """Instructions generated from a path and its scene, shaped after R2R's.
 
-A path's instruction says how to set off (turn left / right / around), which rooms it leaves and
-enters, the turns at its nodes (from the heading change there), the salient objects it passes (by
-colour and category, on which side) and where to stop ("stop next to the white fridge"). Every clause
-has several templates, and each instruction of a path draws its own, so wording varies as between
-R2R's three annotators. Example: "Turn around and walk out of the bedroom. Go past the gray sofa on
-your left, then turn right into the kitchen. Stop next to the white fridge."
+A path is cut into legs where it turns (a heading change over 30°). An instruction says how to set off
+(turn left / right / around), then, leg by leg, the turn, the room left or entered (through a doorway
+or an open-plan opening) and at most one landmark passed (on which side), and where to stop ("stop next
+to the small red ottoman"), keeping R2R's length (about 26 words) by dropping the least informative
+clauses first. Landmarks are named by category (or a synonym) with attributes drawn from what the
+scene holds: the object's colour and material, its size against its category's, round shapes, and where
+it stands in its room (a corner, the middle, against a wall); rooms by type (or a synonym), sometimes by
+their walls' colour or their floor. Every clause has many templates, verbs and spatial relations, and
+each instruction of a path draws its own, so wording varies as between R2R's three annotators.
+:meth:`InstructionGenerator.describe_with_mentions` returns, with the text, what every landmark phrase
+refers to, so a test can check each is where the instruction says.
 """
 
 from __future__ import annotations
@@ -17,60 +22,394 @@ from dataclasses import dataclass
 import numpy as np
 
 from trajwp.geometry import heading_towards, wrap_angle
-from trajwp.sim.scene import Scene
-from trajwp.sim.semantics import FURNITURE_STYLE
+from trajwp.sim.scene import Room, Scene
+from trajwp.sim.semantics import FURNITURE_STYLE, ROOM_STYLE
 
 _STRAIGHT = math.radians(30.0)
 _AROUND = math.radians(135.0)
-_LANDMARK_DISTANCE = 1.0  # metres from the path segment to the object's footprint
-_STOP_DISTANCE = 2.0  # metres from the goal to the object it names
+LANDMARK_DISTANCE = 1.0  # metres from the path segment to the object's footprint
+STOP_DISTANCE = 2.0  # metres from the goal to the object it names
+_MAX_CLAUSES = 3  # besides the stop: R2R's instructions are two or three short sentences
+
+CATEGORY_WORDS: dict[str, tuple[str, ...]] = {
+    "bed": ("bed", "double bed", "mattress", "queen bed", "king size bed"),
+    "sofa": ("sofa", "couch", "settee", "loveseat", "sectional", "davenport"),
+    "table": ("table", "coffee table", "side table", "dining table", "tabletop"),
+    "round table": ("round table", "circular table", "pedestal table"),
+    "chair": ("chair", "seat", "dining chair", "wooden chair", "kitchen chair"),
+    "fridge": ("fridge", "refrigerator", "freezer"),
+    "counter": ("counter", "countertop", "worktop", "kitchen cabinets"),
+    "toilet": ("toilet", "commode", "lavatory bowl", "loo"),
+    "bathtub": ("bathtub", "tub", "bath"),
+    "sink": ("sink", "basin", "washbasin", "vanity"),
+    "desk": ("desk", "writing desk", "workstation", "computer desk", "work table"),
+    "shelf": ("shelf", "bookshelf", "bookcase", "shelving unit", "cabinet"),
+    "plant": ("plant", "potted plant", "houseplant", "fern", "ficus"),
+    "tv stand": ("tv stand", "television stand", "media console", "tv cabinet"),
+    "bench": ("bench", "long bench", "padded bench", "seating bench"),
+    "low wall": ("low wall", "half wall", "knee wall", "stone divider"),
+    "pillar": ("pillar", "column", "post", "support beam"),
+    "armchair": ("armchair", "recliner", "lounge chair", "easy chair"),
+    "stool": ("stool", "bar stool", "footstool"),
+    "ottoman": ("ottoman", "pouf", "hassock"),
+    "box": ("box", "cardboard box", "crate", "carton", "package"),
+    "bin": ("bin", "trash can", "wastebasket", "garbage can", "bucket"),
+    "lamp": ("lamp", "floor lamp", "standing lamp", "light", "lampshade", "reading lamp"),
+    "kitchen island": ("kitchen island", "island", "breakfast bar"),
+    "railing": ("railing", "rail", "banister", "balustrade"),
+    "partition": ("partition", "divider", "screen", "half partition", "room divider"),
+    "painting": ("painting", "picture", "artwork", "canvas", "framed print", "poster"),
+    "mirror": ("mirror", "wall mirror", "looking glass"),
+    "clock": ("clock", "wall clock"),
+    "radiator": ("radiator", "heater", "heating unit"),
+    "dresser": ("dresser", "chest of drawers", "bureau", "drawers"),
+    "wardrobe": ("wardrobe", "closet", "armoire", "cupboard"),
+    "nightstand": ("nightstand", "bedside table", "night table"),
+    "stove": ("stove", "oven", "cooker", "range", "stovetop"),
+    "washing machine": ("washing machine", "washer", "laundry machine"),
+    "fireplace": ("fireplace", "hearth", "mantel", "mantelpiece"),
+    "piano": ("piano", "upright piano", "keyboard"),
+    "coat rack": ("coat rack", "coat stand", "hat stand"),
+    "suitcase": ("suitcase", "luggage", "travel bag"),
+    "laundry basket": ("laundry basket", "hamper", "clothes basket"),
+    "umbrella stand": ("umbrella stand", "umbrella holder"),
+    "vase": ("vase", "urn", "floor vase", "jar"),
+}
+# The only categories with a fixed shape word (the rest say "round" only when they are).
+_ROUND = {"round table", "pillar", "stool", "ottoman", "bin", "lamp", "laundry basket", "umbrella stand", "vase"}
+ROOM_WORDS: dict[str, tuple[str, ...]] = {
+    "bedroom": ("bedroom", "bed room", "guest bedroom", "sleeping room", "master bedroom", "guest room"),
+    "bathroom": ("bathroom", "restroom", "washroom", "bath", "powder room", "lavatory"),
+    "kitchen": ("kitchen", "kitchenette", "cooking area", "galley"),
+    "living room": ("living room", "lounge", "family room", "sitting room", "den", "parlor", "main room"),
+    "dining room": ("dining room", "dining area", "dinette", "eating area", "dining space"),
+    "office": ("office", "study", "workroom", "home office", "library", "studio"),
+    "hallway": ("hallway", "hall", "corridor", "passage", "passageway", "entryway", "foyer"),
+}
+_NUMBERS = ("zero", "one", "two", "three", "four", "five", "six", "seven", "eight", "nine", "ten", "eleven", "twelve")
 
 _SET_OFF = {
-    "left": ["turn left", "turn to your left", "make a left"],
-    "right": ["turn right", "turn to your right", "make a right"],
-    "around": ["turn around", "turn around and face the other way", "turn back"],
+    "left": ("turn left", "turn to your left", "make a left", "face left", "rotate left", "swing to the left"),
+    "right": ("turn right", "turn to your right", "make a right", "face right", "rotate right", "swing to the right"),
+    "around": ("turn around", "turn back", "face the opposite direction", "do a u-turn", "spin around"),
 }
-_EXIT = ["exit the {room}", "walk out of the {room}", "leave the {room}", "go out of the {room}"]
-_WALK = ["walk forward", "go straight ahead", "walk straight", "head forward"]
-_ENTER = ["enter the {room}", "walk into the {room}", "go into the {room}", "continue into the {room}"]
+_MOVE = (
+    "walk forward",
+    "go straight",
+    "walk straight ahead",
+    "head forward",
+    "move ahead",
+    "proceed forward",
+    "continue straight",
+    "keep going",
+    "carry on",
+    "advance",
+    "walk slowly forward",
+    "go directly ahead",
+    "step forward",
+    "move straight on",
+    "head straight",
+    "keep walking",
+    "march forward",
+    "go on ahead",
+    "walk onward",
+    "press on",
+    "stride forward",
+    "proceed straight ahead",
+    "move along",
+    "stroll forward",
+)
+_MOVE_FAR = (
+    "walk about {n} meters",
+    "go roughly {n} meters",
+    "move forward {n} meters",
+    "travel about {n} meters",
+    "continue for nearly {n} meters",
+    "walk approximately {n} meters",
+)
+_THROUGH_ROOM = ("through the {room}", "across the {room}", "along the {room}", "down the length of the {room}")
+_EXIT = (
+    "exit the {room}",
+    "walk out of the {room}",
+    "leave the {room}",
+    "step out of the {room}",
+    "depart the {room}",
+    "get out of the {room}",
+    "head out of the {room}",
+    "make your exit from the {room}",
+)
+_ENTER = (
+    "enter the {room}",
+    "walk into the {room}",
+    "go into the {room}",
+    "continue into the {room}",
+    "step inside the {room}",
+    "head into the {room}",
+    "make your way into the {room}",
+    "get yourself into the {room}",
+    "wander into the {room}",
+    "move on to the {room}",
+    "arrive in the {room}",
+    "duck into the {room}",
+    "venture into the {room}",
+)
+_THROUGH_DOOR = (
+    "go through the doorway into the {room}",
+    "pass through the door into the {room}",
+    "walk through the entrance to the {room}",
+    "cross the threshold into the {room}",
+    "use the door to get into the {room}",
+    "take the doorway that leads to the {room}",
+)
+_THROUGH_OPENING = (
+    "walk through the opening into the {room}",
+    "pass the wide archway into the {room}",
+    "cross into the open {room}",
+)
 _TURN = {
-    "left": ["turn left", "take a left", "go left"],
-    "right": ["turn right", "take a right", "go right"],
-    "around": ["turn around", "turn back around"],
-}
-_PASS = [
+    "left": (
+        "turn left", "take a left", "go left", "bear left", "veer left", "hang a left", "turn slightly left",
+        "pivot left", "swivel to the left", "curve left",
+    ),
+    "right": (
+        "turn right", "take a right", "go right", "bear right", "veer right", "hang a right", "turn slightly right",
+        "pivot right", "swivel to the right", "curve right",
+    ),
+    "around": ("turn around", "turn back around", "double back"),
+}  # fmt: skip
+_PASS = (
     "walk past the {thing}",
     "go past the {thing} on your {side}",
     "pass the {thing}",
+    "head toward the {thing}",
+    "aim for the {thing}",
+    "approach the {thing}",
     "walk by the {thing} on your {side}",
+    "you will see the {thing} on your {side}",
+    "notice the {thing} to your {side} as you walk",
+    "curve around the {thing}",
     "keep the {thing} on your {side}",
-]
-_STOP_AT = ["stop next to the {thing}", "wait by the {thing}", "stop in front of the {thing}", "stop near the {thing}"]
-_STOP_IN = ["stop in the {room}", "wait in the {room}", "stop once you are in the {room}"]
-_STOP_BARE = ["stop there", "stop after about {metres} meters", "wait there"]
-_JOIN = [" and ", ", then ", " and then "]
+    "move alongside the {thing}",
+    "go around the {thing}",
+    "stroll past the {thing} to your {side}",
+    "pass by the {thing} on the {side}",
+    "continue beside the {thing}",
+    "skirt the {thing}",
+    "walk beyond the {thing}",
+    "move toward the {thing} and keep it to your {side}",
+    "follow the path next to the {thing}",
+    "head over to the {thing}",
+    "go by the {thing} that is on your {side}",
+    "walk just past the {thing}",
+    "slip past the {thing}",
+    "edge around the {thing}",
+    "brush past the {thing}",
+    "sidestep the {thing}",
+    "weave around the {thing}",
+    "work your way around the {thing}",
+    "navigate around the {thing}",
+    "keep clear of the {thing}",
+    "avoid bumping into the {thing}",
+    "leave the {thing} to your {side}",
+    "keep the {thing} on your {side}-hand side",
+)
+_STOP_AT = (
+    "stop next to the {thing}",
+    "wait by the {thing}",
+    "stop in front of the {thing}",
+    "stop near the {thing}",
+    "halt beside the {thing}",
+    "come to a stop by the {thing}",
+    "wait near the {thing}",
+    "stand next to the {thing}",
+    "pause beside the {thing}",
+    "your goal is the {thing}",
+    "finish close to the {thing}",
+    "stop when you reach the {thing}",
+    "your destination is beside the {thing}",
+    "wait right by the {thing}",
+    "stop just short of the {thing}",
+    "end up near the {thing}",
+    "wait directly beside the {thing}",
+    "stop close to the {thing}, which is your goal",
+    "come to rest in front of the {thing}",
+    "position yourself next to the {thing}",
+    "stop facing the {thing}",
+    "remain near the {thing}",
+    "stop once you are alongside the {thing}",
+    "come to a halt at the {thing}",
+    "freeze beside the {thing}",
+    "await further instructions beside the {thing}",
+)
+_STOP_IN = (
+    "stop in the {room}",
+    "wait in the {room}",
+    "stop once you are in the {room}",
+    "stand inside the {room}",
+    "stop as soon as you get into the {room}",
+    "your goal is inside the {room}",
+    "end your walk in the {room}",
+    "stop somewhere in the {room}",
+    "you are done once you reach the {room}",
+)
+_STOP_BARE = ("stop there", "stop after about {n} meters", "wait there", "halt", "that is your destination")
+# Openers a sentence may start with (lower case; the sentence is capitalised after).
+_OPENER = (
+    "",
+    "",
+    "",
+    "",
+    "first, ",
+    "now ",
+    "carefully ",
+    "slowly ",
+    "from here, ",
+    "from where you are, ",
+    "okay, ",
+    "next ",
+    "right away ",
+    "once inside, ",
+    "at this point ",
+    "go ahead and ",
+    "please ",
+    "you should ",
+    "you need to ",
+    "immediately ",
+    "then ",
+    "quickly ",
+    "gently ",
+    "just ",
+    "again, ",
+    "afterwards, ",
+    "here, ",
+    "eventually ",
+    "finally, ",
+    "soon after, ",
+    "without stopping, ",
+)
+_JOIN = (" and ", ", then ", " and then ", ", ", ". Next, ", ". After that, ", ". Afterwards ", ". Now ", ". From there, ")
+_LOCATION = {
+    "corner": ("in the corner", "tucked in the corner"),
+    "middle": ("in the middle of the room", "in the center of the room", "standing in the open"),
+    "wall": ("against the wall", "along the wall", "by the wall"),
+}
+_ROOM_SIZE = {"large": ("large", "spacious", "big", "roomy", "wide"), "small": ("small", "tiny", "cramped", "little")}
+_SIZE = {"large": ("large", "big", "huge", "wide", "massive", "bulky"), "small": ("small", "little", "tiny", "compact", "narrow", "mini")}
+_HEIGHT = {"tall": ("tall", "high", "towering"), "low": ("low", "short", "squat")}
+_SHADE = {"dark": ("dark", "deep"), "light": ("light", "pale", "soft"), "bright": ("bright", "vivid", "bold")}
+_BETWEEN = (
+    "walk between the {a} and the {b}",
+    "go between the {a} and the {b}",
+    "pass between the {a} and the {b}",
+    "squeeze between the {a} and the {b}",
+)
 
 
 @dataclass(frozen=True)
 class _Landmark:
     object_id: int
-    phrase: str
+    category: str
+    colour: str
+    material: str | None
     centre: np.ndarray  # (x, z)
     rect: tuple[float, float, float, float]
     area: float
+    height: float
+    shade: str | None  # "dark" / "light" / "bright", from its RGB
+    size: str | None  # "large" / "small" against its category's pieces in the scene
+    tallness: str | None
+    location: str | None  # "corner" / "middle" / "wall" of its room
+
+
+@dataclass(frozen=True)
+class Mention:
+    """What one phrase of an instruction refers to: ``relation`` is "pass" (segment ``segment`` of the
+    path goes within ``LANDMARK_DISTANCE`` of it, on ``side``) or "stop" (the goal is within
+    ``STOP_DISTANCE`` of it)."""
+
+    phrase: str
+    object_id: int
+    relation: str
+    segment: int
+    side: str | None
+    words: dict[str, str]  # attribute -> the word used: category, colour, shade, material, size, height, shape, location
+
+
+_NEUTRAL = {"white", "black", "gray", "ivory", "cream", "charcoal", "silver", "beige", "tan", "sand", "taupe"}
+
+
+def shade_of(rgb: tuple[int, int, int], colour: str) -> str | None:
+    """"dark", "light" or "bright" for a chromatic colour by its HSV value and saturation; None otherwise."""
+    high, low = max(rgb) / 255.0, min(rgb) / 255.0
+    saturation = (high - low) / high if high > 0 else 0.0
+    if colour in _NEUTRAL:
+        return None
+    if high < 0.45:
+        return "dark"
+    if saturation < 0.35 and high > 0.75:
+        return "light"
+    if saturation > 0.75 and high > 0.8:
+        return "bright"
+    return None
+
+
+def _location(rect: tuple[float, float, float, float], room: Room | None) -> str | None:
+    if room is None:
+        return None
+    x0, z0, x1, z1 = room.rect
+    gaps = sorted((rect[0] - x0, x1 - rect[2], rect[1] - z0, z1 - rect[3]))
+    if gaps[1] < 0.3:
+        return "corner" if gaps[0] < 0.3 and _two_sides(rect, room) else "wall"
+    if gaps[0] < 0.3:
+        return "wall"
+    return "middle" if gaps[0] > 1.0 else None
+
+
+def _two_sides(rect: tuple[float, float, float, float], room: Room) -> bool:
+    """Near walls on both axes (a corner), not two opposite walls of a narrow room."""
+    x0, z0, x1, z1 = room.rect
+    near_x = min(rect[0] - x0, x1 - rect[2]) < 0.3
+    near_z = min(rect[1] - z0, z1 - rect[3]) < 0.3
+    return near_x and near_z
 
 
 def _landmarks(scene: Scene) -> list[_Landmark]:
-    marks = []
+    raw = []
     for obj in scene.objects.values():
-        if obj.category not in FURNITURE_STYLE:
+        if obj.category not in CATEGORY_WORDS:
             continue
         lo, hi = scene.object_bounds(obj.id)
-        colour = FURNITURE_STYLE[obj.category].colour_name
         rect = (float(lo[0]), float(lo[2]), float(hi[0]), float(hi[2]))
+        raw.append((obj, rect, float(hi[1] - lo[1])))
+    rooms = {room.id: room for room in scene.rooms}
+    marks = []
+    for obj, rect, height in raw:
+        same = [(r[2] - r[0]) * (r[3] - r[1]) for o, r, _ in raw if o.category == obj.category]
+        heights = [h for o, _, h in raw if o.category == obj.category]
+        area = (rect[2] - rect[0]) * (rect[3] - rect[1])
+        size = tallness = None
+        if len(same) >= 2:
+            size = "large" if area >= 1.15 * np.median(same) else ("small" if area <= 0.85 * np.median(same) else None)
+            tallness = "tall" if height >= 1.1 * np.median(heights) else ("low" if height <= 0.9 * np.median(heights) else None)
         centre = np.array([(rect[0] + rect[2]) / 2, (rect[1] + rect[3]) / 2])
+        room = rooms.get(obj.room)
+        style = FURNITURE_STYLE[obj.category]
+        colour = obj.colour or style.colour_name
         marks.append(
-            _Landmark(obj.id, f"{colour} {obj.category}", centre, rect, (rect[2] - rect[0]) * (rect[3] - rect[1]))
+            _Landmark(
+                obj.id,
+                obj.category,
+                colour,
+                obj.material,
+                centre,
+                rect,
+                area,
+                height,
+                shade_of(obj.rgb, colour),
+                size,
+                tallness,
+                _location(rect, room),
+            )
         )
     return marks
 
@@ -81,8 +420,25 @@ def _rect_distance(rect: tuple[float, float, float, float], point: np.ndarray) -
     return math.hypot(dx, dz)
 
 
-def _segment_distance(rect: tuple[float, float, float, float], a: np.ndarray, b: np.ndarray) -> float:
-    return min(_rect_distance(rect, a + t * (b - a)) for t in np.linspace(0.0, 1.0, 9))
+def segment_distances(rects: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Distances (metres, sampled at 9 points) from the floor segment a-b to footprint rectangles.
+
+    Args:
+        rects: (L, 4) axis-aligned rectangles (x0, z0, x1, z1).
+
+    Returns:
+        (L,) the least distance from a sample of the segment to each rectangle.
+    """
+    points = a + np.linspace(0.0, 1.0, 9)[:, None] * (b - a)  # (9, 2)
+    rects = np.asarray(rects, dtype=np.float64).reshape(-1, 1, 4)
+    dx = np.maximum(np.maximum(rects[..., 0] - points[:, 0], 0.0), points[:, 0] - rects[..., 2])
+    dz = np.maximum(np.maximum(rects[..., 1] - points[:, 1], 0.0), points[:, 1] - rects[..., 3])
+    return np.hypot(dx, dz).min(axis=1)
+
+
+def segment_distance(rect: tuple[float, float, float, float], a: np.ndarray, b: np.ndarray) -> float:
+    """:func:`segment_distances` for one rectangle."""
+    return float(segment_distances(np.asarray([rect]), a, b)[0])
 
 
 def _turn_word(delta: float) -> str | None:
@@ -105,55 +461,145 @@ class InstructionGenerator:
     def __init__(self, scene: Scene) -> None:
         self.scene = scene
         self.landmarks = _landmarks(scene)
+        self._rects = np.array([m.rect for m in self.landmarks], dtype=np.float64).reshape(-1, 4)
 
-    def _room(self, point: np.ndarray) -> str | None:
-        room = self.scene.room_at(float(point[0]), float(point[1]))
-        return room.type if room else None
+    def _room(self, point: np.ndarray) -> Room | None:
+        return self.scene.room_at(float(point[0]), float(point[1]))
 
     def describe(self, nodes: np.ndarray, start_heading: float, rng: np.random.Generator) -> str:
         """One instruction for the path through ``nodes`` ((K, 3) world points) starting at ``start_heading``."""
+        return self.describe_with_mentions(nodes, start_heading, rng)[0]
+
+    def describe_with_mentions(
+        self, nodes: np.ndarray, start_heading: float, rng: np.random.Generator
+    ) -> tuple[str, list[Mention]]:
+        """The instruction and what each of its landmark phrases refers to."""
         xz = np.asarray(nodes, dtype=np.float64)[:, [0, 2]]
         headings = [heading_towards(*(b - a)) for a, b in itertools.pairwise(xz)]
         rooms = [self._room(p) for p in xz]
         pick = lambda options: options[int(rng.integers(len(options)))]  # noqa: E731
-        sentences: list[list[str]] = [[]]
+        mentions: list[Mention] = []
+        # (priority, clause): the lowest priorities are dropped first to keep the length
+        clauses: list[tuple[float, str]] = []
 
         first = _turn_word(float(wrap_angle(headings[0] - start_heading)))
         if first:
-            sentences[-1].append(pick(_SET_OFF[first]))
-        if rooms[0] and rooms[1] != rooms[0]:
-            sentences[-1].append(pick(_EXIT).format(room=rooms[0]))
-        elif not first or rng.random() < 0.5:
-            sentences[-1].append(pick(_WALK) + (f" through the {rooms[0]}" if rooms[0] and rng.random() < 0.5 else ""))
-        mentioned: set[str] = set()
+            clauses.append((3.0, pick(_SET_OFF[first])))
+        if rooms[0] and rooms[1] is not rooms[0]:
+            clauses.append((2.5, pick(_EXIT).format(room=self._room_name(rooms[0], rng))))
+        elif not first or rng.random() < 0.4:
+            move = pick(_MOVE)
+            if rooms[0] and rng.random() < 0.4:
+                move += " " + pick(_THROUGH_ROOM).format(room=self._room_name(rooms[0], rng))
+            clauses.append((1.0, move))
+        mentioned: set[int] = set()
         for i in range(len(headings)):
             if i > 0:
                 turn = _turn_word(float(wrap_angle(headings[i] - headings[i - 1])))
-                entered = rooms[i] if rooms[i] and rooms[i] != rooms[i - 1] else None
-                if turn and entered and rng.random() < 0.5:
-                    sentences[-1].append(f"{pick(_TURN[turn])} into the {entered}")
-                else:
-                    if entered:
-                        sentences[-1].append(pick(_ENTER).format(room=entered))
-                    if turn:
-                        sentences[-1].append(pick(_TURN[turn]))
-            mark = self._passed(xz[i], xz[i + 1], mentioned)
-            if mark is not None and rng.random() < 0.55:
-                mentioned.add(mark.phrase)
-                side = self._side(xz[i], xz[i + 1], mark.centre)
-                sentences[-1].append(pick(_PASS).format(thing=mark.phrase, side=side))
-            if len(sentences[-1]) >= 2 and i < len(headings) - 1:
-                sentences.append([])
-        sentences.append([self._stop(xz, rooms, pick)])
-        return " ".join(self._sentence(s, pick) for s in sentences if s)
+                entered = rooms[i] if rooms[i] and rooms[i] is not rooms[i - 1] else None
+                if entered:
+                    clauses.append((2.5, self._entering(rooms[i - 1], entered, turn, rng, pick)))
+                elif turn:
+                    clauses.append((2.0, pick(_TURN[turn])))
+                elif rng.random() < 0.4:
+                    length = float(np.linalg.norm(xz[i + 1] - xz[i]))
+                    if 2 <= round(length) < len(_NUMBERS):
+                        clauses.append((1.2 + rng.random(), pick(_MOVE_FAR).format(n=_NUMBERS[round(length)])))
+            near = self._near(xz[i], xz[i + 1], mentioned)
+            if not near or rng.random() >= 0.6:
+                continue
+            mark = near[0]
+            side = self._side(xz[i], xz[i + 1], mark.centre)
+            other = [m for m in near[1:] if self._side(xz[i], xz[i + 1], m.centre) != side]
+            phrase, words = self._phrase(mark, rng)
+            mentioned.add(mark.object_id)
+            mentions.append(Mention(phrase, mark.object_id, "pass", i, side, words))
+            if other and rng.random() < 0.35:
+                second, second_words = self._phrase(other[0], rng)
+                mentioned.add(other[0].object_id)
+                mentions.append(Mention(second, other[0].object_id, "pass", i, "right" if side == "left" else "left", second_words))
+                clauses.append((2.0 + rng.random(), pick(_BETWEEN).format(a=phrase, b=second)))
+            else:
+                clauses.append((2.0 + rng.random(), pick(_PASS).format(thing=phrase, side=side)))
+        while len(clauses) > _MAX_CLAUSES:
+            clauses.pop(int(np.argmin([p for p, _ in clauses])))
+        kept = [c for _, c in clauses]
+        mentions = [m for m in mentions if any(m.phrase in c for c in kept)]
+        stop, stop_mention = self._stop(xz, rooms, rng, pick)
+        if stop_mention:
+            mentions.append(stop_mention)
+        return self._text(kept, stop, rng, pick), mentions
 
-    def _passed(self, a: np.ndarray, b: np.ndarray, mentioned: set[str]) -> _Landmark | None:
-        near = [
-            m
-            for m in self.landmarks
-            if m.phrase not in mentioned and _segment_distance(m.rect, a, b) <= _LANDMARK_DISTANCE
-        ]
-        return max(near, key=lambda m: m.area) if near else None
+    def _room_name(self, room: Room, rng: np.random.Generator) -> str:
+        """A room by type (a synonym), sometimes by its size, its walls' colour or its floor."""
+        name = ROOM_WORDS[room.type][int(rng.integers(len(ROOM_WORDS[room.type])))]
+        size = _ROOM_SIZE.get("large" if room.area >= 18 else "small" if room.area <= 8 else "")
+        if size and rng.random() < 0.3:
+            name = f"{size[int(rng.integers(len(size)))]} {name}"
+        style = ROOM_STYLE.get(room.type)
+        roll = rng.random()
+        if style and roll < 0.15:
+            return f"{name} with the {style['wall'].colour_name} walls"
+        if style and roll < 0.3:
+            return f"{name} with the {style['floor'].colour_name} floor"
+        return name
+
+    def _entering(self, left: Room | None, entered: Room, turn: str | None, rng, pick) -> str:
+        room = self._room_name(entered, rng)
+        door = self._door_between(left, entered)
+        if door is not None and rng.random() < 0.5:
+            clause = pick(_THROUGH_OPENING if door.get("open_plan") else _THROUGH_DOOR).format(room=room)
+        elif turn and rng.random() < 0.5:
+            return f"{pick(_TURN[turn])} into the {room}"
+        else:
+            clause = pick(_ENTER).format(room=room)
+        return f"{pick(_TURN[turn])} and {clause}" if turn else clause
+
+    def _door_between(self, a: Room | None, b: Room) -> dict | None:
+        if a is None:
+            return None
+        for door in self.scene.doors:
+            if sorted(door["rooms"]) == sorted((a.id, b.id)):
+                return door
+        return None
+
+    def _phrase(self, mark: _Landmark, rng: np.random.Generator) -> tuple[str, dict[str, str]]:
+        """A landmark's noun phrase, with up to two attributes and sometimes where it stands."""
+        words = {"category": CATEGORY_WORDS[mark.category][int(rng.integers(len(CATEGORY_WORDS[mark.category])))]}
+        options = ["colour", "colour"]
+        if mark.material:
+            options.append("material")
+        if mark.size:
+            options.append("size")
+        if mark.tallness:
+            options.append("height")
+        if mark.category in _ROUND and "round" not in words["category"] and "circular" not in words["category"]:
+            options.append("shape")
+        chosen = {str(o) for o in rng.choice(options, size=min(len(options), int(rng.integers(1, 3))), replace=False)}
+        if "colour" in chosen:
+            words["colour"] = mark.colour
+            if mark.shade and rng.random() < 0.4:
+                words["shade"] = _SHADE[mark.shade][int(rng.integers(len(_SHADE[mark.shade])))]
+        if "material" in chosen and mark.material:
+            words["material"] = mark.material
+        if "size" in chosen and mark.size:
+            words["size"] = _SIZE[mark.size][int(rng.integers(len(_SIZE[mark.size])))]
+        if "height" in chosen and mark.tallness:
+            words["height"] = _HEIGHT[mark.tallness][int(rng.integers(len(_HEIGHT[mark.tallness])))]
+        if "shape" in chosen:
+            words["shape"] = "round"
+        order = ("size", "height", "shape", "shade", "colour", "material", "category")
+        phrase = " ".join(words[k] for k in order if k in words)
+        if mark.location and rng.random() < 0.25:
+            words["location"] = _LOCATION[mark.location][int(rng.integers(len(_LOCATION[mark.location])))]
+            phrase += " " + words["location"]
+        return phrase, words
+
+    def _near(self, a: np.ndarray, b: np.ndarray, mentioned: set[int]) -> list[_Landmark]:
+        """Landmarks within ``LANDMARK_DISTANCE`` of the segment a-b not yet named, largest first."""
+        close = segment_distances(self._rects, a, b) <= LANDMARK_DISTANCE
+        near = [m for m, ok in zip(self.landmarks, close, strict=True) if ok and m.object_id not in mentioned]
+        return sorted(near, key=lambda m: -m.area)
 
     @staticmethod
     def _side(a: np.ndarray, b: np.ndarray, point: np.ndarray) -> str:
@@ -161,20 +607,34 @@ class InstructionGenerator:
         left = np.array([d[1], -d[0]])  # the direction's left in (x, z): a +90° yaw
         return "left" if float((point - a) @ left) > 0 else "right"
 
-    def _stop(self, xz: np.ndarray, rooms: list[str | None], pick) -> str:
+    def _stop(self, xz: np.ndarray, rooms: list[Room | None], rng, pick) -> tuple[str, Mention | None]:
         goal = xz[-1]
-        near = [m for m in self.landmarks if _rect_distance(m.rect, goal) <= _STOP_DISTANCE]
+        near = [m for m in self.landmarks if _rect_distance(m.rect, goal) <= STOP_DISTANCE]
         if near:
             best = min(near, key=lambda m: _rect_distance(m.rect, goal))
-            return pick(_STOP_AT).format(thing=best.phrase)
+            phrase, words = self._phrase(best, rng)
+            return pick(_STOP_AT).format(thing=phrase), Mention(phrase, best.object_id, "stop", len(xz) - 2, None, words)
         if rooms[-1]:
-            return pick(_STOP_IN).format(room=rooms[-1])
+            return pick(_STOP_IN).format(room=self._room_name(rooms[-1], rng)), None
         metres = int(round(float(np.linalg.norm(np.diff(xz, axis=0), axis=1).sum())))
-        return pick(_STOP_BARE).format(metres=metres)
+        return pick(_STOP_BARE).format(n=_NUMBERS[metres] if metres < len(_NUMBERS) else str(metres)), None
 
     @staticmethod
-    def _sentence(clauses: list[str], pick) -> str:
-        text = clauses[0]
-        for clause in clauses[1:]:
-            text += pick(_JOIN) + clause
-        return text[0].upper() + text[1:] + "."
+    def _text(clauses: list[str], stop: str, rng, pick) -> str:
+        """Clauses joined into sentences of one or two, then the stop."""
+        sentences = []
+        for start in range(0, len(clauses), 2):
+            pair = clauses[start : start + 2]
+            text = (pick(_OPENER) if start > 0 or rng.random() < 0.3 else "") + pair[0]
+            if len(pair) == 2:
+                text += pick(_JOIN) + pair[1]
+            sentences.append(text)
+        sentences.append(stop)
+        return " ".join(_capitalise(s) + "." for s in sentences).replace(". .", ".")
+
+
+def _capitalise(sentence: str) -> str:
+    """Upper-case the first letter of the sentence and of every sentence a join starts inside it."""
+    parts = sentence.split(". ")
+    return ". ".join(p[:1].upper() + p[1:] for p in parts)
+

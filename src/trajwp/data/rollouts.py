@@ -13,7 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from trajwp.geometry.polar import NUM_DISTANCE_BINS
-from trajwp.sim.pathfinder import PathFinder
+from trajwp.sim.pathfinder import PathFinder, substep_count
 
 
 @dataclass(frozen=True)
@@ -71,7 +71,7 @@ def free_travel_distances(
     """
     start = np.asarray(start_xz, dtype=np.float64)
     directions = np.asarray(directions, dtype=np.float64)
-    substeps = max(1, math.ceil(step / (0.5 * pathfinder.cell_size)))
+    substeps = substep_count(step, pathfinder.cell_size)
     offsets = step * (np.arange(max_steps)[:, None] + np.arange(1, substeps + 1)[None, :] / substeps).ravel()
     points = start + directions[:, None, :] * offsets[None, :, None]  # (A, S, 2)
     free = pathfinder.navigable_xz(points)

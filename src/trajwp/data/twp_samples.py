@@ -285,7 +285,7 @@ def collect_scene_samples(
     segments_from: dict[int, list[Segment]] = {}
     for node, position in enumerate(graph.positions):
         observed[node] = collector.observe(position, float(headings[node]))
-        for neighbour in graph.neighbours(node):
+        for neighbour in graph.waypoint_neighbours(node):
             segment, outcome = collector.segment(observed[node][1], node, neighbour)
             segments[(node, neighbour)] = (segment, outcome)
             if segment is not None:
@@ -296,7 +296,7 @@ def collect_scene_samples(
         panorama, tsdf, maps = observed.pop(node)
         origin, heading = position[[0, 2]], float(headings[node])
         rows, waypoints = [], []
-        for neighbour in graph.neighbours(node):
+        for neighbour in graph.waypoint_neighbours(node):
             waypoints.append(tsdf.world_to_ego(graph.positions[neighbour][[0, 2]]))
             segment, outcome = segments[(node, neighbour)]
             steps = int(math.floor(np.linalg.norm(waypoints[-1]) / cfg.step + 1e-9))

@@ -63,6 +63,7 @@ def predictor_benchmark(
     limit: int | None = None,
     progress=None,
     sweep: tuple[int, ...] = (1, 5, 10),
+    reference_decoding: bool = False,
 ) -> dict[str, Any]:
     """Build both tables.
 
@@ -75,28 +76,39 @@ def predictor_benchmark(
         limit: only the first ``limit`` graph-node samples.
         sweep: guided step counts of the guidance table (Figure 5's axis, at the predictor level;
             3 steps are in Tables 1 and 2).
+        reference_decoding: add a Table 1 row per baseline scored with the reference evaluation's
+            mirrored decoding, to show how much of the paper's CWP d_C the defect explains.
     """
     out = Path(out)
-    # (table, row name, checkpoint, guided, config overrides, the paper's figures beside it)
-    jobs: list[tuple[str, str, Path, bool, dict[str, Any] | None, tuple[float, ...] | None]] = []
+    # (table, row name, checkpoint, guided, config overrides, the paper's figures beside it, mirrored)
+    jobs: list[tuple[str, str, Path, bool, dict[str, Any] | None, tuple[float, ...] | None, bool]] = []
     for name, (ckpt, paper_row) in baselines.items():
-        jobs.append(("table1", name, Path(ckpt), False, None, PAPER_TABLE1.get(paper_row) if paper_row else None))
-    jobs.append(("table1", "TWP without guidance", Path(twp), False, None, None))
+        paper = PAPER_TABLE1.get(paper_row) if paper_row else None
+        jobs.append(("table1", name, Path(ckpt), False, None, paper, False))
+        if reference_decoding:
+            jobs.append(("table1", f"{name}, reference decoding (mirrored)", Path(ckpt), False, None, paper, True))
+    jobs.append(("table1", "TWP without guidance", Path(twp), False, None, None, False))
     jobs.append(
-        ("table1", "TWP (guidance on the last 3 steps)", Path(twp), True, _guidance("last"), PAPER_TABLE1["TWP"])
+        ("table1", "TWP (guidance on the last 3 steps)", Path(twp), True, _guidance("last"), PAPER_TABLE1["TWP"], False)
     )
-    jobs.append(("table1", "TWP (guidance on the first 3 steps)", Path(twp), True, _guidance("first"), None))
+    jobs.append(("table1", "TWP (guidance on the first 3 steps)", Path(twp), True, _guidance("first"), None, False))
     for encoder, ckpt in (encoders or {"cnn": twp}).items():
-        jobs.append(("table2", f"{encoder}, no guidance", Path(ckpt), False, None, PAPER_TABLE2.get((encoder, False))))
+        jobs.append(
+            ("table2", f"{encoder}, no guidance", Path(ckpt), False, None, PAPER_TABLE2.get((encoder, False)), False)
+        )
         guided_row = PAPER_TABLE2.get((encoder, True))
-        jobs.append(("table2", f"{encoder}, guidance (last 3)", Path(ckpt), True, _guidance("last"), guided_row))
-        jobs.append(("table2", f"{encoder}, guidance (first 3)", Path(ckpt), True, _guidance("first"), None))
+        jobs.append(("table2", f"{encoder}, guidance (last 3)", Path(ckpt), True, _guidance("last"), guided_row, False))
+        jobs.append(("table2", f"{encoder}, guidance (first 3)", Path(ckpt), True, _guidance("first"), None, False))
     for end in ("last", "first"):
         for steps in sweep:
-            jobs.append(("guidance_steps", f"{end} {steps} of 10 steps", Path(twp), True, _guidance(end, steps), None))
+            jobs.append(
+                ("guidance_steps", f"{end} {steps} of 10 steps", Path(twp), True, _guidance(end, steps), None, False)
+            )
     tables: dict[str, list[dict[str, Any]]] = {"table1": [], "table2": [], "guidance_steps": []}
-    for i, (table, name, ckpt, guided, overrides, paper) in enumerate(jobs):
-        metrics = evaluate_predictor(ckpt, shards, guidance=guided, overrides=overrides, limit=limit)
+    for i, (table, name, ckpt, guided, overrides, paper, mirrored) in enumerate(jobs):
+        metrics = evaluate_predictor(
+            ckpt, shards, guidance=guided, overrides=overrides, limit=limit, reference_decoding=mirrored
+        )
         tables[table].append({"name": name, "checkpoint": str(ckpt), "metrics": metrics, "paper": paper})
         if progress:
             progress(i + 1, len(jobs))

@@ -26,6 +26,7 @@ def evaluate_predictor(
     batch_size: int = 16,
     seed: int = 0,
     threads: int = 2,
+    reference_decoding: bool = False,
 ) -> dict[str, Any]:
     """The predictor metrics of a checkpoint over the graph-node samples of ``shards``.
 
@@ -33,6 +34,8 @@ def evaluate_predictor(
         guidance: TSDF guidance on (TWP only).
         overrides: config fields changed at load (e.g. ``{"guidance": {...}}``).
         limit: evaluate the first ``limit`` graph-node samples only.
+        reference_decoding: score d_C / d_H with the reference evaluation's mirrored decoding
+            (:func:`~trajwp.eval.predictor_metrics.reference_decoded`).
     """
     torch.set_num_threads(threads)
     kind, model = load_checkpoint(checkpoint, overrides)
@@ -40,7 +43,7 @@ def evaluate_predictor(
     dataset = TWPShardDataset(shards, horizon=horizon)
     size = float(dataset.config["tsdf"]["size"])
     epsilon = model.config.guidance.epsilon if kind == "twp" else 0.3
-    metrics = PredictorMetrics(size=size, epsilon=epsilon)
+    metrics = PredictorMetrics(size=size, epsilon=epsilon, reference_decoding=reference_decoding)
     subset = Subset(dataset, dataset.indices_of_kind(GRAPH_SOURCE)[:limit])
     generator = torch.Generator().manual_seed(seed)
     started = time.perf_counter()
@@ -68,6 +71,7 @@ def evaluate_predictor(
         "model": kind,
         "checkpoint": str(checkpoint),
         "guidance": bool(guidance and kind == "twp"),
+        "reference_decoding": reference_decoding,
         "seconds": seconds,
         "ms_per_node": 1000 * seconds / max(1, metrics.nodes),
     }

@@ -15,6 +15,10 @@ sample's egocentric grid.
   the two maxima. Nodes without a prediction or without a ground truth are left out of d_C and d_H.
 - ``near_obstacle``: the share of path points where the observed TSDF is below ε (the guidance's J_safe
   criterion).
+
+``reference_decoding`` reproduces the known defect of the reference CWP evaluation (REFERENCE.md): its
+decoding of a predicted bin back to (x, z) uses (+sin a, cos a), mirroring the predictions left-right
+against the ground truth in d_C and d_H (and only there: %Open steps along the true heading).
 """
 
 from __future__ import annotations
@@ -32,6 +36,13 @@ def chamfer_and_hausdorff(predicted: np.ndarray, truth: np.ndarray) -> tuple[flo
     distances = np.linalg.norm(predicted[:, None, :] - truth[None, :, :], axis=-1)
     to_truth, to_prediction = distances.min(axis=1), distances.min(axis=0)
     return 0.5 * (to_truth.mean() + to_prediction.mean()), max(to_truth.max(), to_prediction.max())
+
+
+def reference_decoded(waypoints: np.ndarray) -> np.ndarray:
+    """Egocentric waypoints (n, 2) [right, forward] as the reference evaluation decodes them: right negated."""
+    mirrored = np.array(waypoints, dtype=np.float64, copy=True).reshape(-1, 2)
+    mirrored[:, 0] *= -1.0
+    return mirrored
 
 
 def grid_lookup(grid: np.ndarray, points: np.ndarray, size: float, fill) -> np.ndarray:
@@ -53,6 +64,7 @@ class PredictorMetrics:
 
     size: float = 6.4
     epsilon: float = 0.3
+    reference_decoding: bool = False
     nodes: int = 0
     deltas: list[int] = field(default_factory=list)
     chamfer: list[float] = field(default_factory=list)
@@ -74,7 +86,8 @@ class PredictorMetrics:
         self.nodes += 1
         self.deltas.append(len(waypoints) - len(truth))
         if len(waypoints) and len(truth):
-            d_c, d_h = chamfer_and_hausdorff(waypoints, truth)
+            scored = reference_decoded(waypoints) if self.reference_decoding else waypoints
+            d_c, d_h = chamfer_and_hausdorff(scored, truth)
             self.chamfer.append(d_c)
             self.hausdorff.append(d_h)
         for waypoint, path in zip(waypoints, paths, strict=True):

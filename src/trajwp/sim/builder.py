@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 
 from trajwp.sim.scene import Room, Scene, SceneObject
-from trajwp.sim.semantics import surface_style
+from trajwp.sim.semantics import SurfaceStyle, surface_style
 
 
 class SceneBuilder:
@@ -27,9 +27,24 @@ class SceneBuilder:
         self.offset = 0
         self.counts: dict[str, int] = {}
 
-    def add(self, category: str, room: Room | None, meshes: list[tuple[np.ndarray, np.ndarray]]) -> int:
+    def add(
+        self,
+        category: str,
+        room: Room | None,
+        meshes: list[tuple[np.ndarray, np.ndarray]],
+        style: SurfaceStyle | None = None,
+        material: str | None = None,
+    ) -> int:
+        """Add one object; returns its id.
+
+        Args:
+            style: its colour, colour name and texture; None takes the category's (and the room's for
+                floors and walls) and records no colour name of its own.
+            material: the material an instruction may call it by (with ``style``).
+        """
         object_id = len(self.objects) + 1
-        style = surface_style(category, room.type if room else None)
+        own = style is not None
+        style = style or surface_style(category, room.type if room else None)
         index = self.counts[category] = self.counts.get(category, 0) + 1
         self.objects[object_id] = SceneObject(
             id=object_id,
@@ -38,6 +53,8 @@ class SceneBuilder:
             name=f"{category.replace(' ', '_')}_{index}",
             rgb=style.rgb,
             texture=int(style.texture),
+            colour=style.colour_name if own else None,
+            material=material if own else None,
         )
         for verts, faces in meshes:
             self.vertices.append(verts)

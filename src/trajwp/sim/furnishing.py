@@ -155,7 +155,9 @@ def _chairs_around(furnisher: _Furnisher, table: Placement, w: float, d: float) 
     return [spot for spot in spots if furnisher.place_at(spot, cw, cd, gap=0.02)]
 
 
-def _low_wall(room: Room, doors: list[dict], wall_thickness: float, rng: np.random.Generator) -> list[tuple[Box, bool]]:
+def low_wall_boxes(
+    room: Room, doors: list[dict], wall_thickness: float, rng: np.random.Generator
+) -> list[tuple[Box, bool]]:
     """A low wall across the room, cutting off a door-free strip (visible but unreachable) when there is
     one, else a partial low wall; (box, encloses) pairs."""
     x0, z0, x1, z1 = room.rect
@@ -203,7 +205,7 @@ def furnish_room(
     """Add the furniture of ``room`` (by its type) and perhaps a low wall to ``builder``."""
     furnisher = _Furnisher(room, doors, wall_thickness, rng)
     if room.type in ("living room", "dining room") and room.area > 16 and rng.random() < low_wall_probability:
-        for box, encloses in _low_wall(room, doors, wall_thickness, rng):
+        for box, encloses in low_wall_boxes(room, doors, wall_thickness, rng):
             x0, _, z0, x1, _, z1 = box
             rect = (x0, z0, x1, z1)
             if encloses:  # the strip behind it is out of reach: keep everything else out of it

@@ -47,6 +47,9 @@ def _surface_points(triangles: np.ndarray, spacing: float) -> np.ndarray:
     return (a[tri] + u * e1[tri] + v * e2[tri]).astype(np.float32)
 
 
+BOUNDARY_TIE = 1e-9  # cells
+
+
 @dataclass(frozen=True)
 class GridFrame:
     """Where the grid lies: ``origin`` (x, z) of its corner in metres, ``cell_size``, ``shape`` (rows, cols)."""
@@ -67,8 +70,14 @@ class GridFrame:
         return cls((float(lo[0] - pad), float(lo[2] - pad)), cell_size, shape)
 
     def cells(self, xz: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """(row, col) integer cells of (..., 2) floor points (x, z); may be out of the grid."""
-        cells = np.floor((np.asarray(xz, dtype=np.float64) - self.origin) / self.cell_size).astype(np.int64)
+        """(row, col) integer cells of (..., 2) floor points (x, z); may be out of the grid.
+
+        A point on a cell boundary belongs to the upper cell however it was computed: the offset of
+        ``BOUNDARY_TIE`` cells outweighs rounding, so stepping half a cell from a cell centre (as the
+        rollouts and ``try_step`` do, by different sums) lands in the same cell.
+        """
+        scaled = (np.asarray(xz, dtype=np.float64) - self.origin) / self.cell_size
+        cells = np.floor(scaled + BOUNDARY_TIE).astype(np.int64)
         return cells[..., 1], cells[..., 0]
 
     def centres(self) -> tuple[np.ndarray, np.ndarray]:

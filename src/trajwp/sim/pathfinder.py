@@ -30,6 +30,12 @@ logger = logging.getLogger(__name__)
 MAX_Y_DELTA = 0.5
 
 
+def substep_count(distance: float, cell_size: float) -> int:
+    """Sub-steps of at most half a cell over ``distance`` metres; a whole number of half cells (0.25 m on
+    5 cm cells: 10) is not rounded up to one more by floating-point error."""
+    return max(1, math.ceil(distance / (0.5 * cell_size) - 1e-9))
+
+
 class PathFinder:
     """The navigability grid of a scene and the queries on it.
 
@@ -429,7 +435,7 @@ class PathFinder:
         """
         pos = np.array(start, dtype=np.float64)
         delta = np.asarray(end, dtype=np.float64) - pos
-        n = max(1, int(math.ceil(np.linalg.norm(delta) / (0.5 * self.cell_size))))
+        n = substep_count(float(np.linalg.norm(delta)), self.cell_size)
         step = delta / n
         collided = False
         for _ in range(n):

@@ -1,11 +1,16 @@
 """Procedural apartments, deterministic by seed.
 
-A rectangular footprint (up to about 20 x 15 m) is split into 3-8 axis-aligned rooms, optionally along a
+A rectangular footprint (up to 24 x 18 m; 20 x 15 m clean) is split into 5-10 (3-8) axis-aligned rooms, optionally along a
 hallway; adjacent rooms are joined by door openings 0.8-1.2 m wide on a random spanning tree plus a
 few extra doors, so every room is reachable. Walls are 2.5-3 m high, each room owning the half of the
 wall on its side (so a wall shows its room's colour). Furniture is placed by room type, clear of the
 doorways; low obstacles (benches, low walls) below the camera's height make some regions visible but
 unreachable, as in the paper's Figure 4.
+
+Two styles share the layout: ``clean`` (axis-aligned boxes, quarter turns: the first benchmark, kept
+byte-identical for a seed) and ``cluttered``, the default (yawed and round furniture, floor clutter,
+partitions and islands below camera height, open-plan openings, L-shaped rooms, walls off the axes,
+door thresholds; :mod:`trajwp.sim.clutter`).
 """
 
 from __future__ import annotations
@@ -18,13 +23,17 @@ import numpy as np
 
 from trajwp.errors import require
 from trajwp.sim.builder import SceneBuilder
-from trajwp.sim.furnishing import furnish_room
+from trajwp.sim.clutter import ClutteredFurnisher, Footprint, RoomPlan, room_walls_off_axis, threshold_mesh
+from trajwp.sim.furnishing import furnish_room, low_wall_boxes
 from trajwp.sim.furniture import box_mesh, quad_mesh
 from trajwp.sim.scene import Room, Scene
 
 logger = logging.getLogger(__name__)
 
-GENERATOR_VERSION = "apartment-1"
+GENERATOR_VERSION = "apartment-1"  # the clean style's; scenes of the cluttered style say CLUTTERED_VERSION
+CLUTTERED_VERSION = "apartment-2"
+STYLES = ("clean", "cluttered")
+MIN_PASSAGE = 0.25  # metres: the agent (radius 0.1) on a 5 cm grid needs this much free floor
 GRID = 0.05  # room boundaries snap to this, metres
 
 Rect = tuple[float, float, float, float]  # x0, z0, x1, z1
@@ -35,7 +44,7 @@ class ApartmentConfig:
     """Settings of the apartment generator (metres unless stated).
 
     Attributes:
-        min_rooms, max_rooms: number of rooms, drawn uniformly (3-8).
+        min_rooms, max_rooms: number of rooms, drawn uniformly (5-10; the clean style's 3-8).
         max_footprint: (x, z) extent of the apartment at most.
         room_area: (low, high) m² per room the footprint is sized from.
         min_room_side: no room side shorter than this.
@@ -47,11 +56,18 @@ class ApartmentConfig:
         door_height: top of the door opening (a lintel above it).
         extra_door_probability: chance of a door on an adjacency beyond the spanning tree.
         low_wall_probability: chance a large living or dining room gets a low wall.
+        style: ``cluttered`` (the default) or ``clean`` (the first benchmark's scenes).
+        clutter_density: 0-1, how much floor clutter a cluttered room gets.
+        passage_width: (low, high) passages beside free-standing pieces, metres (cluttered).
+        open_plan_probability: chance a door between living areas becomes an open-plan opening (cluttered).
+        diagonal_wall_probability: chance a room gets a diagonal wall across a corner (cluttered).
+        stub_wall_probability: chance a large room gets a wall stub that makes it L-shaped (cluttered).
+        threshold_height: (low, high) door thresholds' height, below the agent's climb (cluttered).
     """
 
-    min_rooms: int = 3
-    max_rooms: int = 8
-    max_footprint: tuple[float, float] = (20.0, 15.0)
+    min_rooms: int = 5
+    max_rooms: int = 10
+    max_footprint: tuple[float, float] = (24.0, 18.0)
     room_area: tuple[float, float] = (10.0, 20.0)
     min_room_side: float = 2.2
     hallway_probability: float = 0.6
@@ -62,9 +78,43 @@ class ApartmentConfig:
     door_height: float = 2.1
     extra_door_probability: float = 0.25
     low_wall_probability: float = 0.6
+    style: str = "cluttered"
+    clutter_density: float = 0.5
+    passage_width: tuple[float, float] = (0.5, 0.8)
+    open_plan_probability: float = 0.5
+    diagonal_wall_probability: float = 0.3
+    stub_wall_probability: float = 0.35
+    threshold_height: tuple[float, float] = (0.02, 0.05)
+
+    @classmethod
+    def preset(cls, style: str = "cluttered", clutter_density: float = 0.5) -> ApartmentConfig:
+        """A style's settings: ``cluttered`` apartments (the defaults) have 5-10 rooms in up to 24 x 18 m,
+        as Matterport3D's houses are large enough for R2R-CE's 9 m episodes; ``clean`` ones are the first
+        benchmark's (3-8 rooms, up to 20 x 15 m)."""
+        if style == "clean":
+            return cls(
+                style=style, clutter_density=clutter_density, min_rooms=3, max_rooms=8, max_footprint=(20.0, 15.0)
+            )
+        return cls(style=style, clutter_density=clutter_density)
 
     def __post_init__(self) -> None:
         name = type(self).__name__
+        require(self.style in STYLES, name, "style", self.style, f"one of {', '.join(STYLES)}")
+        require(0.0 <= self.clutter_density <= 1.0, name, "clutter_density", self.clutter_density, "in [0, 1]")
+        require(
+            MIN_PASSAGE <= self.passage_width[0] <= self.passage_width[1],
+            name,
+            "passage_width",
+            self.passage_width,
+            f"an increasing range from at least {MIN_PASSAGE} m (narrower passages do not fit the agent)",
+        )
+        require(
+            0.0 <= self.threshold_height[0] <= self.threshold_height[1] < 0.2,
+            name,
+            "threshold_height",
+            self.threshold_height,
+            "an increasing range below the agent's 0.2 m climb",
+        )
         require(
             1 <= self.min_rooms <= self.max_rooms,
             name,
@@ -229,6 +279,25 @@ def _room_walls(
     return meshes
 
 
+_LIVING_AREAS = {"living room", "kitchen", "dining room", "hallway"}
+
+
+def _open_plan(
+    rects: list[Rect], types: list[str], doors: list[dict], cfg: ApartmentConfig, rng: np.random.Generator
+) -> None:
+    """Widen some doors between living areas to open-plan openings (the shared wall less 0.3 m a side)."""
+    shared = {(a, b, axis, line): (lo, hi) for a, b, axis, line, lo, hi in _shared_edges(rects)}
+    for door in doors:
+        a, b = door["rooms"]
+        key = (min(a, b), max(a, b), door["axis"], door["line"])
+        if key not in shared or not {types[a], types[b]} <= _LIVING_AREAS or types[a] == types[b] == "hallway":
+            continue
+        if rng.random() < cfg.open_plan_probability:
+            lo, hi = shared[key]
+            door["span"] = [_snap(lo + 0.3), _snap(hi - 0.3)]
+            door["open_plan"] = True
+
+
 def generate_apartment(seed: int, config: ApartmentConfig | None = None) -> Scene:
     """A procedural apartment; the same ``seed`` and ``config`` always give the same scene."""
     cfg = config or ApartmentConfig()
@@ -238,15 +307,22 @@ def generate_apartment(seed: int, config: ApartmentConfig | None = None) -> Scen
     rooms = [Room(i, room_type, rect) for i, (room_type, rect) in enumerate(zip(types, rects, strict=True))]
     doors = _doors(rects, hallway, cfg, rng)
     height = _snap(rng.uniform(*cfg.wall_height))
+    cluttered = cfg.style == "cluttered"
+    if cluttered:
+        _open_plan(rects, types, doors, cfg, rng)
     builder = SceneBuilder()
     for room in rooms:
         x0, z0, x1, z1 = room.rect
         builder.add("floor", room, [quad_mesh(x0, z0, x1, z1, 0.0, up=True)])
         builder.add("ceiling", room, [quad_mesh(x0, z0, x1, z1, height, up=False)])
         builder.add("wall", room, _room_walls(room, doors, height, cfg))
-    for room in rooms:
-        furnish_room(builder, room, doors, rng, cfg.wall_thickness, cfg.low_wall_probability)
-    metadata = {"generator": GENERATOR_VERSION, "seed": int(seed), "wall_height": height}
+    if cluttered:
+        _furnish_cluttered(builder, rooms, doors, height, cfg, rng)
+        metadata = {"generator": CLUTTERED_VERSION, "style": cfg.style, "seed": int(seed), "wall_height": height}
+    else:
+        for room in rooms:
+            furnish_room(builder, room, doors, rng, cfg.wall_thickness, cfg.low_wall_probability)
+        metadata = {"generator": GENERATOR_VERSION, "seed": int(seed), "wall_height": height}
     scene = builder.build(rooms, doors, metadata)
     logger.debug(
         "generated apartment seed=%d: %d rooms, %d objects, %d triangles",
@@ -256,3 +332,33 @@ def generate_apartment(seed: int, config: ApartmentConfig | None = None) -> Scen
         len(scene.faces),
     )
     return scene
+
+
+def _furnish_cluttered(
+    builder: SceneBuilder,
+    rooms: list[Room],
+    doors: list[dict],
+    height: float,
+    cfg: ApartmentConfig,
+    rng: np.random.Generator,
+) -> None:
+    """Thresholds, walls off the axes, low walls and cluttered furniture (:mod:`trajwp.sim.clutter`)."""
+    for door in doors:
+        if not door.get("open_plan"):
+            mesh = threshold_mesh(door, cfg.wall_thickness, rng.uniform(*cfg.threshold_height))
+            builder.add("threshold", rooms[door["rooms"][0]], [mesh])  # the first room's, as the wall's halves
+    for room in rooms:
+        plan = RoomPlan(room, doors, cfg.wall_thickness)
+        walls = room_walls_off_axis(
+            room, plan, rng, cfg.wall_thickness, height, cfg.diagonal_wall_probability, cfg.stub_wall_probability
+        )
+        if walls:
+            builder.add("wall", room, walls)
+        if room.type in ("living room", "dining room") and room.area > 16 and rng.random() < cfg.low_wall_probability:
+            for box, encloses in low_wall_boxes(room, doors, cfg.wall_thickness, rng):
+                x0, _, z0, x1, _, z1 = box
+                shape = Footprint(0.5 * (x0 + x1), 0.5 * (z0 + z1), x1 - x0, z1 - z0)
+                if encloses or (plan.fits(shape, cfg.passage_width[0]) and plan.take_if_passable(shape)):
+                    plan.take(shape)
+                    builder.add("low wall", room, [box_mesh(box)])
+        ClutteredFurnisher(builder, room, plan, rng, cfg.passage_width, cfg.clutter_density).furnish()

@@ -43,7 +43,9 @@ class Room:
 
 @dataclass(frozen=True)
 class SceneObject:
-    """One object instance: its id (> 0), category name, room id (-1 for none) and surface style."""
+    """One object instance: its id (> 0), category name, room id (-1 for none) and surface style;
+    ``colour`` and ``material`` name the style in words where it differs from its category's (the
+    ``cluttered`` scenes draw them per piece), None where the category's own applies."""
 
     id: int
     category: str
@@ -51,6 +53,8 @@ class SceneObject:
     name: str
     rgb: tuple[int, int, int] = UNKNOWN_STYLE.rgb
     texture: int = int(Texture.PLAIN)
+    colour: str | None = None
+    material: str | None = None
 
 
 @dataclass

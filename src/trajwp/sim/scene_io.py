@@ -70,6 +70,8 @@ def save_scene(scene: Scene, out_dir: str | os.PathLike[str]) -> Path:
                 "rgb": list(o.rgb),
                 "texture": o.texture,
                 "geometry": _geometry_name(o.id),
+                **({"colour": o.colour} if o.colour is not None else {}),
+                **({"material": o.material} if o.material is not None else {}),
             }
             for o in scene.objects.values()
         ],
@@ -195,6 +197,8 @@ def _scene_from_sidecar(glb_path: Path, json_path: Path) -> Scene:
                 name=str(entry["name"]),
                 rgb=tuple(int(c) for c in entry["rgb"]),
                 texture=int(entry["texture"]),
+                colour=None if entry.get("colour") is None else str(entry["colour"]),
+                material=None if entry.get("material") is None else str(entry["material"]),
             )
             geometry = entry["geometry"]
         except (KeyError, TypeError, ValueError) as exc:

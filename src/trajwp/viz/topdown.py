@@ -27,6 +27,19 @@ def navigability_image(pathfinder: PathFinder) -> np.ndarray:
     return image
 
 
+def object_outline(scene: Scene, object_id: int) -> np.ndarray:
+    """(K, 2) floor-plane (x, z) convex hull of one object's vertices: a yawed box stays a rotated
+    rectangle, a round table a polygon (the bounding box where the hull is degenerate)."""
+    from scipy.spatial import ConvexHull, QhullError
+
+    xz = scene.vertices[np.unique(scene.faces[scene.face_object == object_id])][:, [0, 2]].astype(np.float64)
+    try:
+        return xz[ConvexHull(xz).vertices]
+    except (QhullError, ValueError):
+        lo, hi = xz.min(axis=0), xz.max(axis=0)
+        return np.array([[lo[0], lo[1]], [hi[0], lo[1]], [hi[0], hi[1]], [lo[0], hi[1]]])
+
+
 def draw_topdown(
     scene: Scene,
     pathfinder: PathFinder,
@@ -41,7 +54,7 @@ def draw_topdown(
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-    from matplotlib.patches import Circle, Rectangle
+    from matplotlib.patches import Circle, Polygon
 
     image = navigability_image(pathfinder)
     x0, x1, z0, z1 = pathfinder.extent
@@ -52,14 +65,12 @@ def draw_topdown(
     for obj in scene.objects.values():
         if obj.category in _SKIP:
             continue
-        lo, hi = scene.object_bounds(obj.id)
         label = obj.category if obj.category not in seen else None
         seen.add(obj.category)
         ax.add_patch(
-            Rectangle(
-                (lo[0], lo[2]),
-                hi[0] - lo[0],
-                hi[2] - lo[2],
+            Polygon(
+                object_outline(scene, obj.id),
+                closed=True,
                 facecolor=np.array(obj.rgb) / 255.0,
                 edgecolor="black",
                 linewidth=0.5,
