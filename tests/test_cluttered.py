@@ -279,3 +279,32 @@ def test_bad_style_settings_on_the_command_line_exit_2(tmp_path):
         assert run.returncode == 2
         assert "Traceback" not in run.stderr
         assert "clutter" in run.stderr or "style" in run.stderr
+
+
+@pytest.mark.slow
+def test_dataset_stats_command_reports_the_split_beside_the_anchors(small_dataset, capsys):
+    from trajwp.cli.main import main
+    from trajwp.sim.episodes import read_split
+
+    out, manifest = small_dataset
+    assert main(["dataset", "stats", "--data", str(out), "--split", "val_unseen", "--json"]) == 0
+    result = json.loads(capsys.readouterr().out)
+    graphs = [
+        ConnectivityGraph.load(out / s.replace("scene.glb", "connectivity.json"))
+        for s in manifest["scenes"]["val_unseen"]
+    ]
+    assert result["graph"]["degree"]["mean"] == pytest.approx(graph_statistics(graphs)["degree"]["mean"])
+    episodes = read_split(out / "val_unseen" / "val_unseen.json.gz").episodes
+    assert result["episodes"]["n_episodes"] == len(episodes)
+    rows = {row["statistic"]: row for row in result["graph_vs_mp3d"]}
+    assert rows["mean degree"]["reference"] == pytest.approx(3.903, abs=1e-3)  # MP3D val_unseen
+    assert rows["mean degree"]["ratio"] == pytest.approx(rows["mean degree"]["ours"] / rows["mean degree"]["reference"])
+    assert main(["dataset", "stats", "--data", str(out)]) == 0
+    assert "vs MP3D" in capsys.readouterr().out
+
+
+def test_dataset_stats_of_a_folder_that_is_not_a_dataset_exits_2(tmp_path, capsys):
+    from trajwp.cli.main import main
+
+    assert main(["dataset", "stats", "--data", str(tmp_path)]) == 2
+    assert "dataset.json" in capsys.readouterr().err
