@@ -5,8 +5,8 @@
 Figures: the local TSDF from a 12-view depth panorama at 64², 128² and 224²; Algorithm 1's refinement
 of one 12-step trajectory; the free-travel ("open") distances along 120 directions; and the throughput
 of ``collect`` (source poses per second, scene loading and shard writing included) over a generated
-benchmark of ``--scenes`` train scenes with ``--workers`` processes, with each worker's resident memory
-after every scene (flat over a long run).
+benchmark of ``--scenes`` train scenes (``--style``) with ``--workers`` processes, with each worker's
+resident memory after every scene (flat over a long run); and the dataset generation's seconds per scene.
 """
 
 from __future__ import annotations
@@ -38,6 +38,7 @@ def main() -> None:
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--repeats", type=int, default=7, help="runs per micro-benchmark (the median is reported)")
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--style", choices=("cluttered", "clean"), default="cluttered", help="the scenes' style")
     parser.add_argument("--json", action="store_true")
     args = parser.parse_args()
     results: dict[str, object] = {}
@@ -61,7 +62,10 @@ def main() -> None:
 
     with tempfile.TemporaryDirectory() as tmp:
         data = Path(tmp) / "data"
-        generate_dataset(data, DatasetConfig(train_scenes=args.scenes, val_unseen_scenes=0, seed=args.seed), 2)
+        config = DatasetConfig(train_scenes=args.scenes, val_unseen_scenes=0, seed=args.seed, style=args.style)
+        started = time.perf_counter()
+        generate_dataset(data, config, 2)
+        results["generate_seconds_per_scene"] = (time.perf_counter() - started) / args.scenes
         start = time.perf_counter()
         stats = collect(data, "train", Path(tmp) / "shards", workers=args.workers)
         seconds = time.perf_counter() - start
@@ -81,6 +85,7 @@ def main() -> None:
         f"{results['collect_samples_per_s']:.1f} per second"
     )
     print(f"worker resident memory after each scene (MB): {results['worker_rss_mb_by_scene']}")
+    print(f"dataset generation ({args.style}, 2 workers): {results['generate_seconds_per_scene']:.2f} s per scene")
 
 
 if __name__ == "__main__":

@@ -74,10 +74,14 @@ def main() -> None:
     results["shortest_path_ms"] = 1e3 * median_seconds(lambda: pf.shortest_path(position, goals[1]), args.repeats)
 
     seeds = iter(range(10_000))
-    results["generate_plus_navigable_ms"] = 1e3 * median_seconds(
-        lambda: PathFinder(generate_apartment(next(seeds))), args.repeats
-    )
-    results["generate_only_ms"] = 1e3 * median_seconds(lambda: generate_apartment(next(seeds)), args.repeats)
+    for style in ("clean", "cluttered"):
+        preset = ApartmentConfig.preset(style)
+        results[f"generate_plus_navigable_{style}_ms"] = 1e3 * median_seconds(
+            lambda p=preset: PathFinder(generate_apartment(next(seeds), p)), args.repeats
+        )
+        results[f"generate_only_{style}_ms"] = 1e3 * median_seconds(
+            lambda p=preset: generate_apartment(next(seeds), p), args.repeats
+        )
 
     if args.json:
         print(json.dumps(results, indent=1))

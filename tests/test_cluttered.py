@@ -308,3 +308,22 @@ def test_dataset_stats_of_a_folder_that_is_not_a_dataset_exits_2(tmp_path, capsy
 
     assert main(["dataset", "stats", "--data", str(tmp_path)]) == 2
     assert "dataset.json" in capsys.readouterr().err
+
+
+def test_cluttered_pieces_are_rendered_with_their_own_colour_and_semantics():
+    from trajwp.sim.config import CameraConfig
+    from trajwp.sim.render import PanoramaRenderer
+
+    scene = generate_apartment(5)
+    pf = PathFinder(scene)
+    renderer = PanoramaRenderer(scene, CameraConfig(resolution=48))
+    seen = set()
+    for position in [pf.random_navigable_point(np.random.default_rng(k)) for k in range(6)]:
+        panorama = renderer.render(position, 0.0)
+        seen |= set(np.unique(panorama.semantic).tolist())
+    new_kinds = {obj.id for obj in scene.objects.values() if CATEGORY_ID[obj.category] >= CATEGORY_ID["round table"]}
+    assert seen & new_kinds, "no piece of the cluttered categories in six panoramas"
+    for object_id in seen & new_kinds:
+        obj = scene.objects[object_id]
+        if obj.colour is not None:  # a piece drawn its own colour keeps it in the mesh
+            assert tuple(scene.face_colors[scene.face_object == object_id][0]) == obj.rgb

@@ -35,7 +35,12 @@ GRAPH_ROWS: tuple[tuple[str, str, str, float | None], ...] = (
     ("edge length, mean (m)", "edge_len_horizontal_m.mean", "edge_len_horizontal_m.mean", None),
     ("edges > 3 m (share)", "frac_edges_h_gt_3m", "frac_edges_h_gt_3m", None),
     ("edges < 1 m (share)", "frac_edges_h_lt_1m", "frac_edges_h_lt_1m", None),
-    ("nn spacing, median (m)", "nn_spacing_horizontal_samefloor_m.median", "nn_spacing_horizontal_samefloor_m.median", 0.2),
+    (
+        "nn spacing, median (m)",
+        "nn_spacing_horizontal_samefloor_m.median",
+        "nn_spacing_horizontal_samefloor_m.median",
+        0.2,
+    ),
 )
 EPISODE_ROWS: tuple[tuple[str, str, str, float | None], ...] = (
     ("geodesic distance, mean (m)", "geodesic_distance_m.mean", "geodesic_distance_m.mean", 0.15),
@@ -59,7 +64,10 @@ def describe(values: np.ndarray | list[float]) -> dict[str, float]:
     """n, mean, std, min, percentiles and max of a sample (NaN figures for an empty one)."""
     v = np.asarray(values, dtype=np.float64)
     if v.size == 0:
-        return {"n": 0, **{k: float("nan") for k in ("mean", "std", "min", "p10", "p25", "median", "p75", "p90", "max")}}
+        return {
+            "n": 0,
+            **{k: float("nan") for k in ("mean", "std", "min", "p10", "p25", "median", "p75", "p90", "max")},
+        }
     p10, p25, p50, p75, p90 = np.percentile(v, [10, 25, 50, 75, 90])
     return {
         "n": int(v.size),
@@ -113,7 +121,11 @@ def _same_floor_spacing(positions: np.ndarray) -> list[float]:
     distances, indices = tree.query(positions[:, [0, 2]], k=k)
     out = []
     for i in range(len(positions)):
-        same = [d for d, j in zip(distances[i], indices[i], strict=True) if j != i and abs(positions[j, 1] - positions[i, 1]) < SAME_FLOOR_DY]
+        same = [
+            d
+            for d, j in zip(distances[i], indices[i], strict=True)
+            if j != i and abs(positions[j, 1] - positions[i, 1]) < SAME_FLOOR_DY
+        ]
         if same:
             out.append(float(min(same)))
     return out
@@ -161,7 +173,16 @@ def comparison_rows(
         mine, theirs = _lookup(ours, our_path), _lookup(anchor, anchor_path)
         ratio = mine / theirs if theirs else float("nan")
         within = None if tolerance is None else bool(abs(ratio - 1.0) <= tolerance)
-        out.append({"statistic": label, "ours": mine, "reference": theirs, "ratio": ratio, "tolerance": tolerance, "within": within})
+        out.append(
+            {
+                "statistic": label,
+                "ours": mine,
+                "reference": theirs,
+                "ratio": ratio,
+                "tolerance": tolerance,
+                "within": within,
+            }
+        )
     return out
 
 
@@ -211,6 +232,10 @@ def format_rows(title: str, rows: list[dict[str, Any]]) -> list[str]:
     """A plain-text table of :func:`comparison_rows`."""
     lines = [title, f"  {'statistic':34s} {'ours':>9s} {'reference':>10s} {'ratio':>7s}  target"]
     for row in rows:
-        target = "-" if row["tolerance"] is None else f"±{row['tolerance']:.0%} " + ("ok" if row["within"] else "MISSED")
-        lines.append(f"  {row['statistic']:34s} {row['ours']:9.3f} {row['reference']:10.3f} {row['ratio']:7.2f}  {target}")
+        target = (
+            "-" if row["tolerance"] is None else f"±{row['tolerance']:.0%} " + ("ok" if row["within"] else "MISSED")
+        )
+        lines.append(
+            f"  {row['statistic']:34s} {row['ours']:9.3f} {row['reference']:10.3f} {row['ratio']:7.2f}  {target}"
+        )
     return lines

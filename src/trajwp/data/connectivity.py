@@ -6,10 +6,11 @@ Nodes lie on the navigable space's main island, at least ``min_spacing`` apart a
 
 Edges follow one of two rules:
 
-- ``sight`` (the default, as Matterport3D's graph was built): two nodes within ``max_range`` whose
-  cameras (``camera_height`` above the floor) see each other, kept where no third node that both see
-  lies in the circle on the pair as diameter (a Gabriel graph of the visible pairs: mean degree about 4,
-  as MP3D's). An edge may pass over a low wall or a sofa that the agent cannot walk through.
+- ``sight`` (the default, as Matterport3D's graph was built): two nodes within ``max_edge`` whose
+  cameras (``camera_height`` above the floor) see each other, kept unless a third node that both see
+  lies within ``witness_radius`` of the pair's half-length from its middle (a relaxed Gabriel graph of
+  the visible pairs: mean degree about 4 and edges about 2 m, as MP3D's). An edge may pass over a low
+  wall or a sofa that the agent cannot walk through.
 - ``walk`` (the first benchmark's): two nodes whose straight segment the agent walks without a
   collision, with a length in [0.25, 3.25) m, the range the 12 polar distance bins cover.
 
@@ -36,7 +37,6 @@ from trajwp.geometry.polyline import densify_polyline
 from trajwp.sim.pathfinder import PathFinder
 from trajwp.sim.raycast import RayCaster
 from trajwp.sim.scene import Scene
-
 
 GRAPH_RULES = ("sight", "walk")
 MIN_WAYPOINT_DISTANCE = DISTANCE_BIN_SIZE  # 0.25 m
@@ -107,7 +107,11 @@ class ConnectivityGraph:
         """The networkx graph of the edges whose straight segment the agent walks (every node kept)."""
         graph = self.to_networkx()
         graph.remove_edges_from(
-            [(a, b) for a, b, _ in self.edges if not pathfinder.segment_is_navigable(self.positions[a], self.positions[b])]
+            [
+                (a, b)
+                for a, b, _ in self.edges
+                if not pathfinder.segment_is_navigable(self.positions[a], self.positions[b])
+            ]
         )
         return graph
 
@@ -119,7 +123,9 @@ class ConnectivityGraph:
         ground-truth waypoints (REFERENCE.md; a ``sight`` graph's longer edges are not waypoints)."""
         xz = self.positions[:, [0, 2]]
         return [
-            n for n in self.neighbours(node) if MIN_WAYPOINT_DISTANCE <= np.linalg.norm(xz[n] - xz[node]) < MAX_WAYPOINT_DISTANCE
+            n
+            for n in self.neighbours(node)
+            if MIN_WAYPOINT_DISTANCE <= np.linalg.norm(xz[n] - xz[node]) < MAX_WAYPOINT_DISTANCE
         ]
 
     def to_json(self) -> dict[str, Any]:

@@ -2,9 +2,10 @@
 
 A path joins a start and a goal node by a shortest path of 4-8 nodes over the graph's walkable edges
 (those whose straight segment the agent walks: a line-of-sight edge over a low wall is not a step of a
-reference path), with a geodesic distance of 5-20 m (R2R's least is 5 m) drawn after R2R-CE's (val_unseen quantiles: 5.75 / 8.43 / 12.8 m at
-10 / 50 / 90 %; the goal nearest a drawn distance, a straighter route breaking near-ties); it gets a random start heading, the node positions as its ``reference_path``,
-one goal of radius 3.0 and up to three instructions (one episode each, sharing the trajectory id,
+reference path), with a geodesic distance of 5-20 m (R2R's least is 5 m) drawn after R2R-CE's
+val_unseen quantiles (5.75 / 8.43 / 12.8 m at 10 / 50 / 90 %: the goal nearest a drawn distance, a
+straighter route breaking near-ties); it gets a random start heading, the node positions as its
+``reference_path``, one goal of radius 3.0 and up to three instructions (one episode each, sharing the trajectory id,
 as R2R-CE has). Its ground truth is the shortest-path follower's run from the start to the goal:
 the start and the position after every forward step, and every action ending in STOP.
 """
@@ -32,7 +33,8 @@ class EpisodeConfig:
     """Settings of R2R-style episodes (metres).
 
     Attributes:
-        min_nodes, max_nodes: nodes on the reference path (R2R: 4-7; 8 here, whose walkable edges are shorter).
+        min_nodes, max_nodes: nodes on the reference path (R2R: 4-7; 8 here, as the walkable edges are
+            shorter than R2R's).
         min_distance, max_distance: geodesic start-goal distance.
         geodesic_quantiles: (probability, metres) points of the distribution a path's geodesic distance
             is drawn from (piecewise linear; R2R-CE v1-3 val_unseen's).
@@ -44,7 +46,13 @@ class EpisodeConfig:
     max_nodes: int = 8
     min_distance: float = 5.0
     max_distance: float = 20.0
-    geodesic_quantiles: tuple[tuple[float, float], ...] = ((0.0, 5.0), (0.1, 5.75), (0.5, 8.43), (0.9, 12.8), (1.0, 20.0))
+    geodesic_quantiles: tuple[tuple[float, float], ...] = (
+        (0.0, 5.0),
+        (0.1, 5.75),
+        (0.5, 8.43),
+        (0.9, 12.8),
+        (1.0, 20.0),
+    )
     goal_radius: float = 3.0
     instruction_weights: tuple[float, float, float] = (0.05, 0.15, 0.8)
 

@@ -287,14 +287,27 @@ _OPENER = (
     "soon after, ",
     "without stopping, ",
 )
-_JOIN = (" and ", ", then ", " and then ", ", ", ". Next, ", ". After that, ", ". Afterwards ", ". Now ", ". From there, ")
+_JOIN = (
+    " and ",
+    ", then ",
+    " and then ",
+    ", ",
+    ". Next, ",
+    ". After that, ",
+    ". Afterwards ",
+    ". Now ",
+    ". From there, ",
+)
 _LOCATION = {
     "corner": ("in the corner", "tucked in the corner"),
     "middle": ("in the middle of the room", "in the center of the room", "standing in the open"),
     "wall": ("against the wall", "along the wall", "by the wall"),
 }
 _ROOM_SIZE = {"large": ("large", "spacious", "big", "roomy", "wide"), "small": ("small", "tiny", "cramped", "little")}
-_SIZE = {"large": ("large", "big", "huge", "wide", "massive", "bulky"), "small": ("small", "little", "tiny", "compact", "narrow", "mini")}
+_SIZE = {
+    "large": ("large", "big", "huge", "wide", "massive", "bulky"),
+    "small": ("small", "little", "tiny", "compact", "narrow", "mini"),
+}
 _HEIGHT = {"tall": ("tall", "high", "towering"), "low": ("low", "short", "squat")}
 _SHADE = {"dark": ("dark", "deep"), "light": ("light", "pale", "soft"), "bright": ("bright", "vivid", "bold")}
 _BETWEEN = (
@@ -332,14 +345,16 @@ class Mention:
     relation: str
     segment: int
     side: str | None
-    words: dict[str, str]  # attribute -> the word used: category, colour, shade, material, size, height, shape, location
+    words: dict[
+        str, str
+    ]  # attribute -> the word used: category, colour, shade, material, size, height, shape, location
 
 
 _NEUTRAL = {"white", "black", "gray", "ivory", "cream", "charcoal", "silver", "beige", "tan", "sand", "taupe"}
 
 
 def shade_of(rgb: tuple[int, int, int], colour: str) -> str | None:
-    """"dark", "light" or "bright" for a chromatic colour by its HSV value and saturation; None otherwise."""
+    """ "dark", "light" or "bright" for a chromatic colour by its HSV value and saturation; None otherwise."""
     high, low = max(rgb) / 255.0, min(rgb) / 255.0
     saturation = (high - low) / high if high > 0 else 0.0
     if colour in _NEUTRAL:
@@ -390,7 +405,11 @@ def _landmarks(scene: Scene) -> list[_Landmark]:
         size = tallness = None
         if len(same) >= 2:
             size = "large" if area >= 1.15 * np.median(same) else ("small" if area <= 0.85 * np.median(same) else None)
-            tallness = "tall" if height >= 1.1 * np.median(heights) else ("low" if height <= 0.9 * np.median(heights) else None)
+            tallness = (
+                "tall"
+                if height >= 1.1 * np.median(heights)
+                else ("low" if height <= 0.9 * np.median(heights) else None)
+            )
         centre = np.array([(rect[0] + rect[2]) / 2, (rect[1] + rect[3]) / 2])
         room = rooms.get(obj.room)
         style = FURNITURE_STYLE[obj.category]
@@ -517,7 +536,9 @@ class InstructionGenerator:
             if other and rng.random() < 0.35:
                 second, second_words = self._phrase(other[0], rng)
                 mentioned.add(other[0].object_id)
-                mentions.append(Mention(second, other[0].object_id, "pass", i, "right" if side == "left" else "left", second_words))
+                mentions.append(
+                    Mention(second, other[0].object_id, "pass", i, "right" if side == "left" else "left", second_words)
+                )
                 clauses.append((2.0 + rng.random(), pick(_BETWEEN).format(a=phrase, b=second)))
             else:
                 clauses.append((2.0 + rng.random(), pick(_PASS).format(thing=phrase, side=side)))
@@ -613,7 +634,9 @@ class InstructionGenerator:
         if near:
             best = min(near, key=lambda m: _rect_distance(m.rect, goal))
             phrase, words = self._phrase(best, rng)
-            return pick(_STOP_AT).format(thing=phrase), Mention(phrase, best.object_id, "stop", len(xz) - 2, None, words)
+            return pick(_STOP_AT).format(thing=phrase), Mention(
+                phrase, best.object_id, "stop", len(xz) - 2, None, words
+            )
         if rooms[-1]:
             return pick(_STOP_IN).format(room=self._room_name(rooms[-1], rng)), None
         metres = int(round(float(np.linalg.norm(np.diff(xz, axis=0), axis=1).sum())))
@@ -637,4 +660,3 @@ def _capitalise(sentence: str) -> str:
     """Upper-case the first letter of the sentence and of every sentence a join starts inside it."""
     parts = sentence.split(". ")
     return ". ".join(p[:1].upper() + p[1:] for p in parts)
-

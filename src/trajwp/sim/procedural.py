@@ -1,8 +1,8 @@
 """Procedural apartments, deterministic by seed.
 
-A rectangular footprint (up to 24 x 18 m; 20 x 15 m clean) is split into 5-10 (3-8) axis-aligned rooms, optionally along a
-hallway; adjacent rooms are joined by door openings 0.8-1.2 m wide on a random spanning tree plus a
-few extra doors, so every room is reachable. Walls are 2.5-3 m high, each room owning the half of the
+A rectangular footprint (up to 24 x 18 m with 5-10 rooms; the clean style's 20 x 15 m with 3-8) is
+split into axis-aligned rooms, optionally along a hallway; adjacent rooms are joined by door openings
+0.8-1.2 m wide on a random spanning tree plus a few extra doors, so every room is reachable. Walls are 2.5-3 m high, each room owning the half of the
 wall on its side (so a wall shows its room's colour). Furniture is placed by room type, clear of the
 doorways; low obstacles (benches, low walls) below the camera's height make some regions visible but
 unreachable, as in the paper's Figure 4.
