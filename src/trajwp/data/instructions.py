@@ -33,18 +33,18 @@ _MAX_CLAUSES = 3  # besides the stop: R2R's instructions are two or three short 
 
 CATEGORY_WORDS: dict[str, tuple[str, ...]] = {
     "bed": ("bed", "double bed", "mattress", "queen bed", "king size bed"),
-    "sofa": ("sofa", "couch", "settee", "loveseat", "sectional", "davenport"),
-    "table": ("table", "coffee table", "side table", "dining table", "tabletop"),
+    "sofa": ("sofa", "couch", "settee", "loveseat", "sectional", "davenport", "chesterfield", "divan"),
+    "table": ("table", "coffee table", "side table", "dining table", "tabletop", "end table", "console table"),
     "round table": ("round table", "circular table", "pedestal table"),
     "chair": ("chair", "seat", "dining chair", "wooden chair", "kitchen chair"),
     "fridge": ("fridge", "refrigerator", "freezer"),
-    "counter": ("counter", "countertop", "worktop", "kitchen cabinets"),
+    "counter": ("counter", "countertop", "worktop", "kitchen cabinets", "kitchen counter", "cupboards"),
     "toilet": ("toilet", "commode", "lavatory bowl", "loo"),
     "bathtub": ("bathtub", "tub", "bath"),
     "sink": ("sink", "basin", "washbasin", "vanity"),
     "desk": ("desk", "writing desk", "workstation", "computer desk", "work table"),
-    "shelf": ("shelf", "bookshelf", "bookcase", "shelving unit", "cabinet"),
-    "plant": ("plant", "potted plant", "houseplant", "fern", "ficus"),
+    "shelf": ("shelf", "bookshelf", "bookcase", "shelving unit", "cabinet", "shelves", "display rack"),
+    "plant": ("plant", "potted plant", "houseplant", "fern", "ficus", "greenery", "potted tree", "palm"),
     "tv stand": ("tv stand", "television stand", "media console", "tv cabinet"),
     "bench": ("bench", "long bench", "padded bench", "seating bench"),
     "low wall": ("low wall", "half wall", "knee wall", "stone divider"),
@@ -52,7 +52,7 @@ CATEGORY_WORDS: dict[str, tuple[str, ...]] = {
     "armchair": ("armchair", "recliner", "lounge chair", "easy chair"),
     "stool": ("stool", "bar stool", "footstool"),
     "ottoman": ("ottoman", "pouf", "hassock"),
-    "box": ("box", "cardboard box", "crate", "carton", "package"),
+    "box": ("box", "cardboard box", "crate", "carton", "package", "storage box", "parcel"),
     "bin": ("bin", "trash can", "wastebasket", "garbage can", "bucket"),
     "lamp": ("lamp", "floor lamp", "standing lamp", "light", "lampshade", "reading lamp"),
     "kitchen island": ("kitchen island", "island", "breakfast bar"),
@@ -89,10 +89,19 @@ ROOM_WORDS: dict[str, tuple[str, ...]] = {
 _NUMBERS = ("zero", "one", "two", "three", "four", "five", "six", "seven", "eight", "nine", "ten", "eleven", "twelve")
 
 _SET_OFF = {
-    "left": ("turn left", "turn to your left", "make a left", "face left", "rotate left", "swing to the left"),
-    "right": ("turn right", "turn to your right", "make a right", "face right", "rotate right", "swing to the right"),
-    "around": ("turn around", "turn back", "face the opposite direction", "do a u-turn", "spin around"),
-}
+    "left": (
+        "turn left", "turn to your left", "make a left", "face left", "rotate left", "swing to the left",
+        "look to your left", "orient yourself to the left", "spin to the left",
+    ),
+    "right": (
+        "turn right", "turn to your right", "make a right", "face right", "rotate right", "swing to the right",
+        "look to your right", "orient yourself to the right", "spin to the right",
+    ),
+    "around": (
+        "turn around", "turn back", "face the opposite direction", "do a u-turn", "spin around",
+        "reverse direction", "turn all the way around", "do an about-face",
+    ),
+}  # fmt: skip
 _MOVE = (
     "walk forward",
     "go straight",
@@ -116,6 +125,9 @@ _MOVE = (
     "press on",
     "stride forward",
     "proceed straight ahead",
+    "walk a couple of steps",
+    "take a few steps forward",
+    "go several steps ahead",
     "move along",
     "stroll forward",
 )
@@ -177,6 +189,21 @@ _TURN = {
     ),
     "around": ("turn around", "turn back around", "double back"),
 }  # fmt: skip
+_SHARP_TURN = (
+    "make a sharp {side}",
+    "turn hard {side}",
+    "take a sharp {side} turn",
+    "swing sharply to the {side}",
+    "turn almost fully to the {side}",
+)
+_SLIGHT_TURN = (
+    "bear slightly {side}",
+    "veer a little to the {side}",
+    "drift {side}",
+    "angle gently to the {side}",
+    "shift a bit to your {side}",
+    "make a gradual {side}",
+)
 _PASS = (
     "walk past the {thing}",
     "go past the {thing} on your {side}",
@@ -240,6 +267,14 @@ _STOP_AT = (
     "come to a halt at the {thing}",
     "freeze beside the {thing}",
     "await further instructions beside the {thing}",
+    "settle in next to the {thing}",
+    "stop right in front of the {thing}",
+    "halt as you arrive at the {thing}",
+    "wait quietly beside the {thing}",
+    "stop within reach of the {thing}",
+    "hold your position by the {thing}",
+    "finish your route at the {thing}",
+    "stop beside the {thing} and wait",
 )
 _STOP_IN = (
     "stop in the {room}",
@@ -286,8 +321,22 @@ _OPENER = (
     "finally, ",
     "soon after, ",
     "without stopping, ",
+    "cautiously ",
+    "steadily ",
+    "briefly ",
+    "directly ",
+    "after a moment, ",
+    "continuing on, ",
+    "next up, ",
+    "at that point, ",
+    "moving on, ",
+    "as a next step, ",
 )
 _JOIN = (
+    ", and immediately ",
+    " while heading onward, ",
+    ". Once past that, ",
+    ". Keep moving and ",
     " and ",
     ", then ",
     " and then ",
@@ -519,7 +568,9 @@ class InstructionGenerator:
                 if entered:
                     clauses.append((2.5, self._entering(rooms[i - 1], entered, turn, rng, pick)))
                 elif turn:
-                    clauses.append((2.0, pick(_TURN[turn])))
+                    clauses.append(
+                        (2.0, self._turn_phrase(turn, float(wrap_angle(headings[i] - headings[i - 1])), pick))
+                    )
                 elif rng.random() < 0.4:
                     length = float(np.linalg.norm(xz[i + 1] - xz[i]))
                     if 2 <= round(length) < len(_NUMBERS):
@@ -550,6 +601,15 @@ class InstructionGenerator:
         if stop_mention:
             mentions.append(stop_mention)
         return self._text(kept, stop, rng, pick), mentions
+
+    @staticmethod
+    def _turn_phrase(turn: str, delta: float, pick) -> str:
+        """A turn in words, saying how sharp it is (over 100°: sharp; under 50°: slight)."""
+        if turn != "around" and abs(delta) > math.radians(100.0):
+            return pick(_SHARP_TURN).format(side=turn)
+        if turn != "around" and abs(delta) < math.radians(50.0):
+            return pick(_SLIGHT_TURN).format(side=turn)
+        return pick(_TURN[turn])
 
     def _room_name(self, room: Room, rng: np.random.Generator) -> str:
         """A room by type (a synonym), sometimes by its size, its walls' colour or its floor."""
