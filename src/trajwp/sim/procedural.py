@@ -358,7 +358,9 @@ def _furnish_cluttered(
             for box, encloses in low_wall_boxes(room, doors, cfg.wall_thickness, rng):
                 x0, _, z0, x1, _, z1 = box
                 shape = Footprint(0.5 * (x0 + x1), 0.5 * (z0 + z1), x1 - x0, z1 - z0)
-                if encloses or (plan.fits(shape, cfg.passage_width[0]) and plan.take_if_passable(shape)):
+                if encloses:  # it closes off a door-free strip by design
                     plan.take(shape)
-                    builder.add("low wall", room, [box_mesh(box)])
+                elif not (plan.fits(shape, cfg.passage_width[0]) and plan.take_if_passable(shape)):
+                    continue
+                builder.add("low wall", room, [box_mesh(box)])
         ClutteredFurnisher(builder, room, plan, rng, cfg.passage_width, cfg.clutter_density).furnish()
