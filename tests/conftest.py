@@ -39,9 +39,10 @@ def build_scene(
     floors: list[tuple[float, float, float, float]],
     polygon: list[tuple[float, float]],
     height: float = 3.0,
-    extra: list[tuple[str, tuple]] | None = None,
+    extra: list[tuple[str, tuple | list]] | None = None,
 ) -> Scene:
-    """Floors (x0, z0, x1, z1), walls around ``polygon``, a ceiling, and extra (category, box) objects."""
+    """Floors (x0, z0, x1, z1), walls around ``polygon``, a ceiling, and extra objects: (category, box) or
+    (category, [(vertices, faces), ...])."""
     room = Room(
         0,
         "living room",
@@ -57,8 +58,8 @@ def build_scene(
     builder.add("ceiling", room, [quad_mesh(*f, height, up=False) for f in floors])
     if polygon:
         builder.add("wall", room, walls_around(polygon, height))
-    for category, box in extra or []:
-        builder.add(category, room, [box_mesh(box)])
+    for category, shape in extra or []:
+        builder.add(category, room, shape if isinstance(shape, list) else [box_mesh(shape)])
     return builder.build([room], doors=[], metadata={})
 
 

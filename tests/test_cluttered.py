@@ -12,6 +12,7 @@ import pytest
 
 from conftest import SMALL_COLLECT, build_scene
 from trajwp.data.benchmark_stats import describe, graph_statistics, mattersim_words
+from trajwp.data.clearance_refinement import SegmentOutcome
 from trajwp.data.connectivity import ConnectivityGraph, GraphConfig, build_connectivity_graph, connectivity_edges
 from trajwp.data.instructions import (
     CATEGORY_WORDS,
@@ -90,14 +91,8 @@ def test_yawed_box_navigable_footprint_matches_its_rotated_rectangle():
     yaw, w, d = math.radians(27.0), 1.2, 0.6
     placement = Placement(0.3, -0.2, 0, yaw)
     parts = place_parts(furniture_parts("box", w, d, 0.8), placement)
-    scene = build_scene([(-3.0, -3.0, 3.0, 3.0)], [(-3.0, -3.0), (3.0, -3.0), (3.0, 3.0), (-3.0, 3.0)])
-    from trajwp.sim.builder import SceneBuilder
-
-    builder = SceneBuilder()
-    for obj in scene.objects.values():
-        builder.add(obj.category, scene.rooms[0], [_object_mesh(scene, obj.id)])
-    builder.add("box", scene.rooms[0], parts)
-    pf = PathFinder(builder.build(scene.rooms, [], {}))
+    room = [(-3.0, -3.0), (3.0, -3.0), (3.0, 3.0), (-3.0, 3.0)]
+    pf = PathFinder(build_scene([(-3.0, -3.0, 3.0, 3.0)], room, extra=[("box", parts)]))
     shape = Footprint(placement.x, placement.z, w, d, placement.angle)
     x, z = pf.frame.centres()
     near = (np.abs(x) < 2.0) & (np.abs(z) < 2.0)
@@ -107,12 +102,6 @@ def test_yawed_box_navigable_footprint_matches_its_rotated_rectangle():
     assert inside.sum() > 100 and outside.sum() > 100
     assert not pf.navigable[inside].any()
     assert pf.navigable[outside].all()
-
-
-def _object_mesh(scene, object_id):
-    faces = scene.faces[scene.face_object == object_id]
-    used, local = np.unique(faces, return_inverse=True)
-    return scene.vertices[used], local.reshape(-1, 3).astype(np.int32)
 
 
 @pytest.fixture(scope="module")
@@ -144,13 +133,7 @@ def test_low_wall_gives_a_sight_edge_whose_straight_rollout_collides_and_is_disc
     source = next(s for s in samples if s.node == 0)
     neighbours = graph.waypoint_neighbours(0)
     row = neighbours.index(1)
-    assert source.trajectories["outcome"][row] == stats_collision_code()
-
-
-def stats_collision_code() -> int:
-    from trajwp.data.clearance_refinement import SegmentOutcome
-
-    return int(SegmentOutcome.COLLISION)
+    assert source.trajectories["outcome"][row] == int(SegmentOutcome.COLLISION)
 
 
 def test_sight_graph_of_a_cluttered_apartment_is_mp3d_like():

@@ -22,6 +22,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from trajwp.geometry import heading_towards, wrap_angle
+from trajwp.sim.furniture import ROUND_CATEGORIES
 from trajwp.sim.scene import Room, Scene
 from trajwp.sim.semantics import FURNITURE_STYLE, ROOM_STYLE
 
@@ -76,7 +77,7 @@ CATEGORY_WORDS: dict[str, tuple[str, ...]] = {
     "vase": ("vase", "urn", "floor vase", "jar"),
 }
 # The only categories with a fixed shape word (the rest say "round" only when they are).
-_ROUND = {"round table", "pillar", "stool", "ottoman", "bin", "lamp", "laundry basket", "umbrella stand", "vase"}
+_ROUND = ROUND_CATEGORIES - {"plant", "coat rack"}  # a plant or a coat rack is not "round" in words
 ROOM_WORDS: dict[str, tuple[str, ...]] = {
     "bedroom": ("bedroom", "bed room", "guest bedroom", "sleeping room", "master bedroom", "guest room"),
     "bathroom": ("bathroom", "restroom", "washroom", "bath", "powder room", "lavatory"),
@@ -421,20 +422,12 @@ def _location(rect: tuple[float, float, float, float], room: Room | None) -> str
     if room is None:
         return None
     x0, z0, x1, z1 = room.rect
-    gaps = sorted((rect[0] - x0, x1 - rect[2], rect[1] - z0, z1 - rect[3]))
-    if gaps[1] < 0.3:
-        return "corner" if gaps[0] < 0.3 and _two_sides(rect, room) else "wall"
-    if gaps[0] < 0.3:
+    gap_x, gap_z = min(rect[0] - x0, x1 - rect[2]), min(rect[1] - z0, z1 - rect[3])
+    if gap_x < 0.3 and gap_z < 0.3:  # walls on both axes, not two opposite walls of a narrow room
+        return "corner"
+    if min(gap_x, gap_z) < 0.3:
         return "wall"
-    return "middle" if gaps[0] > 1.0 else None
-
-
-def _two_sides(rect: tuple[float, float, float, float], room: Room) -> bool:
-    """Near walls on both axes (a corner), not two opposite walls of a narrow room."""
-    x0, z0, x1, z1 = room.rect
-    near_x = min(rect[0] - x0, x1 - rect[2]) < 0.3
-    near_z = min(rect[1] - z0, z1 - rect[3]) < 0.3
-    return near_x and near_z
+    return "middle" if min(gap_x, gap_z) > 1.0 else None
 
 
 def _landmarks(scene: Scene) -> list[_Landmark]:
@@ -446,19 +439,20 @@ def _landmarks(scene: Scene) -> list[_Landmark]:
         rect = (float(lo[0]), float(lo[2]), float(hi[0]), float(hi[2]))
         raw.append((obj, rect, float(hi[1] - lo[1])))
     rooms = {room.id: room for room in scene.rooms}
+    area_of = lambda r: (r[2] - r[0]) * (r[3] - r[1])  # noqa: E731
+    kinds: dict[str, list[tuple[float, float]]] = {}  # category -> (area, height) of its pieces
+    for obj, rect, height in raw:
+        kinds.setdefault(obj.category, []).append((area_of(rect), height))
+    # category -> (median area, median height), for categories with at least two pieces to compare
+    medians = {c: tuple(np.median(np.array(v), axis=0)) for c, v in kinds.items() if len(v) >= 2}
     marks = []
     for obj, rect, height in raw:
-        same = [(r[2] - r[0]) * (r[3] - r[1]) for o, r, _ in raw if o.category == obj.category]
-        heights = [h for o, _, h in raw if o.category == obj.category]
-        area = (rect[2] - rect[0]) * (rect[3] - rect[1])
+        area = area_of(rect)
         size = tallness = None
-        if len(same) >= 2:
-            size = "large" if area >= 1.15 * np.median(same) else ("small" if area <= 0.85 * np.median(same) else None)
-            tallness = (
-                "tall"
-                if height >= 1.1 * np.median(heights)
-                else ("low" if height <= 0.9 * np.median(heights) else None)
-            )
+        if obj.category in medians:
+            median_area, median_height = medians[obj.category]
+            size = "large" if area >= 1.15 * median_area else ("small" if area <= 0.85 * median_area else None)
+            tallness = "tall" if height >= 1.1 * median_height else ("low" if height <= 0.9 * median_height else None)
         centre = np.array([(rect[0] + rect[2]) / 2, (rect[1] + rect[3]) / 2])
         room = rooms.get(obj.room)
         style = FURNITURE_STYLE[obj.category]

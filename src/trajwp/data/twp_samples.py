@@ -283,9 +283,10 @@ def collect_scene_samples(
     observed: dict[int, tuple[Any, LocalTSDF, dict[str, np.ndarray]]] = {}
     segments: dict[tuple[int, int], tuple[Segment | None, SegmentOutcome]] = {}
     segments_from: dict[int, list[Segment]] = {}
+    targets = [graph.waypoint_neighbours(node) for node in range(len(graph.positions))]  # the GT waypoints
     for node, position in enumerate(graph.positions):
         observed[node] = collector.observe(position, float(headings[node]))
-        for neighbour in graph.waypoint_neighbours(node):
+        for neighbour in targets[node]:
             segment, outcome = collector.segment(observed[node][1], node, neighbour)
             segments[(node, neighbour)] = (segment, outcome)
             if segment is not None:
@@ -296,7 +297,7 @@ def collect_scene_samples(
         panorama, tsdf, maps = observed.pop(node)
         origin, heading = position[[0, 2]], float(headings[node])
         rows, waypoints = [], []
-        for neighbour in graph.waypoint_neighbours(node):
+        for neighbour in targets[node]:
             waypoints.append(tsdf.world_to_ego(graph.positions[neighbour][[0, 2]]))
             segment, outcome = segments[(node, neighbour)]
             steps = int(math.floor(np.linalg.norm(waypoints[-1]) / cfg.step + 1e-9))

@@ -26,7 +26,7 @@ import numpy as np
 from scipy import ndimage
 
 from trajwp.sim.builder import SceneBuilder
-from trajwp.sim.furniture import Placement, box_mesh, furniture_parts, place_parts
+from trajwp.sim.furniture import ROUND_CATEGORIES, Placement, box_mesh, furniture_parts, place_parts
 from trajwp.sim.scene import Room
 from trajwp.sim.semantics import FURNITURE_COLOURS, FURNITURE_STYLE, TEXTURE_MATERIALS, SurfaceStyle, surface_style
 
@@ -140,11 +140,6 @@ class _Piece:
     chance: float
     clutter: bool = False  # scaled by the clutter density
 
-
-_ROUND = {
-    "round table", "pillar", "stool", "ottoman", "bin", "lamp", "plant", "coat rack", "laundry basket",
-    "umbrella stand", "vase",
-}  # fmt: skip
 
 # Per room type, what a cluttered room holds beyond its wall furniture.
 _CLUTTER: dict[str, list[_Piece]] = {
@@ -343,7 +338,7 @@ class ClutteredFurnisher:
         """Try to place one of ``piece``; True when it went in."""
         rng = self.rng
         w, d, h = (float(rng.uniform(*r)) for r in piece.size)
-        round_ = piece.category in _ROUND
+        round_ = piece.category in ROUND_CATEGORIES
         if round_:
             d = w
         for _ in range(40):

@@ -63,6 +63,13 @@ def sphere_mesh(center: tuple[float, float, float], radius: float) -> tuple[np.n
     return (np.asarray(sphere.vertices) + np.asarray(center)).astype(np.float32), np.asarray(sphere.faces, np.int32)
 
 
+# Pieces with a round footprint (placed as discs; a drawn width is their diameter).
+ROUND_CATEGORIES = frozenset(
+    {
+        "round table", "pillar", "stool", "ottoman", "bin", "lamp", "plant", "coat rack", "laundry basket",
+        "umbrella stand", "vase",
+    }
+)  # fmt: skip
 # Pieces hung on a wall: their own height (metres) below the top height they are placed at.
 WALL_HUNG = {"painting": 0.6, "mirror": 0.8, "clock": 0.3, "radiator": 0.55}
 
