@@ -9,7 +9,10 @@ from trajwp.cli.main import main
 
 
 def run(capsys, *argv):
-    code = main(list(argv))
+    try:
+        code = main(list(argv))
+    except SystemExit as exit_info:  # argparse's refusals
+        code = exit_info.code
     captured = capsys.readouterr()
     return code, captured.out, captured.err
 

@@ -5,7 +5,15 @@ from __future__ import annotations
 import argparse
 import os
 
-from trajwp.cli.common import add_output_arguments, emit, progress, read_config_file
+from trajwp.cli.common import (
+    add_output_arguments,
+    emit,
+    int_at_least,
+    progress,
+    read_config_file,
+    resolution_value,
+    seed_value,
+)
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -22,17 +30,21 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     collect.add_argument("--data", required=True, help="dataset folder (trajwp dataset generate)")
     collect.add_argument("--split", required=True, help="split whose scenes to collect (train, val_unseen, ...)")
     collect.add_argument("--out", required=True, help="shard folder")
-    collect.add_argument("--workers", type=int, default=os.cpu_count() or 1, help="processes (default: all cores)")
+    collect.add_argument(
+        "--workers", type=int_at_least(1), default=os.cpu_count() or 1, help="processes (default: all cores)"
+    )
     collect.add_argument("--ray", action="store_true", help="run the scenes as Ray tasks (the 'ray' extra)")
     collect.add_argument(
         "--config",
         default=None,
         help="YAML or JSON file of CollectConfig fields, e.g. 'refinement: {iterations: 30, length_slack: 0.2}'",
     )
-    collect.add_argument("--seed", type=int, default=None, help="random seed of headings and demonstrations (0)")
-    collect.add_argument("--resolution", type=int, default=None, help="panorama image side in pixels (128)")
+    collect.add_argument("--seed", type=seed_value, default=None, help="random seed of headings and demonstrations (0)")
     collect.add_argument(
-        "--demo-sources", type=int, default=None, help="shortest-path demonstration sources per scene (8)"
+        "--resolution", type=resolution_value, default=None, help="panorama image side in pixels (128)"
+    )
+    collect.add_argument(
+        "--demo-sources", type=int_at_least(0), default=None, help="shortest-path demonstration sources per scene (8)"
     )
     add_output_arguments(collect)
     collect.set_defaults(func=cmd_collect)

@@ -6,11 +6,67 @@ import argparse
 import json
 import math
 import sys
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
 
 from trajwp.sim.scene_io import UP_AXES
+
+MAX_SEED = 2**32 - 1
+
+
+def int_at_least(minimum: int) -> Callable[[str], int]:
+    """An argparse type: an integer >= ``minimum``."""
+
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
+        if value < minimum:
+            raise argparse.ArgumentTypeError(f"must be >= {minimum}, got {value}")
+        return value
+
+    parse.__name__ = f"integer >= {minimum}"
+    return parse
+
+
+def seed_value(text: str) -> int:
+    """An argparse type: a random seed in [0, 2**32 - 1] (what numpy's generators take)."""
+    value = int_at_least(0)(text)
+    if value > MAX_SEED:
+        raise argparse.ArgumentTypeError(f"must be <= {MAX_SEED}, got {value}")
+    return value
+
+
+def resolution_value(text: str) -> int:
+    """An argparse type: an image side in [1, MAX_RESOLUTION] pixels."""
+    from trajwp.sim.config import MAX_RESOLUTION
+
+    value = int_at_least(1)(text)
+    if value > MAX_RESOLUTION:
+        raise argparse.ArgumentTypeError(f"must be <= {MAX_RESOLUTION} pixels, got {value}")
+    return value
+
+
+def finite_float(low: float = -math.inf, high: float = math.inf) -> Callable[[str], float]:
+    """An argparse type: a finite number in [low, high] (NaN and infinities refused)."""
+
+    def parse(text: str) -> float:
+        try:
+            value = float(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+        if not math.isfinite(value):
+            raise argparse.ArgumentTypeError(f"must be a finite number, got {text!r}")
+        if not low <= value <= high:
+            raise argparse.ArgumentTypeError(f"must be in [{low:g}, {high:g}], got {value:g}")
+        return value
+
+    parse.__name__ = "finite number"
+    return parse
+
 
 HEADING_HELP = "heading in degrees, a Habitat yaw: 0 faces -z, positive turns left (counter-clockwise seen from above)"
 
@@ -28,7 +84,9 @@ def add_scene_arguments(parser: argparse.ArgumentParser) -> None:
         default="y",
         help="the mesh file's up axis (glTF is y-up; MP3D/HM3D scans are z-up)",
     )
-    parser.add_argument("--floor-height", type=float, default=None, help="floor y in metres (default: estimated)")
+    parser.add_argument(
+        "--floor-height", type=finite_float(), default=None, help="floor y in metres (default: estimated)"
+    )
 
 
 def add_style_arguments(parser: argparse.ArgumentParser) -> None:
@@ -43,7 +101,10 @@ def add_style_arguments(parser: argparse.ArgumentParser) -> None:
         "(axis-aligned boxes: the first benchmark)",
     )
     parser.add_argument(
-        "--clutter-density", type=float, default=0.5, help="0-1, floor clutter of cluttered scenes (default 0.5)"
+        "--clutter-density",
+        type=finite_float(0.0, 1.0),
+        default=0.5,
+        help="0-1, floor clutter of cluttered scenes (default 0.5)",
     )
 
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 import os
 
-from trajwp.cli.common import add_output_arguments, add_style_arguments, emit, progress
+from trajwp.cli.common import add_output_arguments, add_style_arguments, emit, int_at_least, progress, seed_value
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -17,14 +17,23 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         description="Writes DIR/{split}/{split}.json.gz and {split}_gt.json.gz, DIR/scenes/, DIR/dataset.json.",
     )
     gen.add_argument("--out", required=True, help="output folder")
-    gen.add_argument("--train-scenes", type=int, default=60, help="train scenes (val_seen uses them too; default 60)")
-    gen.add_argument("--val-unseen-scenes", type=int, default=10, help="held-out scenes (default 10)")
     gen.add_argument(
-        "--episodes-per-scene", type=int, default=36, help="train / val_unseen episodes per scene (default 36)"
+        "--train-scenes", type=int_at_least(1), default=60, help="train scenes (val_seen uses them too; default 60)"
     )
-    gen.add_argument("--val-seen-per-scene", type=int, default=6, help="val_seen episodes per train scene (default 6)")
-    gen.add_argument("--seed", type=int, default=0, help="random seed: the same seed gives the same dataset")
-    gen.add_argument("--workers", type=int, default=os.cpu_count() or 1, help="processes (default: all cores)")
+    gen.add_argument("--val-unseen-scenes", type=int_at_least(1), default=10, help="held-out scenes (default 10)")
+    gen.add_argument(
+        "--episodes-per-scene",
+        type=int_at_least(1),
+        default=36,
+        help="train / val_unseen episodes per scene (default 36)",
+    )
+    gen.add_argument(
+        "--val-seen-per-scene", type=int_at_least(0), default=6, help="val_seen episodes per train scene (default 6)"
+    )
+    gen.add_argument("--seed", type=seed_value, default=0, help="random seed: the same seed gives the same dataset")
+    gen.add_argument(
+        "--workers", type=int_at_least(1), default=os.cpu_count() or 1, help="processes (default: all cores)"
+    )
     add_style_arguments(gen)
     add_output_arguments(gen)
     gen.set_defaults(func=cmd_generate)

@@ -8,15 +8,17 @@ from pathlib import Path
 
 import numpy as np
 
-from trajwp.cli.common import add_output_arguments, emit, progress
+from trajwp.cli.common import add_output_arguments, emit, finite_float, progress, resolution_value, seed_value
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
     demo = subparsers.add_parser("demo", help="generate a scene, render a panorama, walk the oracle to a goal, draw it")
-    demo.add_argument("--seed", type=int, default=0, help="random seed for the scene, start and goal")
+    demo.add_argument("--seed", type=seed_value, default=0, help="random seed for the scene, start and goal")
     demo.add_argument("--out", default="runs/demo", help="output folder (default runs/demo)")
-    demo.add_argument("--resolution", type=int, default=128, help="panorama image side in pixels")
-    demo.add_argument("--min-distance", type=float, default=8.0, help="least geodesic start-goal distance, metres")
+    demo.add_argument("--resolution", type=resolution_value, default=128, help="panorama image side in pixels")
+    demo.add_argument(
+        "--min-distance", type=finite_float(0.0), default=8.0, help="least geodesic start-goal distance, metres"
+    )
     add_output_arguments(demo)
     demo.set_defaults(func=cmd_demo)
 

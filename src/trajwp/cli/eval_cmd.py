@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 
 from trajwp.cli import predictor_cmd
-from trajwp.cli.common import add_output_arguments, emit, progress
+from trajwp.cli.common import add_output_arguments, emit, int_at_least, progress, resolution_value, seed_value
 
 _ORDER = ("ne", "osr", "sr", "spl", "ndtw", "sdtw", "path_length", "steps", "cr", "episodes")
 
@@ -18,7 +18,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     nav = commands.add_parser(
         "nav",
         help="run an agent through a split's episodes; RUN/episodes.jsonl (resumable) and the mean metrics",
-        description="A rerun with the same --out skips the episodes RUN/episodes.jsonl already has.",
+        description="A rerun with the same --out skips the episodes RUN/episodes.jsonl already has; RUN/run.json records "
+        "the agent, checkpoints, data and settings, and a rerun with different ones is refused (or --overwrite).",
     )
     nav.add_argument("--data", required=True, help="dataset folder holding SPLIT/SPLIT.json.gz")
     nav.add_argument("--split", required=True, help="train, val_seen, val_unseen, ...")
@@ -29,14 +30,22 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     )
     nav.add_argument("--ckpt", default=None, help="navigator run folder of 'trajwp train ten' (navigator agents)")
     nav.add_argument(
-        "--guidance-steps", type=int, default=None, help="TWP guided denoising steps (default: the checkpoint's)"
+        "--guidance-steps",
+        type=int_at_least(0),
+        default=None,
+        help="TWP guided denoising steps (default: the checkpoint's)",
     )
     nav.add_argument("--guidance-end", choices=("first", "last"), default=None, help="which end they are counted from")
-    nav.add_argument("--episodes", type=int, default=None, help="only the first N episodes")
-    nav.add_argument("--workers", type=int, default=1, help="processes (default 1)")
+    nav.add_argument("--episodes", type=int_at_least(1), default=None, help="only the first N episodes")
+    nav.add_argument("--workers", type=int_at_least(1), default=1, help="processes (default 1)")
     nav.add_argument("--out", required=True, help="run folder")
-    nav.add_argument("--resolution", type=int, default=128, help="panorama image side in pixels (default 128)")
-    nav.add_argument("--seed", type=int, default=0, help="seeds the agent")
+    nav.add_argument(
+        "--overwrite", action="store_true", help="replace the results of a different run in --out instead of refusing"
+    )
+    nav.add_argument(
+        "--resolution", type=resolution_value, default=128, help="panorama image side in pixels (default 128)"
+    )
+    nav.add_argument("--seed", type=seed_value, default=0, help="seeds the agent")
     nav.add_argument(
         "--success-inclusive", action="store_true", help="success at <= 3 m (ETPNav) instead of VLN-CE's < 3 m"
     )
@@ -85,6 +94,7 @@ def cmd_nav(args: argparse.Namespace) -> int:
         workers=max(1, args.workers),
         scenes_dir=args.scenes,
         progress=report,
+        overwrite=args.overwrite,
     )
     bar.close()
     emit(metrics, args.json, format_table(metrics))

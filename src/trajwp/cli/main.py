@@ -1,19 +1,36 @@
-"""``trajwp``: the command line. A user's mistake prints one line and exits 2, without a traceback."""
+"""``trajwp``: the command line.
+
+Every command runs inside one funnel (:func:`main`): a user's mistake (a :class:`TrajwpError`, a file
+the user cannot read or write, too little memory for the requested size) prints one line and exits 2;
+anything else is a bug in trajwp and prints one "internal error, please report" line and exits 1. The
+traceback, and the internal detail behind a user error, are logged under ``-vv``.
+"""
 
 from __future__ import annotations
 
 import argparse
 import logging
 import sys
+import traceback
+import typing
 
 from trajwp import __version__
 from trajwp.errors import TrajwpError
+
+logger = logging.getLogger(__name__)
+
+
+class CommandParser(argparse.ArgumentParser):
+    """argparse with the funnel's one-line errors: "trajwp: error: <command>: <what>" and exit 2."""
+
+    def error(self, message: str) -> typing.NoReturn:
+        self.exit(2, f"trajwp: error: {self.prog}: {message} (see '{self.prog} --help')\n")
 
 
 def build_parser() -> argparse.ArgumentParser:
     from trajwp.cli import collect_cmd, dataset_cmd, demo_cmd, eval_cmd, predictor_cmd, scene_cmd, train_cmd, viz_cmd
 
-    parser = argparse.ArgumentParser(
+    parser = CommandParser(
         prog="trajwp",
         description="Trajectory Waypoint for VLN-CE: the embedded simulator, the R2R-CE-format benchmark, TWP data, evaluation.",
     )
@@ -39,11 +56,37 @@ def main(argv: list[str] | None = None) -> int:
     try:
         return int(args.func(args) or 0)
     except TrajwpError as exc:
-        print(f"trajwp: error: {exc}", file=sys.stderr)
-        return 2
+        return _fail(f"trajwp: error: {exc}", 2, args.verbose)
+    except OSError as exc:  # the file system refused: a path the user gave cannot be read or written
+        return _fail(f"trajwp: error: {describe_os_error(exc)}", 2, args.verbose)
+    except MemoryError:
+        return _fail("trajwp: error: out of memory (try a smaller --resolution, batch or --workers)", 2, args.verbose)
     except KeyboardInterrupt:
         print("trajwp: interrupted", file=sys.stderr)
         return 130
+    except Exception as exc:
+        message = (
+            f"trajwp: internal error ({type(exc).__name__}: {exc}); please report it on trajwp's issue tracker "
+            "with the command line" + ("" if args.verbose >= 2 else " and the traceback that -vv prints")
+        )
+        return _fail(message, 1, args.verbose)
+
+
+def describe_os_error(exc: OSError) -> str:
+    """An ``OSError`` in the user's words: the path(s) and what the system said."""
+    reason = exc.strerror or str(exc)
+    if exc.filename is None:
+        return reason
+    paths = f"{exc.filename}" + (f" -> {exc.filename2}" if exc.filename2 else "")
+    return f"{paths}: {reason}"
+
+
+def _fail(message: str, code: int, verbose: int) -> int:
+    """Print the one-line ``message``; the traceback (and a user error's internal cause) under -vv."""
+    if verbose >= 2:
+        traceback.print_exc(file=sys.stderr)
+    print(message, file=sys.stderr)
+    return code
 
 
 if __name__ == "__main__":

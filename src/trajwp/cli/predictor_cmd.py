@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import argparse
 
-from trajwp.cli.common import add_output_arguments, emit, progress
+from trajwp.cli.common import add_output_arguments, emit, int_at_least, progress, resolution_value, seed_value
 
 _ORDER = ("mean_abs_delta", "abs_mean_delta", "open_waypoints", "open_points", "d_c", "d_h", "near_obstacle", "nodes")
 
@@ -19,9 +19,9 @@ def register_eval(commands: argparse._SubParsersAction) -> None:
     predictor.add_argument("--ckpt", required=True, help="run folder of 'trajwp train twp'")
     predictor.add_argument("--no-guidance", action="store_true", help="TWP without the TSDF guidance")
     predictor.add_argument("--guidance-end", choices=("first", "last"), default=None, help="which end is guided")
-    predictor.add_argument("--guidance-steps", type=int, default=None, help="guided denoising steps")
-    predictor.add_argument("--limit", type=int, default=None, help="only the first N graph-node samples")
-    predictor.add_argument("--seed", type=int, default=0, help="seeds the diffusion noise")
+    predictor.add_argument("--guidance-steps", type=int_at_least(0), default=None, help="guided denoising steps")
+    predictor.add_argument("--limit", type=int_at_least(1), default=None, help="only the first N graph-node samples")
+    predictor.add_argument("--seed", type=seed_value, default=0, help="seeds the diffusion noise")
     predictor.add_argument(
         "--reference-decoding",
         action="store_true",
@@ -46,7 +46,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "--encoder", action="append", default=[], metavar="NAME=RUN", help="a Table 2 row: TWP run with that encoder"
     )
     table.add_argument("--out", required=True, help="folder for table1.md, table2.md, predictor_benchmark.json")
-    table.add_argument("--limit", type=int, default=None, help="only the first N graph-node samples")
+    table.add_argument("--limit", type=int_at_least(1), default=None, help="only the first N graph-node samples")
     table.add_argument(
         "--reference-decoding",
         action="store_true",
@@ -69,11 +69,15 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         help="an agent and its navigator run: twp=RUN (the full agent), twp-no-ten=RUN, twp-no-guidance=RUN, cwp=RUN",
     )
     nav.add_argument("--out", required=True, help="folder for table3.md, table4.md, figure5.png, nav_benchmark.json")
-    nav.add_argument("--episodes", type=int, default=None, help="only the first N episodes of each split")
-    nav.add_argument("--workers", type=int, default=1, help="processes (default 1)")
-    nav.add_argument("--resolution", type=int, default=128, help="panorama side in pixels (default 128)")
+    nav.add_argument("--episodes", type=int_at_least(1), default=None, help="only the first N episodes of each split")
+    nav.add_argument("--workers", type=int_at_least(1), default=1, help="processes (default 1)")
+    nav.add_argument("--resolution", type=resolution_value, default=128, help="panorama side in pixels (default 128)")
     nav.add_argument(
-        "--sweep", type=int, nargs="*", default=[0, 1, 3, 5, 10], help="Figure 5's guided steps (none: no figure)"
+        "--sweep",
+        type=int_at_least(0),
+        nargs="*",
+        default=[0, 1, 3, 5, 10],
+        help="Figure 5's guided steps (none: no figure)",
     )
     add_output_arguments(nav)
     nav.set_defaults(func=cmd_benchmark_nav)

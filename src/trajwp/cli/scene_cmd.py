@@ -17,6 +17,9 @@ from trajwp.cli.common import (
     add_style_arguments,
     apartment_config,
     emit,
+    finite_float,
+    resolution_value,
+    seed_value,
 )
 from trajwp.errors import NavigationError, TrajwpError
 from trajwp.sim.agent import Action, parse_action
@@ -29,7 +32,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     commands = scene.add_subparsers(dest="scene_command", metavar="COMMAND", required=True)
 
     gen = commands.add_parser("generate", help="generate a procedural apartment: DIR/scene.glb + DIR/scene.json")
-    gen.add_argument("--seed", type=int, default=0, help="random seed: the same seed gives the same apartment")
+    gen.add_argument("--seed", type=seed_value, default=0, help="random seed: the same seed gives the same apartment")
     gen.add_argument("--out", required=True, help="output folder")
     add_style_arguments(gen)
     add_output_arguments(gen)
@@ -44,13 +47,15 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     render.add_argument(
         "--position",
         nargs=3,
-        type=float,
+        type=finite_float(),
         required=True,
         metavar=("X", "Y", "Z"),
         help="world position, metres (y up)",
     )
-    render.add_argument("--heading", type=float, default=0.0, help=HEADING_HELP)
-    render.add_argument("--resolution", type=int, default=128, help="square image side in pixels (default 128)")
+    render.add_argument("--heading", type=finite_float(), default=0.0, help=HEADING_HELP)
+    render.add_argument(
+        "--resolution", type=resolution_value, default=128, help="square image side in pixels (default 128)"
+    )
     render.add_argument(
         "--out",
         required=True,
@@ -62,8 +67,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
     geo = commands.add_parser("geodesic", help="geodesic distance and shortest path between two points")
     add_scene_arguments(geo)
-    geo.add_argument("--from", dest="start", nargs=3, type=float, required=True, metavar=("X", "Y", "Z"))
-    geo.add_argument("--to", dest="goal", nargs=3, type=float, required=True, metavar=("X", "Y", "Z"))
+    geo.add_argument("--from", dest="start", nargs=3, type=finite_float(), required=True, metavar=("X", "Y", "Z"))
+    geo.add_argument("--to", dest="goal", nargs=3, type=finite_float(), required=True, metavar=("X", "Y", "Z"))
     add_snap_argument(geo)
     add_output_arguments(geo)
     geo.set_defaults(func=cmd_geodesic)
@@ -74,8 +79,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         epilog=HEADING_HELP,
     )
     add_scene_arguments(walk)
-    walk.add_argument("--position", nargs=3, type=float, required=True, metavar=("X", "Y", "Z"))
-    walk.add_argument("--heading", type=float, default=0.0, help=HEADING_HELP)
+    walk.add_argument("--position", nargs=3, type=finite_float(), required=True, metavar=("X", "Y", "Z"))
+    walk.add_argument("--heading", type=finite_float(), default=0.0, help=HEADING_HELP)
     walk.add_argument(
         "--actions",
         nargs="+",

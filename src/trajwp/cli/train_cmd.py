@@ -6,7 +6,7 @@ from __future__ import annotations
 import argparse
 import os
 
-from trajwp.cli.common import add_output_arguments, emit, progress, read_config_file
+from trajwp.cli.common import add_output_arguments, emit, int_at_least, progress, read_config_file, seed_value
 from trajwp.errors import TrajwpError
 
 
@@ -31,9 +31,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     twp.add_argument("--rgb-weights", default=None, help="local folder of the dinov3 / resnet50 model")
     twp.add_argument("--depth", choices=("cnn", "ddppo"), default=None, help="depth encoder")
     twp.add_argument("--depth-weights", default=None, help="gibson-2plus-resnet50.pth for ddppo")
-    twp.add_argument("--epochs", type=int, default=None)
-    twp.add_argument("--batch-size", type=int, default=None)
-    twp.add_argument("--seed", type=int, default=None)
+    twp.add_argument("--epochs", type=int_at_least(1), default=None)
+    twp.add_argument("--batch-size", type=int_at_least(1), default=None)
+    twp.add_argument("--seed", type=seed_value, default=None)
     twp.add_argument("--resume", action="store_true", help="continue the run in --out")
     add_output_arguments(twp)
     twp.set_defaults(func=cmd_train)
@@ -41,8 +41,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 
 def cmd_train(args: argparse.Namespace) -> int:
+    from trajwp.config_fields import config_from_json
     from trajwp.models.checkpoint import config_class
-    from trajwp.models.config import config_from_json
     from trajwp.train.predictor_training import TrainConfig, train_predictor
 
     sections = read_config_file(args.config) if args.config else {}
@@ -101,21 +101,25 @@ def register_ten(commands: argparse._SubParsersAction) -> None:
     ten.add_argument("--text", choices=("word", "minilm", "bert"), default=None, help="instruction encoder")
     ten.add_argument("--text-weights", default=None, help="local folder of a BERT-family model (--text bert)")
     ten.add_argument("--no-trajectory", action="store_true", help="without the trajectory embedding (twp-no-ten)")
-    ten.add_argument("--episodes", type=int, default=None, help="train episodes the teacher walks (default all)")
-    ten.add_argument("--epochs", type=int, default=None, help="stage-1 epochs")
-    ten.add_argument("--dagger-rounds", type=int, default=None)
-    ten.add_argument("--dagger-episodes", type=int, default=None)
-    ten.add_argument("--val-episodes", type=int, default=None, help="val_unseen episodes navigated per epoch")
-    ten.add_argument("--workers", type=int, default=None, help="rollout processes")
+    ten.add_argument(
+        "--episodes", type=int_at_least(1), default=None, help="train episodes the teacher walks (default all)"
+    )
+    ten.add_argument("--epochs", type=int_at_least(1), default=None, help="stage-1 epochs")
+    ten.add_argument("--dagger-rounds", type=int_at_least(0), default=None)
+    ten.add_argument("--dagger-episodes", type=int_at_least(1), default=None)
+    ten.add_argument(
+        "--val-episodes", type=int_at_least(0), default=None, help="val_unseen episodes navigated per epoch"
+    )
+    ten.add_argument("--workers", type=int_at_least(1), default=None, help="rollout processes")
     ten.add_argument("--device", choices=("cpu", "cuda"), default=None)
-    ten.add_argument("--seed", type=int, default=None)
+    ten.add_argument("--seed", type=seed_value, default=None)
     ten.add_argument("--resume", action="store_true", help="continue the run in --out")
     add_output_arguments(ten)
     ten.set_defaults(func=cmd_train_ten)
 
 
 def cmd_train_ten(args: argparse.Namespace) -> int:
-    from trajwp.models.config import config_from_json
+    from trajwp.config_fields import config_from_json
     from trajwp.models.navigator_config import TENConfig
     from trajwp.nav.navigator_agent import NavigatorAgentConfig
     from trajwp.train.navigator_training import NavigatorTrainConfig, train_navigator

@@ -5,6 +5,8 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from trajwp.cli.common import int_at_least
+
 
 def register(subparsers: argparse._SubParsersAction) -> None:
     viz = subparsers.add_parser("viz", help="pictures: episodes on the top-down map, TSDFs with trajectories")
@@ -15,7 +17,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     )
     episode.add_argument("--data", required=True, help="dataset folder")
     episode.add_argument("--split", required=True)
-    episode.add_argument("--episode", type=int, required=True, help="episode id")
+    episode.add_argument("--episode", type=int_at_least(0), required=True, help="episode id")
     episode.add_argument("--run", default=None, help="a run folder of 'trajwp eval nav': draws the agent's path")
     episode.add_argument("--scenes", default=None, help="where scene_id resolves (default: --data)")
     episode.add_argument("--out", required=True, help="output .png")
@@ -24,7 +26,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "tsdf", help="a training sample's local TSDF with its raw and adjusted trajectories (the appendix's figure)"
     )
     tsdf.add_argument("--shards", required=True, help="shard folder of 'trajwp collect'")
-    tsdf.add_argument("--sample", type=int, required=True, help="sample index over the whole folder")
+    tsdf.add_argument("--sample", type=int_at_least(0), required=True, help="sample index over the whole folder")
     tsdf.add_argument("--out", required=True, help="output .png")
     tsdf.set_defaults(func=cmd_tsdf)
     candidates = commands.add_parser(
@@ -34,7 +36,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     candidates.add_argument("--scene", required=True, help="scene name, as in the shards (e.g. apt_0061)")
     candidates.add_argument("--twp", required=True, help="TWP run folder")
     candidates.add_argument("--cwp", default=None, help="CWP run folder (the node-centric panel)")
-    candidates.add_argument("--sources", type=int, default=12, help="graph-node sources to draw (default 12)")
+    candidates.add_argument(
+        "--sources", type=int_at_least(1), default=12, help="graph-node sources to draw (default 12)"
+    )
     candidates.add_argument("--no-guidance", action="store_true", help="the TWP without TSDF guidance")
     candidates.add_argument("--out", required=True, help="output .png")
     candidates.set_defaults(func=cmd_candidates)

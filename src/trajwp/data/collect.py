@@ -13,7 +13,7 @@ import logging
 import resource
 import time
 from collections.abc import Callable, Iterator
-from concurrent.futures import ProcessPoolExecutor, as_completed
+from concurrent.futures import as_completed
 from dataclasses import asdict
 from pathlib import Path
 from typing import Any
@@ -23,6 +23,7 @@ from trajwp.data.collection_stats import SceneStats
 from trajwp.data.shards import STATS_FILE, ShardError, ShardIndex, config_mismatch, shard_file_name, write_shard
 from trajwp.data.twp_samples import CollectConfig, collect_scene_samples
 from trajwp.errors import TrajwpError
+from trajwp.processes import worker_pool
 from trajwp.sim.episodes import read_split, resolve_scene
 
 logger = logging.getLogger(__name__)
@@ -82,7 +83,7 @@ def _run_processes(jobs: list[tuple[str, str, dict, str]], workers: int) -> Iter
         for job in jobs:
             yield collect_scene_shard(*job)
         return
-    with ProcessPoolExecutor(max_workers=workers) as pool:
+    with worker_pool(workers, start_method="fork") as pool:
         futures = [pool.submit(collect_scene_shard, *job) for job in jobs]
         for future in as_completed(futures):
             yield future.result()

@@ -18,7 +18,6 @@ import json
 import logging
 import os
 import time
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 from typing import Any
@@ -29,6 +28,7 @@ from trajwp.atomic import write_bytes_atomic
 from trajwp.data.connectivity import GraphConfig, build_connectivity_graph
 from trajwp.data.episode_generation import GeneratedPath, generate_paths
 from trajwp.errors import require
+from trajwp.processes import worker_pool
 from trajwp.sim.episodes import Episode, GroundTruth, InstructionVocab, write_ground_truth, write_split
 from trajwp.sim.pathfinder import PathFinder
 from trajwp.sim.procedural import CLUTTERED_VERSION, GENERATOR_VERSION, ApartmentConfig, generate_apartment
@@ -133,7 +133,7 @@ def generate_dataset(
             if progress:
                 progress(len(results))
     else:
-        with ProcessPoolExecutor(max_workers=workers) as pool:
+        with worker_pool(workers, start_method="fork") as pool:
             futures = [pool.submit(_build_scene, str(out), index, held_out, cfg) for index, held_out in jobs]
             for future in futures:
                 results.append(future.result())

@@ -20,6 +20,7 @@ from typing import Any
 
 import numpy as np
 
+from trajwp.config_fields import config_from_json
 from trajwp.data.clearance_refinement import RefinementConfig, SegmentOutcome, refine_trajectory
 from trajwp.data.collection_stats import SceneStats
 from trajwp.data.connectivity import ConnectivityGraph, build_connectivity_graph
@@ -27,7 +28,7 @@ from trajwp.data.demonstrations import DemonstrationConfig, sample_demonstration
 from trajwp.data.rollouts import forward_rollout, free_travel_distances
 from trajwp.data.stitching import Segment, fit_horizon, stitch
 from trajwp.data.waypoint_targets import target_heatmap
-from trajwp.errors import TrajwpError, require
+from trajwp.errors import require
 from trajwp.geometry.polar import (
     direction_bin_angles,
     direction_vectors,
@@ -88,27 +89,7 @@ class CollectConfig:
         Raises:
             TrajwpError: an unknown field (named with its section) or a value that fails validation.
         """
-        merged = _merge(cls().to_json(), data, "CollectConfig")
-        return cls(
-            tsdf=TSDFConfig(**merged.pop("tsdf")),
-            refinement=RefinementConfig(**merged.pop("refinement")),
-            demonstrations=DemonstrationConfig(**merged.pop("demonstrations")),
-            **merged,
-        )
-
-
-def _merge(defaults: dict[str, Any], overrides: dict[str, Any], section: str) -> dict[str, Any]:
-    merged = dict(defaults)
-    for key, value in overrides.items():
-        if key not in defaults:
-            raise TrajwpError(f"{section}: unknown field {key!r} (known: {', '.join(sorted(defaults))})")
-        if isinstance(defaults[key], dict):
-            if not isinstance(value, dict):
-                raise TrajwpError(f"{section}.{key} must be a mapping of its fields, got {value!r}")
-            merged[key] = _merge(defaults[key], value, f"{section}.{key}")
-        else:
-            merged[key] = value
-    return merged
+        return config_from_json(cls, data)
 
 
 @dataclass

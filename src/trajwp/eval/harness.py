@@ -11,10 +11,9 @@ from __future__ import annotations
 import json
 import logging
 import math
-import multiprocessing
 import os
 from collections.abc import Callable
-from concurrent.futures import ProcessPoolExecutor, as_completed
+from concurrent.futures import as_completed
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
@@ -24,6 +23,8 @@ import numpy as np
 from trajwp.atomic import write_bytes_atomic
 from trajwp.eval.nav_metrics import episode_metrics, mean_metrics
 from trajwp.nav.agents import NAVIGATOR_AGENTS, make_agent
+from trajwp.processes import worker_pool
+from trajwp.run_folder import claim_run, file_digest, locked_run
 from trajwp.sim.config import CameraConfig
 from trajwp.sim.episodes import Episode, EpisodeError, EpisodeSplit, GroundTruth, read_split, resolve_scene
 from trajwp.sim.observation import observe_lazily
@@ -32,6 +33,7 @@ from trajwp.sim.protocol import Simulator
 logger = logging.getLogger(__name__)
 
 BACKENDS = ("embedded", "habitat")
+RESULT_FILES = ("episodes.jsonl", "summary.json")
 
 
 @dataclass(frozen=True)
@@ -203,6 +205,7 @@ def evaluate(
     workers: int = 1,
     scenes_dir: str | os.PathLike[str] | None = None,
     progress: Callable[[int, int], None] | None = None,
+    overwrite: bool = False,
 ) -> dict[str, Any]:
     """Evaluate an agent on a split; returns the means (``ne``, ``osr``, ``sr``, ``spl``, ``ndtw``,
     ``sdtw``, ``path_length``, ``steps``, ``cr``, ``episodes``).
@@ -216,6 +219,11 @@ def evaluate(
         scenes_dir: where ``scene_id`` resolves (default: ``data_dir``; for R2R-CE, the folder holding
             ``mp3d/``).
         progress: called with (done, total) as episodes finish.
+        overwrite: replace the results of a different run in ``out_dir`` instead of refusing.
+
+    Raises:
+        EpisodeError: a bad split, episode or scene. RunFolderError: ``out_dir`` is in use, or holds a
+            different run (another agent, checkpoint, split, dataset or setting) and ``overwrite`` is not set.
     """
     cfg = config or EvalConfig()
     data = Path(data_dir)
@@ -235,8 +243,36 @@ def evaluate(
     agent_kwargs: dict[str, Any] = {}
     if cfg.agent == "forward" and loaded.ground_truth:
         agent_kwargs["forward_steps"] = int(round(np.mean([g.forward_steps for g in loaded.ground_truth.values()])))
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
+    with locked_run(out_dir, "eval nav") as out:
+        claim_run(out, "eval nav", run_identity(cfg, data, split_file, scenes), overwrite, RESULT_FILES)
+        return _evaluate_into(out, cfg, loaded, chosen, paths, agent_kwargs, workers, split, progress)
+
+
+def run_identity(cfg: EvalConfig, data: Path, split_file: Path, scenes: Path) -> dict[str, Any]:
+    """What decides an evaluation's per-episode results (``run.json``): the agent and its checkpoint's
+    hashes, the split file's hash, the scenes and the settings; not the episode count or the workers."""
+    from trajwp.nav.navigator_checkpoint import navigator_identity
+
+    return asdict(cfg) | {
+        "checkpoint": navigator_identity(cfg.checkpoint) if cfg.checkpoint else None,
+        "data": str(data.resolve()),
+        "split": split_file.parent.name,
+        "split_sha256": file_digest(split_file),
+        "scenes": str(scenes.resolve()),
+    }
+
+
+def _evaluate_into(
+    out: Path,
+    cfg: EvalConfig,
+    loaded: EpisodeSplit,
+    chosen: list[Episode],
+    paths: dict[int, Path],
+    agent_kwargs: dict[str, Any],
+    workers: int,
+    split: str,
+    progress: Callable[[int, int], None] | None,
+) -> dict[str, Any]:
     results_file = out / "episodes.jsonl"
     done = read_results(results_file)
     todo = sorted((e for e in chosen if e.episode_id not in done), key=lambda e: (e.scene_id, e.episode_id))
@@ -258,12 +294,8 @@ def evaluate(
                 if progress:
                     progress(finished, total)
         else:
-            # spawn, not fork: a parent that already ran torch (a trainer validating) deadlocks forked workers
-            with ProcessPoolExecutor(
-                max_workers=workers,
-                mp_context=multiprocessing.get_context("spawn"),
-                initializer=_init_worker,
-                initargs=(cfg.agent in NAVIGATOR_AGENTS, max(1, (os.cpu_count() or 1) // workers)),
+            with worker_pool(
+                workers, _init_worker, (cfg.agent in NAVIGATOR_AGENTS, max(1, (os.cpu_count() or 1) // workers))
             ) as pool:
                 futures = [
                     pool.submit(

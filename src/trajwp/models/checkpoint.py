@@ -17,8 +17,9 @@ from typing import Any
 from torch import nn
 
 from trajwp.atomic import write_bytes_atomic
+from trajwp.config_fields import config_from_json
 from trajwp.errors import TrajwpError
-from trajwp.models.config import CWPConfig, TWPConfig, config_from_json, config_to_json
+from trajwp.models.config import CWPConfig, TWPConfig, config_to_json
 
 WEIGHTS_FILE = "model.safetensors"
 CONFIG_FILE = "config.json"
@@ -113,3 +114,15 @@ def load_checkpoint(folder: str | Path, overrides: dict[str, Any] | None = None)
         raise TrajwpError(f"{weights}: tensor {missing[0]!r} is missing ({len(missing)} in all)")
     model.load_state_dict(state, strict=False)
     return kind, model.eval()
+
+
+def checkpoint_identity(folder: str | Path) -> dict[str, str]:
+    """What a run records of a checkpoint it uses: the folder and its files' sha256."""
+    from trajwp.run_folder import file_digest
+
+    folder = Path(folder)
+    return {
+        "path": str(folder.resolve()),
+        "weights_sha256": file_digest(folder / WEIGHTS_FILE),
+        "config_sha256": file_digest(folder / CONFIG_FILE),
+    }

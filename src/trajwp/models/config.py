@@ -2,10 +2,10 @@
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass, field, fields
+from dataclasses import asdict, dataclass, field
 from typing import Any
 
-from trajwp.errors import TrajwpError, require
+from trajwp.errors import require
 
 RGB_ENCODERS = ("cnn", "dinov3", "resnet50", "none")
 DEPTH_ENCODERS = ("cnn", "ddppo")
@@ -157,25 +157,3 @@ class CWPConfig:
 
 def config_to_json(config: Any) -> dict[str, Any]:
     return asdict(config)
-
-
-def config_from_json(cls: type, data: dict[str, Any], section: str | None = None) -> Any:
-    """A config dataclass from a (partial) dict; nested dataclasses from nested dicts.
-
-    Raises:
-        TrajwpError: an unknown field, named with its section.
-    """
-    section = section or cls.__name__
-    known = {f.name: f for f in fields(cls)}
-    kwargs = {}
-    for key, value in data.items():
-        if key not in known:
-            raise TrajwpError(f"{section}: unknown field {key!r} (known: {', '.join(sorted(known))})")
-        default = known[key].default_factory() if callable(known[key].default_factory) else None
-        if hasattr(default, "__dataclass_fields__") and isinstance(value, dict):
-            kwargs[key] = config_from_json(type(default), value, f"{section}.{key}")
-        elif isinstance(value, list):
-            kwargs[key] = tuple(value)
-        else:
-            kwargs[key] = value
-    return cls(**kwargs)

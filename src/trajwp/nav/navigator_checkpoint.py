@@ -12,9 +12,16 @@ from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 from typing import Any
 
+from trajwp.config_fields import config_from_json
 from trajwp.errors import TrajwpError
-from trajwp.models.checkpoint import CONFIG_FILE, build_model, load_checkpoint, read_checkpoint_config, save_checkpoint
-from trajwp.models.config import config_from_json
+from trajwp.models.checkpoint import (
+    CONFIG_FILE,
+    build_model,
+    checkpoint_identity,
+    load_checkpoint,
+    read_checkpoint_config,
+    save_checkpoint,
+)
 from trajwp.models.navigator_config import TENConfig
 from trajwp.nav.navigator_agent import NavigatorAgent, NavigatorAgentConfig, Policy, navigator_policy
 
@@ -156,3 +163,14 @@ def load_bundle(
     )
     saved_agent = config_from_json(NavigatorAgentConfig, data.get("agent") or {}) if data.get("agent") else None
     return NavigatorBundle(twp_model, ten, agent_config or saved_agent or NavigatorAgentConfig(), cwp_model)
+
+
+def navigator_identity(folder: str | Path) -> dict[str, Any]:
+    """What an evaluation records of a navigator run: its checkpoint's and its predictors' hashes."""
+    folder = Path(folder)
+    data = read_checkpoint_config(folder)
+    predictors = {
+        name: checkpoint_identity(_resolve(str(data[name]), folder)) if data.get(name) else None
+        for name in ("twp", "cwp")
+    }
+    return checkpoint_identity(folder) | predictors

@@ -48,13 +48,17 @@ class AgentConfig:
         return math.radians(self.turn_angle_deg)
 
 
+MAX_RESOLUTION = 1024
+
+
 @dataclass(frozen=True)
 class CameraConfig:
     """The panoramic RGB-D-semantic sensor rig (12 views at 30°, VLN-CE's setting).
 
     Attributes:
         resolution: square image side in pixels (128 for the embedded benchmark; VLN-CE uses 224 for RGB
-            and 256 for depth).
+            and 256 for depth), at most :data:`MAX_RESOLUTION` (a 12-view panorama at 1024 px is already
+            12.6 M rays and ~0.5 GB of images).
         hfov_deg: horizontal field of view in degrees (90); the images are square, so also the vertical.
         height: camera height above the floor in metres (1.25).
         num_views: views in the panorama (12, spaced 360° / num_views, clockwise from the heading).
@@ -74,11 +78,11 @@ class CameraConfig:
     def __post_init__(self) -> None:
         name = type(self).__name__
         _require(
-            isinstance(self.resolution, int) and self.resolution > 0,
+            isinstance(self.resolution, int) and 0 < self.resolution <= MAX_RESOLUTION,
             name,
             "resolution",
             self.resolution,
-            "a positive integer",
+            f"an integer in [1, {MAX_RESOLUTION}] pixels",
         )
         _require(0 < self.hfov_deg < 180, name, "hfov_deg", self.hfov_deg, "in (0, 180)")
         _require(self.height > 0, name, "height", self.height, "> 0 metres")

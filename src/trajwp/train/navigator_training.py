@@ -25,11 +25,9 @@ from __future__ import annotations
 import json
 import logging
 import math
-import multiprocessing
 import os
 import random
 from collections.abc import Callable
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
@@ -50,6 +48,7 @@ from trajwp.nav.navigator_checkpoint import (
     save_navigator,
 )
 from trajwp.nav.teacher import teacher_forcing_probability
+from trajwp.processes import worker_pool
 from trajwp.train.run_files import LOG_FILE, TRAINER_STATE, append_log_row
 
 logger = logging.getLogger(__name__)
@@ -244,12 +243,7 @@ def build_cache(
         decisions = _rollout_episodes(*args, todo, *common)
     else:
         chunks = [todo[i :: cfg.workers] for i in range(cfg.workers)]
-        with ProcessPoolExecutor(
-            cfg.workers,
-            mp_context=multiprocessing.get_context("spawn"),
-            initializer=_rollout_worker_init,
-            initargs=(bundle_args, max(1, cfg.threads // cfg.workers)),
-        ) as pool:
+        with worker_pool(cfg.workers, _rollout_worker_init, (bundle_args, max(1, cfg.threads // cfg.workers))) as pool:
             futures = [pool.submit(_rollout_episodes, *args, chunk, *common) for chunk in chunks if chunk]
             decisions = sum(f.result() for f in futures)
     _barrier(ctx)
@@ -325,16 +319,14 @@ def _validate(out: Path, data: str, cfg: NavigatorTrainConfig, agent: str) -> di
         return {}
     from trajwp.eval.harness import EvalConfig, evaluate
 
-    folder = out / "val"
-    for file in folder.glob("*"):
-        file.unlink()
     metrics = evaluate(
         data,
         "val_unseen",
-        folder,
+        out / "val",
         EvalConfig(agent=agent, resolution=cfg.resolution, seed=cfg.seed, checkpoint=str(out)),
         episodes=cfg.val_episodes,
         workers=cfg.workers,
+        overwrite=True,  # the previous epoch's checkpoint's results
     )
     return {"val_sr": metrics["sr"], "val_spl": metrics["spl"]}
 

@@ -1,0 +1,148 @@
+"""Run folders that cannot be mixed up: what a run is (``run.json``) and who is writing it (a lock).
+
+Every command that writes a resumable folder (``eval nav``, ``collect``, ``train twp``, ``train ten``)
+holds ``FOLDER/.lock`` (an exclusive ``flock``, released by the kernel when the process dies, even by
+``kill -9``) while it works, and records in ``FOLDER/run.json`` what the run is: its command and
+identity (the agent, the data and split with the split file's hash, the checkpoints with their weights'
+hashes, the settings that decide the results). A second process in the same folder is refused and told
+who holds it; a resume with a different identity is refused and told the first field that differs,
+unless it asks to ``--overwrite`` the old results.
+"""
+
+from __future__ import annotations
+
+import fcntl
+import json
+import os
+import shutil
+import socket
+import time
+from collections.abc import Iterator, Sequence
+from contextlib import contextmanager
+from pathlib import Path
+from typing import Any
+
+from trajwp.atomic import write_bytes_atomic
+from trajwp.errors import TrajwpError
+
+RUN_FILE = "run.json"
+LOCK_FILE = ".lock"
+RUN_FORMAT = "trajwp-run-1"
+
+
+class RunFolderError(TrajwpError):
+    """A run folder in use by another process, or holding a different run."""
+
+
+def ensure_folder(path: str | os.PathLike[str], what: str = "--out") -> Path:
+    """``path`` as a folder, made if missing.
+
+    Raises:
+        RunFolderError: ``path`` is an existing file, or cannot be made or written (named).
+    """
+    folder = Path(path)
+    if folder.exists() and not folder.is_dir():
+        raise RunFolderError(f"{what} {folder}: is a file, not a folder (nothing was written)")
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise RunFolderError(f"{what} {folder}: cannot make the folder ({exc.strerror})") from exc
+    if not os.access(folder, os.W_OK | os.X_OK):
+        raise RunFolderError(f"{what} {folder}: the folder is not writable")
+    return folder
+
+
+@contextmanager
+def locked_run(path: str | os.PathLike[str], command: str) -> Iterator[Path]:
+    """Hold ``path``'s lock for the block (the folder is made if missing).
+
+    Raises:
+        RunFolderError: another process holds it (its pid, host, command and start time are named).
+    """
+    folder = ensure_folder(path)
+    lock = folder / LOCK_FILE
+    handle = open(lock, "a+")
+    try:
+        try:
+            fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            holder = lock.read_text().strip() or "another process"
+            raise RunFolderError(f"{folder}: in use by {holder}; wait for it to end or use another --out") from None
+        handle.seek(0)
+        handle.truncate()
+        stamp = time.strftime("%Y-%m-%d %H:%M:%S")
+        handle.write(f"pid {os.getpid()} on {socket.gethostname()} ({command}, since {stamp})\n")
+        handle.flush()
+        yield folder
+    finally:
+        handle.close()  # closing releases the flock
+
+
+def file_digest(path: str | os.PathLike[str]) -> str:
+    """The sha256 of a file, or "missing"."""
+    from trajwp.data.shards import sha256_of
+
+    path = Path(path)
+    return sha256_of(path) if path.is_file() else "missing"
+
+
+def _first_difference(expected: Any, found: Any, prefix: str = "") -> str | None:
+    if isinstance(expected, dict) and isinstance(found, dict):
+        for key in sorted(set(expected) | set(found)):
+            difference = _first_difference(expected.get(key), found.get(key), f"{prefix}{key}.")
+            if difference:
+                return difference
+        return None
+    if expected != found:
+        return f"{prefix.rstrip('.')} is {found!r} there, {expected!r} here"
+    return None
+
+
+def claim_run(
+    folder: Path, command: str, identity: dict[str, Any], overwrite: bool = False, outputs: Sequence[str] = ()
+) -> bool:
+    """Record ``identity`` as the run of ``folder``, or check that a run already there is the same.
+
+    Args:
+        folder: the run folder (already locked by :func:`locked_run`).
+        command: the command that makes the run ("eval nav", ...).
+        identity: JSON-able fields that decide the run's results.
+        overwrite: remove ``outputs`` of a different (or unrecorded) run and take the folder over.
+        outputs: the run's files and folders, relative to ``folder``.
+
+    Returns:
+        True where the folder already held this run (a resume), False for a new one.
+
+    Raises:
+        RunFolderError: the folder holds another run, or results without a ``run.json``, and
+            ``overwrite`` is not set.
+    """
+    record = folder / RUN_FILE
+    present = [name for name in outputs if (folder / name).exists()]
+    stored = None
+    if record.is_file():
+        try:
+            stored = json.loads(record.read_text())
+        except (OSError, ValueError) as exc:
+            raise RunFolderError(
+                f"{record}: not a readable run record ({exc}); use --overwrite or a new --out"
+            ) from exc
+    wanted = json.loads(json.dumps({"format": RUN_FORMAT, "command": command, "identity": identity}))
+    if stored is not None:
+        stored = {key: stored.get(key) for key in wanted}
+        difference = _first_difference(wanted, stored)
+        if difference is None:
+            return True
+        problem = f"holds another run ({difference})"
+    elif present:
+        problem = f"holds {', '.join(present)} but no {RUN_FILE} (an older trajwp's run, or not a run)"
+    else:
+        write_bytes_atomic(record, json.dumps(wanted, indent=1, sort_keys=True).encode())
+        return False
+    if not overwrite:
+        raise RunFolderError(f"{folder}: {problem}; use a new --out, or --overwrite to replace its results")
+    for name in present:
+        target = folder / name
+        shutil.rmtree(target) if target.is_dir() else target.unlink()
+    write_bytes_atomic(record, json.dumps(wanted, indent=1, sort_keys=True).encode())
+    return False
