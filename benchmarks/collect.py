@@ -21,10 +21,9 @@ import numpy as np
 
 from timing import median_seconds
 from trajwp.data.clearance_refinement import refine_trajectory
-from trajwp.data.collect import collect
+from trajwp.data.collect import LOG_FILE, collect
 from trajwp.data.dataset import DatasetConfig, generate_dataset
 from trajwp.data.rollouts import free_travel_distances
-from trajwp.data.shards import ShardIndex
 from trajwp.geometry.tsdf import build_tsdf
 from trajwp.sim.config import CameraConfig
 from trajwp.sim.pathfinder import PathFinder
@@ -69,11 +68,12 @@ def main() -> None:
         start = time.perf_counter()
         stats = collect(data, "train", Path(tmp) / "shards", workers=args.workers)
         seconds = time.perf_counter() - start
-        entries = sorted(ShardIndex.load(Path(tmp) / "shards").shards.values(), key=lambda e: e["file"])
+        log = (Path(tmp) / "shards" / LOG_FILE).read_text().splitlines()
+        timings = sorted((json.loads(line) for line in log), key=lambda e: e["scene"])
     results["collect_samples"] = stats["samples"]
     results["collect_seconds"] = seconds
     results["collect_samples_per_s"] = stats["samples"] / seconds
-    results["worker_rss_mb_by_scene"] = [round(e["worker_rss_mb"] or 0) for e in entries]
+    results["worker_rss_mb_by_scene"] = [round(e["worker_rss_mb"] or 0) for e in timings]
 
     if args.json:
         print(json.dumps(results, indent=1))

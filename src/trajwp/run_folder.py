@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import fcntl
 import json
+import logging
 import os
 import shutil
 import socket
@@ -24,6 +25,8 @@ from typing import Any
 
 from trajwp.atomic import write_bytes_atomic
 from trajwp.errors import TrajwpError
+
+logger = logging.getLogger(__name__)
 
 RUN_FILE = "run.json"
 LOCK_FILE = ".lock"
@@ -99,7 +102,12 @@ def _first_difference(expected: Any, found: Any, prefix: str = "") -> str | None
 
 
 def claim_run(
-    folder: Path, command: str, identity: dict[str, Any], overwrite: bool = False, outputs: Sequence[str] = ()
+    folder: Path,
+    command: str,
+    identity: dict[str, Any],
+    overwrite: bool | None = False,
+    outputs: Sequence[str] = (),
+    adopt_unrecorded: bool = False,
 ) -> bool:
     """Record ``identity`` as the run of ``folder``, or check that a run already there is the same.
 
@@ -107,11 +115,16 @@ def claim_run(
         folder: the run folder (already locked by :func:`locked_run`).
         command: the command that makes the run ("eval nav", ...).
         identity: JSON-able fields that decide the run's results.
-        overwrite: remove ``outputs`` of a different (or unrecorded) run and take the folder over.
+        overwrite: remove ``outputs`` of a different (or unrecorded) run and take the folder over; None
+            where the command offers no ``--overwrite``.
         outputs: the run's files and folders, relative to ``folder``.
+        adopt_unrecorded: record ``identity`` for outputs without a ``run.json`` (a run of an older trajwp)
+            instead of refusing them; for commands with their own guard against reuse (training's
+            ``--resume``).
 
     Returns:
-        True where the folder already held this run (a resume), False for a new one.
+        True where the folder already held this run (a resume), False for a new one. A record without
+        any of the outputs (a run that failed before writing anything) is simply replaced.
 
     Raises:
         RunFolderError: the folder holds another run, or results without a ``run.json``, and
@@ -128,19 +141,24 @@ def claim_run(
                 f"{record}: not a readable run record ({exc}); use --overwrite or a new --out"
             ) from exc
     wanted = json.loads(json.dumps({"format": RUN_FORMAT, "command": command, "identity": identity}))
-    if stored is not None:
+    if stored is not None and present:
         stored = {key: stored.get(key) for key in wanted}
         difference = _first_difference(wanted, stored)
         if difference is None:
             return True
         problem = f"holds another run ({difference})"
+    elif present and adopt_unrecorded:
+        logger.warning("%s: a run without %s (an older trajwp's); recording it as this run", folder, RUN_FILE)
+        write_bytes_atomic(record, json.dumps(wanted, indent=1, sort_keys=True).encode())
+        return True
     elif present:
         problem = f"holds {', '.join(present)} but no {RUN_FILE} (an older trajwp's run, or not a run)"
     else:
         write_bytes_atomic(record, json.dumps(wanted, indent=1, sort_keys=True).encode())
         return False
     if not overwrite:
-        raise RunFolderError(f"{folder}: {problem}; use a new --out, or --overwrite to replace its results")
+        remedy = "use a new --out" + (", or --overwrite to replace its results" if overwrite is not None else "")
+        raise RunFolderError(f"{folder}: {problem}; {remedy}")
     for name in present:
         target = folder / name
         shutil.rmtree(target) if target.is_dir() else target.unlink()

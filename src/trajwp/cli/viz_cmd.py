@@ -110,7 +110,7 @@ def cmd_candidates(args: argparse.Namespace) -> int:
     if index is None or args.scene not in index.shards:
         raise TrajwpError(f"{args.shards}: no shard for scene {args.scene!r}")
     entry = index.shards[args.scene]
-    reader = ShardReader(Path(args.shards) / entry["file"])
+    reader = ShardReader.indexed(Path(args.shards), entry)
     samples = [s for s in (reader.sample(i) for i in range(len(reader))) if int(s["kind"]) == GRAPH_SOURCE]
     samples = samples[: args.sources]
     rgb = torch.from_numpy(np.stack([s["rgb"] for s in samples]))

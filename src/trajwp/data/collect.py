@@ -24,9 +24,13 @@ from trajwp.data.shards import STATS_FILE, ShardError, ShardIndex, config_mismat
 from trajwp.data.twp_samples import CollectConfig, collect_scene_samples
 from trajwp.errors import TrajwpError
 from trajwp.processes import worker_pool
+from trajwp.run_folder import file_digest, locked_run
 from trajwp.sim.episodes import read_split, resolve_scene
 
 logger = logging.getLogger(__name__)
+
+TIMING_KEY = "timing"
+LOG_FILE = "collect_log.jsonl"  # per shard as it arrives: scene, seconds, worker memory (not part of the data)
 
 
 def split_scenes(data_dir: Path, split: str) -> dict[str, Path]:
@@ -49,7 +53,8 @@ def split_scenes(data_dir: Path, split: str) -> dict[str, Path]:
 
 
 def collect_scene_shard(scene_path: str, scene_name: str, config: dict[str, Any], out: str) -> dict[str, Any]:
-    """Collect one scene and write its shard (runs in a worker process or a Ray task); its index entry."""
+    """Collect one scene and write its shard (runs in a worker process or a Ray task); its index entry,
+    with the worker's time and memory under :data:`TIMING_KEY` (they go to the log, not the index)."""
     cfg = CollectConfig.from_json(config)
     start = time.perf_counter()
     samples, stats = collect_scene_samples(Path(scene_path), scene_name, cfg)
@@ -63,9 +68,11 @@ def collect_scene_shard(scene_path: str, scene_name: str, config: dict[str, Any]
         "trajectories": stats.trajectories,
         "sha256": checksum,
         "stats": asdict(stats),
-        "seconds": time.perf_counter() - start,
-        "worker_max_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0,
-        "worker_rss_mb": _current_rss_mb(),
+        TIMING_KEY: {
+            "seconds": time.perf_counter() - start,
+            "worker_max_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0,
+            "worker_rss_mb": _current_rss_mb(),
+        },
     }
 
 
@@ -137,20 +144,37 @@ def collect(
         progress: called with (scenes done, scenes in all) as shards arrive.
 
     Raises:
-        TrajwpError: a bad split, or ``out`` holding shards of another configuration.
+        TrajwpError: a bad split, or ``out`` holding shards of another configuration, dataset or split.
+        RunFolderError: another process is collecting into ``out``.
     """
     cfg = config or CollectConfig()
-    out = Path(out)
     scenes = split_scenes(Path(data_dir), split)
-    source = {"data": str(Path(data_dir).resolve()), "split": split}
+    with locked_run(out, "collect") as folder:
+        return _collect_into(folder, Path(data_dir), split, scenes, cfg, workers, use_ray, progress)
+
+
+def _collect_into(
+    out: Path,
+    data_dir: Path,
+    split: str,
+    scenes: dict[str, Path],
+    cfg: CollectConfig,
+    workers: int,
+    use_ray: bool,
+    progress: Callable[[int, int], None] | None,
+) -> dict[str, Any]:
+    split_file = data_dir / split / f"{split}.json.gz"
+    source = {"data": str(data_dir.resolve()), "split": split, "split_sha256": file_digest(split_file)}
     index = ShardIndex.load(out)
     if index is None:
         index = ShardIndex(out, cfg.to_json(), source, {})
     else:
-        mismatch = config_mismatch(cfg.to_json(), index.config)
+        mismatch = config_mismatch(cfg.to_json(), index.config) or config_mismatch(
+            source, {key: index.source.get(key, source[key]) for key in source}
+        )
         if mismatch:
             raise ShardError(
-                f"{out / 'index.json'}: collected with another configuration ({mismatch}); use a new --out"
+                f"{out / 'index.json'}: collected with another configuration or data ({mismatch}); use a new --out"
             )
         for name in index.verify():
             logger.warning("%s: shard %s is missing or fails its checksum; collecting it again", out, name)
@@ -164,8 +188,11 @@ def collect(
     if progress:
         progress(done, len(scenes))
     for entry in runner(jobs, workers):
+        timing = entry.pop(TIMING_KEY)
         index.shards[entry["scene"]] = entry
         index.save()
+        with (out / LOG_FILE).open("a") as log:
+            log.write(json.dumps({"scene": entry["scene"], **timing}) + "\n")
         done += 1
         if progress:
             progress(done, len(scenes))

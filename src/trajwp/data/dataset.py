@@ -115,7 +115,7 @@ def _build_scene(out: str, index: int, held_out: bool, cfg: DatasetConfig) -> _S
 def generate_dataset(
     out: str | os.PathLike[str], config: DatasetConfig | None = None, workers: int = 1, progress=None
 ) -> dict[str, Any]:
-    """Generate the benchmark into ``out``; returns the manifest.
+    """Generate the benchmark into ``out``; returns the manifest (``dataset.json``) and the ``seconds`` it took.
 
     Args:
         workers: processes building scenes in parallel.
@@ -171,10 +171,9 @@ def generate_dataset(
         },
         "episodes": counts,
         "vocab_size": len(vocab.word_list),
-        "seconds": round(time.perf_counter() - started, 2),
     }
     write_bytes_atomic(out / "dataset.json", json.dumps(manifest, indent=1).encode())
-    return manifest
+    return manifest | {"seconds": round(time.perf_counter() - started, 2)}  # not in the file: same seed, same bytes
 
 
 def _renumber(episode: Episode, episode_id: int, trajectory_id: int) -> Episode:

@@ -28,7 +28,8 @@ class TWPShardDataset(Dataset):
         tsdf_size, tsdf_resolution: if given, the shards' TSDF grid must equal them (metres).
 
     Raises:
-        ShardError: no index, or shards of another horizon or grid (naming the index and the field).
+        ShardError: no index, shards of another horizon or grid (naming the index and the field), or a
+            shard missing or failing its checksum (named).
     """
 
     def __init__(
@@ -52,7 +53,7 @@ class TWPShardDataset(Dataset):
             if wanted is not None and abs(float(wanted) - float(found)) > 1e-9:
                 raise ShardError(f"{self.root / INDEX_FILE}: shards have {field} = {found}, expected {wanted}")
         entries = [entry for _, entry in sorted(index.shards.items())]
-        self.readers = [ShardReader(self.root / entry["file"]) for entry in entries]
+        self.readers = [ShardReader.indexed(self.root, entry) for entry in entries]
         counts = [entry["samples"] for entry in entries]
         self._starts = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
 

@@ -104,6 +104,32 @@ def _normalise_zip(path: Path) -> None:
             target.writestr(zipfile.ZipInfo(name, date_time=(1980, 1, 1, 0, 0, 0)), members[name])
 
 
+_VERIFIED: set[tuple[str, int, int, str]] = set()  # (path, size, mtime_ns, sha256) checked in this process
+
+
+def verify_shard(path: Path, entry: dict[str, Any]) -> None:
+    """Check a shard file against its ``index.json`` entry: it exists, and its sha256 is the recorded one
+    (hashed once per process for a file of unchanged size and time).
+
+    Raises:
+        ShardError: the file is missing, or not the one indexed (changed, swapped or damaged), named.
+    """
+    path = Path(path)
+    try:
+        info = path.stat()
+    except OSError as exc:
+        raise ShardError(f"{path}: shard listed in {INDEX_FILE} is missing ({exc.strerror})") from exc
+    key = (str(path.resolve()), info.st_size, info.st_mtime_ns, str(entry.get("sha256")))
+    if key in _VERIFIED:
+        return
+    if sha256_of(path) != entry.get("sha256"):
+        raise ShardError(
+            f"{path}: shard does not match its checksum in {INDEX_FILE} (changed, swapped or damaged since it was "
+            f"collected); rerun `trajwp collect` with the same --out to collect it again"
+        )
+    _VERIFIED.add(key)
+
+
 class ShardReader:
     """Lazy reader of one shard: opens the zip on first use (and again in a forked worker)."""
 
@@ -145,11 +171,21 @@ class ShardReader:
         root = self._open()
         assert self._offsets is not None
         lo, hi = int(self._offsets[index]), int(self._offsets[index + 1])
-        out = {name: np.asarray(root[name][index]).reshape(root[name].shape[1:]) for name in SAMPLE_FIELDS}
-        out["waypoints"] = np.asarray(root["waypoints"][lo:hi])
-        for name in TRAJECTORY_FIELDS:
-            out[name] = np.asarray(root[name][lo:hi])
+        try:
+            out = {name: np.asarray(root[name][index]).reshape(root[name].shape[1:]) for name in SAMPLE_FIELDS}
+            out["waypoints"] = np.asarray(root["waypoints"][lo:hi])
+            for name in TRAJECTORY_FIELDS:
+                out[name] = np.asarray(root[name][lo:hi])
+        except (KeyError, ValueError, OSError, zipfile.BadZipFile) as exc:
+            raise ShardError(f"{self.path}: sample {index} cannot be read ({type(exc).__name__}: {exc})") from exc
         return out
+
+    @classmethod
+    def indexed(cls, root: Path, entry: dict[str, Any]) -> ShardReader:
+        """The reader of an ``index.json`` entry of the folder ``root``, its file verified first."""
+        path = Path(root) / entry["file"]
+        verify_shard(path, entry)
+        return cls(path)
 
 
 @dataclass
@@ -183,8 +219,9 @@ class ShardIndex:
         """Drop the shards whose file is missing or whose checksum is wrong; returns their names."""
         bad = []
         for name, entry in list(self.shards.items()):
-            path = self.root / entry["file"]
-            if not path.is_file() or sha256_of(path) != entry["sha256"]:
+            try:
+                verify_shard(self.root / entry["file"], entry)
+            except ShardError:
                 bad.append(name)
                 del self.shards[name]
         return bad

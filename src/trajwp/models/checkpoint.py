@@ -14,10 +14,11 @@ import tempfile
 from pathlib import Path
 from typing import Any
 
+import torch
 from torch import nn
 
 from trajwp.atomic import write_bytes_atomic
-from trajwp.config_fields import config_from_json
+from trajwp.config_fields import config_from_json, config_in_file
 from trajwp.errors import TrajwpError
 from trajwp.models.config import CWPConfig, TWPConfig, config_to_json
 
@@ -39,7 +40,9 @@ def build_model(kind: str, config: Any) -> nn.Module:
 def config_class(kind: str) -> type:
     from trajwp.models.navigator_config import TENConfig
 
-    return {"twp": TWPConfig, "cwp": CWPConfig, "ten": TENConfig}.get(kind, TWPConfig)
+    if kind not in MODEL_KINDS:
+        raise TrajwpError(f"unknown model {kind!r} (choose from: {', '.join(MODEL_KINDS)})")
+    return {"twp": TWPConfig, "cwp": CWPConfig, "ten": TENConfig}[kind]
 
 
 def _saved_state(model: nn.Module) -> dict[str, Any]:
@@ -67,15 +70,24 @@ def save_checkpoint(folder: str | Path, kind: str, model: nn.Module, extra: dict
 
 
 def read_checkpoint_config(folder: str | Path) -> dict[str, Any]:
+    """A checkpoint's ``config.json``, its model kind and config checked (types included).
+
+    Raises:
+        TrajwpError: a missing or unparsable file, an unknown model kind, or a config field of the wrong
+            type or value (the file and field named).
+    """
     path = Path(folder) / CONFIG_FILE
     try:
         data = json.loads(path.read_text())
-        kind = data["model"]
-        config_from_json(config_class(kind), data["config"])
-    except (OSError, ValueError, KeyError) as exc:
+    except (OSError, ValueError) as exc:
         raise TrajwpError(f"{path}: not a trajwp checkpoint config ({exc})") from exc
+    if not isinstance(data, dict) or "model" not in data or "config" not in data:
+        raise TrajwpError(f"{path}: not a trajwp checkpoint config (it needs the fields 'model' and 'config')")
+    kind = data["model"]
     if kind not in MODEL_KINDS:
-        raise TrajwpError(f"{path}: model {kind!r} is not one of {MODEL_KINDS}")
+        raise TrajwpError(f"{path}: field 'model' is {kind!r}, not one of {', '.join(MODEL_KINDS)}")
+    with config_in_file(path):
+        config_from_json(config_class(kind), data["config"], "config")
     return data
 
 
@@ -95,7 +107,9 @@ def load_checkpoint(folder: str | Path, overrides: dict[str, Any] | None = None)
     data = read_checkpoint_config(folder)
     kind = data["model"]
     merged = data["config"] | (overrides or {})
-    model = build_model(kind, config_from_json(config_class(kind), merged))
+    with config_in_file(folder / CONFIG_FILE):
+        config = config_from_json(config_class(kind), merged, "config")
+    model = build_model(kind, config)
     weights = folder / WEIGHTS_FILE
     try:
         state = load_file(weights)
@@ -112,6 +126,13 @@ def load_checkpoint(folder: str | Path, overrides: dict[str, Any] | None = None)
     missing = sorted(set(own) - set(state))
     if missing:
         raise TrajwpError(f"{weights}: tensor {missing[0]!r} is missing ({len(missing)} in all)")
+    for name, tensor in state.items():
+        if tensor.is_floating_point() and not bool(torch.isfinite(tensor).all()):
+            bad = int((~torch.isfinite(tensor)).sum())
+            raise TrajwpError(
+                f"{weights}: tensor {name!r} holds {bad} non-finite values (NaN or inf): the file is corrupt "
+                "or the run diverged"
+            )
     model.load_state_dict(state, strict=False)
     return kind, model.eval()
 

@@ -36,7 +36,7 @@ import numpy as np
 import torch
 
 from trajwp.errors import TrajwpError, require
-from trajwp.models.checkpoint import CONFIG_FILE
+from trajwp.models.checkpoint import CONFIG_FILE, checkpoint_identity
 from trajwp.models.navigator_config import TENConfig
 from trajwp.models.ten import navigation_loss
 from trajwp.nav.nav_state import collate_states
@@ -49,7 +49,8 @@ from trajwp.nav.navigator_checkpoint import (
 )
 from trajwp.nav.teacher import teacher_forcing_probability
 from trajwp.processes import worker_pool
-from trajwp.train.run_files import LOG_FILE, TRAINER_STATE, append_log_row
+from trajwp.run_folder import file_digest
+from trajwp.train.run_files import LOG_FILE, TRAINER_STATE, append_log_row, read_torch_file, training_run
 
 logger = logging.getLogger(__name__)
 
@@ -155,7 +156,7 @@ def load_cache(folders: list[Path]) -> list[tuple[dict[str, Any], str, np.ndarra
     out = []
     for folder in folders:
         for file in sorted(folder.glob("*.pt"), key=lambda p: int(p.stem)):
-            data = torch.load(file, weights_only=False)
+            data = read_torch_file(file, "decision cache")
             out.extend((s, data["text"], data["tokens"]) for s in data["states"])
     return out
 
@@ -346,7 +347,32 @@ def train_navigator(
 
     Raises:
         TrajwpError: ``out`` holds a run and ``resume`` is not set; a checkpoint that does not fit.
+        RunFolderError: ``out`` is in use, or holds a run on other data or predictors.
     """
+    train_split = Path(data) / "train" / "train.json.gz"
+    identity = {
+        "data": str(Path(data).resolve()),
+        "train_split_sha256": file_digest(train_split),
+        "twp": checkpoint_identity(twp_checkpoint),
+        "cwp": checkpoint_identity(cwp_checkpoint) if cwp_checkpoint else None,
+    }
+    with training_run(Path(out), "train ten", identity, int(os.environ.get("RANK", "0")) == 0):
+        return _train_navigator(
+            data, out, twp_checkpoint, ten_config, train_config, agent_config, cwp_checkpoint, resume, progress
+        )
+
+
+def _train_navigator(
+    data: str | Path,
+    out: str | Path,
+    twp_checkpoint: str | Path,
+    ten_config: TENConfig | None,
+    train_config: NavigatorTrainConfig | None,
+    agent_config: NavigatorAgentConfig | None,
+    cwp_checkpoint: str | Path | None,
+    resume: bool,
+    progress: Callable[[str, int, int, dict[str, float]], None] | None,
+) -> dict[str, Any]:
     cfg = train_config or NavigatorTrainConfig()
     agent_cfg = agent_config or NavigatorAgentConfig()
     data, out = str(data), Path(out)
@@ -372,7 +398,7 @@ def train_navigator(
     params = [p for p in ten.parameters() if p.requires_grad]
     optimiser = torch.optim.AdamW(params, lr=cfg.lr, weight_decay=cfg.weight_decay)
     if resuming:
-        saved = torch.load(state_file, weights_only=False)
+        saved = read_torch_file(state_file, "trainer state")
         optimiser.load_state_dict(saved["optimiser"])
         run = _Progress(**saved["progress"])
         torch.set_rng_state(saved["rng"])

@@ -25,11 +25,12 @@ import torch
 from torch.utils.data import DataLoader, Subset
 
 from trajwp.data.shard_dataset import TWPShardDataset, collate_samples
-from trajwp.data.shards import ShardIndex, ShardReader
+from trajwp.data.shards import INDEX_FILE, ShardIndex, ShardReader
 from trajwp.errors import TrajwpError, require
 from trajwp.models.checkpoint import CONFIG_FILE, build_model, load_checkpoint, save_checkpoint
 from trajwp.models.location_prior import box_nms
-from trajwp.train.run_files import LOG_FILE, TRAINER_STATE, append_log_row
+from trajwp.run_folder import file_digest
+from trajwp.train.run_files import LOG_FILE, TRAINER_STATE, append_log_row, read_torch_file, training_run
 
 logger = logging.getLogger(__name__)
 
@@ -81,7 +82,7 @@ def training_displacements(shards: Path) -> np.ndarray:
         raise TrajwpError(f"{shards}: no shard index")
     parts = []
     for _, entry in sorted(index.shards.items()):
-        reader = ShardReader(shards / entry["file"])
+        reader = ShardReader.indexed(shards, entry)
         adjusted, filled = reader.array("adjusted"), reader.array("filled")
         parts.append(adjusted[filled > 0])
     return np.concatenate(parts)
@@ -159,7 +160,29 @@ def train_predictor(
 
     Raises:
         TrajwpError: ``out`` already holds a run and ``resume`` is not set, or shards of another horizon.
+        RunFolderError: ``out`` is in use, or holds a run of another model kind or on other shards.
     """
+    identity = {
+        "model": kind,
+        "shards": str(Path(shards).resolve()),
+        "shards_index_sha256": file_digest(Path(shards) / INDEX_FILE),
+        "val_shards": str(Path(val_shards).resolve()) if val_shards else None,
+        "val_index_sha256": file_digest(Path(val_shards) / INDEX_FILE) if val_shards else None,
+    }
+    with training_run(Path(out), f"train {kind}", identity):
+        return _train_predictor(kind, shards, out, model_config, train_config, val_shards, resume, progress)
+
+
+def _train_predictor(
+    kind: str,
+    shards: str | Path,
+    out: str | Path,
+    model_config,
+    train_config: TrainConfig | None,
+    val_shards: str | Path | None,
+    resume: bool,
+    progress: Callable[[int, int, dict[str, float]], None] | None,
+) -> dict[str, Any]:
     cfg = train_config or TrainConfig()
     out = Path(out)
     torch.set_num_threads(cfg.threads)
@@ -183,7 +206,7 @@ def train_predictor(
     if resume and state_file.is_file():
         _, loaded = load_checkpoint(out)
         model.load_state_dict(loaded.state_dict())
-        state = torch.load(state_file, weights_only=False)
+        state = read_torch_file(state_file, "trainer state")
         optimiser.load_state_dict(state["optimiser"])
         schedule.load_state_dict(state["schedule"])
         torch.set_rng_state(state["rng"])
