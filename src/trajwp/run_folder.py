@@ -23,7 +23,7 @@ from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
-from trajwp.atomic import write_bytes_atomic
+from trajwp.atomic import ensure_folder, write_bytes_atomic
 from trajwp.errors import TrajwpError
 
 logger = logging.getLogger(__name__)
@@ -35,24 +35,6 @@ RUN_FORMAT = "trajwp-run-1"
 
 class RunFolderError(TrajwpError):
     """A run folder in use by another process, or holding a different run."""
-
-
-def ensure_folder(path: str | os.PathLike[str], what: str = "--out") -> Path:
-    """``path`` as a folder, made if missing.
-
-    Raises:
-        RunFolderError: ``path`` is an existing file, or cannot be made or written (named).
-    """
-    folder = Path(path)
-    if folder.exists() and not folder.is_dir():
-        raise RunFolderError(f"{what} {folder}: is a file, not a folder (nothing was written)")
-    try:
-        folder.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise RunFolderError(f"{what} {folder}: cannot make the folder ({exc.strerror})") from exc
-    if not os.access(folder, os.W_OK | os.X_OK):
-        raise RunFolderError(f"{what} {folder}: the folder is not writable")
-    return folder
 
 
 @contextmanager

@@ -51,6 +51,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 
 def cmd_collect(args: argparse.Namespace) -> int:
+    from trajwp.config_fields import config_in_file
     from trajwp.data.collect import collect
     from trajwp.data.twp_samples import CollectConfig
 
@@ -59,8 +60,11 @@ def cmd_collect(args: argparse.Namespace) -> int:
         if value is not None:
             overrides[key] = value
     if args.demo_sources is not None:
-        overrides.setdefault("demonstrations", {})["sources_per_scene"] = args.demo_sources
-    config = CollectConfig.from_json(overrides)
+        demonstrations = overrides.get("demonstrations", {})
+        if isinstance(demonstrations, dict):  # anything else is refused by the config's type check
+            overrides["demonstrations"] = demonstrations | {"sources_per_scene": args.demo_sources}
+    with config_in_file(args.config):
+        config = CollectConfig.from_json(overrides)
     bar = progress(total=None, desc="scenes", unit="scene")
 
     def advance(done: int, total: int) -> None:

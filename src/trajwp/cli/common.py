@@ -159,11 +159,14 @@ def progress(iterable=None, **kwargs):
     return tqdm(iterable, **kwargs)
 
 
-def read_config_file(path: str) -> dict[str, Any]:
+def read_config_file(path: str, sections: tuple[str, ...] = ()) -> dict[str, Any]:
     """A config mapping from a ``.yaml`` / ``.yml`` or ``.json`` file.
 
+    Args:
+        sections: the top-level sections the file may have (none: any field).
+
     Raises:
-        TrajwpError: a missing or unparsable file, or one that is not a mapping.
+        TrajwpError: a missing or unparsable file, one that is not a mapping, or an unknown section.
     """
     from pathlib import Path
 
@@ -182,4 +185,10 @@ def read_config_file(path: str) -> dict[str, Any]:
         raise TrajwpError(f"{file}: not a readable config file ({exc})") from exc
     if not isinstance(data, dict):
         raise TrajwpError(f"{file}: a config file must hold a mapping of fields, got {type(data).__name__}")
+    unknown = sorted(set(data) - set(sections)) if sections else []
+    if unknown:
+        raise TrajwpError(f"{file}: unknown section(s) {unknown} (known: {', '.join(sections)})")
+    for name in sections:
+        if name in data and not isinstance(data[name], dict):
+            raise TrajwpError(f"{file}: section {name!r} must be a mapping of fields, got {data[name]!r}")
     return data

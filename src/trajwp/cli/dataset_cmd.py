@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import os
 
+from trajwp.atomic import ensure_folder
 from trajwp.cli.common import add_output_arguments, add_style_arguments, emit, int_at_least, progress, seed_value
 
 
@@ -52,6 +53,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 def cmd_generate(args: argparse.Namespace) -> int:
     from trajwp.data.dataset import DatasetConfig, generate_dataset
 
+    ensure_folder(args.out)
     config = DatasetConfig(
         train_scenes=args.train_scenes,
         val_unseen_scenes=args.val_unseen_scenes,

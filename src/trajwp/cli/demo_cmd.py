@@ -4,10 +4,10 @@ from __future__ import annotations
 
 import argparse
 import math
-from pathlib import Path
 
 import numpy as np
 
+from trajwp.atomic import ensure_folder
 from trajwp.cli.common import add_output_arguments, emit, finite_float, progress, resolution_value, seed_value
 
 
@@ -33,7 +33,7 @@ def cmd_demo(args: argparse.Namespace) -> int:
     from trajwp.sim.scene_io import save_scene
     from trajwp.viz.topdown import draw_topdown, panorama_strip, save_figure
 
-    out = Path(args.out)
+    out = ensure_folder(args.out)
     scene = generate_apartment(args.seed)
     save_scene(scene, out / "scene")
     sim = EmbeddedSimulator(scene, camera=CameraConfig(resolution=args.resolution))

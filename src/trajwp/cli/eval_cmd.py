@@ -66,9 +66,7 @@ def format_table(metrics: dict[str, float]) -> list[str]:
 
 def cmd_nav(args: argparse.Namespace) -> int:
     from trajwp.eval.harness import EvalConfig, evaluate
-    from trajwp.sim.config import CameraConfig
 
-    CameraConfig(resolution=args.resolution)  # validates the resolution before any work
     config = EvalConfig(
         agent=args.agent,
         resolution=args.resolution,

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import argparse
 
+from trajwp.atomic import ensure_folder
 from trajwp.cli.common import add_output_arguments, emit, int_at_least, progress, resolution_value, seed_value
 
 _ORDER = ("mean_abs_delta", "abs_mean_delta", "open_waypoints", "open_points", "d_c", "d_h", "near_obstacle", "nodes")
@@ -114,6 +115,7 @@ def cmd_benchmark(args: argparse.Namespace) -> int:
     from trajwp.errors import TrajwpError
     from trajwp.eval.predictor_benchmark import predictor_benchmark
 
+    ensure_folder(args.out)
     baselines = {}
     if args.cwp_depth:
         baselines["CWP depth-only (ETPNav)"] = (args.cwp_depth, "ETPNav (CWP, depth)")
@@ -154,6 +156,7 @@ def cmd_benchmark_nav(args: argparse.Namespace) -> int:
     from trajwp.eval.nav_benchmark import nav_benchmark
     from trajwp.nav.agents import NAVIGATOR_AGENTS
 
+    ensure_folder(args.out)
     agents = {}
     for item in args.agent:
         name, sep, run = item.partition("=")

@@ -5,10 +5,10 @@ from __future__ import annotations
 import argparse
 import math
 import time
-from pathlib import Path
 
 import numpy as np
 
+from trajwp.atomic import ensure_folder, ensure_output_file
 from trajwp.cli.common import (
     HEADING_HELP,
     add_output_arguments,
@@ -21,7 +21,7 @@ from trajwp.cli.common import (
     resolution_value,
     seed_value,
 )
-from trajwp.errors import NavigationError, TrajwpError
+from trajwp.errors import NavigationError
 from trajwp.sim.agent import Action, parse_action
 from trajwp.sim.config import AgentConfig, CameraConfig
 from trajwp.sim.semantics import CATEGORIES
@@ -125,6 +125,7 @@ def cmd_generate(args: argparse.Namespace) -> int:
     from trajwp.sim.procedural import generate_apartment
     from trajwp.sim.scene_io import save_scene
 
+    ensure_folder(args.out)
     start = time.perf_counter()
     scene = generate_apartment(args.seed, apartment_config(args))
     out = save_scene(scene, args.out)
@@ -151,9 +152,7 @@ def cmd_render(args: argparse.Namespace) -> int:
     from trajwp.atomic import write_bytes_atomic
 
     camera = CameraConfig(resolution=args.resolution)
-    out = Path(args.out)
-    if out.suffix != ".npz":
-        raise TrajwpError(f"--out must end in .npz, got {out}")
+    out = ensure_output_file(args.out, suffixes=(".npz",))
     sim = _simulator(args, camera)
     position = _place(sim.pathfinder, args.position, args.snap, "--position")
     sim.reset(position, math.radians(args.heading))
@@ -244,6 +243,7 @@ def cmd_walk(args: argparse.Namespace) -> int:
 def cmd_topdown(args: argparse.Namespace) -> int:
     from trajwp.viz.topdown import draw_topdown, save_figure
 
+    ensure_output_file(args.out, suffixes=(".png",))
     sim = _simulator(args)
     out = save_figure(draw_topdown(sim.scene, sim.pathfinder, title=str(args.scene)), args.out)
     print(f"wrote {out}")

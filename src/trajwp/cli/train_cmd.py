@@ -7,7 +7,6 @@ import argparse
 import os
 
 from trajwp.cli.common import add_output_arguments, emit, int_at_least, progress, read_config_file, seed_value
-from trajwp.errors import TrajwpError
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -41,13 +40,13 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 
 def cmd_train(args: argparse.Namespace) -> int:
-    from trajwp.config_fields import config_from_json
+    from trajwp.config_fields import config_from_json, config_in_file
     from trajwp.models.checkpoint import config_class
     from trajwp.train.predictor_training import TrainConfig, train_predictor
 
-    sections = read_config_file(args.config) if args.config else {}
+    sections = read_config_file(args.config, ("model", "train")) if args.config else {}
     model_fields = dict(sections.get("model", {}))
-    encoder = dict(model_fields.get("encoder", {}))
+    encoder = dict(model_fields.get("encoder") or {})
     for key, value in (
         ("rgb", args.rgb),
         ("rgb_weights", args.rgb_weights),
@@ -64,8 +63,9 @@ def cmd_train(args: argparse.Namespace) -> int:
     for key, value in (("epochs", args.epochs), ("batch_size", args.batch_size), ("seed", args.seed)):
         if value is not None:
             train_fields[key] = value
-    model_config = config_from_json(config_class(args.model), model_fields)
-    train_config = config_from_json(TrainConfig, train_fields)
+    with config_in_file(args.config):
+        model_config = config_from_json(config_class(args.model), model_fields, "model")
+        train_config = config_from_json(TrainConfig, train_fields, "train")
     bar = progress(total=None, desc=f"train {args.model}", unit="step")
 
     def advance(step: int, total: int, losses: dict[str, float]) -> None:
@@ -119,17 +119,14 @@ def register_ten(commands: argparse._SubParsersAction) -> None:
 
 
 def cmd_train_ten(args: argparse.Namespace) -> int:
-    from trajwp.config_fields import config_from_json
+    from trajwp.config_fields import config_from_json, config_in_file
     from trajwp.models.navigator_config import TENConfig
     from trajwp.nav.navigator_agent import NavigatorAgentConfig
     from trajwp.train.navigator_training import NavigatorTrainConfig, train_navigator
 
-    sections = read_config_file(args.config) if args.config else {}
-    unknown = sorted(set(sections) - {"model", "train", "agent"})
-    if unknown:
-        raise TrajwpError(f"{args.config}: unknown section(s) {unknown} (known: model, train, agent)")
+    sections = read_config_file(args.config, ("model", "train", "agent")) if args.config else {}
     model_fields = dict(sections.get("model", {}))
-    text = dict(model_fields.get("text", {}))
+    text = dict(model_fields.get("text") or {})
     if args.text:
         text["kind"] = args.text
     if args.text_weights:
@@ -154,13 +151,17 @@ def cmd_train_ten(args: argparse.Namespace) -> int:
         bar.update(step - bar.n)
         bar.set_postfix({k: f"{v:.3f}" for k, v in losses.items()})
 
+    with config_in_file(args.config):
+        configs = (
+            config_from_json(TENConfig, model_fields, "model"),
+            config_from_json(NavigatorTrainConfig, train_fields, "train"),
+            config_from_json(NavigatorAgentConfig, agent_fields, "agent"),
+        )
     row = train_navigator(
         args.data,
         args.out,
         args.twp,
-        config_from_json(TENConfig, model_fields),
-        config_from_json(NavigatorTrainConfig, train_fields),
-        config_from_json(NavigatorAgentConfig, agent_fields),
+        *configs,
         args.cwp,
         args.resume,
         advance,

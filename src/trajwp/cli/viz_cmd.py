@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from trajwp.atomic import ensure_output_file
 from trajwp.cli.common import int_at_least
 
 
@@ -52,6 +53,7 @@ def cmd_episode(args: argparse.Namespace) -> int:
     from trajwp.viz.episode import draw_episode
     from trajwp.viz.topdown import save_figure
 
+    ensure_output_file(args.out, suffixes=(".png",))
     split_file = Path(args.data) / args.split / f"{args.split}.json.gz"
     episodes = {e.episode_id: e for e in read_split(split_file).episodes}
     if args.episode not in episodes:
@@ -79,6 +81,7 @@ def cmd_tsdf(args: argparse.Namespace) -> int:
     from trajwp.viz.topdown import save_figure
     from trajwp.viz.tsdf import draw_tsdf
 
+    ensure_output_file(args.out, suffixes=(".png",))
     dataset = TWPShardDataset(args.shards)
     if not 0 <= args.sample < len(dataset):
         raise TrajwpError(f"{args.shards}: sample {args.sample} out of range (it holds {len(dataset)} samples)")
@@ -106,6 +109,7 @@ def cmd_candidates(args: argparse.Namespace) -> int:
     from trajwp.viz.candidates import draw_candidates
     from trajwp.viz.topdown import save_figure
 
+    ensure_output_file(args.out, suffixes=(".png",))
     index = ShardIndex.load(Path(args.shards))
     if index is None or args.scene not in index.shards:
         raise TrajwpError(f"{args.shards}: no shard for scene {args.scene!r}")

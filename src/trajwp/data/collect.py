@@ -22,7 +22,7 @@ from trajwp.atomic import write_bytes_atomic
 from trajwp.data.collection_stats import SceneStats
 from trajwp.data.shards import STATS_FILE, ShardError, ShardIndex, config_mismatch, shard_file_name, write_shard
 from trajwp.data.twp_samples import CollectConfig, collect_scene_samples
-from trajwp.errors import TrajwpError
+from trajwp.errors import TrajwpError, require
 from trajwp.processes import worker_pool
 from trajwp.run_folder import file_digest, locked_run
 from trajwp.sim.episodes import read_split, resolve_scene
@@ -148,6 +148,7 @@ def collect(
         RunFolderError: another process is collecting into ``out``.
     """
     cfg = config or CollectConfig()
+    require(workers >= 1, "collect", "workers", workers, ">= 1 processes")
     scenes = split_scenes(Path(data_dir), split)
     with locked_run(out, "collect") as folder:
         return _collect_into(folder, Path(data_dir), split, scenes, cfg, workers, use_ray, progress)

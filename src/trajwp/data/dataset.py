@@ -122,6 +122,7 @@ def generate_dataset(
         progress: a callable taking the number of scenes done so far (for a progress bar).
     """
     cfg = config or DatasetConfig()
+    require(workers >= 1, "generate_dataset", "workers", workers, ">= 1 processes")
     out = Path(out)
     started = time.perf_counter()
     jobs = [(i, False) for i in range(cfg.train_scenes)]

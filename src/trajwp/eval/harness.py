@@ -21,6 +21,7 @@ from typing import Any
 import numpy as np
 
 from trajwp.atomic import write_bytes_atomic
+from trajwp.errors import require
 from trajwp.eval.nav_metrics import episode_metrics, mean_metrics
 from trajwp.nav.agents import NAVIGATOR_AGENTS, make_agent
 from trajwp.processes import worker_pool
@@ -60,6 +61,8 @@ class EvalConfig:
     guidance_end: str | None = None
 
     def __post_init__(self) -> None:
+        CameraConfig(resolution=self.resolution)  # validates the resolution
+        require(0 <= self.seed < 2**32, "EvalConfig", "seed", self.seed, "in [0, 2**32)")
         if self.backend not in BACKENDS:
             raise EpisodeError(f"unknown backend {self.backend!r} (choose from: {', '.join(BACKENDS)})")
 
@@ -233,8 +236,12 @@ def evaluate(
             sorted(p.name for p in data.iterdir() if (p / f"{p.name}.json.gz").is_file()) if data.is_dir() else []
         )
         raise EpisodeError(f"unknown split {split!r}: no {split_file} (splits here: {', '.join(available) or 'none'})")
+    require(episodes is None or episodes >= 1, "evaluate", "episodes", episodes, "None or >= 1")
+    require(workers >= 1, "evaluate", "workers", workers, ">= 1 processes")
     loaded: EpisodeSplit = read_split(split_file)
     chosen = loaded.episodes[:episodes] if episodes is not None else loaded.episodes
+    if not chosen:
+        raise EpisodeError(f"{split_file}: the split has no episodes to evaluate")
     if any(not e.goals for e in chosen):
         raise EpisodeError(f"{split_file}: the split has no goals (a test split cannot be scored)")
     make_agent(cfg.agent, cfg.seed, cfg.checkpoint, cfg.guidance_steps, cfg.guidance_end)  # fail before any work

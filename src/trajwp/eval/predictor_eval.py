@@ -11,7 +11,9 @@ import torch
 from torch.utils.data import DataLoader, Subset
 
 from trajwp.data.shard_dataset import TWPShardDataset, collate_samples
+from trajwp.data.shards import ShardError
 from trajwp.data.twp_samples import GRAPH_SOURCE
+from trajwp.errors import require
 from trajwp.eval.predictor_metrics import PredictorMetrics
 from trajwp.geometry.polyline import straight_line_path
 from trajwp.models.checkpoint import load_checkpoint, read_checkpoint_config
@@ -44,7 +46,11 @@ def evaluate_predictor(
     size = float(dataset.config["tsdf"]["size"])
     epsilon = model.config.guidance.epsilon if kind == "twp" else 0.3
     metrics = PredictorMetrics(size=size, epsilon=epsilon, reference_decoding=reference_decoding)
-    subset = Subset(dataset, dataset.indices_of_kind(GRAPH_SOURCE)[:limit])
+    require(limit is None or limit >= 1, "evaluate_predictor", "limit", limit, "None or >= 1 samples")
+    nodes = dataset.indices_of_kind(GRAPH_SOURCE)[:limit]
+    if not nodes:
+        raise ShardError(f"{shards}: no graph-node samples to evaluate")
+    subset = Subset(dataset, nodes)
     generator = torch.Generator().manual_seed(seed)
     started = time.perf_counter()
     for batch in DataLoader(subset, batch_size=batch_size, collate_fn=collate_samples):

@@ -9,6 +9,7 @@ sliding, as habitat-lab's ``collided`` flag is. Every low-level action, STOP inc
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from enum import IntEnum
 
@@ -131,6 +132,8 @@ class Agent:
         position = np.asarray(state.position, dtype=np.float64)
         if position.shape != (3,) or not np.all(np.isfinite(position)):
             raise NavigationError(f"a position must be 3 finite numbers [x, y, z], got {position.tolist()}")
+        if not math.isfinite(float(state.heading)):
+            raise NavigationError(f"a heading must be a finite number of radians, got {state.heading!r}")
         if not self.pathfinder.is_navigable(position):
             if not snap:
                 raise NavigationError(

@@ -157,15 +157,22 @@ class PathFinder:
         return normal / norm if norm > 1e-9 else np.zeros(2)
 
     def is_navigable(self, point: np.ndarray | list[float]) -> bool:
-        """Whether the agent can stand at [x, y, z] (y within 0.5 m of the floor)."""
+        """Whether the agent can stand at [x, y, z] (y within 0.5 m of the floor); never at a NaN or
+        infinite point."""
         p = np.asarray(point, dtype=np.float64)
-        if abs(p[1] - self.floor_height) > MAX_Y_DELTA:
+        if not np.all(np.isfinite(p)) or abs(p[1] - self.floor_height) > MAX_Y_DELTA:
             return False
         return bool(self.navigable_xz(p[[0, 2]]))
 
     def snap_point(self, point: np.ndarray | list[float]) -> np.ndarray:
-        """The nearest navigable point to [x, y, z] (the point itself, at floor height, if navigable)."""
+        """The nearest navigable point to [x, y, z] (the point itself, at floor height, if navigable).
+
+        Raises:
+            NavigationError: ``point`` is not 3 finite numbers (a NaN has no nearest point).
+        """
         p = np.asarray(point, dtype=np.float64)
+        if p.shape != (3,) or not np.all(np.isfinite(p)):
+            raise NavigationError(f"cannot snap {p.tolist()}: a position must be 3 finite numbers [x, y, z]")
         r, c = self.cell_of(p)
         if 0 <= r < self.shape[0] and 0 <= c < self.shape[1] and self.navigable[r, c]:
             return np.array([p[0], self.floor_height, p[2]])

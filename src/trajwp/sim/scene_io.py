@@ -105,8 +105,12 @@ def _read_meshes(path: Path, up: str) -> list[tuple[str, Any]]:
         raise SceneError(f"up axis must be one of {UP_AXES}, got {up!r}")
     try:
         loaded = trimesh.load(str(path), force="scene", process=False)
-    except Exception as exc:  # trimesh raises many types for a corrupt file
-        raise SceneError(f"{path}: cannot read mesh ({type(exc).__name__}: {exc})") from exc
+    except Exception as exc:  # trimesh raises many types for a corrupt file; the detail goes to -vv
+        logger.debug("%s: trimesh could not load it", path, exc_info=True)
+        raise SceneError(
+            f"{path}: cannot read the mesh: the file is damaged, truncated or not a {path.suffix.lstrip('.')} file "
+            "(-vv shows the reader's detail)"
+        ) from exc
     meshes = []
     for node in loaded.graph.nodes_geometry:
         transform, geometry_name = loaded.graph[node]
@@ -286,8 +290,13 @@ def load_scene(path: str | os.PathLike[str], up: str = "y", floor_height: float 
         glb, sidecar = path / "scene.glb", path / "scene.json"
         if not glb.is_file() or not sidecar.is_file():
             raise SceneError(f"{path}: a scene folder must hold scene.glb and scene.json")
-        return _scene_from_sidecar(glb, sidecar)
-    sidecar = path.with_suffix(".json")
-    if path.suffix.lower() == ".glb" and sidecar.is_file():
-        return _scene_from_sidecar(path, sidecar)
-    return load_mesh(path, up=up, floor_height=floor_height)
+    else:
+        glb, sidecar = path, path.with_suffix(".json")
+        if path.suffix.lower() != ".glb" or not sidecar.is_file():
+            return load_mesh(path, up=up, floor_height=floor_height)
+    if floor_height is not None:
+        raise SceneError(
+            f"{path}: a floor height is given, but {sidecar.name} already fixes the scene's floor "
+            "(the floor height applies to bare mesh files)"
+        )
+    return _scene_from_sidecar(glb, sidecar)

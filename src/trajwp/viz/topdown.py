@@ -10,6 +10,7 @@ from pathlib import Path
 
 import numpy as np
 
+from trajwp.atomic import ensure_output_file
 from trajwp.sim.pathfinder import PathFinder
 from trajwp.sim.render import Panorama
 from trajwp.sim.scene import Scene
@@ -137,8 +138,7 @@ def save_figure(fig, out: str | os.PathLike[str]) -> Path:
     """Save a figure as PNG atomically and close it."""
     import matplotlib.pyplot as plt
 
-    out = Path(out)
-    out.parent.mkdir(parents=True, exist_ok=True)
+    out = ensure_output_file(out, "figure")
     tmp = out.with_name(f".{out.name}.tmp")
     fig.savefig(tmp, format="png")
     plt.close(fig)

@@ -1,0 +1,98 @@
+"""``kill -9`` of a command with worker processes: no worker outlives it, and the run resumes cleanly."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+import yaml
+
+from test_navigator_cli import TINY_RUN
+from test_navigator_model import TINY_TWP
+from trajwp.models.checkpoint import save_checkpoint
+from trajwp.models.twp import TWP
+
+pytestmark = [pytest.mark.slow, pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="reads /proc")]
+
+
+def _processes() -> dict[int, tuple[int, int, str]]:
+    """pid -> (parent pid, session id, state) of every process."""
+    table = {}
+    for entry in Path("/proc").iterdir():
+        if not entry.name.isdigit():
+            continue
+        try:
+            fields = (entry / "stat").read_text().rsplit(")", 1)[1].split()
+        except OSError:
+            continue
+        table[int(entry.name)] = (int(fields[1]), int(fields[3]), fields[0])
+    return table
+
+
+def _session(sid: int) -> list[int]:
+    return [pid for pid, (_, session, state) in _processes().items() if session == sid and state != "Z"]
+
+
+def _children(pid: int) -> list[int]:
+    return [child for child, (parent, _, state) in _processes().items() if parent == pid and state != "Z"]
+
+
+def _kill_with_workers(argv: list[str], workers: int = 2, timeout: float = 120.0) -> None:
+    """Start ``trajwp argv`` in a session of its own, wait for its workers, ``kill -9`` it, and assert
+    that every process of the session is gone within a few seconds."""
+    process = subprocess.Popen(
+        [sys.executable, "-m", "trajwp.cli.main", *argv],
+        start_new_session=True,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+    )
+    try:
+        deadline = time.monotonic() + timeout
+        while len(_children(process.pid)) < workers:
+            assert process.poll() is None, process.stderr.read().decode()
+            assert time.monotonic() < deadline, "the workers never started"
+            time.sleep(0.2)
+        time.sleep(1.0)  # let them get to work
+        os.kill(process.pid, signal.SIGKILL)
+        process.wait()
+        deadline = time.monotonic() + 5.0
+        while _session(process.pid) and time.monotonic() < deadline:
+            time.sleep(0.1)
+        assert _session(process.pid) == [], "workers outlived their parent"
+    finally:
+        for pid in _session(process.pid):
+            os.kill(pid, signal.SIGKILL)
+        process.stderr.close()
+
+
+def test_eval_nav_workers_die_with_it_and_the_run_resumes(small_dataset, tmp_path):
+    data, out = str(small_dataset[0]), tmp_path / "run"
+    argv = ["eval", "nav", "--data", data, "--split", "val_unseen", "--agent", "random", "--resolution", "32"]
+    argv += ["--episodes", "4", "--out", str(out)]
+    _kill_with_workers([*argv, "--workers", "2"])
+    finished = subprocess.run(
+        [sys.executable, "-m", "trajwp.cli.main", *argv, "--workers", "1", "--json"], capture_output=True, text=True
+    )
+    assert finished.returncode == 0, finished.stderr  # the lock died with the killed run
+    rows = [json.loads(line) for line in (out / "episodes.jsonl").read_text().splitlines()]
+    assert sorted(r["episode_id"] for r in rows) == sorted({r["episode_id"] for r in rows})  # no duplicates
+    assert json.loads(finished.stdout)["episodes"] == 4
+
+
+def test_collect_workers_die_with_it(small_dataset, tmp_path):
+    argv = ["collect", "--data", str(small_dataset[0]), "--split", "train", "--out", str(tmp_path / "shards")]
+    _kill_with_workers([*argv, "--workers", "2", "--resolution", "32", "--demo-sources", "2"])
+
+
+def test_train_ten_rollout_workers_die_with_it(small_dataset, tmp_path):
+    save_checkpoint(tmp_path / "twp", "twp", TWP(TINY_TWP))
+    config = tmp_path / "tiny.yaml"
+    config.write_text(yaml.safe_dump(TINY_RUN))
+    argv = ["train", "ten", "--data", str(small_dataset[0]), "--twp", str(tmp_path / "twp"), "--config", str(config)]
+    _kill_with_workers([*argv, "--episodes", "4", "--workers", "2", "--out", str(tmp_path / "run")])
