@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import argparse
 import hashlib
+import importlib.util
 import json
 import shutil
 from pathlib import Path
@@ -16,6 +17,8 @@ import yaml
 from test_navigator_model import TINY_TWP
 from trajwp.cli.main import build_parser, main
 from trajwp.models.checkpoint import WEIGHTS_FILE, save_checkpoint
+from trajwp.models.config import CWPConfig, EncoderConfig
+from trajwp.models.cwp import CWP
 from trajwp.models.twp import TWP
 from trajwp.run_folder import locked_run
 
@@ -57,6 +60,7 @@ def corpus(small_dataset, small_shards, tmp_path_factory):
     scene = next((data / "scenes").iterdir())
     twp = root / "twp"
     save_checkpoint(twp, "twp", TWP(TINY_TWP))
+    save_checkpoint(root / "cwp", "cwp", CWP(CWPConfig(encoder=EncoderConfig(rgb="none", image_size=16, hidden=32))))
     corrupt = root / "twp_corrupt"
     shutil.copytree(twp, corrupt)
     blob = bytearray((corrupt / WEIGHTS_FILE).read_bytes())
@@ -104,6 +108,7 @@ def corpus(small_dataset, small_shards, tmp_path_factory):
         "twp": twp,
         "garbage": garbage,
         "point": _navigable_point(scene),
+        "shard_scene": files[0].name.removesuffix(".zarr.zip"),
     }
 
 
@@ -136,6 +141,38 @@ CASES = [
     ),
     ("config-kind", ["eval", "predictor", "--shards", "{shards}", "--ckpt", "{root}/twp_kind"], "field 'model'"),
     ("ckpt-missing", ["eval", "predictor", "--shards", "{shards}", "--ckpt", "{root}/nowhere"], "nowhere"),
+    (
+        "viz-wrong-kind",
+        [
+            "viz",
+            "candidates",
+            "--shards",
+            "{shards}",
+            "--scene",
+            "{shard_scene}",
+            "--twp",
+            "{root}/cwp",
+            "--out",
+            "{tmp}/c.png",
+        ],
+        "expected 'twp'",
+    ),
+    (
+        "ddppo-weights-garbage",
+        [
+            "train",
+            "twp",
+            "--shards",
+            "{shards}",
+            "--depth",
+            "ddppo",
+            "--depth-weights",
+            "{garbage}",
+            "--out",
+            "{tmp}/r",
+        ],
+        "torch checkpoint",
+    ),
     # 4. shard readers verify what they open
     ("shard-swapped-eval", ["eval", "predictor", "--shards", "{root}/shards_swapped", "--ckpt", "{twp}"], "checksum"),
     ("shard-flipped-eval", ["eval", "predictor", "--shards", "{root}/shards_flipped", "--ckpt", "{twp}"], "checksum"),
@@ -416,6 +453,49 @@ def test_a_run_folder_refuses_another_run_and_a_second_process(corpus, tmp_path,
     rows = [json.loads(line) for line in (Path(out) / "episodes.jsonl").read_text().splitlines()]
     assert len(rows) == 2 and all(len(r["actions"]) > 0 for r in rows)
     assert json.loads((Path(out) / "run.json").read_text())["identity"]["agent"] == "random"
+
+
+def test_a_run_record_resumes_refuses_or_starts_again(tmp_path):
+    from trajwp.run_folder import RUN_FILE, RunFolderError, claim_run
+
+    outputs = ("episodes.jsonl",)
+    assert claim_run(tmp_path, "eval nav", {"agent": "oracle"}, False, outputs) is False
+    assert claim_run(tmp_path, "eval nav", {"agent": "random"}, False, outputs) is False  # nothing written yet
+    (tmp_path / "episodes.jsonl").write_text("{}\n")
+    assert claim_run(tmp_path, "eval nav", {"agent": "random"}, False, outputs) is True  # a resume
+    with pytest.raises(RunFolderError, match=r"agent is 'random' there, 'oracle' here.*--overwrite"):
+        claim_run(tmp_path, "eval nav", {"agent": "oracle"}, False, outputs)
+    with pytest.raises(RunFolderError, match=r"new --out$"):  # a command without --overwrite says so
+        claim_run(tmp_path, "eval nav", {"agent": "oracle"}, None, outputs)
+    assert claim_run(tmp_path, "eval nav", {"agent": "oracle"}, True, outputs) is False
+    assert not (tmp_path / "episodes.jsonl").exists()
+    (tmp_path / "episodes.jsonl").write_text("{}\n")
+    (tmp_path / RUN_FILE).unlink()
+    with pytest.raises(RunFolderError, match=r"no run\.json"):
+        claim_run(tmp_path, "eval nav", {"agent": "oracle"}, False, outputs)
+    assert claim_run(tmp_path, "eval nav", {"agent": "oracle"}, None, outputs, adopt_unrecorded=True) is True
+    assert json.loads((tmp_path / RUN_FILE).read_text())["identity"] == {"agent": "oracle"}
+
+
+def test_a_damaged_results_file_is_refused_not_truncated(tmp_path):
+    from trajwp.eval.harness import read_results
+    from trajwp.sim.episodes import EpisodeError
+
+    results = tmp_path / "episodes.jsonl"
+    results.write_text('{"episode_id": 1}\nnot json\n{"episode_id": 3}\n')
+    before = results.read_bytes()
+    with pytest.raises(EpisodeError, match="line 2"):
+        read_results(results)
+    assert results.read_bytes() == before
+    results.write_text('{"episode_id": 1}\n{"episode_id": 2')  # torn by a kill: the tail goes
+    assert list(read_results(results)) == [1] and results.read_text() == '{"episode_id": 1}\n'
+
+
+@pytest.mark.skipif(importlib.util.find_spec("habitat_sim") is not None, reason="habitat-sim is installed here")
+def test_the_habitat_backend_without_habitat_sim_is_a_user_error(corpus, tmp_path, capsys):
+    argv = ["eval", "nav", "--data", str(corpus["data"]), "--split", "val_unseen", "--agent", "oracle"]
+    code, _, err = run_cli(capsys, [*argv, "--backend", "habitat", "--out", str(tmp_path / "run")])
+    assert_user_error(code, err, "habitat-sim")
 
 
 def test_collect_and_train_folders_are_locked_and_identified(corpus, small_dataset, tmp_path, capsys):

@@ -97,8 +97,8 @@ def claim_run(
         folder: the run folder (already locked by :func:`locked_run`).
         command: the command that makes the run ("eval nav", ...).
         identity: JSON-able fields that decide the run's results.
-        overwrite: remove ``outputs`` of a different (or unrecorded) run and take the folder over; None
-            where the command offers no ``--overwrite``.
+        overwrite: remove the ``outputs`` already there (of this run or another) and start the run again;
+            None where the command offers no ``--overwrite``.
         outputs: the run's files and folders, relative to ``folder``.
         adopt_unrecorded: record ``identity`` for outputs without a ``run.json`` (a run of an older trajwp)
             instead of refusing them; for commands with their own guard against reuse (training's
@@ -114,31 +114,23 @@ def claim_run(
     """
     record = folder / RUN_FILE
     present = [name for name in outputs if (folder / name).exists()]
-    stored = None
-    if record.is_file():
-        try:
-            stored = json.loads(record.read_text())
-        except (OSError, ValueError) as exc:
-            raise RunFolderError(
-                f"{record}: not a readable run record ({exc}); use --overwrite or a new --out"
-            ) from exc
     wanted = json.loads(json.dumps({"format": RUN_FORMAT, "command": command, "identity": identity}))
-    if stored is not None and present:
-        stored = {key: stored.get(key) for key in wanted}
-        difference = _first_difference(wanted, stored)
-        if difference is None:
+    if present and not overwrite:
+        if record.is_file():
+            try:
+                stored = json.loads(record.read_text())
+            except (OSError, ValueError) as exc:
+                stored = {"format": f"unreadable ({type(exc).__name__})"}
+            difference = _first_difference(wanted, {key: stored.get(key) for key in wanted})
+            if difference is None:
+                return True
+            problem = f"holds another run ({difference})"
+        elif adopt_unrecorded:
+            logger.warning("%s: a run without %s (an older trajwp's); recording it as this run", folder, RUN_FILE)
+            write_bytes_atomic(record, json.dumps(wanted, indent=1, sort_keys=True).encode())
             return True
-        problem = f"holds another run ({difference})"
-    elif present and adopt_unrecorded:
-        logger.warning("%s: a run without %s (an older trajwp's); recording it as this run", folder, RUN_FILE)
-        write_bytes_atomic(record, json.dumps(wanted, indent=1, sort_keys=True).encode())
-        return True
-    elif present:
-        problem = f"holds {', '.join(present)} but no {RUN_FILE} (an older trajwp's run, or not a run)"
-    else:
-        write_bytes_atomic(record, json.dumps(wanted, indent=1, sort_keys=True).encode())
-        return False
-    if not overwrite:
+        else:
+            problem = f"holds {', '.join(present)} but no {RUN_FILE} (an older trajwp's run, or not a run)"
         remedy = "use a new --out" + (", or --overwrite to replace its results" if overwrite is not None else "")
         raise RunFolderError(f"{folder}: {problem}; {remedy}")
     for name in present:

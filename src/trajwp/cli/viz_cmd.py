@@ -63,6 +63,8 @@ def cmd_episode(args: argparse.Namespace) -> int:
     episode = episodes[args.episode]
     agent_path, label, decisions = None, "agent", None
     if args.run:
+        if not (Path(args.run) / "episodes.jsonl").is_file():
+            raise EpisodeError(f"--run {args.run}: not a run folder of 'trajwp eval nav' (no episodes.jsonl)")
         rows = read_results(Path(args.run) / "episodes.jsonl")
         if args.episode not in rows:
             raise EpisodeError(f"{args.run}: the run has no episode {args.episode}")
@@ -122,10 +124,10 @@ def cmd_candidates(args: argparse.Namespace) -> int:
     tsdf = torch.from_numpy(np.stack([s["tsdf"] for s in samples]))
     panels = {}
     if args.cwp:
-        _, cwp = load_checkpoint(args.cwp)
+        _, cwp = load_checkpoint(args.cwp, expect=("cwp",))
         waypoints = cwp.predict_waypoints(rgb if cwp.config.encoder.rgb != "none" else None, depth)
         panels["node-centric (CWP)"] = [[straight_line_path(w) for w in ws] for ws in waypoints]
-    _, twp = load_checkpoint(args.twp)
+    _, twp = load_checkpoint(args.twp, expect=("twp",))
     candidates = twp.predict(
         rgb, depth, tsdf, guidance=not args.no_guidance, generator=torch.Generator().manual_seed(0)
     )

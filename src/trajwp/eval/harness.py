@@ -71,7 +71,10 @@ def make_simulator(scene_path: Path, cfg: EvalConfig) -> Simulator:
     """The simulator of a scene for an evaluation's backend and resolution (also what training rolls out in)."""
     camera = CameraConfig(resolution=cfg.resolution)
     if cfg.backend == "habitat":
-        from trajwp.sim.habitat import HabitatSimulator
+        try:
+            from trajwp.sim.habitat import HabitatSimulator
+        except ImportError as exc:
+            raise EpisodeError(f"--backend habitat: {exc}") from exc
 
         return HabitatSimulator(scene_path, camera=camera)
     from trajwp.sim.embedded import EmbeddedSimulator
@@ -141,7 +144,7 @@ def run_episode(
     } | ({"decisions": agent.decision_log} if hasattr(agent, "decision_log") else {})
 
 
-_WORKER_SIMS: dict[str, Simulator] = {}
+_WORKER_SIMS: dict[tuple[str, str, int], Simulator] = {}  # (scene, backend, resolution)
 
 
 def _init_worker(uses_torch: bool, threads: int) -> None:
@@ -155,10 +158,11 @@ def _init_worker(uses_torch: bool, threads: int) -> None:
 def _run_in_worker(
     scene_path: str, episode: Episode, truth: GroundTruth | None, cfg: EvalConfig, agent_kwargs: dict
 ) -> dict[str, Any]:
-    sim = _WORKER_SIMS.get(scene_path)
+    key = (scene_path, cfg.backend, cfg.resolution)
+    sim = _WORKER_SIMS.get(key)
     if sim is None:
         _WORKER_SIMS.clear()  # one scene at a time per worker
-        sim = _WORKER_SIMS[scene_path] = make_simulator(Path(scene_path), cfg)
+        sim = _WORKER_SIMS[key] = make_simulator(Path(scene_path), cfg)
     agent = make_agent(
         cfg.agent,
         seed=cfg.seed + episode.episode_id,
@@ -171,21 +175,32 @@ def _run_in_worker(
 
 
 def read_results(path: Path) -> dict[int, dict[str, Any]]:
-    """Rows of an ``episodes.jsonl`` by episode id; a torn last line (a killed run) is cut off the file."""
+    """Rows of an ``episodes.jsonl`` by episode id; a torn last line (a killed run) is cut off the file.
+
+    Raises:
+        EpisodeError: a line before the last is not a result row (the file was damaged, not torn): the
+            file is left as it is.
+    """
     rows: dict[int, dict[str, Any]] = {}
     if not path.is_file():
         return rows
+    lines = path.read_bytes().splitlines(keepends=True)
     good = 0
-    with path.open("rb") as handle:
-        for line in handle:
-            try:
-                row = json.loads(line)
-            except json.JSONDecodeError:
-                break
-            if not line.endswith(b"\n"):
-                break
-            rows[int(row["episode_id"])] = row
-            good += len(line)
+    for number, line in enumerate(lines, 1):
+        try:
+            row = json.loads(line)
+            episode_id = int(row["episode_id"])
+        except (ValueError, KeyError, TypeError) as exc:
+            if number < len(lines):
+                raise EpisodeError(
+                    f"{path}: line {number} is not a result row ({type(exc).__name__}); the file is damaged "
+                    "(--overwrite starts the run again)"
+                ) from exc
+            break
+        if not line.endswith(b"\n"):
+            break
+        rows[episode_id] = row
+        good += len(line)
     if good != path.stat().st_size:
         logger.warning("%s: dropping a torn last line left by an interrupted run", path)
         with path.open("r+b") as handle:

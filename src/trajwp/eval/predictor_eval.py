@@ -40,7 +40,7 @@ def evaluate_predictor(
             (:func:`~trajwp.eval.predictor_metrics.reference_decoded`).
     """
     torch.set_num_threads(threads)
-    kind, model = load_checkpoint(checkpoint, overrides)
+    kind, model = load_checkpoint(checkpoint, overrides, expect=("twp", "cwp"))
     horizon = read_checkpoint_config(checkpoint)["config"].get("horizon")
     dataset = TWPShardDataset(shards, horizon=horizon)
     size = float(dataset.config["tsdf"]["size"])

@@ -91,14 +91,18 @@ def read_checkpoint_config(folder: str | Path) -> dict[str, Any]:
     return data
 
 
-def load_checkpoint(folder: str | Path, overrides: dict[str, Any] | None = None) -> tuple[str, nn.Module]:
+def load_checkpoint(
+    folder: str | Path, overrides: dict[str, Any] | None = None, expect: tuple[str, ...] = MODEL_KINDS
+) -> tuple[str, nn.Module]:
     """The model of a checkpoint folder, in eval mode.
 
     Args:
         overrides: config fields to change at load (inference-only ones such as ``guidance``).
+        expect: the model kinds the caller can use.
 
     Raises:
-        TrajwpError: a missing file, or a tensor missing, unexpected or of the wrong shape (named).
+        TrajwpError: a missing file, a model of another kind, or a tensor missing, unexpected, of the
+            wrong shape or holding NaN / inf (named).
     """
     from safetensors import SafetensorError
     from safetensors.torch import load_file
@@ -106,6 +110,8 @@ def load_checkpoint(folder: str | Path, overrides: dict[str, Any] | None = None)
     folder = Path(folder)
     data = read_checkpoint_config(folder)
     kind = data["model"]
+    if kind not in expect:
+        raise TrajwpError(f"{folder}: a {kind!r} checkpoint, expected {' or '.join(map(repr, expect))}")
     merged = data["config"] | (overrides or {})
     with config_in_file(folder / CONFIG_FILE):
         config = config_from_json(config_class(kind), merged, "config")

@@ -257,8 +257,13 @@ class DDPPODepthEncoder(nn.Module):
             path = Path(weights)
             try:
                 checkpoint = torch.load(path, map_location="cpu", weights_only=False)
-            except (OSError, RuntimeError) as exc:
-                raise TrajwpError(f"ddppo weights: cannot read {path} ({exc})") from exc
+            except Exception as exc:  # torch.load raises OS, pickle, zip and value errors for a bad file
+                raise TrajwpError(
+                    f"ddppo weights: cannot read {path} as a torch checkpoint ({type(exc).__name__}); give the "
+                    "DD-PPO gibson-2plus-resnet50.pth file"
+                ) from exc
+            if not isinstance(checkpoint, dict):
+                raise TrajwpError(f"ddppo weights: {path} holds a {type(checkpoint).__name__}, not a state dict")
             load_ddppo_state_dict(self.net, checkpoint.get("state_dict", checkpoint), str(path))
             self.net.requires_grad_(False)
         self.frozen = weights is not None
