@@ -97,6 +97,8 @@ def corpus(small_dataset, small_shards, tmp_path_factory):
         "lr_list": {"train": {"lr": [1, 2]}},
         "unknown_section": {"optimiser": {"lr": 0.1}},
         "unknown_kind": {"model": {"encoder": {"rgb": "vit"}}},
+        "seed_negative": {"seed": -4},
+        "lr_nan": {"train": {"lr": float("nan")}},
     }
     for name, content in configs.items():
         (root / f"{name}.yaml").write_text(yaml.safe_dump(content))
@@ -268,6 +270,26 @@ CASES = [
             "{root}/unknown_section.yaml",
         ],
         "optimiser",
+    ),
+    (
+        "collect-seed-negative",
+        [
+            "collect",
+            "--data",
+            "{data}",
+            "--split",
+            "train",
+            "--out",
+            "{tmp}/c",
+            "--config",
+            "{root}/seed_negative.yaml",
+        ],
+        "seed",
+    ),
+    (
+        "train-lr-nan",
+        ["train", "twp", "--shards", "{shards}", "--out", "{tmp}/run", "--config", "{root}/lr_nan.yaml"],
+        "lr",
     ),
     # 7. file-system errors
     ("out-is-file-train", ["train", "twp", "--shards", "{shards}", "--out", "{garbage}"], "is a file"),
@@ -514,6 +536,25 @@ def test_collect_and_train_folders_are_locked_and_identified(corpus, small_datas
         + ["--resolution", "32", "--demo-sources", "2"],
     )
     assert_user_error(code, err, "split is 'train' there, 'val_unseen' here")
+
+
+def test_a_resume_refuses_another_config_and_a_damaged_trainer_state(corpus, tmp_path, capsys):
+    config = tmp_path / "tiny.yaml"
+    config.write_text(
+        "model:\n  encoder: {rgb: none, image_size: 16, hidden: 32, layers: 1, heads: 2}\n"
+        "train: {epochs: 1, batch_size: 8, val_samples: 0, calibration_samples: 8}\n"
+    )
+    run = tmp_path / "run"
+    argv = ["train", "twp", "--model", "cwp", "--shards", str(corpus["shards"]), "--out", str(run)]
+    code, _, err = run_cli(capsys, [*argv, "--config", str(config)])
+    assert code == 0, err
+    weights = digest(run / WEIGHTS_FILE)
+    code, _, err = run_cli(capsys, [*argv, "--resume", "--epochs", "2"])  # without the tiny model config
+    assert_user_error(code, err, "model.encoder.heads is 2 there, 4 here")
+    (run / "trainer.pt").write_bytes(b"damaged")
+    code, _, err = run_cli(capsys, [*argv, "--config", str(config), "--resume", "--epochs", "2"])
+    assert_user_error(code, err, "trainer state")
+    assert digest(run / WEIGHTS_FILE) == weights
 
 
 def test_unexpected_errors_are_one_line_exit_1_with_the_traceback_under_vv(monkeypatch, capsys, tmp_path):

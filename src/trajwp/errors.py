@@ -25,3 +25,17 @@ def require(condition: bool, owner: str, field: str, value: object, rule: str) -
     """Config validation: raise a :class:`TrajwpError` naming ``owner.field``, the rule and the value."""
     if not condition:
         raise TrajwpError(f"{owner}.{field} must be {rule}, got {value!r}")
+
+
+MAX_SEED = 2**32 - 1  # numpy's SeedSequence and torch's manual_seed both take [0, 2**32)
+
+
+def require_seed(owner: str, seed: object) -> None:
+    """Config validation of a random seed: an integer in [0, :data:`MAX_SEED`]."""
+    require(
+        isinstance(seed, int) and not isinstance(seed, bool) and 0 <= seed <= MAX_SEED,
+        owner,
+        "seed",
+        seed,
+        f"an integer in [0, {MAX_SEED}]",
+    )

@@ -71,10 +71,12 @@ def file_digest(path: str | os.PathLike[str]) -> str:
     return sha256_of(path) if path.is_file() else "missing"
 
 
-def _first_difference(expected: Any, found: Any, prefix: str = "") -> str | None:
+def first_difference(expected: Any, found: Any, prefix: str = "") -> str | None:
+    """The first field (dotted) whose value differs between two JSON-like values, as a message:
+    "model.horizon is 8 there, 12 here" (``found`` is there, ``expected`` here)."""
     if isinstance(expected, dict) and isinstance(found, dict):
         for key in sorted(set(expected) | set(found)):
-            difference = _first_difference(expected.get(key), found.get(key), f"{prefix}{key}.")
+            difference = first_difference(expected.get(key), found.get(key), f"{prefix}{key}.")
             if difference:
                 return difference
         return None
@@ -121,7 +123,7 @@ def claim_run(
                 stored = json.loads(record.read_text())
             except (OSError, ValueError) as exc:
                 stored = {"format": f"unreadable ({type(exc).__name__})"}
-            difference = _first_difference(wanted, {key: stored.get(key) for key in wanted})
+            difference = first_difference(wanted, {key: stored.get(key) for key in wanted})
             if difference is None:
                 return True
             problem = f"holds another run ({difference})"

@@ -11,9 +11,8 @@ from typing import Any
 
 import numpy as np
 
+from trajwp.errors import MAX_SEED
 from trajwp.sim.scene_io import UP_AXES
-
-MAX_SEED = 2**32 - 1
 
 
 def int_at_least(minimum: int) -> Callable[[str], int]:

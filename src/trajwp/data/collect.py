@@ -20,11 +20,11 @@ from typing import Any
 
 from trajwp.atomic import write_bytes_atomic
 from trajwp.data.collection_stats import SceneStats
-from trajwp.data.shards import STATS_FILE, ShardError, ShardIndex, config_mismatch, shard_file_name, write_shard
+from trajwp.data.shards import STATS_FILE, ShardError, ShardIndex, shard_file_name, write_shard
 from trajwp.data.twp_samples import CollectConfig, collect_scene_samples
 from trajwp.errors import TrajwpError, require
 from trajwp.processes import worker_pool
-from trajwp.run_folder import file_digest, locked_run
+from trajwp.run_folder import file_digest, first_difference, locked_run
 from trajwp.sim.episodes import read_split, resolve_scene
 
 logger = logging.getLogger(__name__)
@@ -170,7 +170,7 @@ def _collect_into(
     if index is None:
         index = ShardIndex(out, cfg.to_json(), source, {})
     else:
-        mismatch = config_mismatch(cfg.to_json(), index.config) or config_mismatch(
+        mismatch = first_difference(cfg.to_json(), index.config) or first_difference(
             source, {key: index.source.get(key, source[key]) for key in source}
         )
         if mismatch:

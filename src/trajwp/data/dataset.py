@@ -27,7 +27,7 @@ import numpy as np
 from trajwp.atomic import write_bytes_atomic
 from trajwp.data.connectivity import GraphConfig, build_connectivity_graph
 from trajwp.data.episode_generation import GeneratedPath, generate_paths
-from trajwp.errors import require
+from trajwp.errors import require, require_seed
 from trajwp.processes import worker_pool
 from trajwp.sim.episodes import Episode, GroundTruth, InstructionVocab, write_ground_truth, write_split
 from trajwp.sim.pathfinder import PathFinder
@@ -65,6 +65,7 @@ class DatasetConfig:
 
     def __post_init__(self) -> None:
         owner = type(self).__name__
+        require_seed(owner, self.seed)
         for name in ("val_unseen_scenes", "episodes_per_scene", "val_seen_per_scene"):
             require(getattr(self, name) >= 0, owner, name, getattr(self, name), ">= 0")
         require(

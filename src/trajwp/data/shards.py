@@ -225,16 +225,3 @@ class ShardIndex:
                 bad.append(name)
                 del self.shards[name]
         return bad
-
-
-def config_mismatch(expected: dict[str, Any], found: dict[str, Any], prefix: str = "") -> str | None:
-    """The first field (dotted) whose value differs between two config dicts, as a message."""
-    for key in sorted(set(expected) | set(found)):
-        a, b = expected.get(key), found.get(key)
-        if isinstance(a, dict) and isinstance(b, dict):
-            message = config_mismatch(a, b, f"{prefix}{key}.")
-            if message:
-                return message
-        elif a != b:
-            return f"{prefix}{key} is {b!r} there, {a!r} here"
-    return None

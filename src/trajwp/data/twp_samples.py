@@ -28,7 +28,7 @@ from trajwp.data.demonstrations import DemonstrationConfig, sample_demonstration
 from trajwp.data.rollouts import forward_rollout, free_travel_distances
 from trajwp.data.stitching import Segment, fit_horizon, stitch
 from trajwp.data.waypoint_targets import target_heatmap
-from trajwp.errors import require
+from trajwp.errors import require, require_seed
 from trajwp.geometry.polar import (
     direction_bin_angles,
     direction_vectors,
@@ -74,6 +74,7 @@ class CollectConfig:
 
     def __post_init__(self) -> None:
         owner = type(self).__name__
+        require_seed(owner, self.seed)
         require(self.horizon > 0, owner, "horizon", self.horizon, "> 0")
         require(self.step > 0, owner, "step", self.step, "> 0 metres")
         require(0 < self.max_turn_deg <= 180, owner, "max_turn_deg", self.max_turn_deg, "in (0, 180]")

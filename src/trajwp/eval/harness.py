@@ -21,7 +21,7 @@ from typing import Any
 import numpy as np
 
 from trajwp.atomic import write_bytes_atomic
-from trajwp.errors import require
+from trajwp.errors import require, require_seed
 from trajwp.eval.nav_metrics import episode_metrics, mean_metrics
 from trajwp.nav.agents import NAVIGATOR_AGENTS, make_agent
 from trajwp.processes import worker_pool
@@ -62,7 +62,7 @@ class EvalConfig:
 
     def __post_init__(self) -> None:
         CameraConfig(resolution=self.resolution)  # validates the resolution
-        require(0 <= self.seed < 2**32, "EvalConfig", "seed", self.seed, "in [0, 2**32)")
+        require_seed("EvalConfig", self.seed)
         if self.backend not in BACKENDS:
             raise EpisodeError(f"unknown backend {self.backend!r} (choose from: {', '.join(BACKENDS)})")
 

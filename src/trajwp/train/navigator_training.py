@@ -35,7 +35,7 @@ from typing import Any
 import numpy as np
 import torch
 
-from trajwp.errors import TrajwpError, require
+from trajwp.errors import TrajwpError, require, require_seed
 from trajwp.models.checkpoint import CONFIG_FILE, checkpoint_identity
 from trajwp.models.navigator_config import TENConfig
 from trajwp.models.ten import navigation_loss
@@ -98,6 +98,7 @@ class NavigatorTrainConfig:
 
     def __post_init__(self) -> None:
         owner = type(self).__name__
+        require_seed(owner, self.seed)
         for name in ("epochs", "batch_size", "threads", "workers", "val_every"):
             require(getattr(self, name) > 0, owner, name, getattr(self, name), "> 0")
         for name in ("dagger_rounds", "dagger_episodes", "dagger_epochs", "val_episodes"):

@@ -26,10 +26,11 @@ from torch.utils.data import DataLoader, Subset
 
 from trajwp.data.shard_dataset import TWPShardDataset, collate_samples
 from trajwp.data.shards import INDEX_FILE, ShardIndex, ShardReader
-from trajwp.errors import TrajwpError, require
-from trajwp.models.checkpoint import CONFIG_FILE, build_model, load_checkpoint, save_checkpoint
+from trajwp.errors import TrajwpError, require, require_seed
+from trajwp.models.checkpoint import CONFIG_FILE, build_model, load_checkpoint, read_checkpoint_config, save_checkpoint
+from trajwp.models.config import config_to_json
 from trajwp.models.location_prior import box_nms
-from trajwp.run_folder import file_digest
+from trajwp.run_folder import file_digest, first_difference
 from trajwp.train.run_files import LOG_FILE, TRAINER_STATE, append_log_row, read_torch_file, training_run
 
 logger = logging.getLogger(__name__)
@@ -62,6 +63,7 @@ class TrainConfig:
 
     def __post_init__(self) -> None:
         owner = type(self).__name__
+        require_seed(owner, self.seed)
         for name in ("epochs", "batch_size", "threads"):
             require(getattr(self, name) > 0, owner, name, getattr(self, name), "> 0")
         require(self.lr > 0, owner, "lr", self.lr, "> 0")
@@ -204,7 +206,15 @@ def _train_predictor(
     total = steps_per_epoch * cfg.epochs
     schedule = torch.optim.lr_scheduler.LambdaLR(optimiser, lambda s: _lr_factor(s, total, cfg.warmup_steps))
     if resume and state_file.is_file():
-        _, loaded = load_checkpoint(out)
+        saved = read_checkpoint_config(out)
+        calibrated = {"nms_threshold": None}  # set by the run's end, not by the user
+        difference = first_difference(config_to_json(model_config) | calibrated, saved["config"] | calibrated, "model.")
+        if saved["model"] != kind or difference:
+            raise TrajwpError(
+                f"{out}: the run being resumed trained {saved['model']!r} with another config "
+                f"({difference or 'model kind'}); resume with its settings, or use a new --out"
+            )
+        _, loaded = load_checkpoint(out, expect=(kind,))
         model.load_state_dict(loaded.state_dict())
         state = read_torch_file(state_file, "trainer state")
         optimiser.load_state_dict(state["optimiser"])
