@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import importlib.util
 import json
 import os
 import signal
@@ -17,12 +18,14 @@ from test_navigator_cli import TINY_RUN
 from test_navigator_model import TINY_TWP
 from trajwp.models.checkpoint import save_checkpoint
 from trajwp.models.twp import TWP
+from trajwp.processes import descendant_pids
 
 pytestmark = [pytest.mark.slow, pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="reads /proc")]
 
 
 def _processes() -> dict[int, tuple[int, int, str]]:
-    """pid -> (parent pid, session id, state) of every process."""
+    """pid -> (parent pid, session id, state) of every process (the killed parent's own state is read
+    after it is reaped)."""
     table = {}
     for entry in Path("/proc").iterdir():
         if not entry.name.isdigit():
@@ -35,40 +38,47 @@ def _processes() -> dict[int, tuple[int, int, str]]:
     return table
 
 
-def _session(sid: int) -> list[int]:
-    return [pid for pid, (_, session, state) in _processes().items() if session == sid and state != "Z"]
-
-
-def _children(pid: int) -> list[int]:
-    return [child for child, (parent, _, state) in _processes().items() if parent == pid and state != "Z"]
-
-
-def _kill_with_workers(argv: list[str], workers: int = 2, timeout: float = 120.0) -> None:
-    """Start ``trajwp argv`` in a session of its own, wait for its workers, ``kill -9`` it, and assert
-    that every process of the session is gone within a few seconds."""
+def _kill_with_workers(argv: list[str], workers: int = 2, timeout: float = 120.0, marker: bytes = b"") -> None:
+    """Start ``trajwp argv`` in a session of its own, wait for ``workers`` processes below it (whose
+    command line holds ``marker``), ``kill -9`` it, and assert that every process started below it is
+    gone within a few seconds."""
     process = subprocess.Popen(
         [sys.executable, "-m", "trajwp.cli.main", *argv],
         start_new_session=True,
         stdout=subprocess.DEVNULL,
         stderr=subprocess.PIPE,
     )
+    started: list[int] = []
     try:
         deadline = time.monotonic() + timeout
-        while len(_children(process.pid)) < workers:
+        while len([p for p in descendant_pids(process.pid) if marker in _command_line(p)]) < workers:
             assert process.poll() is None, process.stderr.read().decode()
             assert time.monotonic() < deadline, "the workers never started"
             time.sleep(0.2)
         time.sleep(1.0)  # let them get to work
+        started = descendant_pids(process.pid)
         os.kill(process.pid, signal.SIGKILL)
         process.wait()
         deadline = time.monotonic() + 5.0
-        while _session(process.pid) and time.monotonic() < deadline:
+        while _alive(started) and time.monotonic() < deadline:
             time.sleep(0.1)
-        assert _session(process.pid) == [], "workers outlived their parent"
+        assert _alive(started) == [], "processes outlived their parent"
     finally:
-        for pid in _session(process.pid):
+        for pid in _alive(started):
             os.kill(pid, signal.SIGKILL)
         process.stderr.close()
+
+
+def _command_line(pid: int) -> bytes:
+    try:
+        return Path(f"/proc/{pid}/cmdline").read_bytes()
+    except OSError:
+        return b""
+
+
+def _alive(pids: list[int]) -> list[int]:
+    states = _processes()
+    return [pid for pid in pids if pid in states and states[pid][2] != "Z"]
 
 
 def test_eval_nav_workers_die_with_it_and_the_run_resumes(small_dataset, tmp_path):
@@ -96,3 +106,10 @@ def test_train_ten_rollout_workers_die_with_it(small_dataset, tmp_path):
     config.write_text(yaml.safe_dump(TINY_RUN))
     argv = ["train", "ten", "--data", str(small_dataset[0]), "--twp", str(tmp_path / "twp"), "--config", str(config)]
     _kill_with_workers([*argv, "--episodes", "4", "--workers", "2", "--out", str(tmp_path / "run")])
+
+
+@pytest.mark.skipif(importlib.util.find_spec("ray") is None, reason="Ray is not installed (the 'ray' extra)")
+def test_collect_ray_processes_die_with_it(small_dataset, tmp_path):
+    argv = ["collect", "--data", str(small_dataset[0]), "--split", "train", "--out", str(tmp_path / "shards")]
+    argv += ["--ray", "--workers", "2", "--resolution", "32", "--demo-sources", "2"]
+    _kill_with_workers(argv, marker=b"ray::collect_scene_shard")

@@ -4,7 +4,9 @@ A ``kill -9`` of ``trajwp eval nav --workers 2`` (or ``collect``, ``dataset gene
 gives its pool no chance to shut down, and a ``ProcessPoolExecutor`` worker would go on running, and
 writing, for as long as its current task lasts. Every pool here is made by :func:`worker_pool`, whose
 workers ask the kernel for ``SIGKILL`` when their parent dies (Linux's ``PR_SET_PDEATHSIG``) and, where
-that is not available, watch their parent id from a daemon thread.
+that is not available, watch their parent id from a daemon thread. Processes that are not our children
+(Ray's node processes, started by ``ray.init``) are handed to :func:`reaped_if_killed`, a small watchdog
+process that kills them if this one dies without saying goodbye.
 """
 
 from __future__ import annotations
@@ -14,11 +16,14 @@ import logging
 import multiprocessing
 import os
 import signal
+import subprocess
 import sys
 import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from concurrent.futures import ProcessPoolExecutor
+from contextlib import contextmanager
+from pathlib import Path
 from typing import Any
 
 logger = logging.getLogger(__name__)
@@ -73,3 +78,53 @@ def worker_pool(
         initializer=_start_worker,
         initargs=(os.getpid(), initializer, initargs),
     )
+
+
+def descendant_pids(pid: int | None = None) -> list[int]:
+    """Every living process below ``pid`` (default: this one), read from Linux's ``/proc``; [] elsewhere."""
+    root = os.getpid() if pid is None else pid
+    parents: dict[int, list[int]] = {}
+    for entry in Path("/proc").glob("[0-9]*"):
+        try:
+            fields = (entry / "stat").read_text().rsplit(")", 1)[1].split()
+        except (OSError, IndexError):
+            continue
+        if fields[0] != "Z":
+            parents.setdefault(int(fields[1]), []).append(int(entry.name))
+    found, frontier = [], [root]
+    while frontier:
+        children = parents.get(frontier.pop(), [])
+        found += children
+        frontier += children
+    return sorted(found)
+
+
+_WATCHDOG = """
+import os, signal, sys
+pids = [int(p) for p in sys.stdin.readline().split()]
+if sys.stdin.readline().strip() != "done":  # end of input without goodbye: the parent died
+    for pid in pids:
+        try:
+            os.kill(pid, signal.SIGKILL)
+        except OSError:
+            pass
+"""
+
+
+@contextmanager
+def reaped_if_killed(pids: list[int]) -> Iterator[None]:
+    """Kill ``pids`` should this process die (even by ``kill -9``) inside the block; on a normal exit
+    from it they are left to their own shutdown."""
+    if not pids:
+        yield
+        return
+    watchdog = subprocess.Popen([sys.executable, "-c", _WATCHDOG], stdin=subprocess.PIPE, text=True)
+    assert watchdog.stdin is not None
+    watchdog.stdin.write(" ".join(map(str, pids)) + "\n")
+    watchdog.stdin.flush()
+    try:
+        yield
+    finally:
+        watchdog.stdin.write("done\n")
+        watchdog.stdin.close()
+        watchdog.wait()

@@ -23,7 +23,7 @@ from trajwp.data.collection_stats import SceneStats
 from trajwp.data.shards import STATS_FILE, ShardError, ShardIndex, shard_file_name, write_shard
 from trajwp.data.twp_samples import CollectConfig, collect_scene_samples
 from trajwp.errors import TrajwpError, require
-from trajwp.processes import worker_pool
+from trajwp.processes import descendant_pids, reaped_if_killed, worker_pool
 from trajwp.run_folder import file_digest, first_difference, locked_run
 from trajwp.sim.episodes import read_split, resolve_scene
 
@@ -102,14 +102,15 @@ def _run_ray(jobs: list[tuple[str, str, dict, str]], workers: int) -> Iterator[d
     except ImportError as exc:
         raise TrajwpError("--ray needs Ray: pip install 'trajwp[ray]'") from exc
     started = not ray.is_initialized()
-    if started:
+    if started:  # a local cluster: its node processes go down with this one, however it ends
         ray.init(num_cpus=workers, include_dashboard=False, logging_level=logging.WARNING)
     try:
-        task = ray.remote(num_cpus=1)(collect_scene_shard)
-        pending = [task.remote(*job) for job in jobs]
-        while pending:
-            done, pending = ray.wait(pending, num_returns=1)
-            yield ray.get(done[0])
+        with reaped_if_killed(descendant_pids() if started else []):
+            task = ray.remote(num_cpus=1)(collect_scene_shard)
+            pending = [task.remote(*job) for job in jobs]
+            while pending:
+                done, pending = ray.wait(pending, num_returns=1)
+                yield ray.get(done[0])
     finally:
         if started:
             ray.shutdown()
