@@ -1,48 +1,98 @@
 """A ``gymnasium.Env`` over VLN-CE episodes on any :class:`~trajwp.sim.protocol.Simulator`.
 
-Observation: ``rgb`` (12, N, N, 3) uint8, ``depth`` (12, N, N) float32 metres, ``instruction`` (text)
-and ``pose`` [x, y, z, heading] float32 (metres, radians). Actions: Discrete(4) with R2R-CE's ids
-(0 STOP, 1 MOVE_FORWARD, 2 TURN_LEFT, 3 TURN_RIGHT). Reward: the decrease in geodesic distance to the
-goal, plus ``success_reward`` on a successful STOP. ``terminated`` on STOP, ``truncated`` at the step
-limit.
+Observation (a ``Dict`` space):
+
+- ``rgb`` (12, N, N, 3) uint8 and ``depth`` (12, N, N) float32 metres in [0, max_depth]: the panorama,
+  view 0 along the heading, then clockwise;
+- ``instruction``: the instruction's text, folded to printable ASCII (typographic quotes and dashes
+  become ASCII ones, anything else outside ``string.printable`` is dropped), at most 2000 characters;
+- ``instruction_tokens`` (200,) int64: R2R-CE's ``instruction_tokens``, zero-padded (the agents'
+  vocabulary; exact, unlike the folded text);
+- ``pose`` [x, y, z, heading] float32: metres in the world frame (y up), heading in radians.
+
+Actions: ``Discrete(4)`` with R2R-CE's ids (0 STOP, 1 MOVE_FORWARD 0.25 m, 2 TURN_LEFT 15°,
+3 TURN_RIGHT 15°). Reward: the decrease in geodesic distance to the goal (metres), plus
+``success_reward`` on a STOP within the goal radius. ``terminated`` on STOP, ``truncated`` at the step
+limit (500 actions, STOP included).
+
+``info`` every step: ``episode_id``, ``distance_to_goal``, ``collided``, ``steps_taken``, ``collisions``;
+at the end of an episode (terminated or truncated) also ``metrics``: the VLN-CE measures of the episode
+(``ne``, ``osr``, ``sr``, ``spl``, ``ndtw``, ``sdtw``, ``path_length``, ``steps``, ``cr``, as
+:func:`trajwp.eval.nav_metrics.episode_metrics` computes them for ``trajwp eval nav``; nDTW against the
+dense ground-truth path when ``ground_truth`` is given, else the episode's ``reference_path``; None
+where a measure is undefined, as in ``episodes.jsonl``).
+
+Seeding follows Gymnasium's contract: ``reset(seed=s)`` starts the episode sequence again, in an order
+that ``s`` fixes (the list's own order, or a permutation drawn from ``s`` with ``shuffle=True``); a
+``reset()`` without a seed goes on to the next episode. ``reset(options={"episode": e})`` runs ``e``.
 """
 
 from __future__ import annotations
 
 import math
 import string
+from collections.abc import Mapping
+from dataclasses import asdict
 from typing import Any, ClassVar
 
 import gymnasium as gym
 import numpy as np
 
 from trajwp.errors import NavigationError
+from trajwp.eval.nav_metrics import episode_metrics
 from trajwp.sim.agent import Action
-from trajwp.sim.episodes import Episode
+from trajwp.sim.episodes import Episode, GroundTruth
 from trajwp.sim.observation import observe
 from trajwp.sim.protocol import Simulator
 
 MAX_INSTRUCTION_CHARS = 2000
+INSTRUCTION_TOKENS = 200  # R2R-CE's padded length
+_TOKEN_HIGH = 2**31 - 1
+_PRINTABLE = set(string.printable)
+_ASCII_FOLDS = str.maketrans({"‘": "'", "’": "'", "“": '"', "”": '"', "–": "-", "—": "-", "…": "..."})
+
+
+def printable_instruction(text: str) -> str:
+    """``text`` folded to the observation space's printable ASCII (see the module docstring)."""
+    folded = text.translate(_ASCII_FOLDS)
+    return "".join(c for c in folded if c in _PRINTABLE)[:MAX_INSTRUCTION_CHARS]
+
+
+def padded_tokens(tokens: tuple[int, ...] | list[int]) -> np.ndarray:
+    """(200,) int64: the instruction's token ids, zero-padded or cut to R2R-CE's length."""
+    out = np.zeros(INSTRUCTION_TOKENS, np.int64)
+    ids = np.asarray(tokens, np.int64)[:INSTRUCTION_TOKENS]
+    out[: len(ids)] = ids
+    return out
 
 
 class VLNCEEnv(gym.Env):
-    """One agent following instructions; ``reset(options={"episode": Episode})`` starts an R2R-CE episode
-    (see :mod:`trajwp.sim.episodes`); without one, ``reset`` cycles through ``episodes``.
+    """One agent following instructions through R2R-CE episodes (see the module docstring).
 
     Args:
         simulator: the backend.
-        episodes: the episodes ``reset`` cycles through when no episode is passed.
+        episodes: the episodes ``reset`` goes through when no episode is passed.
         success_reward: added on a successful STOP.
+        ground_truth: the episodes' dense ground-truth paths by id (a split's ``_gt`` file), for nDTW.
+        shuffle: a seeded reset draws the episode order from the seed (else the list's order).
     """
 
     metadata: ClassVar[dict[str, Any]] = {"render_modes": []}
 
     def __init__(
-        self, simulator: Simulator, episodes: list[Episode] | None = None, success_reward: float = 2.5
+        self,
+        simulator: Simulator,
+        episodes: list[Episode] | None = None,
+        success_reward: float = 2.5,
+        ground_truth: Mapping[int, GroundTruth] | None = None,
+        shuffle: bool = False,
     ) -> None:
         self.sim = simulator
         self.episodes = list(episodes or [])
         self.success_reward = success_reward
+        self.ground_truth = dict(ground_truth or {})
+        self.shuffle = shuffle
+        self._order = np.arange(len(self.episodes))
         self._next = 0
         self.episode: Episode | None = None
         camera = simulator.camera
@@ -53,14 +103,18 @@ class VLNCEEnv(gym.Env):
                 "rgb": gym.spaces.Box(0, 255, (views, n, n, 3), np.uint8),
                 "depth": gym.spaces.Box(0.0, camera.max_depth, (views, n, n), np.float32),
                 "instruction": gym.spaces.Text(MAX_INSTRUCTION_CHARS, min_length=0, charset=string.printable),
+                "instruction_tokens": gym.spaces.Box(0, _TOKEN_HIGH, (INSTRUCTION_TOKENS,), np.int64),
                 "pose": gym.spaces.Box(-np.inf, np.inf, (4,), np.float32),
             }
         )
         self._distance = math.inf
+        self._collided: list[bool] = []
 
     def _observe(self) -> dict[str, Any]:
         assert self.episode is not None
-        return observe(self.sim, self.episode.instruction_text[:MAX_INSTRUCTION_CHARS])
+        observation = observe(self.sim, printable_instruction(self.episode.instruction_text))
+        observation["instruction_tokens"] = padded_tokens(self.episode.instruction_tokens)
+        return observation
 
     def _info(self, collided: bool = False) -> dict[str, Any]:
         return {
@@ -71,30 +125,62 @@ class VLNCEEnv(gym.Env):
             "collisions": self.sim.collisions,
         }
 
+    def _episode_metrics(self, called_stop: bool) -> dict[str, float | None]:
+        assert self.episode is not None
+        truth = self.ground_truth.get(self.episode.episode_id)
+        reference = truth.locations if truth else self.episode.reference_path or None
+        shortest = self.episode.geodesic_distance
+        positions = np.asarray(self.sim.path)
+        goal = self.episode.goal_position
+        distances = [self.sim.pathfinder.geodesic_distance(p, goal) for p in positions]
+        metrics = episode_metrics(
+            positions,
+            distances,
+            called_stop,
+            self._collided,
+            self.sim.steps_taken,
+            float(shortest if shortest is not None else distances[0]),
+            reference,
+            radius=self.episode.goals[0].radius,
+        )
+        return {k: v if not isinstance(v, float) or math.isfinite(v) else None for k, v in asdict(metrics).items()}
+
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
         super().reset(seed=seed)
         episode = (options or {}).get("episode")
+        if seed is not None:  # a seed starts the sequence again, in the order it fixes
+            self._order = self.np_random.permutation(len(self.episodes)) if self.shuffle else self._order
+            self._next = 0
         if episode is None:
             if not self.episodes:
                 raise NavigationError("reset needs options={'episode': Episode} or a list of episodes")
-            episode = self.episodes[self._next % len(self.episodes)]
+            episode = self.episodes[int(self._order[self._next % len(self.episodes)])]
             self._next += 1
+        if not episode.goals:
+            raise NavigationError(f"episode {episode.episode_id} has no goal (a test split cannot be run)")
         self.episode = episode
         self.sim.reset(np.asarray(episode.start_position), episode.start_heading)
         self._distance = self.sim.pathfinder.geodesic_distance(self.sim.get_state().position, episode.goal_position)
+        self._collided = []
         return self._observe(), self._info()
 
     def step(self, action: int):
         if self.episode is None:
             raise NavigationError("call reset before step")
+        if self.sim.done:
+            raise NavigationError(f"episode {self.episode.episode_id} is over: call reset")
         collided = self.sim.step(action)
         previous = self._distance
         self._distance = self.sim.pathfinder.geodesic_distance(
             self.sim.get_state().position, self.episode.goal_position
         )
+        self._collided.append(bool(collided))
         reward = previous - self._distance if math.isfinite(previous - self._distance) else 0.0
         terminated = int(action) == Action.STOP
         if terminated and self._distance < self.episode.goals[0].radius:
             reward += self.success_reward
         truncated = not terminated and self.sim.done
-        return self._observe(), float(reward), terminated, truncated, self._info(collided)
+        info = self._info(collided)
+        if terminated or truncated:
+            info["metrics"] = self._episode_metrics(called_stop=terminated)
+        return self._observe(), float(reward), terminated, truncated, info
