@@ -24,6 +24,9 @@ from trajwp.sim.semantics import ROOM_TYPES, UNKNOWN_STYLE
 
 logger = logging.getLogger(__name__)
 
+# habitat-sim's stage config of a trajwp scene: y up, facing -z, metres (see trajwp.sim.habitat)
+HABITAT_STAGE_CONFIG = {"render_asset": "scene.glb", "up": [0, 1, 0], "front": [0, 0, -1], "units_to_meters": 1.0}
+
 SCENE_FORMAT = "trajwp-scene"
 SCENE_FORMAT_VERSION = 1
 MESH_SUFFIXES = (".glb", ".gltf", ".obj", ".ply")
@@ -37,7 +40,9 @@ def _geometry_name(object_id: int) -> str:
 
 
 def save_scene(scene: Scene, out_dir: str | os.PathLike[str]) -> Path:
-    """Write ``out_dir/scene.glb`` and ``out_dir/scene.json`` atomically; returns the folder."""
+    """Write ``out_dir/scene.glb``, ``out_dir/scene.json`` and ``out_dir/scene.stage_config.json`` (the
+    y-up frame, for habitat-sim, which would load a bare ``.glb`` as a z-up MP3D mesh) atomically;
+    returns the folder."""
     import trimesh
 
     out = Path(out_dir)
@@ -80,6 +85,7 @@ def save_scene(scene: Scene, out_dir: str | os.PathLike[str]) -> Path:
     }
     write_bytes_atomic(out / "scene.glb", glb.export(file_type="glb"))
     write_bytes_atomic(out / "scene.json", json.dumps(sidecar, indent=1).encode())
+    write_bytes_atomic(out / "scene.stage_config.json", json.dumps(HABITAT_STAGE_CONFIG, indent=1).encode())
     return out
 
 
