@@ -214,6 +214,15 @@ def test_ddppo_depth_encoder_loads_the_checkpoint_key_layout(tmp_path):
     torch.save({"state_dict": bad}, tmp_path / "bad.pth")
     with pytest.raises(TrajwpError, match=r"compression\.0\.weight has shape \(64, 2048, 3, 3\)"):
         DDPPODepthEncoder(16, tmp_path / "bad.pth")
+    damaged = dict(state)
+    damaged[DDPPO_PREFIX + "backbone.conv1.0.weight"] = state[DDPPO_PREFIX + "backbone.conv1.0.weight"].clone()
+    damaged[DDPPO_PREFIX + "backbone.conv1.0.weight"][0, 0, 0, 0] = float("nan")
+    torch.save({"state_dict": damaged}, tmp_path / "nan.pth")
+    with pytest.raises(TrajwpError, match=r"backbone\.conv1\.0\.weight' holds 1 non-finite"):
+        DDPPODepthEncoder(16, tmp_path / "nan.pth")
+    (tmp_path / "garbage.pth").write_text("not a checkpoint")
+    with pytest.raises(TrajwpError, match="torch checkpoint"):
+        DDPPODepthEncoder(16, tmp_path / "garbage.pth")
 
 
 def test_nan_depth_is_named():

@@ -11,6 +11,7 @@ from __future__ import annotations
 import json
 import os
 import tempfile
+from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
@@ -132,15 +133,25 @@ def load_checkpoint(
     missing = sorted(set(own) - set(state))
     if missing:
         raise TrajwpError(f"{weights}: tensor {missing[0]!r} is missing ({len(missing)} in all)")
-    for name, tensor in state.items():
+    require_finite(state, str(weights))
+    model.load_state_dict(state, strict=False)
+    return kind, model.eval()
+
+
+def require_finite(tensors: Mapping[str, torch.Tensor], source: str) -> None:
+    """Refuse weights holding NaN or inf, naming the first such tensor: nothing downstream may compute
+    with a damaged file's values (in the guidance's autograd they crash the process).
+
+    Raises:
+        TrajwpError: a floating-point tensor with a non-finite value.
+    """
+    for name, tensor in tensors.items():
         if tensor.is_floating_point() and not bool(torch.isfinite(tensor).all()):
             bad = int((~torch.isfinite(tensor)).sum())
             raise TrajwpError(
-                f"{weights}: tensor {name!r} holds {bad} non-finite values (NaN or inf): the file is corrupt "
+                f"{source}: tensor {name!r} holds {bad} non-finite values (NaN or inf): the file is damaged "
                 "or the run diverged"
             )
-    model.load_state_dict(state, strict=False)
-    return kind, model.eval()
 
 
 def checkpoint_identity(folder: str | Path) -> dict[str, str]:

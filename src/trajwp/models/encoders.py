@@ -22,6 +22,7 @@ import torch.nn.functional as F
 from torch import nn
 
 from trajwp.errors import TrajwpError
+from trajwp.models.checkpoint import require_finite
 
 IMAGENET_MEAN = (0.485, 0.456, 0.406)
 IMAGENET_STD = (0.229, 0.224, 0.225)
@@ -122,7 +123,11 @@ class PretrainedRGBEncoder(nn.Module):
         expected = {"dinov3": "dinov3_vit", "resnet50": "resnet"}[kind]
         if config.model_type != expected:
             raise TrajwpError(f"{kind} weights: {path} is a {config.model_type!r} model, expected {expected!r}")
-        self.backbone = AutoModel.from_pretrained(path, local_files_only=True).eval()
+        try:
+            self.backbone = AutoModel.from_pretrained(path, local_files_only=True).eval()
+        except (OSError, ValueError) as exc:
+            raise TrajwpError(f"{kind} weights: cannot load the model in {path} ({exc})") from exc
+        require_finite(self.backbone.state_dict(), f"{kind} weights {path}")
         self.backbone.requires_grad_(False)
         width = config.hidden_size if kind == "dinov3" else config.hidden_sizes[-1]
         self.kind = kind
@@ -238,6 +243,7 @@ def load_ddppo_state_dict(model: DDPPOResNet50, state: dict[str, torch.Tensor], 
             raise TrajwpError(
                 f"{source}: tensor {DDPPO_PREFIX}{key} has shape {tuple(value.shape)}, expected {tuple(own[key].shape)}"
             )
+    require_finite(encoder, source)
     model.load_state_dict(encoder, strict=True)
 
 

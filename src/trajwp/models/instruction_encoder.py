@@ -23,6 +23,7 @@ import torch
 from torch import nn
 
 from trajwp.errors import TrajwpError
+from trajwp.models.checkpoint import require_finite
 from trajwp.models.navigator_config import TextConfig
 
 logger = logging.getLogger(__name__)
@@ -111,6 +112,7 @@ class PretrainedTextEncoder(nn.Module):
             self.backbone = AutoModel.from_pretrained(folder, local_files_only=True).eval()
         except (OSError, ValueError) as exc:
             raise TrajwpError(f"text weights: cannot load the model or tokenizer in {folder} ({exc})") from exc
+        require_finite(self.backbone.state_dict(), f"text weights {folder}")
         self.backbone.requires_grad_(False)
         self.max_tokens = min(config.max_tokens, int(getattr(model_config, "max_position_embeddings", 512)))
         self.project = nn.Linear(model_config.hidden_size, hidden)
