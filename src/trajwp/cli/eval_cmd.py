@@ -40,7 +40,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     nav.add_argument("--workers", type=int_at_least(1), default=1, help="processes (default 1)")
     nav.add_argument("--out", required=True, help="run folder")
     nav.add_argument(
-        "--overwrite", action="store_true", help="replace the results of a different run in --out instead of refusing"
+        "--overwrite",
+        action="store_true",
+        help="remove the results already in --out and start again (instead of resuming, or refusing another run's)",
     )
     nav.add_argument(
         "--resolution", type=resolution_value, default=128, help="panorama image side in pixels (default 128)"

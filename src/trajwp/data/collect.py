@@ -102,10 +102,11 @@ def _run_ray(jobs: list[tuple[str, str, dict, str]], workers: int) -> Iterator[d
     except ImportError as exc:
         raise TrajwpError("--ray needs Ray: pip install 'trajwp[ray]'") from exc
     started = not ray.is_initialized()
+    before = set(descendant_pids())
     if started:  # a local cluster: its node processes go down with this one, however it ends
         ray.init(num_cpus=workers, include_dashboard=False, logging_level=logging.WARNING)
     try:
-        with reaped_if_killed(descendant_pids() if started else []):
+        with reaped_if_killed([pid for pid in descendant_pids() if pid not in before] if started else []):
             task = ray.remote(num_cpus=1)(collect_scene_shard)
             pending = [task.remote(*job) for job in jobs]
             while pending:

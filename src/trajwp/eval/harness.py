@@ -237,7 +237,8 @@ def evaluate(
         scenes_dir: where ``scene_id`` resolves (default: ``data_dir``; for R2R-CE, the folder holding
             ``mp3d/``).
         progress: called with (done, total) as episodes finish.
-        overwrite: replace the results of a different run in ``out_dir`` instead of refusing.
+        overwrite: remove the results already in ``out_dir`` (of this run or another) and start again,
+            instead of resuming them or refusing a different run's.
 
     Raises:
         EpisodeError: a bad split, episode or scene. RunFolderError: ``out_dir`` is in use, or holds a
