@@ -461,6 +461,11 @@ def test_a_run_folder_refuses_another_run_and_a_second_process(corpus, tmp_path,
     assert code == 0, err
     assert json.loads(text)["sr"] == 1.0
     results = digest(Path(out) / "episodes.jsonl")
+    moved = tmp_path / "moved"
+    shutil.copytree(data, moved)  # the same dataset elsewhere: the run resumes, by the split's hash
+    code, _, err = run_cli(capsys, [*base[:2], "--data", str(moved), *base[4:], "--agent", "oracle", "--out", out])
+    assert code == 0, err
+    assert digest(Path(out) / "episodes.jsonl") == results
     code, _, err = run_cli(capsys, [*base, "--agent", "random", "--out", out])
     assert_user_error(code, err, "agent is 'oracle' there, 'random' here")
     code, _, err = run_cli(capsys, [*base[:4], "--split", "val_seen", *base[6:], "--agent", "oracle", "--out", out])

@@ -92,19 +92,22 @@ def claim_run(
     overwrite: bool | None = False,
     outputs: Sequence[str] = (),
     adopt_unrecorded: bool = False,
+    recorded: dict[str, Any] | None = None,
 ) -> bool:
     """Record ``identity`` as the run of ``folder``, or check that a run already there is the same.
 
     Args:
         folder: the run folder (already locked by :func:`locked_run`).
         command: the command that makes the run ("eval nav", ...).
-        identity: JSON-able fields that decide the run's results.
+        identity: JSON-able fields that decide the run's results (hashes rather than paths, so that a
+            moved folder still resumes).
         overwrite: remove the ``outputs`` already there (of this run or another) and start the run again;
             None where the command offers no ``--overwrite``.
         outputs: the run's files and folders, relative to ``folder``.
         adopt_unrecorded: record ``identity`` for outputs without a ``run.json`` (a run of an older trajwp)
             instead of refusing them; for commands with their own guard against reuse (training's
             ``--resume``).
+        recorded: written beside the identity for the reader (paths, say), not compared.
 
     Returns:
         True where the folder already held this run (a resume), False for a new one. A record without
@@ -117,6 +120,7 @@ def claim_run(
     record = folder / RUN_FILE
     present = [name for name in outputs if (folder / name).exists()]
     wanted = json.loads(json.dumps({"format": RUN_FORMAT, "command": command, "identity": identity}))
+    record_text = json.dumps(wanted | {"recorded": recorded or {}}, indent=1, sort_keys=True).encode()
     if present and not overwrite:
         if record.is_file():
             try:
@@ -129,7 +133,7 @@ def claim_run(
             problem = f"holds another run ({difference})"
         elif adopt_unrecorded:
             logger.warning("%s: a run without %s (an older trajwp's); recording it as this run", folder, RUN_FILE)
-            write_bytes_atomic(record, json.dumps(wanted, indent=1, sort_keys=True).encode())
+            write_bytes_atomic(record, record_text)
             return True
         else:
             problem = f"holds {', '.join(present)} but no {RUN_FILE} (an older trajwp's run, or not a run)"
@@ -138,5 +142,5 @@ def claim_run(
     for name in present:
         target = folder / name
         shutil.rmtree(target) if target.is_dir() else target.unlink()
-    write_bytes_atomic(record, json.dumps(wanted, indent=1, sort_keys=True).encode())
+    write_bytes_atomic(record, record_text)
     return False

@@ -172,8 +172,9 @@ def _collect_into(
     if index is None:
         index = ShardIndex(out, cfg.to_json(), source, {})
     else:
+        compared = ("split", "split_sha256")  # not the data folder's path: a moved dataset still resumes
         mismatch = first_difference(cfg.to_json(), index.config) or first_difference(
-            source, {key: index.source.get(key, source[key]) for key in source}
+            {key: source[key] for key in compared}, {key: index.source.get(key, source[key]) for key in compared}
         )
         if mismatch:
             raise ShardError(

@@ -267,21 +267,20 @@ def evaluate(
     if cfg.agent == "forward" and loaded.ground_truth:
         agent_kwargs["forward_steps"] = int(round(np.mean([g.forward_steps for g in loaded.ground_truth.values()])))
     with locked_run(out_dir, "eval nav") as out:
-        claim_run(out, "eval nav", run_identity(cfg, data, split_file, scenes), overwrite, RESULT_FILES)
+        recorded = {"data": str(data.resolve()), "scenes": str(scenes.resolve()), "checkpoint": cfg.checkpoint}
+        claim_run(out, "eval nav", run_identity(cfg, split_file), overwrite, RESULT_FILES, recorded=recorded)
         return _evaluate_into(out, cfg, loaded, chosen, paths, agent_kwargs, workers, split, progress)
 
 
-def run_identity(cfg: EvalConfig, data: Path, split_file: Path, scenes: Path) -> dict[str, Any]:
-    """What decides an evaluation's per-episode results (``run.json``): the agent and its checkpoint's
-    hashes, the split file's hash, the scenes and the settings; not the episode count or the workers."""
+def run_identity(cfg: EvalConfig, split_file: Path) -> dict[str, Any]:
+    """What decides an evaluation's per-episode results (``run.json``): the agent and its checkpoints'
+    hashes, the split and its file's hash, and the settings; not the episode count or the workers."""
     from trajwp.nav.navigator_checkpoint import navigator_identity
 
     return asdict(cfg) | {
         "checkpoint": navigator_identity(cfg.checkpoint) if cfg.checkpoint else None,
-        "data": str(data.resolve()),
         "split": split_file.parent.name,
         "split_sha256": file_digest(split_file),
-        "scenes": str(scenes.resolve()),
     }
 
 

@@ -155,12 +155,11 @@ def require_finite(tensors: Mapping[str, torch.Tensor], source: str) -> None:
 
 
 def checkpoint_identity(folder: str | Path) -> dict[str, str]:
-    """What a run records of a checkpoint it uses: the folder and its files' sha256."""
+    """What a run records of a checkpoint it uses: its files' sha256."""
     from trajwp.run_folder import file_digest
 
     folder = Path(folder)
     return {
-        "path": str(folder.resolve()),
         "weights_sha256": file_digest(folder / WEIGHTS_FILE),
         "config_sha256": file_digest(folder / CONFIG_FILE),
     }

@@ -352,12 +352,16 @@ def train_navigator(
     """
     train_split = Path(data) / "train" / "train.json.gz"
     identity = {
-        "data": str(Path(data).resolve()),
         "train_split_sha256": file_digest(train_split),
         "twp": checkpoint_identity(twp_checkpoint),
         "cwp": checkpoint_identity(cwp_checkpoint) if cwp_checkpoint else None,
     }
-    with training_run(Path(out), "train ten", identity, int(os.environ.get("RANK", "0")) == 0):
+    recorded = {
+        "data": str(Path(data).resolve()),
+        "twp": str(twp_checkpoint),
+        "cwp": cwp_checkpoint and str(cwp_checkpoint),
+    }
+    with training_run(Path(out), "train ten", identity, recorded, int(os.environ.get("RANK", "0")) == 0):
         return _train_navigator(
             data, out, twp_checkpoint, ten_config, train_config, agent_config, cwp_checkpoint, resume, progress
         )

@@ -166,12 +166,11 @@ def train_predictor(
     """
     identity = {
         "model": kind,
-        "shards": str(Path(shards).resolve()),
         "shards_index_sha256": file_digest(Path(shards) / INDEX_FILE),
-        "val_shards": str(Path(val_shards).resolve()) if val_shards else None,
         "val_index_sha256": file_digest(Path(val_shards) / INDEX_FILE) if val_shards else None,
     }
-    with training_run(Path(out), f"train {kind}", identity):
+    recorded = {"shards": str(Path(shards).resolve()), "val_shards": val_shards and str(Path(val_shards).resolve())}
+    with training_run(Path(out), f"train {kind}", identity, recorded):
         return _train_predictor(kind, shards, out, model_config, train_config, val_shards, resume, progress)
 
 

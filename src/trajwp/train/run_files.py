@@ -47,13 +47,16 @@ def read_torch_file(path: Path, what: str) -> Any:
 
 
 @contextmanager
-def training_run(out: Path, command: str, identity: dict[str, Any], main_process: bool = True) -> Iterator[None]:
-    """Hold the run folder's lock and check (or record) what it trains on; under torchrun only the main
-    process does, the others share its folder."""
+def training_run(
+    out: Path, command: str, identity: dict[str, Any], recorded: dict[str, Any], main_process: bool = True
+) -> Iterator[None]:
+    """Hold the run folder's lock and check (or record) what it trains on (``identity``: hashes;
+    ``recorded``: the paths, for the reader); under torchrun only the main process does, the others
+    share its folder."""
     if not main_process:
         yield
         return
     with locked_run(out, command) as folder:
         outputs = ("config.json", "model.safetensors", TRAINER_STATE, LOG_FILE)
-        claim_run(folder, command, identity, None, outputs, adopt_unrecorded=True)
+        claim_run(folder, command, identity, None, outputs, adopt_unrecorded=True, recorded=recorded)
         yield
