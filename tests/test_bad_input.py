@@ -160,6 +160,27 @@ CASES = [
         "expected 'twp'",
     ),
     (
+        "benchmark-baseline-kind",
+        [
+            "benchmark",
+            "predictor",
+            "--shards",
+            "{shards}",
+            "--twp",
+            "{twp}",
+            "--cwp-depth",
+            "{twp}",
+            "--out",
+            "{tmp}/b",
+        ],
+        "expected 'cwp'",
+    ),
+    (
+        "rgb-weights-not-transformers",
+        ["train", "twp", "--shards", "{shards}", "--rgb", "dinov3", "--rgb-weights", "{twp}", "--out", "{tmp}/r"],
+        "not a transformers config",
+    ),
+    (
         "ddppo-weights-garbage",
         [
             "train",

@@ -13,7 +13,9 @@ from pathlib import Path
 from typing import Any
 
 from trajwp.atomic import write_bytes_atomic
+from trajwp.errors import TrajwpError
 from trajwp.eval.predictor_eval import evaluate_predictor
+from trajwp.models.checkpoint import read_checkpoint_config
 
 # REFERENCE.md: Table 1 (|Δ|, %Open, d_C, d_H) and Table 2 (%Open, d_C, d_H) of the paper.
 PAPER_TABLE1 = {
@@ -78,8 +80,17 @@ def predictor_benchmark(
             3 steps are in Tables 1 and 2).
         reference_decoding: add a Table 1 row per baseline scored with the reference evaluation's
             mirrored decoding, to show how much of the paper's CWP d_C the defect explains.
+
+    Raises:
+        TrajwpError: a checkpoint of the wrong kind (a TWP given as a baseline, say), before any work.
     """
     out = Path(out)
+    wanted = [("the TWP", twp, "twp")] + [(name, ckpt, "cwp") for name, (ckpt, _) in baselines.items()]
+    wanted += [(f"encoder {name}", ckpt, "twp") for name, ckpt in (encoders or {}).items()]
+    for role, ckpt, kind in wanted:
+        found = read_checkpoint_config(ckpt)["model"]
+        if found != kind:
+            raise TrajwpError(f"{role}: {ckpt} is a {found!r} checkpoint, expected {kind!r}")
     # (table, row name, checkpoint, guided, config overrides, the paper's figures beside it, mirrored)
     jobs: list[tuple[str, str, Path, bool, dict[str, Any] | None, tuple[float, ...] | None, bool]] = []
     for name, (ckpt, paper_row) in baselines.items():

@@ -119,7 +119,10 @@ class PretrainedRGBEncoder(nn.Module):
         path = Path(weights)
         if not (path / "config.json").is_file():
             raise TrajwpError(f"{kind} weights: {path} holds no config.json (give the folder of a saved model)")
-        config = AutoConfig.from_pretrained(path, local_files_only=True)
+        try:
+            config = AutoConfig.from_pretrained(path, local_files_only=True)
+        except (OSError, ValueError) as exc:
+            raise TrajwpError(f"{kind} weights: {path}/config.json is not a transformers config ({exc})") from exc
         expected = {"dinov3": "dinov3_vit", "resnet50": "resnet"}[kind]
         if config.model_type != expected:
             raise TrajwpError(f"{kind} weights: {path} is a {config.model_type!r} model, expected {expected!r}")
