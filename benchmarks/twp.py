@@ -5,21 +5,29 @@
 Figures: the TWP head per navigation step (prior + NMS + K = 5 seeds x 10 denoising steps with 3 guided
 steps + truncation), with and without guidance, for the transformer denoiser (the default) and the 1-D
 U-Net; the whole prediction including the panorama encoder at 128²; the CWP baseline's prediction; and
-training throughput (source poses per second, batch 16, forward + backward + AdamW).
+training throughput (source poses per second, batch 16, forward + backward + AdamW): on synthetic
+batches (the model alone), and end to end from real shards through the training cache and through the
+zipped shards (one epoch each of `train_predictor`; shards of a small generated dataset unless
+--shards is given), with the ratio of the synthetic figure to each.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import tempfile
 from collections.abc import Callable
+from pathlib import Path
 
 import torch
 
 from timing import median_seconds
+from trajwp.data.collect import collect
+from trajwp.data.dataset import DatasetConfig, generate_dataset
 from trajwp.models.config import TWPConfig
 from trajwp.models.cwp import CWP
 from trajwp.models.twp import TWP
+from trajwp.train.predictor_training import TrainConfig, train_predictor
 
 
 def median_ms(fn: Callable[[], object], repeats: int, warmup: int = 3) -> float:
@@ -41,11 +49,20 @@ def fake_batch(batch: int, resolution: int, waypoints: int = 4) -> dict[str, tor
     }
 
 
+def small_shards(root: Path) -> Path:
+    """Shards of a 3-scene generated dataset at 128² (about 150 source poses)."""
+    config = DatasetConfig(train_scenes=3, val_unseen_scenes=1, episodes_per_scene=4, seed=0)
+    generate_dataset(root / "data", config, workers=2)
+    collect(root / "data", "train", root / "shards", workers=2)
+    return root / "shards"
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--repeats", type=int, default=21)
     parser.add_argument("--threads", type=int, default=2)
     parser.add_argument("--json", action="store_true")
+    parser.add_argument("--shards", default=None, help="real shards for the end-to-end figures (default: generated)")
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
     results: dict[str, float] = {}
@@ -82,6 +99,13 @@ def main() -> None:
         optimiser.step()
 
     results["train_twp_samples_per_s"] = 16 / (median_ms(train_step, max(3, args.repeats // 4), warmup=1) / 1000)
+    with tempfile.TemporaryDirectory() as tmp:
+        shards = Path(args.shards) if args.shards else small_shards(Path(tmp))
+        for name, cached in (("cache", True), ("shards", False)):
+            config = TrainConfig(epochs=1, val_samples=0, calibration_samples=16, cache=cached, threads=args.threads)
+            row = train_predictor("twp", shards, Path(tmp) / f"run_{name}", TWPConfig(), config)
+            results[f"train_twp_end_to_end_{name}_samples_per_s"] = row["samples_per_s"]
+            results[f"synthetic_over_end_to_end_{name}"] = results["train_twp_samples_per_s"] / row["samples_per_s"]
     if args.json:
         print(json.dumps(results, indent=1))
         return

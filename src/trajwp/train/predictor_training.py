@@ -22,10 +22,11 @@ from typing import Any
 
 import numpy as np
 import torch
-from torch.utils.data import DataLoader, Subset
+from torch.utils.data import DataLoader, Dataset, Subset
 
 from trajwp.data.shard_dataset import TWPShardDataset, collate_samples
 from trajwp.data.shards import INDEX_FILE, ShardIndex, ShardReader
+from trajwp.data.training_cache import TrainingCacheDataset, build_training_cache
 from trajwp.errors import TrajwpError, require, require_seed
 from trajwp.models.checkpoint import CONFIG_FILE, build_model, load_checkpoint, read_checkpoint_config, save_checkpoint
 from trajwp.models.config import config_to_json
@@ -49,6 +50,8 @@ class TrainConfig:
         calibration_samples: training samples the NMS threshold is calibrated on.
         seed: initialisation, shuffling and noise.
         threads: torch CPU threads.
+        cache: train on the shards decoded once into ``SHARDS/train_cache`` (memory-mapped, see
+            :mod:`trajwp.data.training_cache`) instead of decoding the zipped shards every epoch.
     """
 
     epochs: int = 6
@@ -60,6 +63,7 @@ class TrainConfig:
     calibration_samples: int = 256
     seed: int = 0
     threads: int = 2
+    cache: bool = True
 
     def __post_init__(self) -> None:
         owner = type(self).__name__
@@ -74,6 +78,13 @@ def _lr_factor(step: int, total: int, warmup: int) -> float:
         return (step + 1) / warmup
     progress = (step - warmup) / max(1, total - warmup)
     return 0.5 * (1.0 + math.cos(math.pi * min(1.0, progress)))
+
+
+def training_samples(shards: str | Path, horizon: int | None, cached: bool) -> Dataset:
+    """The samples of a shard folder: from its training cache (built on first use) or the shards."""
+    if not cached:
+        return TWPShardDataset(shards, horizon=horizon)
+    return TrainingCacheDataset(build_training_cache(shards), horizon=horizon)
 
 
 def training_displacements(shards: Path) -> np.ndarray:
@@ -189,8 +200,8 @@ def _train_predictor(
     torch.set_num_threads(cfg.threads)
     torch.manual_seed(cfg.seed)
     horizon = getattr(model_config, "horizon", None)
-    train_set = TWPShardDataset(shards, horizon=horizon)
-    val_set = TWPShardDataset(val_shards, horizon=horizon) if val_shards else None
+    train_set = training_samples(shards, horizon, cfg.cache)
+    val_set = training_samples(val_shards, horizon, cfg.cache) if val_shards else None
     model = build_model(kind, model_config)
     start_epoch = 0
     state_file = out / TRAINER_STATE

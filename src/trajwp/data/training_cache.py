@@ -1,0 +1,172 @@
+"""The training cache: a shard folder's samples decoded once into memory-mapped ``.npy`` arrays.
+
+Reading one sample from the zipped zarr shards costs ~50 ms (two dozen array lookups and chunk decodes
+through zarr's async layer), which held training at 12–17 samples/s against the model's 41/s. The cache
+pays the decoding once, a whole array at a time, and then serves a sample as slices of memory-mapped
+arrays (well under a millisecond), with exactly the tensors :class:`TWPShardDataset` gives.
+
+Layout of ``CACHE`` (default ``SHARDS/train_cache``)::
+
+    manifest.json         format, the shards' index.json sha256, its config (horizon, TSDF grid), counts
+    <field>.npy           per-sample fields (N, ...) in index order, as SAMPLE_FIELDS stores them
+    waypoint_offsets.npy  (N + 1,) int64: sample i owns rows offsets[i]:offsets[i + 1] of the next ones
+    waypoints.npy, <trajectory field>.npy   the per-waypoint fields, flat over every sample
+
+It is built in a temporary folder beside it and renamed into place, so a killed build leaves no
+half-made cache; a cache whose manifest names another ``index.json`` (shards collected again) is built
+anew.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import os
+import shutil
+import tempfile
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from torch.utils.data import Dataset
+
+from trajwp.data.shard_dataset import TWPShardDataset
+from trajwp.data.shards import INDEX_FILE, SAMPLE_FIELDS, ShardError, sha256_of
+from trajwp.data.twp_samples import TRAJECTORY_FIELDS
+
+logger = logging.getLogger(__name__)
+
+CACHE_FORMAT = "trajwp-train-cache-1"
+CACHE_DIR = "train_cache"
+MANIFEST = "manifest.json"
+WAYPOINT_FIELDS = ("waypoints", *TRAJECTORY_FIELDS)
+
+
+def _manifest(folder: Path) -> dict[str, Any] | None:
+    try:
+        data = json.loads((folder / MANIFEST).read_text())
+    except (OSError, ValueError):
+        return None
+    return data if isinstance(data, dict) and data.get("format") == CACHE_FORMAT else None
+
+
+def build_training_cache(
+    shards: str | Path, folder: str | Path | None = None, progress: Callable[[int, int], None] | None = None
+) -> Path:
+    """Decode every sample of ``shards`` into the cache ``folder`` (default ``shards/train_cache``), unless
+    an up-to-date cache is already there; returns the folder.
+
+    Raises:
+        ShardError: the shards cannot be read or fail their checksums (named), or ``folder`` cannot be
+            written.
+    """
+    shards = Path(shards)
+    folder = Path(folder) if folder is not None else shards / CACHE_DIR
+    index_digest = sha256_of(shards / INDEX_FILE) if (shards / INDEX_FILE).is_file() else None
+    existing = _manifest(folder)
+    if existing is not None and existing["index_sha256"] == index_digest:
+        return folder
+    source = TWPShardDataset(shards)  # verifies every shard against index.json
+    counts = [len(reader) for reader in source.readers]
+    waypoint_counts = [int(reader.array("waypoint_offsets")[-1]) for reader in source.readers]
+    try:
+        folder.parent.mkdir(parents=True, exist_ok=True)
+        work = Path(tempfile.mkdtemp(dir=folder.parent, prefix=f".{folder.name}."))
+    except OSError as exc:
+        raise ShardError(f"{folder}: cannot write the training cache ({exc.strerror})") from exc
+    try:
+        arrays: dict[str, np.ndarray] = {}
+        for name in (*SAMPLE_FIELDS, *WAYPOINT_FIELDS):
+            like = source.readers[0].array(name)  # dtype and per-row shape, as the shards store them
+            rows = sum(counts) if name in SAMPLE_FIELDS else sum(waypoint_counts)
+            arrays[name] = np.lib.format.open_memmap(
+                work / f"{name}.npy", mode="w+", dtype=like.dtype, shape=(rows, *like.shape[1:])
+            )
+        offsets = np.zeros(sum(counts) + 1, np.int64)
+        sample_row = waypoint_row = 0
+        for number, reader in enumerate(source.readers):
+            n, m = counts[number], waypoint_counts[number]
+            for name in SAMPLE_FIELDS:
+                arrays[name][sample_row : sample_row + n] = reader.array(name)
+            for name in WAYPOINT_FIELDS:
+                arrays[name][waypoint_row : waypoint_row + m] = reader.array(name)
+            offsets[sample_row + 1 : sample_row + n + 1] = waypoint_row + reader.array("waypoint_offsets")[1:]
+            sample_row, waypoint_row = sample_row + n, waypoint_row + m
+            if progress:
+                progress(number + 1, len(source.readers))
+        for array in arrays.values():
+            array.flush()
+        np.save(work / "waypoint_offsets.npy", offsets)
+        manifest = {
+            "format": CACHE_FORMAT,
+            "index_sha256": index_digest,
+            "config": source.config,
+            "samples": int(sum(counts)),
+            "waypoints": int(sum(waypoint_counts)),
+            "shards": [reader.path.name for reader in source.readers],
+        }
+        (work / MANIFEST).write_text(json.dumps(manifest, indent=1))
+        del arrays
+        if folder.exists():
+            shutil.rmtree(folder)
+        os.replace(work, folder)
+    except BaseException:
+        shutil.rmtree(work, ignore_errors=True)
+        raise
+    logger.info("%s: training cache of %d samples built", folder, sum(counts))
+    return folder
+
+
+class TrainingCacheDataset(Dataset):
+    """The samples of a training cache, as :class:`TWPShardDataset` gives them (``depth`` float32).
+
+    Args:
+        folder: a cache written by :func:`build_training_cache`.
+        horizon, tsdf_size, tsdf_resolution: if given, the cached shards' must equal them.
+
+    Raises:
+        ShardError: no cache there, or one of another horizon or TSDF grid (the field named).
+    """
+
+    def __init__(
+        self,
+        folder: str | Path,
+        horizon: int | None = None,
+        tsdf_size: float | None = None,
+        tsdf_resolution: float | None = None,
+    ) -> None:
+        self.root = Path(folder)
+        manifest = _manifest(self.root)
+        if manifest is None:
+            raise ShardError(f"{self.root / MANIFEST}: no training cache here (build it with build_training_cache)")
+        self.config = manifest["config"]
+        expected = {
+            "horizon": (horizon, self.config["horizon"]),
+            "tsdf.size": (tsdf_size, self.config["tsdf"]["size"]),
+            "tsdf.resolution": (tsdf_resolution, self.config["tsdf"]["resolution"]),
+        }
+        for field, (wanted, found) in expected.items():
+            if wanted is not None and abs(float(wanted) - float(found)) > 1e-9:
+                raise ShardError(f"{self.root / MANIFEST}: cached shards have {field} = {found}, expected {wanted}")
+        names = (*SAMPLE_FIELDS, *WAYPOINT_FIELDS, "waypoint_offsets")
+        self.arrays = {name: np.load(self.root / f"{name}.npy", mmap_mode="r") for name in names}
+        self._offsets = np.asarray(self.arrays["waypoint_offsets"])
+
+    def __len__(self) -> int:
+        return len(self._offsets) - 1
+
+    def indices_of_kind(self, kind: int) -> list[int]:
+        """Indices of the samples of one source kind (graph node or demonstration)."""
+        return [int(i) for i in np.flatnonzero(np.asarray(self.arrays["kind"]) == kind)]
+
+    def __getitem__(self, index: int) -> dict[str, torch.Tensor]:
+        if not 0 <= index < len(self):
+            raise IndexError(f"sample {index} out of range [0, {len(self)})")
+        lo, hi = int(self._offsets[index]), int(self._offsets[index + 1])
+        sample = {name: np.array(self.arrays[name][index]) for name in SAMPLE_FIELDS}
+        sample |= {name: np.array(self.arrays[name][lo:hi]) for name in WAYPOINT_FIELDS}
+        sample["depth"] = sample["depth"].astype(np.float32)
+        # ascontiguousarray, as TWPShardDataset: scalars (kind, node) come out as shape (1,)
+        return {name: torch.from_numpy(np.ascontiguousarray(value)) for name, value in sample.items()}
