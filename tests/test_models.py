@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 import torch
@@ -244,3 +246,32 @@ def test_location_prior_places_each_views_output_in_its_sector():
     logits, base = prior(f_env)[0], prior(torch.zeros(1, 12, 8))[0]
     differs = (logits - base).abs().sum(dim=1) > 1e-6
     assert differs.nonzero().flatten().tolist() == list(range(25, 35))
+
+
+def test_ddim_with_eta_zero_is_deterministic_for_a_seed():
+    model = TWP(replace(TINY, sampler="ddim", ddim_eta=0.0)).eval()
+    cond = torch.randn(4, TINY.encoder.hidden + TINY.location_embedding, generator=torch.Generator().manual_seed(1))
+    initial = torch.randn(4, TINY.horizon, 2, generator=torch.Generator().manual_seed(2))
+    runs = [
+        model.sample(cond, set(), None, 6.4, torch.Generator().manual_seed(seed), initial=initial) for seed in (3, 4)
+    ]
+    assert torch.equal(runs[0], runs[1])  # no noise after x_T: the step generator does not matter
+    ddpm = TWP(TINY).eval()
+    ddpm.load_state_dict(model.state_dict())
+    noisy = [ddpm.sample(cond, set(), None, 6.4, torch.Generator().manual_seed(s), initial=initial) for s in (3, 4)]
+    assert not torch.equal(noisy[0], noisy[1])  # DDPM adds noise at every step but the last
+    again = ddpm.sample(cond, set(), None, 6.4, torch.Generator().manual_seed(3), initial=initial)
+    assert torch.equal(noisy[0], again)  # and is deterministic for a seed too
+
+
+def test_ddim_can_skip_steps_and_guidance_counts_the_steps_it_takes():
+    from trajwp.errors import TrajwpError
+
+    fast = TWP(replace(TINY, sampler="ddim", inference_steps=5)).eval()
+    assert fast.config.reverse_steps == 5
+    fast.sampler.set_timesteps(5)
+    assert len(fast.sampler.timesteps) == 5
+    with pytest.raises(TrajwpError, match="inference_steps"):
+        replace(TINY, inference_steps=5)  # DDPM cannot skip steps
+    with pytest.raises(TrajwpError, match=r"guidance\.steps"):
+        replace(TINY, sampler="ddim", inference_steps=2)  # 3 guided steps of 2

@@ -138,6 +138,17 @@ def test_cli_train_eval_benchmark_and_figure(runs, small_shards, tmp_path, capsy
     assert "CWP depth-only" in table1 and "TWP without guidance" in table1 and "95.84" in table1
     result = json.loads((out / "predictor_benchmark.json").read_text())
     assert len(result["table2"]) == 3 and len(result["guidance_steps"]) == 6
+    sampling = [row["name"] for row in result["sampling"]]
+    assert sampling == [
+        f"{s}, {n} steps (last {min(3, n)} guided)" for s, n in (("DDPM", 10), ("DDIM", 10), ("DDIM", 5), ("DDIM", 3))
+    ]
+    assert "DDIM, 5 steps" in (out / "sampling.md").read_text()
+    capsys.readouterr()
+    code = main(
+        ["eval", "predictor", "--shards", str(shards), "--ckpt", str(root / "twp"), "--limit", "2"]
+        + ["--sampler", "ddim", "--inference-steps", "4", "--json"]
+    )
+    assert code == 0 and json.loads(capsys.readouterr().out)["nodes"] == 2
     scene = sorted(p.name.split(".")[0] for p in shards.glob("*.zarr.zip"))[0]
     figure = tmp_path / "fig3.png"
     argv = ["viz", "candidates", "--shards", str(shards), "--scene", scene, "--twp", str(root / "twp")]

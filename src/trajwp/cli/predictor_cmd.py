@@ -21,6 +21,12 @@ def register_eval(commands: argparse._SubParsersAction) -> None:
     predictor.add_argument("--no-guidance", action="store_true", help="TWP without the TSDF guidance")
     predictor.add_argument("--guidance-end", choices=("first", "last"), default=None, help="which end is guided")
     predictor.add_argument("--guidance-steps", type=int_at_least(0), default=None, help="guided denoising steps")
+    predictor.add_argument(
+        "--sampler", choices=("ddpm", "ddim"), default=None, help="reverse process (default: the checkpoint's, DDPM)"
+    )
+    predictor.add_argument(
+        "--inference-steps", type=int_at_least(1), default=None, help="reverse steps (fewer than trained: ddim only)"
+    )
     predictor.add_argument("--limit", type=int_at_least(1), default=None, help="only the first N graph-node samples")
     predictor.add_argument("--seed", type=seed_value, default=0, help="seeds the diffusion noise")
     predictor.add_argument(
@@ -90,7 +96,12 @@ def _overrides(args: argparse.Namespace) -> dict | None:
         guidance["end"] = args.guidance_end
     if args.guidance_steps is not None:
         guidance["steps"] = args.guidance_steps
-    return {"guidance": guidance} if guidance else None
+    overrides: dict = {"guidance": guidance} if guidance else {}
+    if args.sampler:
+        overrides["sampler"] = args.sampler
+    if args.inference_steps is not None:
+        overrides["inference_steps"] = args.inference_steps
+    return overrides or None
 
 
 def cmd_eval_predictor(args: argparse.Namespace) -> int:

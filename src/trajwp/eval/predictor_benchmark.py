@@ -1,7 +1,8 @@
 """Tables 1 and 2 of the paper on a split of TWP shards: the node-centric baselines against the TWP,
 and the TWP's encoders with and without TSDF guidance (both ends of the reverse process).
 
-Writes ``table1.md``, ``table2.md``, ``guidance_steps.md`` and ``predictor_benchmark.json`` (every figure of every row), with
+Writes ``table1.md``, ``table2.md``, ``guidance_steps.md``, ``sampling.md`` (DDPM against DDIM on the same
+TWP, by reverse steps) and ``predictor_benchmark.json`` (every figure of every row), with
 the paper's numbers beside ours for reference (theirs are R2R-CE val-unseen on MP3D; ours are the
 embedded benchmark's, so only the comparisons within a table carry over).
 """
@@ -39,6 +40,13 @@ COLUMNS = (
     ("d_h", "d_H", 3),
     ("near_obstacle", "% points < ε", 2),
 )
+
+
+def sampling_rows(diffusion_steps: int) -> list[tuple[str, int]]:
+    """The sampling table's rows: the paper's DDPM with all its steps; DDIM (η = 0) with all, half and a
+    third of them."""
+    ddim = sorted({diffusion_steps, max(1, diffusion_steps // 2), max(1, diffusion_steps // 3)}, reverse=True)
+    return [("ddpm", diffusion_steps), *(("ddim", n) for n in ddim)]
 
 
 def _guidance(end: str, steps: int = 3) -> dict[str, Any]:
@@ -115,7 +123,11 @@ def predictor_benchmark(
             jobs.append(
                 ("guidance_steps", f"{end} {steps} of 10 steps", Path(twp), True, _guidance(end, steps), None, False)
             )
-    tables: dict[str, list[dict[str, Any]]] = {"table1": [], "table2": [], "guidance_steps": []}
+    for sampler, steps in sampling_rows(int(read_checkpoint_config(twp)["config"]["diffusion_steps"])):
+        overrides = {"sampler": sampler, "inference_steps": steps} | _guidance("last", min(3, steps))
+        name = f"{sampler.upper()}, {steps} steps (last {min(3, steps)} guided)"
+        jobs.append(("sampling", name, Path(twp), True, overrides, None, False))
+    tables: dict[str, list[dict[str, Any]]] = {"table1": [], "table2": [], "guidance_steps": [], "sampling": []}
     for i, (table, name, ckpt, guided, overrides, paper, mirrored) in enumerate(jobs):
         metrics = evaluate_predictor(
             ckpt, shards, guidance=guided, overrides=overrides, limit=limit, reference_decoding=mirrored
@@ -128,5 +140,6 @@ def predictor_benchmark(
     write_bytes_atomic(out / "table1.md", _markdown(tables["table1"], "predictor").encode())
     write_bytes_atomic(out / "table2.md", _markdown(tables["table2"], "encoder, guidance").encode())
     write_bytes_atomic(out / "guidance_steps.md", _markdown(tables["guidance_steps"], "guided steps").encode())
+    write_bytes_atomic(out / "sampling.md", _markdown(tables["sampling"], "sampler").encode())
     write_bytes_atomic(out / "predictor_benchmark.json", json.dumps(result, indent=1).encode())
     return result

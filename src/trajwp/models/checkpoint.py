@@ -92,6 +92,15 @@ def read_checkpoint_config(folder: str | Path) -> dict[str, Any]:
     return data
 
 
+def _merged(config: dict[str, Any], overrides: dict[str, Any]) -> dict[str, Any]:
+    """``config`` with ``overrides`` laid over it, section by section (a partial ``guidance`` keeps the
+    checkpoint's other guidance fields)."""
+    out = dict(config)
+    for key, value in overrides.items():
+        out[key] = _merged(out[key], value) if isinstance(out.get(key), dict) and isinstance(value, dict) else value
+    return out
+
+
 def load_checkpoint(
     folder: str | Path, overrides: dict[str, Any] | None = None, expect: tuple[str, ...] = MODEL_KINDS
 ) -> tuple[str, nn.Module]:
@@ -113,7 +122,7 @@ def load_checkpoint(
     kind = data["model"]
     if kind not in expect:
         raise TrajwpError(f"{folder}: a {kind!r} checkpoint, expected {' or '.join(map(repr, expect))}")
-    merged = data["config"] | (overrides or {})
+    merged = _merged(data["config"], overrides or {})
     with config_in_file(folder / CONFIG_FILE):
         config = config_from_json(config_class(kind), merged, "config")
     model = build_model(kind, config)

@@ -12,6 +12,7 @@ DEPTH_ENCODERS = ("cnn", "ddppo")
 GUIDANCE_ENDS = ("first", "last")
 DENOISERS = ("transformer", "unet")
 PRIOR_LOSSES = ("mse", "cross_entropy")
+SAMPLERS = ("ddpm", "ddim")
 
 
 @dataclass(frozen=True)
@@ -90,7 +91,12 @@ class TWPConfig:
         max_candidates: K, seeds per navigation step (at most 5).
         nms_window: direction bins suppressed either side of a pick (5, wrapping round 360°).
         nms_threshold: seeds below this prior probability are dropped.
-        diffusion_steps: DDPM steps, training and inference (10).
+        diffusion_steps: DDPM steps of training, and of inference unless ``inference_steps`` is set (10).
+        sampler: the reverse process at inference: "ddpm" (the paper's; diffusers' ``DDPMScheduler``) or
+            "ddim" (diffusers' ``DDIMScheduler`` on the same trained model, no noise at ``ddim_eta`` 0).
+        inference_steps: reverse steps at inference (None: ``diffusion_steps``); fewer than the training
+            steps needs the "ddim" sampler, which can skip steps.
+        ddim_eta: DDIM's η (0: deterministic given the initial noise; 1: as stochastic as DDPM).
         denoiser: "transformer" (the default: 10 steps for 5 seeds in about 15 ms on 2 CPU cores) or
             "unet" (the 1-D temporal U-Net with FiLM of Diffusion Policy; about 4x slower here).
         denoiser_width, denoiser_layers: the transformer's size.
@@ -109,6 +115,9 @@ class TWPConfig:
     nms_window: int = 5
     nms_threshold: float = 0.0
     diffusion_steps: int = 10
+    sampler: str = "ddpm"
+    inference_steps: int | None = None
+    ddim_eta: float = 0.0
     denoiser: str = "transformer"
     denoiser_width: int = 128
     denoiser_layers: int = 3
@@ -131,13 +140,22 @@ class TWPConfig:
         )
         require(1 <= self.max_candidates <= 5, owner, "max_candidates", self.max_candidates, "in [1, 5]")
         require(self.diffusion_steps >= 1, owner, "diffusion_steps", self.diffusion_steps, ">= 1")
+        require(self.sampler in SAMPLERS, owner, "sampler", self.sampler, f"one of {SAMPLERS}")
+        steps = self.reverse_steps
         require(
-            self.guidance.steps <= self.diffusion_steps,
+            1 <= steps <= self.diffusion_steps and (self.sampler == "ddim" or steps == self.diffusion_steps),
             owner,
-            "guidance.steps",
-            self.guidance.steps,
-            "<= diffusion_steps",
+            "inference_steps",
+            self.inference_steps,
+            "None or in [1, diffusion_steps] (fewer than diffusion_steps with the 'ddim' sampler only)",
         )
+        require(0.0 <= self.ddim_eta <= 1.0, owner, "ddim_eta", self.ddim_eta, "in [0, 1]")
+        require(self.guidance.steps <= steps, owner, "guidance.steps", self.guidance.steps, "<= the reverse steps")
+
+    @property
+    def reverse_steps(self) -> int:
+        """Reverse-process steps at inference."""
+        return self.inference_steps if self.inference_steps is not None else self.diffusion_steps
 
 
 @dataclass(frozen=True)

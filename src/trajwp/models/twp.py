@@ -3,8 +3,8 @@ diffusion policy generating a T-step trajectory per seed -> TSDF guidance -> tru
 
 For a seed (θ_k, s_k) the condition is S_k = F_target(the view containing θ_k) ⊕ E_loc(θ_k, s_k). The
 denoiser works on min-max normalised displacements (the statistics are buffers, so they travel in the
-checkpoint); DDPM through diffusers with squared-cosine betas, ε-prediction and clipped samples. At
-inference the K seeds of every observation are denoised as one batch, the guidance (see
+checkpoint); DDPM through diffusers with squared-cosine betas, ε-prediction and clipped samples (and, as
+an inference option, DDIM on the same betas, with fewer steps if asked). At inference the K seeds of every observation are denoised as one batch, the guidance (see
 :mod:`trajwp.models.guidance`) runs after the chosen scheduler steps, and each trajectory is truncated
 to its seed's step count: the trajectory waypoint is the truncated trajectory's end point.
 """
@@ -86,13 +86,18 @@ class TrajectoryCandidate:
     probability: float
 
 
-def make_scheduler(steps: int):
-    """diffusers' DDPM with the Diffusion Policy settings (never linear betas at 10 steps)."""
-    from diffusers import DDPMScheduler
+def make_scheduler(steps: int, sampler: str = "ddpm"):
+    """diffusers' DDPM (training, and the paper's sampler) or DDIM (the same betas, for sampling) with the
+    Diffusion Policy settings (never linear betas at 10 steps)."""
+    from diffusers import DDIMScheduler, DDPMScheduler
 
-    return DDPMScheduler(
-        num_train_timesteps=steps, beta_schedule="squaredcos_cap_v2", clip_sample=True, prediction_type="epsilon"
-    )
+    settings = {
+        "num_train_timesteps": steps,
+        "beta_schedule": "squaredcos_cap_v2",
+        "clip_sample": True,
+        "prediction_type": "epsilon",
+    }
+    return DDIMScheduler(**settings) if sampler == "ddim" else DDPMScheduler(**settings)
 
 
 class TWP(nn.Module):
@@ -114,6 +119,7 @@ class TWP(nn.Module):
         self.register_buffer("delta_min", torch.full((2,), -0.25))
         self.register_buffer("delta_max", torch.full((2,), 0.25))
         self.scheduler = make_scheduler(cfg.diffusion_steps)
+        self.sampler = make_scheduler(cfg.diffusion_steps, cfg.sampler)
 
     # -- normalisation ------------------------------------------------------------------------
 
@@ -212,7 +218,7 @@ class TWP(nn.Module):
         steps = torch.tensor([k.steps for s in seeds for k in s], dtype=torch.long)
         with torch.no_grad():
             cond = self.condition(f_env, owner, bins, steps)
-        guided = guidance_steps(cfg.guidance, cfg.diffusion_steps) if guidance and tsdf is not None else set()
+        guided = guidance_steps(cfg.guidance, cfg.reverse_steps) if guidance and tsdf is not None else set()
         maps = tsdf[owner] if tsdf is not None else None
         x = self.sample(cond, guided, maps, tsdf_size, generator)
         with torch.no_grad():
@@ -240,16 +246,23 @@ class TWP(nn.Module):
         tsdf: torch.Tensor | None,
         tsdf_size: float,
         generator: torch.Generator | None = None,
+        initial: torch.Tensor | None = None,
     ) -> torch.Tensor:
-        """The reverse process for M conditions at once: normalised trajectories (M, T, 2)."""
+        """The reverse process for M conditions at once: normalised trajectories (M, T, 2), with the
+        configured sampler and steps (``guided``: indices into them).
+
+        Args:
+            initial: x_T (M, T, 2); drawn from ``generator`` when not given.
+        """
         cfg = self.config
-        scheduler = self.scheduler
-        scheduler.set_timesteps(cfg.diffusion_steps)
-        x = torch.randn((len(cond), cfg.horizon, 2), generator=generator)
+        scheduler = self.sampler
+        scheduler.set_timesteps(cfg.reverse_steps)
+        x = initial.clone() if initial is not None else torch.randn((len(cond), cfg.horizon, 2), generator=generator)
+        options = {"eta": cfg.ddim_eta} if cfg.sampler == "ddim" else {}
         for i, t in enumerate(scheduler.timesteps):
             with torch.no_grad():
                 eps = self.denoiser(x, t, cond)
-                x = scheduler.step(eps, t, x, generator=generator).prev_sample
+                x = scheduler.step(eps, t, x, generator=generator, **options).prev_sample
             if i in guided and tsdf is not None:
                 x = tsdf_guidance(x, self.unnormalise, tsdf, tsdf_size, cfg.guidance)
         return x
