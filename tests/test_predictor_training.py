@@ -163,3 +163,27 @@ def test_shards_of_another_horizon_are_refused(small_shards, tmp_path):
     shards, _ = small_shards
     with pytest.raises(ShardError, match=r"horizon = 12, expected 8"):
         train_predictor("twp", shards, tmp_path / "h8", TWPConfig(encoder=ENCODER, horizon=8), QUICK)
+
+
+def test_path_shape_known_answers_and_the_reach_of_a_waypoint():
+    from trajwp.eval.predictor_metrics import PredictorMetrics, path_shape
+
+    turns, lengths = path_shape(np.array([[0.0, 0.25], [0.0, 0.5], [0.0, 0.5], [0.25, 0.5]]))
+    np.testing.assert_allclose(turns, [0.0, 90.0])  # the repeated point is skipped
+    np.testing.assert_allclose(lengths, [0.25, 0.25, 0.25])
+    metrics = PredictorMetrics()
+    free = np.ones((128, 128), bool)
+    sample = {
+        "waypoints": np.array([[0.0, 1.0]]),
+        "navigable": free,
+        "tsdf": np.ones((128, 128), np.float32),
+        "adjusted": np.array([[[0.0, 0.25]] * 2 + [[0.25, 0.0]] * 2 + [[0.0, 0.0]] * 8]),
+        "steps": np.array([4]),
+    }
+    path = np.array([[0.0, 0.25], [0.0, 0.5], [0.0, 0.75], [0.0, 0.9]])
+    metrics.add(sample, path[-1:], [path], seed_steps=[4])
+    summary = metrics.summary()
+    assert summary["turn_deg"] == 0.0 and summary["step_m"] == pytest.approx((0.75 + 0.15) / 4)
+    assert summary["reach"] == pytest.approx(0.9 / 1.0)  # 4 steps of 0.25 m asked, 0.9 m reached
+    assert summary["gt_turn_deg"] == pytest.approx(30.0)  # one 90° turn over three step pairs
+    assert summary["gt_step_m"] == pytest.approx(0.25)

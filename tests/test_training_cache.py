@@ -17,7 +17,7 @@ from trajwp.data.training_cache import CACHE_DIR, MANIFEST, TrainingCacheDataset
 @pytest.fixture
 def shards(small_shards, tmp_path):
     folder = tmp_path / "shards"
-    shutil.copytree(small_shards[0], folder)
+    shutil.copytree(small_shards[0], folder, ignore=shutil.ignore_patterns(CACHE_DIR))  # no cache of other tests
     return folder
 
 

@@ -84,10 +84,17 @@ def test_refinement_pushes_up_the_tsdf_keeping_ends_and_length_bound():
 
 def test_refinement_step_schedule_halves_on_rejection_and_decays_on_acceptance():
     raw = straight(3, 1.0)  # one intermediate point at (0, 1)
-    refined = refine_trajectory(raw, ramp_tsdf(), RefinementConfig(iterations=1, initial_step=0.1, length_slack=1.0))
+    plain = {"smoothing": 0.0}  # the appendix's Algorithm 1 as written
+    refined = refine_trajectory(
+        raw, ramp_tsdf(), RefinementConfig(iterations=1, initial_step=0.1, length_slack=1.0, **plain)
+    )
     assert refined.points[1, 0] == pytest.approx(0.1)  # accepted: moved by η0
-    two = refine_trajectory(raw, ramp_tsdf(), RefinementConfig(iterations=2, initial_step=0.1, length_slack=1.0))
+    two = refine_trajectory(
+        raw, ramp_tsdf(), RefinementConfig(iterations=2, initial_step=0.1, length_slack=1.0, **plain)
+    )
     assert two.points[1, 0] == pytest.approx(0.1 + 0.07)  # then by 0.7·η0
+    smoothed = refine_trajectory(raw, ramp_tsdf(), RefinementConfig(iterations=1, initial_step=0.1, length_slack=1.0))
+    assert smoothed.points[1, 0] == pytest.approx(0.1 * 0.75)  # then a quarter of the way back to the midpoint
     # λ = 0: any move lengthens the straight line, so every update is rejected.
     rejected = refine_trajectory(raw, ramp_tsdf(), RefinementConfig(iterations=5, length_slack=0.0))
     assert rejected.rejected == 5 and rejected.accepted == 0
@@ -133,6 +140,22 @@ def test_stitching_draws_uniformly_among_smooth_candidates_and_pads_dead_ends():
     np.testing.assert_allclose(dead_end.raw[:8].sum(axis=0), [2.0, dead_end.raw[:8].sum(axis=0)[1]])
 
 
+def test_stitching_skips_a_continuation_laid_off_the_navigable_space():
+    first = segment(0, 1, (0, 0), (0.9, 0))  # the rollout stops 0.1 m short of node 1 at (1, 0)
+    options = {1: [segment(1, 2, (1, 0), (2, 0.3)), segment(1, 3, (1, 0), (2, -0.3))]}
+
+    def navigable(points):  # a wall along z = 0.25 blocks the way to node 2
+        return points[:, 1] < 0.25
+
+    rng = np.random.default_rng(0)
+    for _ in range(10):
+        stitched = stitch(first, options, 12, math.radians(60), rng, navigable)
+        assert stitched.nodes == [0, 1, 3]
+    assert navigable(np.cumsum(stitched.adjusted[: stitched.filled], axis=0)).all()
+    blocked = stitch(first, options, 12, math.radians(60), rng, lambda points: points[:, 0] < 1.5)
+    assert blocked.nodes == [0, 1] and blocked.filled == 4  # nothing fits: the trajectory ends padded
+
+
 def test_choose_next_and_turning_angle():
     assert turning_angle(np.array([1.0, 0.0]), np.array([0.0, 2.0])) == pytest.approx(math.pi / 2)
     rng = np.random.default_rng(0)
@@ -173,3 +196,34 @@ def test_demonstrations_are_navigable_paths_in_forward_steps(apartment_pathfinde
             assert cfg.min_distance <= pf.geodesic_distance(on_floor, start) <= cfg.max_distance
             assert abs(demo.steps * 0.25 - pf.geodesic_distance(on_floor, start)) <= 0.25
     assert found >= 3
+
+
+def test_smoothing_straightens_a_zigzag_without_lengthening_it_or_moving_its_ends():
+    from trajwp.data.clearance_refinement import laplacian_smoothed
+
+    zigzag = np.array([[0.0, 0.0], [0.1, 0.25], [-0.1, 0.5], [0.1, 0.75], [0.0, 1.0]])
+    smooth = laplacian_smoothed(zigzag, 0.25, 2)
+    np.testing.assert_array_equal(smooth[[0, -1]], zigzag[[0, -1]])
+    assert polyline_length(smooth) < polyline_length(zigzag)
+    assert np.abs(smooth[1:-1, 0]).max() < np.abs(zigzag[1:-1, 0]).max()
+    np.testing.assert_array_equal(laplacian_smoothed(straight(), 0.5, 3), straight())  # a straight line stays
+
+
+def test_refinement_with_smoothing_turns_less_and_still_gains_clearance():
+    def mean_turn(points):
+        steps = np.diff(points, axis=0)
+        headings = np.arctan2(steps[:, 1], steps[:, 0])
+        return float(np.abs(np.diff(headings)).mean())
+
+    # A TSDF with a bump: clearance grows away from x = 0 differently along y, so points move unevenly.
+    n, resolution = 64, 0.1
+    coords = (np.arange(n) + 0.5) * resolution - n * resolution / 2
+    xs, ys = np.meshgrid(coords, coords)
+    values = (0.2 * xs * (1 + np.sin(4 * ys))).astype(np.float32)
+    tsdf = LocalTSDF(values, resolution, np.zeros(2), 0.0)
+    raw = straight()
+    plain = refine_trajectory(raw, tsdf, RefinementConfig(smoothing=0.0)).points
+    smoothed = refine_trajectory(raw, tsdf, RefinementConfig(smoothing=0.25)).points
+    assert mean_turn(smoothed) < mean_turn(plain)
+    before = tsdf.value_and_gradient(raw)[0].sum()
+    assert tsdf.value_and_gradient(smoothed)[0].sum() > before

@@ -8,7 +8,21 @@ import argparse
 from trajwp.atomic import ensure_folder
 from trajwp.cli.common import add_output_arguments, emit, int_at_least, progress, resolution_value, seed_value
 
-_ORDER = ("mean_abs_delta", "abs_mean_delta", "open_waypoints", "open_points", "d_c", "d_h", "near_obstacle", "nodes")
+_ORDER = (
+    "mean_abs_delta",
+    "abs_mean_delta",
+    "open_waypoints",
+    "open_points",
+    "d_c",
+    "d_h",
+    "near_obstacle",
+    "turn_deg",
+    "gt_turn_deg",
+    "step_m",
+    "gt_step_m",
+    "reach",
+    "nodes",
+)
 
 
 def register_eval(commands: argparse._SubParsersAction) -> None:

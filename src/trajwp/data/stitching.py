@@ -11,7 +11,7 @@ the horizon are real.
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -80,25 +80,42 @@ def stitch(
     horizon: int,
     max_turn: float,
     rng: np.random.Generator,
+    navigable: Callable[[np.ndarray], np.ndarray] | None = None,
 ) -> StitchedTrajectory:
     """Extend ``first`` with segments from ``segments_from[node]`` until ``horizon`` displacements.
 
+    A continuation's displacements are laid from where the trajectory has got to, which is short of its
+    node (a rollout stops within a step of it), so its points are not where its segment was checked.
+
     Args:
-        first: the initial segment v_a -> v_b.
+        first: the initial segment v_a -> v_b (world points).
         segments_from: node -> the refined segments leaving it (collided rollouts left out).
         horizon: T.
         max_turn: θmax, radians.
         rng: the draw among the smooth continuations.
+        navigable: world points (N, 2) -> (N,) bool; where given, a continuation whose laid points
+            (raw or adjusted, up to the horizon) leave the navigable space is not taken.
     """
     raw, adjusted = [np.diff(first.raw, axis=0)], [np.diff(first.adjusted, axis=0)]
     filled, nodes, current = len(raw[0]), [first.source, first.target], first
+    ends = (np.asarray(first.raw[-1], np.float64), np.asarray(first.adjusted[-1], np.float64))
+
+    def fits(segment: Segment) -> bool:
+        laid = [
+            end + np.cumsum(np.diff(points, axis=0)[: horizon - filled], axis=0)
+            for end, points in zip(ends, (segment.raw, segment.adjusted), strict=True)
+        ]
+        return navigable is None or all(bool(navigable(points).all()) for points in laid)
+
     while filled < horizon:
         options = [s for s in segments_from.get(current.target, ()) if s.target != current.source and len(s.raw) > 1]
+        options = [s for s in options if fits(s)]
         if not options:
             break
         current = options[choose_next(current.direction, [s.direction for s in options], max_turn, rng)]
         raw.append(np.diff(current.raw, axis=0))
         adjusted.append(np.diff(current.adjusted, axis=0))
+        ends = (ends[0] + raw[-1].sum(axis=0), ends[1] + adjusted[-1].sum(axis=0))
         filled += len(raw[-1])
         nodes.append(current.target)
     return StitchedTrajectory(

@@ -286,7 +286,9 @@ def collect_scene_samples(
             if segment is None:
                 rows.append(_collision_row(horizon, steps))
                 continue
-            stitched = stitch(segment, segments_from, horizon, collector.max_turn, rng)
+            stitched = stitch(
+                segment, segments_from, horizon, collector.max_turn, rng, collector.pathfinder.navigable_xz
+            )
             row = collector.trajectory_row(origin, heading, stitched.raw, stitched.adjusted, stitched.filled)
             ratio = polyline_length(segment.adjusted) / max(polyline_length(segment.raw), 1e-12)
             rows.append(row | {"steps": steps, "outcome": int(outcome), "length_ratio": ratio})

@@ -39,7 +39,11 @@ COLUMNS = (
     ("d_c", "d_C", 3),
     ("d_h", "d_H", 3),
     ("near_obstacle", "% points < ε", 2),
+    ("turn_deg", "turn ° (GT)", 1),
+    ("step_m", "step m (GT)", 3),
+    ("reach", "reach", 2),
 )
+_GROUND_TRUTH = {"turn_deg": "gt_turn_deg", "step_m": "gt_step_m"}  # shown beside ours in brackets
 
 
 def sampling_rows(diffusion_steps: int) -> list[tuple[str, int]]:
@@ -57,7 +61,13 @@ def _markdown(rows: list[dict[str, Any]], first: str) -> str:
     header = [first, *[title for _, title, _ in COLUMNS], "paper"]
     lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
     for row in rows:
-        cells = [row["name"], *[f"{row['metrics'][key]:.{digits}f}" for key, _, digits in COLUMNS]]
+        metrics = row["metrics"]
+        cells = [row["name"]]
+        for key, _, digits in COLUMNS:
+            cell = f"{metrics[key]:.{digits}f}"
+            if key in _GROUND_TRUTH:
+                cell += f" ({metrics[_GROUND_TRUTH[key]]:.{digits}f})"
+            cells.append(cell)
         paper = row.get("paper")
         cells.append(" / ".join(f"{v:g}" for v in paper) if paper else "")
         lines.append("| " + " | ".join(cells) + " |")

@@ -58,20 +58,23 @@ def evaluate_predictor(
         if kind == "twp":
             candidates = model.predict(rgb, batch["depth"], batch["tsdf"], size, guidance, generator)
             predictions = [
-                (np.array([c.waypoint for c in cs]).reshape(-1, 2), [c.points for c in cs]) for cs in candidates
+                (np.array([c.waypoint for c in cs]).reshape(-1, 2), [c.points for c in cs], [c.steps for c in cs])
+                for cs in candidates
             ]
         else:
             predictions = [
-                (w, [straight_line_path(p) for p in w]) for w in model.predict_waypoints(rgb, batch["depth"])
+                (w, [straight_line_path(p) for p in w], None) for w in model.predict_waypoints(rgb, batch["depth"])
             ]
-        for i, (waypoints, paths) in enumerate(predictions):
+        for i, (waypoints, paths, seed_steps) in enumerate(predictions):
             count = int(batch["waypoint_mask"][i].sum())
             sample = {
                 "waypoints": batch["waypoints"][i, :count].numpy(),
                 "navigable": batch["navigable"][i].numpy(),
                 "tsdf": batch["tsdf"][i].numpy(),
+                "adjusted": batch["adjusted"][i, :count].numpy(),
+                "steps": batch["steps"][i, :count].numpy(),
             }
-            metrics.add(sample, waypoints, paths)
+            metrics.add(sample, waypoints, paths, seed_steps)
     seconds = time.perf_counter() - started
     return metrics.summary() | {
         "model": kind,

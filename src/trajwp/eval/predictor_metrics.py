@@ -15,6 +15,11 @@ sample's egocentric grid.
   the two maxima. Nodes without a prediction or without a ground truth are left out of d_C and d_H.
 - ``near_obstacle``: the share of path points where the observed TSDF is below ε (the guidance's J_safe
   criterion).
+- The paths' shape, against the ground truth's adjusted trajectories (each to its waypoint's step
+  count): ``turn_deg``, the mean angle between consecutive steps (degrees); ``step_m``, the mean step
+  length (metres); ``reach``, the mean ratio of a predicted waypoint's distance to its seed's distance
+  bin (TWP only: a node-centric waypoint lies on its bin by construction); ``gt_turn_deg``,
+  ``gt_step_m`` the same of the ground truth.
 
 ``reference_decoding`` reproduces the known defect of the reference CWP evaluation (REFERENCE.md): its
 decoding of a predicted bin back to (x, z) uses (+sin a, cos a), mirroring the predictions left-right
@@ -28,7 +33,19 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from trajwp.geometry.polar import DISTANCE_BIN_SIZE
 from trajwp.geometry.polyline import densify_polyline
+
+
+def path_shape(points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Turning angles between consecutive steps (degrees) and step lengths (metres) of the path from the
+    origin through ``points`` (k, 2); zero-length steps are skipped."""
+    steps = np.diff(np.vstack([np.zeros((1, 2)), np.asarray(points, dtype=np.float64).reshape(-1, 2)]), axis=0)
+    lengths = np.hypot(steps[:, 0], steps[:, 1])
+    steps = steps[lengths > 1e-6]
+    headings = np.arctan2(steps[:, 1], steps[:, 0])
+    turns = np.abs((np.diff(headings) + np.pi) % (2 * np.pi) - np.pi)
+    return np.degrees(turns), lengths[lengths > 1e-6]
 
 
 def chamfer_and_hausdorff(predicted: np.ndarray, truth: np.ndarray) -> tuple[float, float]:
@@ -58,6 +75,9 @@ def grid_lookup(grid: np.ndarray, points: np.ndarray, size: float, fill) -> np.n
     return out
 
 
+SHAPE_KEYS = ("turn_deg", "step_m", "reach", "gt_turn_deg", "gt_step_m")
+
+
 @dataclass
 class PredictorMetrics:
     """Accumulates the metrics over source nodes; :meth:`summary` gives the figures."""
@@ -75,10 +95,18 @@ class PredictorMetrics:
     points: int = 0
     open_points: int = 0
     near_obstacle_points: int = 0
+    shape: dict[str, list[float]] = field(default_factory=lambda: {k: [] for k in SHAPE_KEYS})
 
-    def add(self, sample: Mapping[str, np.ndarray], waypoints: np.ndarray, paths: Sequence[np.ndarray]) -> None:
-        """One source node: its sample (``navigable``, ``tsdf``, ``waypoints``), the predicted waypoints
-        (n, 2) and, per waypoint, its executed path points after the origin (k, 2), ending at it."""
+    def add(
+        self,
+        sample: Mapping[str, np.ndarray],
+        waypoints: np.ndarray,
+        paths: Sequence[np.ndarray],
+        seed_steps: Sequence[int] | None = None,
+    ) -> None:
+        """One source node: its sample (``navigable``, ``tsdf``, ``waypoints``; ``adjusted`` and ``steps``
+        for the ground truth's shape), the predicted waypoints (n, 2), per waypoint its executed path
+        points after the origin (k, 2) ending at it, and (TWP) its seed's distance bin in steps."""
         waypoints = np.asarray(waypoints, dtype=np.float64).reshape(-1, 2)
         truth = np.asarray(sample["waypoints"], dtype=np.float64).reshape(-1, 2)
         navigable, tsdf = np.asarray(sample["navigable"]), np.asarray(sample["tsdf"])
@@ -100,6 +128,16 @@ class PredictorMetrics:
             self.open_points += int(grid_lookup(navigable, path, self.size, False).sum())
             # Bilinear would be smoother; nearest cell is enough for a share of points.
             self.near_obstacle_points += int((grid_lookup(tsdf, path, self.size, -np.inf) < self.epsilon).sum())
+            turns, lengths = path_shape(path)
+            self.shape["turn_deg"] += turns.tolist()
+            self.shape["step_m"] += lengths.tolist()
+        for waypoint, steps in zip(waypoints, seed_steps or (), strict=False):
+            self.shape["reach"].append(float(np.hypot(*waypoint)) / (max(int(steps), 1) * DISTANCE_BIN_SIZE))
+        if "adjusted" in sample and "steps" in sample:
+            for deltas, steps in zip(np.asarray(sample["adjusted"]), np.asarray(sample["steps"]), strict=True):
+                turns, lengths = path_shape(np.cumsum(deltas[: int(steps)], axis=0))
+                self.shape["gt_turn_deg"] += turns.tolist()
+                self.shape["gt_step_m"] += lengths.tolist()
 
     def summary(self) -> dict[str, float]:
         deltas = np.array(self.deltas, dtype=np.float64)
@@ -116,4 +154,4 @@ class PredictorMetrics:
             "near_obstacle": 100.0 * self.near_obstacle_points / max(1, self.points),
             "predicted_waypoints": self.waypoints,
             "nodes_scored": len(self.chamfer),
-        }
+        } | {key: float(np.mean(values)) if values else float("nan") for key, values in self.shape.items()}

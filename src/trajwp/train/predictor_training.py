@@ -200,13 +200,13 @@ def _train_predictor(
     torch.set_num_threads(cfg.threads)
     torch.manual_seed(cfg.seed)
     horizon = getattr(model_config, "horizon", None)
-    train_set = training_samples(shards, horizon, cfg.cache)
-    val_set = training_samples(val_shards, horizon, cfg.cache) if val_shards else None
-    model = build_model(kind, model_config)
-    start_epoch = 0
-    state_file = out / TRAINER_STATE
     if (out / CONFIG_FILE).exists() and not resume:
         raise TrajwpError(f"{out}: already holds a run (use --resume to continue it, or a new --out)")
+    model = build_model(kind, model_config)  # pretrained weights checked before the cache is built
+    train_set = training_samples(shards, horizon, cfg.cache)
+    val_set = training_samples(val_shards, horizon, cfg.cache) if val_shards else None
+    start_epoch = 0
+    state_file = out / TRAINER_STATE
     out.mkdir(parents=True, exist_ok=True)
     if kind == "twp":
         model.fit_normaliser(training_displacements(Path(shards)))
