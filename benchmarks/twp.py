@@ -6,7 +6,7 @@ Figures: the TWP head per navigation step (prior + NMS + K = 5 seeds x 10 denois
 steps + truncation), with and without guidance, for the transformer denoiser (the default) and the 1-D
 U-Net; the whole prediction including the panorama encoder at 128²; the CWP baseline's prediction; and
 training throughput (source poses per second, batch 16, forward + backward + AdamW): on synthetic
-batches (the model alone), and end to end from real shards through the training cache and through the
+batches (the model alone; and stage 2 of two-stage training, the denoiser on cached F_env), and end to end from real shards through the training cache and through the
 zipped shards (one epoch each of `train_predictor`; shards of a small generated dataset unless
 --shards is given), with the ratio of the synthetic figure to each.
 """
@@ -99,6 +99,17 @@ def main() -> None:
         optimiser.step()
 
     results["train_twp_samples_per_s"] = 16 / (median_ms(train_step, max(3, args.repeats // 4), warmup=1) / 1000)
+    f_env = torch.randn(16, 12, model.config.encoder.hidden)  # stage 2 of two-stage training: cached F_env
+    head = [p for name, p in model.named_parameters() if not name.startswith(("encoder.", "prior."))]
+    head_optimiser = torch.optim.AdamW(head, lr=1e-4)
+
+    def head_step() -> None:
+        loss = model.diffusion_loss(f_env, batch)
+        head_optimiser.zero_grad()
+        loss.backward()
+        head_optimiser.step()
+
+    results["train_twp_stage2_head_samples_per_s"] = 16 / (median_ms(head_step, args.repeats, warmup=2) / 1000)
     with tempfile.TemporaryDirectory() as tmp:
         shards = Path(args.shards) if args.shards else small_shards(Path(tmp))
         for name, cached in (("cache", True), ("shards", False)):

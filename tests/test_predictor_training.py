@@ -7,6 +7,7 @@ import json
 
 import numpy as np
 import pytest
+import torch
 
 from trajwp.errors import TrajwpError
 from trajwp.eval.predictor_eval import evaluate_predictor
@@ -187,3 +188,48 @@ def test_path_shape_known_answers_and_the_reach_of_a_waypoint():
     assert summary["reach"] == pytest.approx(0.9 / 1.0)  # 4 steps of 0.25 m asked, 0.9 m reached
     assert summary["gt_turn_deg"] == pytest.approx(30.0)  # one 90° turn over three step pairs
     assert summary["gt_step_m"] == pytest.approx(0.25)
+
+
+def test_stage_two_on_cached_features_is_the_joint_loss_with_a_frozen_encoder():
+    from test_models import TINY, tiny_batch
+    from trajwp.models.twp import TWP
+
+    model = TWP(TINY).train()
+    batch = tiny_batch(batch=3)
+    joint = model.losses(batch, torch.Generator().manual_seed(5))["diffusion"]
+    with torch.no_grad():
+        cached = model.encoder(batch["rgb"], batch["depth"])
+    stage2 = model.diffusion_loss(cached, batch, torch.Generator().manual_seed(5))
+    assert float(stage2.detach()) == pytest.approx(float(joint.detach()), rel=1e-6)
+
+
+def test_two_stage_training_freezes_the_encoder_after_stage_one(small_shards, tmp_path):
+    from safetensors.torch import load_file
+
+    shards, _ = small_shards
+    config = TrainConfig(
+        epochs=2,
+        batch_size=8,
+        val_samples=0,
+        calibration_samples=8,
+        warmup_steps=2,
+        stages="two_stage",
+        stage1_epochs=1,
+    )
+
+    def keep_epoch_one(step: int, total: int, losses: dict[str, float]) -> None:
+        if step == total // 2 + 1:  # the first step of stage 2: the epoch-1 checkpoint is on disk
+            snapshot.update(load_file(tmp_path / "run" / "model.safetensors"))
+
+    snapshot: dict = {}
+    row = train_predictor("twp", shards, tmp_path / "run", TWP_TINY, config, progress=keep_epoch_one)
+    rows = list(csv.DictReader((tmp_path / "run" / "log.csv").open()))
+    assert rows[0]["train_prior"] and "train_diffusion" not in rows[0]  # stage 1: encoder and prior
+    assert "train_diffusion" in row and "train_prior" not in row  # stage 2: the denoiser alone
+    final = load_file(tmp_path / "run" / "model.safetensors")
+    encoder = [k for k in final if k.startswith(("encoder.", "prior."))]
+    denoiser = [k for k in final if k.startswith("denoiser.")]
+    assert encoder and all(torch.equal(final[k], snapshot[k]) for k in encoder)
+    assert any(not torch.equal(final[k], snapshot[k]) for k in denoiser)
+    with pytest.raises(TrajwpError, match="two_stage"):
+        train_predictor("cwp", shards, tmp_path / "cwp", CWP_TINY, config)

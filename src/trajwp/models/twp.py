@@ -150,8 +150,19 @@ class TWP(nn.Module):
         """The prior's loss to the target heatmap (see ``TWPConfig.prior_loss``) and the denoiser's ε-MSE
         on the adjusted ground-truth trajectories (collided rollouts and padding left out)."""
         f_env = self.encoder(batch["rgb"], batch["depth"])
-        logits = self.prior(f_env)
-        prior_loss = prior_heatmap_loss(logits, batch["heatmap"], self.config.prior_loss)
+        prior_loss = self.prior_loss(f_env, batch)
+        diffusion_loss = self.diffusion_loss(f_env, batch, generator)
+        return {"prior": prior_loss, "diffusion": diffusion_loss, "loss": prior_loss + diffusion_loss}
+
+    def prior_loss(self, f_env: torch.Tensor, batch: dict[str, torch.Tensor]) -> torch.Tensor:
+        """The location prior's loss on F_env (B, 12, H) against ``batch["heatmap"]`` (B, 120, 12)."""
+        return prior_heatmap_loss(self.prior(f_env), batch["heatmap"], self.config.prior_loss)
+
+    def diffusion_loss(
+        self, f_env: torch.Tensor, batch: dict[str, torch.Tensor], generator: torch.Generator | None = None
+    ) -> torch.Tensor:
+        """The denoiser's ε-MSE on the adjusted ground-truth trajectories of a batch (collided rollouts
+        and padding left out), conditioned on F_env (B, 12, H): from the encoder, or cached (stage 2)."""
         valid = batch["waypoint_mask"] & (batch["filled"] > 0)
         batch_index = torch.nonzero(valid, as_tuple=True)[0]
         x0 = self.normalise(batch["adjusted"][valid].float())
@@ -159,8 +170,7 @@ class TWP(nn.Module):
         noise = torch.randn(x0.shape, generator=generator)
         t = torch.randint(0, self.config.diffusion_steps, (len(x0),), generator=generator)
         noisy = self.scheduler.add_noise(x0, noise, t)
-        diffusion_loss = F.mse_loss(self.denoiser(noisy, t, cond), noise)
-        return {"prior": prior_loss, "diffusion": diffusion_loss, "loss": prior_loss + diffusion_loss}
+        return F.mse_loss(self.denoiser(noisy, t, cond), noise)
 
     # -- inference ------------------------------------------------------------------------------
 

@@ -37,6 +37,9 @@ from trajwp.train.run_files import LOG_FILE, TRAINER_STATE, append_log_row, read
 logger = logging.getLogger(__name__)
 
 
+TRAINING_STAGES = ("joint", "two_stage")
+
+
 @dataclass(frozen=True)
 class TrainConfig:
     """Optimisation settings.
@@ -52,6 +55,12 @@ class TrainConfig:
         threads: torch CPU threads.
         cache: train on the shards decoded once into ``SHARDS/train_cache`` (memory-mapped, see
             :mod:`trajwp.data.training_cache`) instead of decoding the zipped shards every epoch.
+        stages: "joint" (every part trained together every epoch, the default) or "two_stage" (TWP
+            only): the first ``stage1_epochs`` train the panorama encoder and the location prior on the
+            prior's loss; then they are frozen, F_env is computed once per training sample, and the
+            remaining epochs train the denoiser and E_loc on the cached F_env (no image is read or
+            encoded again).
+        stage1_epochs: the first stage's epochs (two_stage).
     """
 
     epochs: int = 6
@@ -64,6 +73,8 @@ class TrainConfig:
     seed: int = 0
     threads: int = 2
     cache: bool = True
+    stages: str = "joint"
+    stage1_epochs: int = 3
 
     def __post_init__(self) -> None:
         owner = type(self).__name__
@@ -71,6 +82,14 @@ class TrainConfig:
         for name in ("epochs", "batch_size", "threads"):
             require(getattr(self, name) > 0, owner, name, getattr(self, name), "> 0")
         require(self.lr > 0, owner, "lr", self.lr, "> 0")
+        require(self.stages in TRAINING_STAGES, owner, "stages", self.stages, f"one of {TRAINING_STAGES}")
+        require(
+            self.stages == "joint" or 1 <= self.stage1_epochs < self.epochs,
+            owner,
+            "stage1_epochs",
+            self.stage1_epochs,
+            "in [1, epochs) for two_stage",
+        )
 
 
 def _lr_factor(step: int, total: int, warmup: int) -> float:
@@ -99,6 +118,43 @@ def training_displacements(shards: Path) -> np.ndarray:
         adjusted, filled = reader.array("adjusted"), reader.array("filled")
         parts.append(adjusted[filled > 0])
     return np.concatenate(parts)
+
+
+class FeatureSamples(Dataset):
+    """Stage 2 of two-stage training: per training sample its F_env (12, H), computed once by the frozen
+    encoder, with the sample's per-waypoint fields (no images)."""
+
+    def __init__(self, items: list[dict[str, torch.Tensor]]) -> None:
+        self.items = items
+
+    def __len__(self) -> int:
+        return len(self.items)
+
+    def __getitem__(self, index: int) -> dict[str, torch.Tensor]:
+        return self.items[index]
+
+
+IMAGE_FIELDS = ("rgb", "depth", "tsdf", "navigable", "free_travel")
+
+
+def encode_training_set(model, dataset, batch_size: int) -> FeatureSamples:
+    """Freeze the TWP's panorama encoder and location prior and compute F_env for every sample of
+    ``dataset`` once (stage 2 of two-stage training trains the denoiser on it)."""
+    model.encoder.requires_grad_(False)
+    model.prior.requires_grad_(False)
+    was_training = model.training
+    model.eval()
+    items: list[dict[str, torch.Tensor]] = []
+    with torch.no_grad():
+        for start in range(0, len(dataset), batch_size):
+            samples = [dataset[i] for i in range(start, min(start + batch_size, len(dataset)))]
+            batch = collate_samples(samples)
+            f_env = model.encoder(batch["rgb"], batch["depth"])
+            for sample, feature in zip(samples, f_env, strict=True):
+                items.append({k: v for k, v in sample.items() if k not in IMAGE_FIELDS} | {"f_env": feature})
+    model.train(was_training)
+    logger.info("stage 2: F_env of %d training samples cached", len(items))
+    return FeatureSamples(items)
 
 
 def _batches(dataset, batch_size: int, shuffle: bool, seed: int) -> DataLoader:
@@ -235,10 +291,26 @@ def _train_predictor(
     generator = torch.Generator().manual_seed(cfg.seed + 7 * start_epoch)
     row: dict[str, Any] = {}
     model.train()
+    two_stage = cfg.stages == "two_stage"
+    if two_stage and kind != "twp":
+        raise TrajwpError("train.stages 'two_stage' is for the TWP (the CWP has no denoiser to train on features)")
+    features: FeatureSamples | None = None
     for epoch in range(start_epoch, cfg.epochs):
         started, sums, seen = time.perf_counter(), {}, 0
-        for step, batch in enumerate(_batches(train_set, cfg.batch_size, True, cfg.seed + epoch)):
-            losses = model.losses(_inputs(kind, model, batch), generator)
+        stage2 = two_stage and epoch >= cfg.stage1_epochs
+        if stage2 and features is None:
+            features = encode_training_set(model, train_set, cfg.batch_size)
+        for step, batch in enumerate(
+            _batches(features if stage2 else train_set, cfg.batch_size, True, cfg.seed + epoch)
+        ):
+            if stage2:
+                diffusion = model.diffusion_loss(batch["f_env"], batch, generator)
+                losses = {"diffusion": diffusion, "loss": diffusion}
+            elif two_stage:
+                prior = model.prior_loss(model.encoder(batch["rgb"], batch["depth"]), batch)
+                losses = {"prior": prior, "loss": prior}
+            else:
+                losses = model.losses(_inputs(kind, model, batch), generator)
             optimiser.zero_grad(set_to_none=True)
             losses["loss"].backward()
             torch.nn.utils.clip_grad_norm_(params, 1.0)
