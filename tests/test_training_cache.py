@@ -77,9 +77,32 @@ def test_training_on_the_cache_is_training_on_the_shards(shards, tmp_path):
     from trajwp.models.config import CWPConfig, EncoderConfig
     from trajwp.train.predictor_training import TrainConfig, train_predictor
 
-    model = CWPConfig(encoder=EncoderConfig(rgb="none", image_size=16, hidden=32, layers=1, heads=2))
+    model = CWPConfig(encoder=EncoderConfig(rgb="none", image_size=32, hidden=32, layers=1, heads=2))  # no resize
     rows = {}
     for cached in (True, False):
         config = TrainConfig(epochs=1, batch_size=8, val_samples=0, calibration_samples=8, cache=cached)
         rows[cached] = train_predictor("cwp", shards, tmp_path / f"run_{cached}", model, config)
     assert rows[True]["train_loss"] == pytest.approx(rows[False]["train_loss"], rel=1e-6)
+
+
+def test_a_cache_at_the_encoders_size_holds_the_views_as_the_encoders_resize_them(shards):
+    import torch
+
+    from test_models import TINY
+    from trajwp.models.encoders import _resize
+    from trajwp.models.twp import TWP
+
+    small = TrainingCacheDataset(build_training_cache(shards, image_size=16))
+    full = TWPShardDataset(shards)
+    assert (shards / f"{CACHE_DIR}_16").is_dir()
+    a, b = small[0], full[0]
+    assert a["rgb"].shape == (12, 16, 16, 3) and a["depth"].shape == (12, 16, 16)
+    area = _resize(b["rgb"].permute(0, 3, 1, 2).float(), 16).permute(0, 2, 3, 1)
+    assert (a["rgb"].float() - area).abs().max() <= 0.5 + 1e-4  # the area mean, rounded to uint8
+    depth = _resize(b["depth"].unsqueeze(1), 16).squeeze(1)
+    torch.testing.assert_close(a["depth"], depth, atol=5e-3, rtol=1e-3)  # float16
+    model = TWP(TINY).eval()  # TINY's cnn encoders read 16²
+    with torch.no_grad():
+        cached = model.encoder(a["rgb"][None], a["depth"][None])
+        encoded = model.encoder(b["rgb"][None], b["depth"][None])
+    torch.testing.assert_close(cached, encoded, atol=2e-2, rtol=2e-2)

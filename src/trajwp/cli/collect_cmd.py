@@ -35,6 +35,13 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     )
     collect.add_argument("--ray", action="store_true", help="run the scenes as Ray tasks (the 'ray' extra)")
     collect.add_argument(
+        "--preset",
+        choices=("default", "large"),
+        default="default",
+        help="default (8 demonstration sources per scene) or large (110: the paper's data scale with "
+        "'dataset generate --preset large')",
+    )
+    collect.add_argument(
         "--config",
         default=None,
         help="YAML or JSON file of CollectConfig fields, e.g. 'refinement: {iterations: 30, length_slack: 0.2}'",
@@ -53,9 +60,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 def cmd_collect(args: argparse.Namespace) -> int:
     from trajwp.config_fields import config_in_file
     from trajwp.data.collect import collect
-    from trajwp.data.twp_samples import CollectConfig
+    from trajwp.data.twp_samples import COLLECT_PRESETS, CollectConfig
 
-    overrides = read_config_file(args.config) if args.config else {}
+    overrides = COLLECT_PRESETS[args.preset] | (read_config_file(args.config) if args.config else {})
     for key, value in (("seed", args.seed), ("resolution", args.resolution)):
         if value is not None:
             overrides[key] = value

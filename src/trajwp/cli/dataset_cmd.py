@@ -19,7 +19,13 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     )
     gen.add_argument("--out", required=True, help="output folder")
     gen.add_argument(
-        "--train-scenes", type=int_at_least(1), default=60, help="train scenes (val_seen uses them too; default 60)"
+        "--preset",
+        choices=("default", "large"),
+        default="default",
+        help="size: default (60 train scenes) or large (300: with 'collect --preset large', ~120k TWP pairs)",
+    )
+    gen.add_argument(
+        "--train-scenes", type=int_at_least(1), default=None, help="train scenes (val_seen uses them too; default 60)"
     )
     gen.add_argument("--val-unseen-scenes", type=int_at_least(1), default=10, help="held-out scenes (default 10)")
     gen.add_argument(
@@ -51,11 +57,12 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 
 def cmd_generate(args: argparse.Namespace) -> int:
-    from trajwp.data.dataset import DatasetConfig, generate_dataset
+    from trajwp.data.dataset import DATASET_PRESETS, DatasetConfig, generate_dataset
 
     ensure_folder(args.out)
+    preset = DATASET_PRESETS[args.preset]
     config = DatasetConfig(
-        train_scenes=args.train_scenes,
+        train_scenes=args.train_scenes or preset.get("train_scenes", DatasetConfig.train_scenes),
         val_unseen_scenes=args.val_unseen_scenes,
         episodes_per_scene=args.episodes_per_scene,
         val_seen_per_scene=args.val_seen_per_scene,

@@ -15,6 +15,8 @@ class SceneStats:
     graph_sources: int = 0
     demonstration_sources: int = 0
     trajectories: int = 0
+    graph_trajectories: int = 0
+    demonstration_trajectories: int = 0
     segments: int = 0
     outcomes: dict[str, int] = field(default_factory=lambda: {o.name.lower(): 0 for o in SegmentOutcome})
     sum_min_clearance_raw: float = 0.0
@@ -45,6 +47,7 @@ class SceneStats:
             "graph_sources": self.graph_sources,
             "demonstration_sources": self.demonstration_sources,
             "trajectories": self.trajectories,
+            "pairs": {"graph": self.graph_trajectories, "demonstration": self.demonstration_trajectories},
             "segments": self.segments,
             "rollouts": dict(self.outcomes),
             "rollouts_rejected": {"collision": self.outcomes.get("collision", 0)},

@@ -40,6 +40,12 @@ SPLITS = ("train", "val_seen", "val_unseen")
 DATASET_VERSION = "trajwp-r2r-1"
 
 
+# Named sizes (``trajwp dataset generate --preset``): "large" is the train split of the paper's data scale,
+# 300 scenes (10,800 train episodes, R2R-CE has 10,819); with ``collect --preset large`` its shards hold
+# about 120,000 waypoint-trajectory pairs.
+DATASET_PRESETS: dict[str, dict[str, int]] = {"default": {}, "large": {"train_scenes": 300}}
+
+
 @dataclass(frozen=True)
 class DatasetConfig:
     """Size of the embedded benchmark.

@@ -5,6 +5,11 @@ through zarr's async layer), which held training at 12–17 samples/s against th
 pays the decoding once, a whole array at a time, and then serves a sample as slices of memory-mapped
 arrays (well under a millisecond), with exactly the tensors :class:`TWPShardDataset` gives.
 
+At 128² a sample is about 1 MB decoded (the images are 0.98 MB of it), so the cache of the large preset's
+~45,000 source poses would be 45 GB; ``image_size`` stores the views at the side the encoders read instead
+(64² for the default ``cnn`` encoders: 0.25 MB a sample), resized as the encoders resize (area
+averaging; RGB rounded to uint8, depth in float16), in ``SHARDS/train_cache_<size>``.
+
 Layout of ``CACHE`` (default ``SHARDS/train_cache``)::
 
     manifest.json         format, the shards' index.json sha256, its config (horizon, TSDF grid), counts
@@ -30,6 +35,7 @@ from typing import Any
 
 import numpy as np
 import torch
+import torch.nn.functional as F
 from torch.utils.data import Dataset
 
 from trajwp.data.shard_dataset import TWPShardDataset
@@ -52,34 +58,68 @@ def _manifest(folder: Path) -> dict[str, Any] | None:
     return data if isinstance(data, dict) and data.get("format") == CACHE_FORMAT else None
 
 
+def _resized_views(views: np.ndarray, size: int) -> np.ndarray:
+    """(n, 12, S, S[, 3]) views area-averaged to (n, 12, size, size[, 3]), in their own dtype (uint8
+    rounded), as the encoders' ``_resize`` averages them."""
+    colour = views.ndim == 5
+    x = torch.from_numpy(np.asarray(views, dtype=np.float32))
+    x = x.permute(0, 1, 4, 2, 3) if colour else x.unsqueeze(2)
+    n, v = x.shape[:2]
+    y = F.interpolate(x.flatten(0, 1), size=(size, size), mode="area").unflatten(0, (n, v))
+    y = y.permute(0, 1, 3, 4, 2) if colour else y.squeeze(2)
+    out = y.numpy()
+    return np.clip(np.rint(out), 0, 255).astype(views.dtype) if views.dtype == np.uint8 else out.astype(views.dtype)
+
+
+def cache_folder(shards: Path, image_size: int | None) -> Path:
+    """Where the cache of ``shards`` at ``image_size`` (None: as collected) lives."""
+    return shards / (CACHE_DIR if image_size is None else f"{CACHE_DIR}_{image_size}")
+
+
 def build_training_cache(
-    shards: str | Path, folder: str | Path | None = None, progress: Callable[[int, int], None] | None = None
+    shards: str | Path,
+    folder: str | Path | None = None,
+    progress: Callable[[int, int], None] | None = None,
+    image_size: int | None = None,
 ) -> Path:
-    """Decode every sample of ``shards`` into the cache ``folder`` (default ``shards/train_cache``), unless
+    """Decode every sample of ``shards`` into the cache ``folder`` (default :func:`cache_folder`), unless
     an up-to-date cache is already there; returns the folder.
+
+    Args:
+        image_size: store the RGB and depth views at this side (when smaller than the shards'),
+            area-averaged as the encoders resize them.
 
     Raises:
         ShardError: the shards cannot be read or fail their checksums (named), or ``folder`` cannot be
             written.
     """
     shards = Path(shards)
-    folder = Path(folder) if folder is not None else shards / CACHE_DIR
+    folder = Path(folder) if folder is not None else cache_folder(shards, image_size)
     index_digest = sha256_of(shards / INDEX_FILE) if (shards / INDEX_FILE).is_file() else None
     existing = _manifest(folder)
-    if existing is not None and existing["index_sha256"] == index_digest:
+    if existing is not None and existing["index_sha256"] == index_digest and existing.get("image_size") == image_size:
         return folder
     source = TWPShardDataset(shards)  # verifies every shard against index.json
+    resize = image_size is not None and image_size < int(source.config["resolution"])
     counts = [len(reader) for reader in source.readers]
     waypoint_counts = [int(reader.array("waypoint_offsets")[-1]) for reader in source.readers]
     try:
         folder.parent.mkdir(parents=True, exist_ok=True)
         work = Path(tempfile.mkdtemp(dir=folder.parent, prefix=f".{folder.name}."))
+        current = os.umask(0)
+        os.umask(current)
+        os.chmod(work, 0o777 & ~current)  # mkdtemp makes it private; give it an ordinary folder's mode
     except OSError as exc:
         raise ShardError(f"{folder}: cannot write the training cache ({exc.strerror})") from exc
     try:
         arrays: dict[str, np.ndarray] = {}
+
+        def read(reader, name: str) -> np.ndarray:
+            data = reader.array(name)
+            return _resized_views(data, image_size) if resize and name in ("rgb", "depth") else data
+
         for name in (*SAMPLE_FIELDS, *WAYPOINT_FIELDS):
-            like = source.readers[0].array(name)  # dtype and per-row shape, as the shards store them
+            like = read(source.readers[0], name)  # dtype and per-row shape, as stored
             rows = sum(counts) if name in SAMPLE_FIELDS else sum(waypoint_counts)
             arrays[name] = np.lib.format.open_memmap(
                 work / f"{name}.npy", mode="w+", dtype=like.dtype, shape=(rows, *like.shape[1:])
@@ -89,7 +129,7 @@ def build_training_cache(
         for number, reader in enumerate(source.readers):
             n, m = counts[number], waypoint_counts[number]
             for name in SAMPLE_FIELDS:
-                arrays[name][sample_row : sample_row + n] = reader.array(name)
+                arrays[name][sample_row : sample_row + n] = read(reader, name)
             for name in WAYPOINT_FIELDS:
                 arrays[name][waypoint_row : waypoint_row + m] = reader.array(name)
             offsets[sample_row + 1 : sample_row + n + 1] = waypoint_row + reader.array("waypoint_offsets")[1:]
@@ -102,6 +142,7 @@ def build_training_cache(
         manifest = {
             "format": CACHE_FORMAT,
             "index_sha256": index_digest,
+            "image_size": image_size,
             "config": source.config,
             "samples": int(sum(counts)),
             "waypoints": int(sum(waypoint_counts)),

@@ -48,6 +48,12 @@ logger = logging.getLogger(__name__)
 GRAPH_SOURCE, DEMONSTRATION_SOURCE = 0, 1
 
 
+# Named collections (``trajwp collect --preset``): "large" draws 110 shortest-path demonstration sources per
+# scene (the default 8), so that the 300 scenes of ``dataset generate --preset large`` give about 120,000
+# waypoint-trajectory pairs (a scene has about 40 graph sources; a source gives about 2.7 pairs).
+COLLECT_PRESETS: dict[str, dict[str, Any]] = {"default": {}, "large": {"demonstrations": {"sources_per_scene": 110}}}
+
+
 @dataclass(frozen=True)
 class CollectConfig:
     """Everything that decides the TWP training data (saved in the shards' index).
@@ -322,9 +328,12 @@ def collect_scene_samples(
             _sample(DEMONSTRATION_SOURCE, -1, position, heading, panorama, tsdf, maps, waypoints, rows, horizon)
         )
         collector.stats.demonstration_sources += 1
-    collector.stats.trajectories = sum(
-        int((s.trajectories["outcome"] != SegmentOutcome.COLLISION).sum()) for s in samples
-    )
+    kept = {kind: 0 for kind in (GRAPH_SOURCE, DEMONSTRATION_SOURCE)}
+    for s in samples:
+        kept[s.kind] += int((s.trajectories["outcome"] != SegmentOutcome.COLLISION).sum())
+    collector.stats.graph_trajectories = kept[GRAPH_SOURCE]
+    collector.stats.demonstration_trajectories = kept[DEMONSTRATION_SOURCE]
+    collector.stats.trajectories = sum(kept.values())
     return samples, collector.stats
 
 

@@ -53,8 +53,9 @@ class TrainConfig:
         calibration_samples: training samples the NMS threshold is calibrated on.
         seed: initialisation, shuffling and noise.
         threads: torch CPU threads.
-        cache: train on the shards decoded once into ``SHARDS/train_cache`` (memory-mapped, see
-            :mod:`trajwp.data.training_cache`) instead of decoding the zipped shards every epoch.
+        cache: train on the shards decoded once into ``SHARDS/train_cache_<size>`` (memory-mapped, the
+            views at the ``cnn`` encoders' input size; see :mod:`trajwp.data.training_cache`) instead of
+            decoding the zipped shards every epoch.
         stages: "joint" (every part trained together every epoch, the default) or "two_stage" (TWP
             only): the first ``stage1_epochs`` train the panorama encoder and the location prior on the
             prior's loss; then they are frozen, F_env is computed once per training sample, and the
@@ -99,11 +100,22 @@ def _lr_factor(step: int, total: int, warmup: int) -> float:
     return 0.5 * (1.0 + math.cos(math.pi * min(1.0, progress)))
 
 
-def training_samples(shards: str | Path, horizon: int | None, cached: bool) -> Dataset:
-    """The samples of a shard folder: from its training cache (built on first use) or the shards."""
+def training_samples(shards: str | Path, horizon: int | None, cached: bool, image_size: int | None = None) -> Dataset:
+    """The samples of a shard folder: from its training cache (built on first use; with the views at
+    ``image_size`` where that is smaller than the shards') or the shards."""
     if not cached:
         return TWPShardDataset(shards, horizon=horizon)
-    return TrainingCacheDataset(build_training_cache(shards), horizon=horizon)
+    index = ShardIndex.load(Path(shards))
+    if index is None or image_size is None or image_size >= int(index.config["resolution"]):
+        image_size = None
+    return TrainingCacheDataset(build_training_cache(shards, image_size=image_size), horizon=horizon)
+
+
+def encoder_input_size(model_config) -> int | None:
+    """The side the model's encoders resize the views to, where a cache may store them at it (the
+    ``cnn`` encoders); None for the pretrained ones (they resize to their own input)."""
+    encoder = model_config.encoder
+    return encoder.image_size if encoder.rgb in ("cnn", "none") and encoder.depth == "cnn" else None
 
 
 def training_displacements(shards: Path) -> np.ndarray:
@@ -259,8 +271,9 @@ def _train_predictor(
     if (out / CONFIG_FILE).exists() and not resume:
         raise TrajwpError(f"{out}: already holds a run (use --resume to continue it, or a new --out)")
     model = build_model(kind, model_config)  # pretrained weights checked before the cache is built
-    train_set = training_samples(shards, horizon, cfg.cache)
-    val_set = training_samples(val_shards, horizon, cfg.cache) if val_shards else None
+    size = encoder_input_size(model_config)
+    train_set = training_samples(shards, horizon, cfg.cache, size)
+    val_set = training_samples(val_shards, horizon, cfg.cache, size) if val_shards else None
     start_epoch = 0
     state_file = out / TRAINER_STATE
     out.mkdir(parents=True, exist_ok=True)
