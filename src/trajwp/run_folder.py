@@ -127,6 +127,8 @@ def claim_run(
                 stored = json.loads(record.read_text())
             except (OSError, ValueError) as exc:
                 stored = {"format": f"unreadable ({type(exc).__name__})"}
+            if not isinstance(stored, dict):
+                stored = {"format": f"not a record ({type(stored).__name__})"}
             difference = first_difference(wanted, {key: stored.get(key) for key in wanted})
             if difference is None:
                 return True
