@@ -75,6 +75,8 @@ def corpus(small_dataset, small_shards, tmp_path_factory):
         config = json.loads((twp / "config.json").read_text())
         config["config"] |= change
         (root / name / "config.json").write_text(json.dumps(config))
+    shutil.copytree(twp, root / "twp_truncated")
+    (root / "twp_truncated" / WEIGHTS_FILE).write_bytes((twp / WEIGHTS_FILE).read_bytes()[:100])
     shutil.copytree(twp, root / "twp_kind")
     config = json.loads((twp / "config.json").read_text())
     (root / "twp_kind" / "config.json").write_text(json.dumps(config | {"model": "transformer"}))
@@ -142,6 +144,11 @@ CASES = [
         "integer",
     ),
     ("config-kind", ["eval", "predictor", "--shards", "{shards}", "--ckpt", "{root}/twp_kind"], "field 'model'"),
+    (
+        "weights-truncated",
+        ["eval", "predictor", "--shards", "{shards}", "--ckpt", "{root}/twp_truncated"],
+        "damaged, truncated or not a safetensors file",
+    ),
     ("ckpt-missing", ["eval", "predictor", "--shards", "{shards}", "--ckpt", "{root}/nowhere"], "nowhere"),
     (
         "viz-wrong-kind",

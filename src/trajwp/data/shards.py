@@ -147,8 +147,11 @@ class ShardReader:
             try:
                 self._root = zarr.open_group(ZipStore(self.path, mode="r"), mode="r")
                 self._offsets = np.asarray(self._root["waypoint_offsets"][:])
-            except Exception as exc:
-                raise ShardError(f"{self.path}: not a readable shard ({exc})") from exc
+            except Exception as exc:  # zarr and zipfile raise many types for a damaged file
+                raise ShardError(
+                    f"{self.path}: not a readable shard (damaged, truncated or not written by trajwp collect; "
+                    f"{type(exc).__name__})"
+                ) from exc
             self._pid = os.getpid()
         return self._root
 

@@ -9,6 +9,7 @@ text model) are neither saved nor expected.
 from __future__ import annotations
 
 import json
+import logging
 import os
 import tempfile
 from collections.abc import Mapping
@@ -22,6 +23,8 @@ from trajwp.atomic import write_bytes_atomic
 from trajwp.config_fields import config_from_json, config_in_file
 from trajwp.errors import TrajwpError
 from trajwp.models.config import CWPConfig, TWPConfig, config_to_json
+
+logger = logging.getLogger(__name__)
 
 WEIGHTS_FILE = "model.safetensors"
 CONFIG_FILE = "config.json"
@@ -129,8 +132,14 @@ def load_checkpoint(
     weights = folder / WEIGHTS_FILE
     try:
         state = load_file(weights)
+    except FileNotFoundError as exc:
+        raise TrajwpError(f"{weights}: the checkpoint has no weights file") from exc
     except (OSError, SafetensorError) as exc:
-        raise TrajwpError(f"{weights}: cannot read the weights ({exc})") from exc
+        logger.debug("%s: safetensors could not read it", weights, exc_info=True)
+        raise TrajwpError(
+            f"{weights}: cannot read the weights: the file is damaged, truncated or not a safetensors file "
+            "(-vv shows the reader's detail)"
+        ) from exc
     own = _saved_state(model)
     for name, tensor in state.items():
         if name not in own:
