@@ -19,6 +19,29 @@ from trajwp.data.shards import INDEX_FILE, ShardError, ShardIndex, ShardReader
 from trajwp.data.twp_samples import TRAJECTORY_FIELDS
 
 
+def require_collect_config(
+    config: dict[str, Any],
+    source: Path,
+    horizon: int | None = None,
+    tsdf_size: float | None = None,
+    tsdf_resolution: float | None = None,
+) -> None:
+    """Check a collection's config (of an ``index.json`` or a training cache's manifest) against what a
+    model needs: the trajectory horizon and the TSDF grid, where given.
+
+    Raises:
+        ShardError: a field differs (``source`` and the field named).
+    """
+    expected = {
+        "horizon": (horizon, config["horizon"]),
+        "tsdf.size": (tsdf_size, config["tsdf"]["size"]),
+        "tsdf.resolution": (tsdf_resolution, config["tsdf"]["resolution"]),
+    }
+    for field, (wanted, found) in expected.items():
+        if wanted is not None and abs(float(wanted) - float(found)) > 1e-9:
+            raise ShardError(f"{source}: shards have {field} = {found}, expected {wanted}")
+
+
 class TWPShardDataset(Dataset):
     """The samples of every shard listed in ``root/index.json``, in index order.
 
@@ -44,14 +67,7 @@ class TWPShardDataset(Dataset):
         if index is None:
             raise ShardError(f"{self.root / INDEX_FILE}: no shard index (run `trajwp collect` first)")
         self.config = index.config
-        expected = {
-            "horizon": (horizon, index.config["horizon"]),
-            "tsdf.size": (tsdf_size, index.config["tsdf"]["size"]),
-            "tsdf.resolution": (tsdf_resolution, index.config["tsdf"]["resolution"]),
-        }
-        for field, (wanted, found) in expected.items():
-            if wanted is not None and abs(float(wanted) - float(found)) > 1e-9:
-                raise ShardError(f"{self.root / INDEX_FILE}: shards have {field} = {found}, expected {wanted}")
+        require_collect_config(index.config, self.root / INDEX_FILE, horizon, tsdf_size, tsdf_resolution)
         entries = [entry for _, entry in sorted(index.shards.items())]
         self.readers = [ShardReader.indexed(self.root, entry) for entry in entries]
         counts = [entry["samples"] for entry in entries]

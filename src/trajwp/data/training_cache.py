@@ -38,7 +38,7 @@ import torch
 import torch.nn.functional as F
 from torch.utils.data import Dataset
 
-from trajwp.data.shard_dataset import TWPShardDataset
+from trajwp.data.shard_dataset import TWPShardDataset, require_collect_config
 from trajwp.data.shards import INDEX_FILE, SAMPLE_FIELDS, ShardError, sha256_of
 from trajwp.data.twp_samples import TRAJECTORY_FIELDS
 
@@ -183,14 +183,7 @@ class TrainingCacheDataset(Dataset):
         if manifest is None:
             raise ShardError(f"{self.root / MANIFEST}: no training cache here (build it with build_training_cache)")
         self.config = manifest["config"]
-        expected = {
-            "horizon": (horizon, self.config["horizon"]),
-            "tsdf.size": (tsdf_size, self.config["tsdf"]["size"]),
-            "tsdf.resolution": (tsdf_resolution, self.config["tsdf"]["resolution"]),
-        }
-        for field, (wanted, found) in expected.items():
-            if wanted is not None and abs(float(wanted) - float(found)) > 1e-9:
-                raise ShardError(f"{self.root / MANIFEST}: cached shards have {field} = {found}, expected {wanted}")
+        require_collect_config(self.config, self.root / MANIFEST, horizon, tsdf_size, tsdf_resolution)
         names = (*SAMPLE_FIELDS, *WAYPOINT_FIELDS, "waypoint_offsets")
         self.arrays = {name: np.load(self.root / f"{name}.npy", mmap_mode="r") for name in names}
         self._offsets = np.asarray(self.arrays["waypoint_offsets"])
