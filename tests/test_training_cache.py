@@ -89,7 +89,7 @@ def test_a_cache_at_the_encoders_size_holds_the_views_as_the_encoders_resize_the
     import torch
 
     from test_models import TINY
-    from trajwp.models.encoders import _resize
+    from trajwp.models.encoders import area_resize
     from trajwp.models.twp import TWP
 
     small = TrainingCacheDataset(build_training_cache(shards, image_size=16))
@@ -97,9 +97,9 @@ def test_a_cache_at_the_encoders_size_holds_the_views_as_the_encoders_resize_the
     assert (shards / f"{CACHE_DIR}_16").is_dir()
     a, b = small[0], full[0]
     assert a["rgb"].shape == (12, 16, 16, 3) and a["depth"].shape == (12, 16, 16)
-    area = _resize(b["rgb"].permute(0, 3, 1, 2).float(), 16).permute(0, 2, 3, 1)
+    area = area_resize(b["rgb"].permute(0, 3, 1, 2).float(), 16).permute(0, 2, 3, 1)
     assert (a["rgb"].float() - area).abs().max() <= 0.5 + 1e-4  # the area mean, rounded to uint8
-    depth = _resize(b["depth"].unsqueeze(1), 16).squeeze(1)
+    depth = area_resize(b["depth"].unsqueeze(1), 16).squeeze(1)
     torch.testing.assert_close(a["depth"], depth, atol=5e-3, rtol=1e-3)  # float16
     model = TWP(TINY).eval()  # TINY's cnn encoders read 16²
     with torch.no_grad():

@@ -101,30 +101,38 @@ def descendant_pids(pid: int | None = None) -> list[int]:
 
 _WATCHDOG = """
 import os, signal, sys
-pids = [int(p) for p in sys.stdin.readline().split()]
-if sys.stdin.readline().strip() != "done":  # end of input without goodbye: the parent died
-    for pid in pids:
-        try:
-            os.kill(pid, signal.SIGKILL)
-        except OSError:
-            pass
+pids = set()
+for line in sys.stdin:  # a line of pids to watch at a time, until the goodbye
+    if line.strip() == "done":
+        sys.exit(0)
+    pids.update(int(p) for p in line.split())
+for pid in pids:  # end of input without goodbye: the parent died
+    try:
+        os.kill(pid, signal.SIGKILL)
+    except OSError:
+        pass
 """
 
 
 @contextmanager
-def reaped_if_killed(pids: list[int]) -> Iterator[None]:
-    """Kill ``pids`` should this process die (even by ``kill -9``) inside the block; on a normal exit
-    from it they are left to their own shutdown."""
-    if not pids:
-        yield
-        return
+def reaped_if_killed() -> Iterator[Callable[[list[int]], None]]:
+    """A watchdog process for the block: the function it yields adds pids to kill should this process
+    die (even by ``kill -9``) inside the block; on a normal exit they are left to their own shutdown.
+    Processes that start late (a Ray node's agents) are added as they appear."""
     watchdog = subprocess.Popen([sys.executable, "-c", _WATCHDOG], stdin=subprocess.PIPE, text=True)
     assert watchdog.stdin is not None
-    watchdog.stdin.write(" ".join(map(str, pids)) + "\n")
-    watchdog.stdin.flush()
+    stdin, watched = watchdog.stdin, {watchdog.pid}
+
+    def watch(pids: list[int]) -> None:
+        new = [pid for pid in pids if pid not in watched]
+        if new:
+            watched.update(new)
+            stdin.write(" ".join(map(str, new)) + "\n")
+            stdin.flush()
+
     try:
-        yield
+        yield watch
     finally:
-        watchdog.stdin.write("done\n")
-        watchdog.stdin.close()
+        stdin.write("done\n")
+        stdin.close()
         watchdog.wait()

@@ -30,6 +30,7 @@ from trajwp.sim.episodes import read_split, resolve_scene
 logger = logging.getLogger(__name__)
 
 TIMING_KEY = "timing"
+RAY_WATCH_S = 1.0  # how often the Ray node's processes are looked up for the watchdog
 LOG_FILE = "collect_log.jsonl"  # per shard as it arrives: scene, seconds, worker memory (not part of the data)
 
 
@@ -106,12 +107,15 @@ def _run_ray(jobs: list[tuple[str, str, dict, str]], workers: int) -> Iterator[d
     if started:  # a local cluster: its node processes go down with this one, however it ends
         ray.init(num_cpus=workers, include_dashboard=False, logging_level=logging.WARNING)
     try:
-        with reaped_if_killed([pid for pid in descendant_pids() if pid not in before] if started else []):
+        with reaped_if_killed() as watch:
             task = ray.remote(num_cpus=1)(collect_scene_shard)
             pending = [task.remote(*job) for job in jobs]
             while pending:
-                done, pending = ray.wait(pending, num_returns=1)
-                yield ray.get(done[0])
+                if started:  # the node's processes, those that started late included
+                    watch([pid for pid in descendant_pids() if pid not in before])
+                done, pending = ray.wait(pending, num_returns=1, timeout=RAY_WATCH_S)
+                for ref in done:
+                    yield ray.get(ref)
     finally:
         if started:
             ray.shutdown()

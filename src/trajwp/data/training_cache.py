@@ -35,12 +35,13 @@ from typing import Any
 
 import numpy as np
 import torch
-import torch.nn.functional as F
 from torch.utils.data import Dataset
 
+from trajwp.atomic import umask
 from trajwp.data.shard_dataset import TWPShardDataset, require_collect_config
-from trajwp.data.shards import INDEX_FILE, SAMPLE_FIELDS, ShardError, sha256_of
+from trajwp.data.shards import INDEX_FILE, SAMPLE_FIELDS, ShardError, ShardIndex, sha256_of
 from trajwp.data.twp_samples import TRAJECTORY_FIELDS
+from trajwp.models.encoders import area_resize
 
 logger = logging.getLogger(__name__)
 
@@ -59,13 +60,13 @@ def _manifest(folder: Path) -> dict[str, Any] | None:
 
 
 def _resized_views(views: np.ndarray, size: int) -> np.ndarray:
-    """(n, 12, S, S[, 3]) views area-averaged to (n, 12, size, size[, 3]), in their own dtype (uint8
-    rounded), as the encoders' ``_resize`` averages them."""
+    """(n, 12, S, S[, 3]) views at (n, 12, size, size[, 3]) by the encoders' :func:`area_resize`, in
+    their own dtype (uint8 rounded)."""
     colour = views.ndim == 5
     x = torch.from_numpy(np.asarray(views, dtype=np.float32))
     x = x.permute(0, 1, 4, 2, 3) if colour else x.unsqueeze(2)
     n, v = x.shape[:2]
-    y = F.interpolate(x.flatten(0, 1), size=(size, size), mode="area").unflatten(0, (n, v))
+    y = area_resize(x.flatten(0, 1), size).unflatten(0, (n, v))
     y = y.permute(0, 1, 3, 4, 2) if colour else y.squeeze(2)
     out = y.numpy()
     return np.clip(np.rint(out), 0, 255).astype(views.dtype) if views.dtype == np.uint8 else out.astype(views.dtype)
@@ -94,46 +95,41 @@ def build_training_cache(
             written.
     """
     shards = Path(shards)
+    index = ShardIndex.load(shards)
+    if index is not None and image_size is not None and image_size >= int(index.config["resolution"]):
+        image_size = None  # the views are no larger already: the cache holds them as collected
     folder = Path(folder) if folder is not None else cache_folder(shards, image_size)
-    index_digest = sha256_of(shards / INDEX_FILE) if (shards / INDEX_FILE).is_file() else None
+    index_digest = sha256_of(shards / INDEX_FILE) if index is not None else None
     existing = _manifest(folder)
     if existing is not None and existing["index_sha256"] == index_digest and existing.get("image_size") == image_size:
         return folder
     source = TWPShardDataset(shards)  # verifies every shard against index.json
-    resize = image_size is not None and image_size < int(source.config["resolution"])
     counts = [len(reader) for reader in source.readers]
     waypoint_counts = [int(reader.array("waypoint_offsets")[-1]) for reader in source.readers]
+    totals = {name: sum(counts) for name in SAMPLE_FIELDS} | {name: sum(waypoint_counts) for name in WAYPOINT_FIELDS}
     try:
         folder.parent.mkdir(parents=True, exist_ok=True)
         work = Path(tempfile.mkdtemp(dir=folder.parent, prefix=f".{folder.name}."))
-        current = os.umask(0)
-        os.umask(current)
-        os.chmod(work, 0o777 & ~current)  # mkdtemp makes it private; give it an ordinary folder's mode
+        os.chmod(work, 0o777 & ~umask())  # mkdtemp makes it private; give it an ordinary folder's mode
     except OSError as exc:
         raise ShardError(f"{folder}: cannot write the training cache ({exc.strerror})") from exc
     try:
-        arrays: dict[str, np.ndarray] = {}
-
-        def read(reader, name: str) -> np.ndarray:
-            data = reader.array(name)
-            return _resized_views(data, image_size) if resize and name in ("rgb", "depth") else data
-
-        for name in (*SAMPLE_FIELDS, *WAYPOINT_FIELDS):
-            like = read(source.readers[0], name)  # dtype and per-row shape, as stored
-            rows = sum(counts) if name in SAMPLE_FIELDS else sum(waypoint_counts)
-            arrays[name] = np.lib.format.open_memmap(
-                work / f"{name}.npy", mode="w+", dtype=like.dtype, shape=(rows, *like.shape[1:])
-            )
+        arrays: dict[str, np.ndarray] = {}  # made at the first shard, from its dtypes and row shapes
         offsets = np.zeros(sum(counts) + 1, np.int64)
         sample_row = waypoint_row = 0
         for number, reader in enumerate(source.readers):
-            n, m = counts[number], waypoint_counts[number]
-            for name in SAMPLE_FIELDS:
-                arrays[name][sample_row : sample_row + n] = read(reader, name)
-            for name in WAYPOINT_FIELDS:
-                arrays[name][waypoint_row : waypoint_row + m] = reader.array(name)
+            for name in totals:
+                data = reader.array(name)
+                if image_size is not None and name in ("rgb", "depth"):
+                    data = _resized_views(data, image_size)
+                if name not in arrays:
+                    shape = (totals[name], *data.shape[1:])
+                    arrays[name] = np.lib.format.open_memmap(work / f"{name}.npy", "w+", data.dtype, shape)
+                row = sample_row if name in SAMPLE_FIELDS else waypoint_row
+                arrays[name][row : row + len(data)] = data
+            n = counts[number]
             offsets[sample_row + 1 : sample_row + n + 1] = waypoint_row + reader.array("waypoint_offsets")[1:]
-            sample_row, waypoint_row = sample_row + n, waypoint_row + m
+            sample_row, waypoint_row = sample_row + n, waypoint_row + waypoint_counts[number]
             if progress:
                 progress(number + 1, len(source.readers))
         for array in arrays.values():

@@ -22,7 +22,7 @@ import numpy as np
 
 from trajwp.atomic import write_bytes_atomic
 from trajwp.errors import require, require_seed
-from trajwp.eval.nav_metrics import episode_metrics, mean_metrics
+from trajwp.eval.nav_metrics import mean_metrics, run_metrics
 from trajwp.nav.agents import NAVIGATOR_AGENTS, make_agent
 from trajwp.processes import worker_pool
 from trajwp.run_folder import claim_run, file_digest, locked_run
@@ -119,27 +119,15 @@ def run_episode(
             result = sim.move_along(points)
             collided.extend([True] * result.collisions + [False] * (result.steps - result.collisions))
             actions.append({"trajectory": points.round(4).tolist()})
-    positions = np.asarray(sim.path)
-    distances = [pf.geodesic_distance(p, goal) for p in positions]
     called_stop = bool(actions) and actions[-1] == 0
-    metrics = episode_metrics(
-        positions,
-        distances,
-        called_stop,
-        collided,
-        sim.steps_taken,
-        float(episode.geodesic_distance if episode.geodesic_distance is not None else distances[0]),
-        truth.locations if truth else None,
-        radius=episode.goals[0].radius,
-        inclusive=inclusive,
-    )
+    metrics = run_metrics(sim, episode, called_stop, collided, truth.locations if truth else None, inclusive)
     return {
         "episode_id": episode.episode_id,
         "scene_id": episode.scene_id,
-        **{k: (None if isinstance(v, float) and not math.isfinite(v) else v) for k, v in asdict(metrics).items()},
+        **metrics.to_json(),
         "called_stop": called_stop,
         "collisions": int(sum(collided)),
-        "path": positions.round(4).tolist(),
+        "path": np.asarray(sim.path).round(4).tolist(),
         "actions": actions,
     } | ({"decisions": agent.decision_log} if hasattr(agent, "decision_log") else {})
 

@@ -9,11 +9,16 @@ from __future__ import annotations
 
 import math
 from collections.abc import Iterable, Sequence
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from trajwp.geometry.polyline import polyline_length
+
+if TYPE_CHECKING:
+    from trajwp.sim.episodes import Episode
+    from trajwp.sim.protocol import Simulator
 
 SUCCESS_DISTANCE = 3.0  # metres, R2R-CE's goal radius
 
@@ -100,6 +105,41 @@ class EpisodeMetrics:
     path_length: float
     steps: int
     cr: float
+
+    def to_json(self) -> dict[str, float | int | None]:
+        """The metrics with undefined ones (NaN, inf) as None, as ``episodes.jsonl`` stores them."""
+        return {k: None if isinstance(v, float) and not math.isfinite(v) else v for k, v in asdict(self).items()}
+
+
+def run_metrics(
+    sim: Simulator,
+    episode: Episode,
+    called_stop: bool,
+    collided: Sequence[bool],
+    reference: np.ndarray | Sequence[Sequence[float]] | None,
+    inclusive: bool = False,
+) -> EpisodeMetrics:
+    """:func:`episode_metrics` of the episode a simulator has just run: its path, the geodesic distance
+    to the goal at every point of it, and ``reference`` (the dense ground truth, or None) for nDTW.
+
+    Args:
+        collided: per low-level action, whether it collided.
+    """
+    positions = np.asarray(sim.path)
+    goal = episode.goal_position
+    distances = [sim.pathfinder.geodesic_distance(p, goal) for p in positions]
+    shortest = episode.geodesic_distance if episode.geodesic_distance is not None else distances[0]
+    return episode_metrics(
+        positions,
+        distances,
+        called_stop,
+        collided,
+        sim.steps_taken,
+        float(shortest),
+        reference,
+        radius=episode.goals[0].radius,
+        inclusive=inclusive,
+    )
 
 
 def episode_metrics(

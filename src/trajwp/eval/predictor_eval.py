@@ -16,7 +16,7 @@ from trajwp.data.twp_samples import GRAPH_SOURCE
 from trajwp.errors import require
 from trajwp.eval.predictor_metrics import PredictorMetrics
 from trajwp.geometry.polyline import straight_line_path
-from trajwp.models.checkpoint import load_checkpoint, read_checkpoint_config
+from trajwp.models.checkpoint import load_checkpoint
 
 
 def evaluate_predictor(
@@ -41,7 +41,7 @@ def evaluate_predictor(
     """
     torch.set_num_threads(threads)
     kind, model = load_checkpoint(checkpoint, overrides, expect=("twp", "cwp"))
-    horizon = read_checkpoint_config(checkpoint)["config"].get("horizon")
+    horizon = getattr(model.config, "horizon", None)
     dataset = TWPShardDataset(shards, horizon=horizon)
     size = float(dataset.config["tsdf"]["size"])
     epsilon = model.config.guidance.epsilon if kind == "twp" else 0.3

@@ -59,7 +59,9 @@ class SmallCNN(nn.Module):
         return self.head(feature_map.mean(dim=(2, 3))), feature_map
 
 
-def _resize(x: torch.Tensor, size: int) -> torch.Tensor:
+def area_resize(x: torch.Tensor, size: int) -> torch.Tensor:
+    """(N, C, S, S) -> (N, C, size, size) by area averaging (unchanged at the same side): how every
+    encoder here brings views to its input size, and how the training cache stores them."""
     return x if x.shape[-1] == size else F.interpolate(x, size=(size, size), mode="area")
 
 
@@ -79,7 +81,7 @@ class CNNRGBEncoder(nn.Module):
     def forward_spatial(self, rgb: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """(N, feature_dim) and the spatial map (N, C, h, w) (see :meth:`SmallCNN.forward_spatial`)."""
         x = rgb.permute(0, 3, 1, 2).float() / 127.5 - 1.0
-        return self.cnn.forward_spatial(_resize(x, self.image_size))
+        return self.cnn.forward_spatial(area_resize(x, self.image_size))
 
 
 class CNNDepthEncoder(nn.Module):
@@ -98,7 +100,7 @@ class CNNDepthEncoder(nn.Module):
     def forward_spatial(self, depth: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """(N, feature_dim) and the spatial map (N, C, h, w)."""
         x = depth.clamp(0, 10).unsqueeze(1) / 5.0 - 1.0
-        return self.cnn.forward_spatial(_resize(x, self.image_size))
+        return self.cnn.forward_spatial(area_resize(x, self.image_size))
 
 
 class PretrainedRGBEncoder(nn.Module):
@@ -155,7 +157,7 @@ class PretrainedRGBEncoder(nn.Module):
         patch grid, or the ResNet's last feature map."""
         x = (rgb.permute(0, 3, 1, 2).float() / 255.0 - self.mean) / self.std
         with torch.no_grad():
-            output = self.backbone(pixel_values=_resize(x, self.image_size))
+            output = self.backbone(pixel_values=area_resize(x, self.image_size))
         if self.kind == "dinov3":
             patches = output.last_hidden_state[:, self.prefix_tokens :]
             side = int(round(patches.shape[1] ** 0.5))
@@ -286,7 +288,7 @@ class DDPPODepthEncoder(nn.Module):
     def forward_spatial(self, depth: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """(N, feature_dim) and the compressed map (N, 128, 4, 4)."""
         x = (depth.clamp(0, 10) / 10.0).unsqueeze(1)
-        x = F.avg_pool2d(_resize(x, 256), 2)
+        x = F.avg_pool2d(area_resize(x, 256), 2)
         with torch.set_grad_enabled(not self.frozen and torch.is_grad_enabled()):
             features = self.net(x)
         return self.project(features.flatten(1)), features

@@ -119,7 +119,7 @@ class TWP(nn.Module):
         self.register_buffer("delta_min", torch.full((2,), -0.25))
         self.register_buffer("delta_max", torch.full((2,), 0.25))
         self.scheduler = make_scheduler(cfg.diffusion_steps)
-        self.sampler = make_scheduler(cfg.diffusion_steps, cfg.sampler)
+        self.sampler = self.scheduler if cfg.sampler == "ddpm" else make_scheduler(cfg.diffusion_steps, cfg.sampler)
 
     # -- normalisation ------------------------------------------------------------------------
 

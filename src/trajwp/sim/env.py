@@ -32,14 +32,13 @@ from __future__ import annotations
 import math
 import string
 from collections.abc import Mapping
-from dataclasses import asdict
 from typing import Any, ClassVar
 
 import gymnasium as gym
 import numpy as np
 
 from trajwp.errors import NavigationError
-from trajwp.eval.nav_metrics import episode_metrics
+from trajwp.eval.nav_metrics import run_metrics
 from trajwp.sim.agent import Action
 from trajwp.sim.episodes import Episode, GroundTruth
 from trajwp.sim.observation import observe
@@ -129,21 +128,7 @@ class VLNCEEnv(gym.Env):
         assert self.episode is not None
         truth = self.ground_truth.get(self.episode.episode_id)
         reference = truth.locations if truth else self.episode.reference_path or None
-        shortest = self.episode.geodesic_distance
-        positions = np.asarray(self.sim.path)
-        goal = self.episode.goal_position
-        distances = [self.sim.pathfinder.geodesic_distance(p, goal) for p in positions]
-        metrics = episode_metrics(
-            positions,
-            distances,
-            called_stop,
-            self._collided,
-            self.sim.steps_taken,
-            float(shortest if shortest is not None else distances[0]),
-            reference,
-            radius=self.episode.goals[0].radius,
-        )
-        return {k: v if not isinstance(v, float) or math.isfinite(v) else None for k, v in asdict(metrics).items()}
+        return run_metrics(self.sim, self.episode, called_stop, self._collided, reference).to_json()
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
         super().reset(seed=seed)

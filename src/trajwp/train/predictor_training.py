@@ -105,9 +105,6 @@ def training_samples(shards: str | Path, horizon: int | None, cached: bool, imag
     ``image_size`` where that is smaller than the shards') or the shards."""
     if not cached:
         return TWPShardDataset(shards, horizon=horizon)
-    index = ShardIndex.load(Path(shards))
-    if index is None or image_size is None or image_size >= int(index.config["resolution"]):
-        image_size = None
     return TrainingCacheDataset(build_training_cache(shards, image_size=image_size), horizon=horizon)
 
 
