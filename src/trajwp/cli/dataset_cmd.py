@@ -6,7 +6,15 @@ import argparse
 import os
 
 from trajwp.atomic import ensure_folder
-from trajwp.cli.common import add_output_arguments, add_style_arguments, emit, int_at_least, progress, seed_value
+from trajwp.cli.common import (
+    add_output_arguments,
+    add_style_arguments,
+    emit,
+    finite_float,
+    int_at_least,
+    progress,
+    seed_value,
+)
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -41,6 +49,13 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     gen.add_argument(
         "--workers", type=int_at_least(1), default=os.cpu_count() or 1, help="processes (default: all cores)"
     )
+    gen.add_argument(
+        "--two-storey-share",
+        type=finite_float(0.0, 1.0),
+        default=0.0,
+        help="share of scenes that are two-storey homes with stairs (default 0; 0.3 gives R2R-CE's 8-14%% "
+        "of episodes that change floor)",
+    )
     add_style_arguments(gen)
     add_output_arguments(gen)
     gen.set_defaults(func=cmd_generate)
@@ -54,6 +69,20 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     stats.add_argument("--split", default="val_unseen", help="split (default val_unseen)")
     add_output_arguments(stats)
     stats.set_defaults(func=cmd_stats)
+    check = commands.add_parser(
+        "check",
+        help="compare the episodes' recorded geodesics (Habitat's, for R2R-CE) with the embedded backend's",
+        description="For every episode, the embedded geodesic between its start and goal (a layered space on "
+        "multi-storey scans) beside info.geodesic_distance and the _gt follower path's length: the share "
+        "within 2 %% and the worst episodes. For R2R-CE: --data R2R_VLNCE_v1-3_preprocessed --scenes DIR "
+        "with DIR/mp3d/<scan>/<scan>.glb.",
+    )
+    check.add_argument("--data", required=True, help="dataset folder holding SPLIT/SPLIT.json.gz")
+    check.add_argument("--split", default="val_unseen", help="split (default val_unseen)")
+    check.add_argument("--scenes", default=None, help="folder the episodes' scene_id resolves in (default: --data)")
+    check.add_argument("--episodes", type=int_at_least(1), default=None, help="only the first N episodes")
+    add_output_arguments(check)
+    check.set_defaults(func=cmd_check)
 
 
 def cmd_generate(args: argparse.Namespace) -> int:
@@ -69,6 +98,7 @@ def cmd_generate(args: argparse.Namespace) -> int:
         seed=args.seed,
         style=args.style,
         clutter_density=args.clutter_density,
+        two_storey_share=args.two_storey_share,
     )
     bar = progress(total=config.train_scenes + config.val_unseen_scenes, desc="scenes", unit="scene")
     manifest = generate_dataset(
@@ -102,4 +132,33 @@ def cmd_stats(args: argparse.Namespace) -> int:
         f"(target >= 500: {'ok' if language['vocabulary_within'] else 'MISSED'})"
     )
     emit(result, args.json, lines)
+    return 0
+
+
+def cmd_check(args: argparse.Namespace) -> int:
+    from trajwp.eval.dataset_check import TOLERANCE, check_episodes
+
+    bar = progress(total=None, desc="episodes", unit="episode")
+
+    def advance(done: int, total: int) -> None:
+        bar.total = total
+        bar.update(done - bar.n)
+
+    result = check_episodes(args.data, args.split, args.scenes, args.episodes, progress=advance)
+    bar.close()
+    share = lambda v: "n/a" if v is None else f"{100 * v:.1f} %"  # noqa: E731
+    lines = [
+        f"{args.data} {args.split}: {result['episodes']} episodes",
+        f"embedded geodesic within {100 * TOLERANCE:.0f} % of info.geodesic_distance: {share(result['within'])}",
+        f"_gt follower path within {100 * TOLERANCE:.0f} % of the embedded geodesic: {share(result['follower_within'])}",
+        f"start or goal off the navigable space, or unreachable: {result['off_navigable']}",
+        "worst episodes (id, scene, recorded m, embedded m, relative error):",
+    ]
+    for row in result["worst"][:5]:
+        error = "n/a" if row["relative_error"] is None else f"{100 * row['relative_error']:.1f} %"
+        lines.append(
+            f"  {row['episode_id']} {row['scene_id']} {row['recorded'] or float('nan'):.3f} "
+            f"{row['embedded'] or float('inf'):.3f} {error}" + (f" ({row['problem']})" if row["problem"] else "")
+        )
+    emit({k: v for k, v in result.items() if k != "rows"}, args.json, lines)
     return 0

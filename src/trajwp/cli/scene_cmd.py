@@ -113,7 +113,7 @@ def _simulator(args: argparse.Namespace, camera: CameraConfig | None = None, age
 def _place(pathfinder, point: list[float], snap: bool, what: str) -> np.ndarray:
     p = np.asarray(point, dtype=np.float64)
     if pathfinder.is_navigable(p):
-        return np.array([p[0], pathfinder.floor_height, p[2]])
+        return pathfinder.snap_point(p)  # at the height of the floor it stands on
     if not snap:
         raise NavigationError(
             f"{what} {p.round(3).tolist()} is off the navigable space (pass --snap to move it to the nearest navigable point)"

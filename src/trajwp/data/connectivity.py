@@ -14,6 +14,9 @@ Edges follow one of two rules:
 - ``walk`` (the first benchmark's): two nodes whose straight segment the agent walks without a
   collision, with a length in [0.25, 3.25) m, the range the 12 polar distance bins cover.
 
+On a layered (multi-storey) space the nodes follow the same rules over every storey's surfaces, at
+least ``min_spacing`` apart in 3-D, and the edges climb the stairs where they are walked.
+
 Where the rule leaves the graph in pieces, nodes are added along the shortest path between them. The
 same graph gives the ground-truth waypoints of the predictors (its edges in the polar grid's range).
 """
@@ -34,6 +37,7 @@ from trajwp.atomic import write_bytes_atomic
 from trajwp.errors import TrajwpError, require
 from trajwp.geometry.polar import DISTANCE_BIN_SIZE, NUM_DISTANCE_BINS
 from trajwp.geometry.polyline import densify_polyline
+from trajwp.sim.layered_pathfinder import LayeredPathFinder
 from trajwp.sim.pathfinder import PathFinder
 from trajwp.sim.raycast import RayCaster
 from trajwp.sim.scene import Scene
@@ -174,6 +178,10 @@ def build_connectivity_graph(
     cfg = config or GraphConfig()
     pf = pathfinder
     edges = _EdgeRule(pf, cfg, raycaster or (RayCaster(scene) if cfg.rule == "sight" else None))
+    if isinstance(pf, LayeredPathFinder):
+        positions = _thin(edges, _bridge(pf, edges, _layered_nodes(scene, pf, rng, cfg), cfg), cfg)
+        points = np.array(positions)
+        return ConnectivityGraph(points, edges(points), [_room_name(scene, p) for p in points])
     cs = pf.cell_size
     main = pf.islands == pf.largest_island
     clearance = ndimage.distance_transform_edt(main) * cs
@@ -218,6 +226,40 @@ def build_connectivity_graph(
     positions = _thin(edges, _bridge(pf, edges, positions, cfg), cfg)
     points = np.array(positions)
     return ConnectivityGraph(points, edges(points), [_room_name(scene, p) for p in points])
+
+
+def _layered_nodes(scene: Scene, pf: LayeredPathFinder, rng: np.random.Generator, cfg: GraphConfig) -> list[np.ndarray]:
+    """Graph nodes on the main island of a layered space, by the single-storey rules: doorways first,
+    then nodes ``wall_clearance`` (then half of it) from walls, at least ``min_spacing`` apart in 3-D."""
+    layers = pf.layers
+    main = pf.node_islands == pf.largest_island
+    bucket: dict[tuple[int, int, int], list[np.ndarray]] = {}
+    nodes: list[np.ndarray] = []
+
+    def key(p: np.ndarray) -> tuple[int, int, int]:
+        return tuple(int(v) for v in np.floor(p / cfg.min_spacing))  # type: ignore[return-value]
+
+    def take(p: np.ndarray) -> None:
+        k = key(p)
+        for dk in np.ndindex(3, 3, 3):
+            for q in bucket.get((k[0] + dk[0] - 1, k[1] + dk[1] - 1, k[2] + dk[2] - 1), ()):
+                if np.linalg.norm(q - p) < cfg.min_spacing:
+                    return
+        bucket.setdefault(k, []).append(p)
+        nodes.append(p)
+
+    for door in scene.doors:
+        centre = 0.5 * (door["span"][0] + door["span"][1])
+        xz = (door["line"], centre) if door["axis"] == "x" else (centre, door["line"])
+        node = pf.node_at([xz[0], float(door.get("floor", 0.0)), xz[1]])
+        if node >= 0 and main[node]:
+            take(layers.centres(node))
+    for threshold in (cfg.wall_clearance, 0.5 * cfg.wall_clearance):
+        for node in rng.permutation(np.flatnonzero(main & (layers.clearance >= threshold))):
+            take(layers.centres(int(node)))
+    if not nodes:
+        raise TrajwpError("the scene has no navigable space to put graph nodes on")
+    return nodes
 
 
 def connectivity_edges(
@@ -307,7 +349,7 @@ def _bridge(pf: PathFinder, edges: _EdgeRule, positions: list[np.ndarray], cfg: 
             return positions
         points = np.array(positions)
         main, other = sorted(pieces[0]), sorted(pieces[1])
-        gaps = np.linalg.norm(points[main][:, None, [0, 2]] - points[other][None, :, [0, 2]], axis=2)
+        gaps = np.linalg.norm(points[main][:, None] - points[other][None, :], axis=2)
         i, j = np.unravel_index(int(np.argmin(gaps)), gaps.shape)
         chain = _chain(pf, points[main[i]], points[other[j]], cfg)
         trial = edges.graph(np.array(positions + chain))
@@ -328,9 +370,7 @@ def _thin(edges: _EdgeRule, positions: list[np.ndarray], cfg: GraphConfig) -> li
     i = len(kept) - 1
     while i >= 0:
         others = np.array([p for k, p in enumerate(kept) if k != i])
-        crowded = (
-            len(others) and np.min(np.linalg.norm(others[:, [0, 2]] - kept[i][[0, 2]], axis=1)) < cfg.min_spacing / 3
-        )
+        crowded = len(others) and np.min(np.linalg.norm(others - kept[i], axis=1)) < cfg.min_spacing / 3
         if crowded and nx.is_connected(edges.graph(others)):
             kept.pop(i)
         i -= 1

@@ -27,12 +27,15 @@ import numpy as np
 from trajwp.atomic import write_bytes_atomic
 from trajwp.data.connectivity import GraphConfig, build_connectivity_graph
 from trajwp.data.episode_generation import GeneratedPath, generate_paths
-from trajwp.errors import require, require_seed
+from trajwp.errors import SceneError, require, require_seed
 from trajwp.processes import worker_pool
+from trajwp.sim.config import AgentConfig
 from trajwp.sim.episodes import Episode, GroundTruth, InstructionVocab, write_ground_truth, write_split
-from trajwp.sim.pathfinder import PathFinder
+from trajwp.sim.navigable_space import build_pathfinder
 from trajwp.sim.procedural import CLUTTERED_VERSION, GENERATOR_VERSION, ApartmentConfig, generate_apartment
+from trajwp.sim.scene import Scene
 from trajwp.sim.scene_io import save_scene
+from trajwp.sim.two_storey import generate_two_storey
 
 logger = logging.getLogger(__name__)
 
@@ -56,6 +59,9 @@ class DatasetConfig:
         episodes_per_scene: train episodes per train scene and val_unseen episodes per held-out scene.
         val_seen_per_scene: val_seen episodes per train scene.
         seed: the seed every scene and episode derives from.
+        two_storey_share: the share of scenes that are two-storey homes (:mod:`trajwp.sim.two_storey`),
+            drawn per scene from the seed; 0 (the default) keeps the single-storey benchmark
+            byte-identical. About 0.3 gives R2R-CE's share of episodes that change floor (8-14 %).
         style: the apartments' style, ``cluttered`` (the default benchmark, with the ``sight`` graph) or
             ``clean`` (the first benchmark's scenes and ``walk`` graph).
         clutter_density: 0-1, floor clutter of cluttered scenes.
@@ -68,10 +74,12 @@ class DatasetConfig:
     seed: int = 0
     style: str = "cluttered"
     clutter_density: float = 0.5
+    two_storey_share: float = 0.0
 
     def __post_init__(self) -> None:
         owner = type(self).__name__
         require_seed(owner, self.seed)
+        require(0.0 <= self.two_storey_share <= 1.0, owner, "two_storey_share", self.two_storey_share, "in [0, 1]")
         for name in ("val_unseen_scenes", "episodes_per_scene", "val_seen_per_scene"):
             require(getattr(self, name) >= 0, owner, name, getattr(self, name), ">= 0")
         require(
@@ -89,6 +97,27 @@ def scene_seed(dataset_seed: int, index: int) -> int:
     return dataset_seed * 100_003 + index
 
 
+def is_two_storey(cfg: DatasetConfig, index: int) -> bool:
+    """Whether scene ``index`` is a two-storey home (a draw of its own, so other scenes do not move)."""
+    return cfg.two_storey_share > 0 and bool(
+        np.random.default_rng([cfg.seed, index, 2]).random() < cfg.two_storey_share
+    )
+
+
+def _generate_scene(cfg: DatasetConfig, index: int) -> Scene:
+    """Scene ``index``: an apartment, or a two-storey home (a plan without a wall long enough for
+    stairs takes the next seeds)."""
+    seed = scene_seed(cfg.seed, index)
+    if not is_two_storey(cfg, index):
+        return generate_apartment(seed, cfg.apartment())
+    for attempt in range(16):
+        try:
+            return generate_two_storey(seed + attempt * 1_000_000_007, cfg.apartment())
+        except SceneError:
+            continue
+    raise SceneError(f"scene {index}: no two-storey plan with room for a staircase in 16 seeds")
+
+
 @dataclass
 class _SceneResult:
     index: int
@@ -99,10 +128,10 @@ class _SceneResult:
 def _build_scene(out: str, index: int, held_out: bool, cfg: DatasetConfig) -> _SceneResult:
     """One scene: generate and save it, its graph and its episodes (runs in a worker process)."""
     rng = np.random.default_rng([cfg.seed, index])
-    scene = generate_apartment(scene_seed(cfg.seed, index), cfg.apartment())
+    scene = _generate_scene(cfg, index)
     folder = Path(out) / "scenes" / f"apt_{index:04d}"
     save_scene(scene, folder)
-    pathfinder = PathFinder(scene)
+    pathfinder = build_pathfinder(scene, AgentConfig())
     graph = build_connectivity_graph(scene, pathfinder, rng, GraphConfig.for_style(cfg.style))
     graph.save(folder / "connectivity.json")
     scene_id = f"scenes/apt_{index:04d}/scene.glb"
@@ -171,7 +200,7 @@ def generate_dataset(
     manifest = {
         "format": DATASET_VERSION,
         "generator": GENERATOR_VERSION if cfg.style == "clean" else CLUTTERED_VERSION,
-        "config": asdict(cfg),
+        "config": _config_json(cfg),
         "scenes": {
             "train": [r.scene_id for r in results if "train" in r.paths],
             "val_seen": [r.scene_id for r in results if "val_seen" in r.paths],
@@ -182,6 +211,14 @@ def generate_dataset(
     }
     write_bytes_atomic(out / "dataset.json", json.dumps(manifest, indent=1).encode())
     return manifest | {"seconds": round(time.perf_counter() - started, 2)}  # not in the file: same seed, same bytes
+
+
+def _config_json(cfg: DatasetConfig) -> dict[str, Any]:
+    """The manifest's config; a single-storey dataset's without ``two_storey_share`` (as before it existed)."""
+    fields = asdict(cfg)
+    if not cfg.two_storey_share:
+        del fields["two_storey_share"]
+    return fields
 
 
 def _renumber(episode: Episode, episode_id: int, trajectory_id: int) -> Episode:

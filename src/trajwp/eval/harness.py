@@ -27,7 +27,7 @@ from trajwp.nav.agents import NAVIGATOR_AGENTS, make_agent
 from trajwp.processes import worker_pool
 from trajwp.run_folder import claim_run, file_digest, locked_run
 from trajwp.sim.config import CameraConfig
-from trajwp.sim.episodes import Episode, EpisodeError, EpisodeSplit, GroundTruth, read_split, resolve_scene
+from trajwp.sim.episodes import Episode, EpisodeError, EpisodeSplit, GroundTruth, read_split, resolve_scenes
 from trajwp.sim.observation import observe_lazily
 from trajwp.sim.protocol import Simulator
 
@@ -250,7 +250,7 @@ def evaluate(
         raise EpisodeError(f"{split_file}: the split has no goals (a test split cannot be scored)")
     make_agent(cfg.agent, cfg.seed, cfg.checkpoint, cfg.guidance_steps, cfg.guidance_end)  # fail before any work
     scenes = Path(scenes_dir) if scenes_dir else data
-    paths = {e.episode_id: resolve_scene(e.scene_id, scenes, e.episode_id) for e in chosen}
+    paths = resolve_scenes(chosen, scenes)
     agent_kwargs: dict[str, Any] = {}
     if cfg.agent == "forward" and loaded.ground_truth:
         agent_kwargs["forward_steps"] = int(round(np.mean([g.forward_steps for g in loaded.ground_truth.values()])))

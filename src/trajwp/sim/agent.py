@@ -140,7 +140,7 @@ class Agent:
                     f"position {np.round(position, 3).tolist()} is off the navigable space (use snap to move it)"
                 )
             position = self.pathfinder.snap_point(position)
-        position = np.array([position[0], self.pathfinder.floor_height, position[2]])
+        position = self.pathfinder.snap_point(position)  # on the floor it stands on
         self.state = AgentState(position, float(wrap_angle(state.heading)))
 
     @property
@@ -154,9 +154,10 @@ class Agent:
             raise NavigationError(f"the episode is over ({why}); reset before stepping")
 
     def _advance(self, target_xz: np.ndarray) -> bool:
-        start = self.state.position[[0, 2]]
-        end, collided = self.pathfinder.try_step(start, target_xz, self.config.allow_sliding)
-        self.state.position = np.array([end[0], self.pathfinder.floor_height, end[1]])
+        target = np.array([target_xz[0], self.state.position[1], target_xz[1]])
+        self.state.position, collided = self.pathfinder.filter_step(
+            self.state.position, target, self.config.allow_sliding
+        )
         return collided
 
     def step(self, action: int | str | Action) -> bool:

@@ -8,6 +8,8 @@ import numpy as np
 
 from trajwp.sim.agent import Action, Agent, AgentState, MoveResult
 from trajwp.sim.config import AgentConfig, CameraConfig, NavGridConfig
+from trajwp.sim.layered_pathfinder import LayeredPathFinder
+from trajwp.sim.navigable_space import build_pathfinder
 from trajwp.sim.pathfinder import PathFinder
 from trajwp.sim.raycast import RayCaster
 from trajwp.sim.render import Panorama, PanoramaRenderer
@@ -22,7 +24,8 @@ class EmbeddedSimulator:
         scene: the scene.
         agent: the agent's body and actions.
         camera: the panoramic sensor rig.
-        grid: the navigability grid.
+        grid: the navigability grid (single-storey, or layered where the scene's metadata says so:
+            :mod:`trajwp.sim.navigable_space`).
     """
 
     def __init__(
@@ -36,7 +39,7 @@ class EmbeddedSimulator:
         self.agent_config = agent or AgentConfig()
         self.camera = camera or CameraConfig()
         self._raycaster = RayCaster(scene, threads=self.camera.threads)
-        self._pathfinder = PathFinder(scene, self.agent_config, grid, raycaster=self._raycaster)
+        self._pathfinder = build_pathfinder(scene, self.agent_config, grid, raycaster=self._raycaster)
         self.renderer = PanoramaRenderer(scene, self.camera, raycaster=self._raycaster)
         self.agent = Agent(self._pathfinder, self.agent_config)
 
@@ -52,7 +55,7 @@ class EmbeddedSimulator:
         return cls(load_scene(path, up=up, floor_height=floor_height), **configs)  # type: ignore[arg-type]
 
     @property
-    def pathfinder(self) -> PathFinder:
+    def pathfinder(self) -> PathFinder | LayeredPathFinder:
         return self._pathfinder
 
     @property

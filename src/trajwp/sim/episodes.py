@@ -307,9 +307,42 @@ def write_ground_truth(path: str | os.PathLike[str], ground_truth: dict[int, Gro
     return write_bytes_atomic(path, _gzip_json({str(k): v.to_json() for k, v in sorted(ground_truth.items())}))
 
 
+MATTERPORT_HINT = (
+    "R2R-CE's scenes are Matterport3D's habitat meshes: get them with Matterport's download_mp.py "
+    "(--task habitat, after signing the terms of use at https://niessner.github.io/Matterport/), unpack "
+    "them as DIR/mp3d/<scan>/<scan>.glb and pass --scenes DIR"
+)
+
+
 def resolve_scene(scene_id: str, scenes_dir: Path, episode_id: int) -> Path:
     """The scene file an episode's ``scene_id`` names, relative to ``scenes_dir``."""
     path = scenes_dir / scene_id
     if not path.is_file():
-        raise EpisodeError(f"episode {episode_id}: scene_id {scene_id!r} does not resolve (no file {path})")
+        hint = f"; {MATTERPORT_HINT}" if scene_id.startswith(("mp3d/", "data/scene_datasets/mp3d/")) else ""
+        raise EpisodeError(f"episode {episode_id}: scene_id {scene_id!r} does not resolve (no file {path}){hint}")
     return path
+
+
+def resolve_scenes(episodes: list[Episode], scenes_dir: Path) -> dict[int, Path]:
+    """Episode id -> scene file of every episode; all missing scenes are counted in one error.
+
+    Raises:
+        EpisodeError: some scenes do not resolve (the first named, with how to get MP3D's).
+    """
+    paths: dict[int, Path] = {}
+    missing: dict[str, int] = {}
+    for episode in episodes:
+        path = scenes_dir / episode.scene_id
+        if path.is_file():
+            paths[episode.episode_id] = path
+        else:
+            missing.setdefault(episode.scene_id, episode.episode_id)
+    if missing:
+        scene_id, episode_id = next(iter(missing.items()))
+        try:
+            resolve_scene(scene_id, scenes_dir, episode_id)
+        except EpisodeError as exc:
+            raise EpisodeError(
+                f"{len(missing)} of {len({e.scene_id for e in episodes})} scenes are missing: {exc}"
+            ) from None
+    return paths

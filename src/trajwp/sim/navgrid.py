@@ -22,7 +22,7 @@ from trajwp.sim.scene import Scene
 _VERTICAL_SAMPLE_SPACING = 0.25
 
 
-def _surface_points(triangles: np.ndarray, spacing: float) -> np.ndarray:
+def surface_points(triangles: np.ndarray, spacing: float) -> np.ndarray:
     """Points on triangles, at most ``spacing`` apart horizontally and 0.25 m vertically.
 
     Args:
@@ -108,7 +108,7 @@ def rasterise_obstacles(scene: Scene, frame: GridFrame, band: tuple[float, float
     occupied = np.zeros(frame.shape, bool)
     chunk = 20000
     for start in range(0, len(candidates), chunk):
-        points = _surface_points(candidates[start : start + chunk], spacing)
+        points = surface_points(candidates[start : start + chunk], spacing)
         points = points[(points[:, 1] > band_lo) & (points[:, 1] <= band_hi)]
         rows, cols = frame.cells(points[:, [0, 2]])
         inside = (rows >= 0) & (rows < frame.shape[0]) & (cols >= 0) & (cols < frame.shape[1])

@@ -15,7 +15,7 @@ import numpy as np
 from trajwp.geometry import heading_direction, heading_towards
 from trajwp.sim.agent import Action, AgentState, heading_error
 from trajwp.sim.config import AgentConfig
-from trajwp.sim.pathfinder import PathFinder
+from trajwp.sim.pathfinder import MAX_Y_DELTA, PathFinder
 
 
 class ShortestPathFollower:
@@ -46,14 +46,20 @@ class ShortestPathFollower:
         self.stop_distance = stop_distance
         self.replan_distance = replan_distance
         self._path = np.zeros((0, 2))
+        self._heights = np.zeros(0)
         self._escape_heading: float | None = None
 
-    def _progress(self, here: np.ndarray) -> tuple[float, int]:
-        """Distance from ``here`` to the planned path and the index of the nearest segment."""
+    def _progress(self, here: np.ndarray, height: float) -> tuple[float, int]:
+        """Floor-plane distance from ``here`` to the planned path and the index of the nearest segment,
+        of the segments at the agent's height (a path that passes under a landing it comes back to)."""
         a, b = self._path[:-1], self._path[1:]
         ab = b - a
         t = np.clip(np.einsum("ij,ij->i", here - a, ab) / np.maximum(np.einsum("ij,ij->i", ab, ab), 1e-12), 0, 1)
         distances = np.linalg.norm(a + t[:, None] * ab - here, axis=1)
+        heights = self._heights[:-1] + t * np.diff(self._heights)
+        elsewhere = np.abs(heights - height) > MAX_Y_DELTA
+        if elsewhere.any() and not elsewhere.all():
+            distances = np.where(elsewhere, np.inf, distances)
         k = int(np.argmin(distances))
         return float(distances[k]), k
 
@@ -62,12 +68,14 @@ class ShortestPathFollower:
         if self.pathfinder.geodesic_distance(state.position, self.goal) < self.stop_distance:
             return Action.STOP
         here = state.position[[0, 2]]
-        off_path, segment = self._progress(here) if len(self._path) >= 2 else (np.inf, 0)
+        height = float(state.position[1])
+        off_path, segment = self._progress(here, height) if len(self._path) >= 2 else (np.inf, 0)
         if off_path > self.replan_distance:
-            self._path = self.pathfinder.shortest_path(state.position, self.goal)[:, [0, 2]]
+            path = self.pathfinder.shortest_path(state.position, self.goal)
+            self._path, self._heights = path[:, [0, 2]], path[:, 1]
             if len(self._path) < 2:
                 return Action.STOP
-            _, segment = self._progress(here)
+            _, segment = self._progress(here, height)
         ahead = self._path[segment + 1 :]
         far = np.linalg.norm(ahead - here, axis=1) > 0.5 * self.agent.forward_step
         target = ahead[int(np.argmax(far))] if far.any() else self._path[-1]
@@ -92,13 +100,13 @@ class ShortestPathFollower:
             for sign in (1.0, -1.0):
                 heading = state.heading + sign * self.agent.turn_angle
                 side_end, side_collided = self._try(state, heading)
-                gain = now - self.pathfinder.geodesic_distance([side_end[0], state.position[1], side_end[1]], self.goal)
+                gain = now - self.pathfinder.geodesic_distance(side_end, self.goal)
                 if not side_collided and gain > 0.4 * self.agent.forward_step:
                     clean.append((gain, heading))
             if clean:
                 self._escape_heading = max(clean)[1]
                 return Action.TURN_LEFT if heading_error(state.heading, self._escape_heading) > 0 else Action.TURN_RIGHT
-            if np.linalg.norm(end - here) >= 0.5 * self.agent.forward_step:
+            if np.linalg.norm(end[[0, 2]] - here) >= 0.5 * self.agent.forward_step:
                 return Action.MOVE_FORWARD
             # Blocked: the free heading (in whole turns from this one) closest to the desired one.
             turns = round(2 * math.pi / self.agent.turn_angle)
@@ -110,11 +118,12 @@ class ShortestPathFollower:
         return Action.TURN_LEFT if error >= 0 else Action.TURN_RIGHT
 
     def _try(self, state: AgentState, heading: float) -> tuple[np.ndarray, bool]:
-        """Where a forward step at ``heading`` would end (x, z) and whether it would collide."""
-        here = state.position[[0, 2]]
-        return self.pathfinder.try_step(here, here + self.agent.forward_step * heading_direction(heading))
+        """Where a forward step at ``heading`` would end (a world point) and whether it would collide."""
+        offset = self.agent.forward_step * heading_direction(heading)
+        target = state.position + np.array([offset[0], 0.0, offset[1]])
+        return self.pathfinder.filter_step(state.position, target)
 
     def _step_is_free(self, state: AgentState, heading: float) -> bool:
         """Whether a forward step at ``heading`` would cover at least half its length."""
         end, _ = self._try(state, heading)
-        return float(np.linalg.norm(end - state.position[[0, 2]])) >= 0.5 * self.agent.forward_step
+        return float(np.linalg.norm(end[[0, 2]] - state.position[[0, 2]])) >= 0.5 * self.agent.forward_step

@@ -474,6 +474,14 @@ class PathFinder:
                 break
         return pos, collided
 
+    def filter_step(self, start: np.ndarray, end: np.ndarray, allow_sliding: bool = True) -> tuple[np.ndarray, bool]:
+        """:meth:`try_step` on world points [x, y, z] (y ignored), as habitat-sim's ``try_step`` takes
+        them; the point reached is at floor height."""
+        end_xz, collided = self.try_step(
+            np.asarray(start, float)[[0, 2]], np.asarray(end, float)[[0, 2]], allow_sliding
+        )
+        return np.array([end_xz[0], self.floor_height, end_xz[1]]), collided
+
 
 def _xz(point: np.ndarray | list[float]) -> np.ndarray:
     p = np.asarray(point, dtype=np.float64)

@@ -298,11 +298,23 @@ def _open_plan(
             door["open_plan"] = True
 
 
-def generate_apartment(seed: int, config: ApartmentConfig | None = None) -> Scene:
-    """A procedural apartment; the same ``seed`` and ``config`` always give the same scene."""
+def generate_apartment(
+    seed: int,
+    config: ApartmentConfig | None = None,
+    layout_seed: int | None = None,
+    entrances: tuple[dict, ...] = (),
+) -> Scene:
+    """A procedural apartment; the same ``seed`` and ``config`` always give the same scene.
+
+    Args:
+        layout_seed: draw the room rectangles from this seed instead (the storeys of a house share
+            their walls' plan); None draws everything from ``seed``.
+        entrances: openings in the outer walls, as doors ``{"rooms": [room, -1], "axis", "line",
+            "span"}`` (a stair tower's); furniture keeps clear of them.
+    """
     cfg = config or ApartmentConfig()
     rng = np.random.default_rng(seed)
-    rects, hallway = _layout(cfg, rng)
+    rects, hallway = _layout(cfg, rng if layout_seed is None else np.random.default_rng(layout_seed))
     types = _room_types(rects, hallway, rng)
     rooms = [Room(i, room_type, rect) for i, (room_type, rect) in enumerate(zip(types, rects, strict=True))]
     doors = _doors(rects, hallway, cfg, rng)
@@ -310,6 +322,7 @@ def generate_apartment(seed: int, config: ApartmentConfig | None = None) -> Scen
     cluttered = cfg.style == "cluttered"
     if cluttered:
         _open_plan(rects, types, doors, cfg, rng)
+    doors += [dict(door) for door in entrances]
     builder = SceneBuilder()
     for room in rooms:
         x0, z0, x1, z1 = room.rect

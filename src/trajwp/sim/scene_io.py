@@ -276,7 +276,7 @@ def load_mesh(path: str | os.PathLike[str], up: str = "y", floor_height: float |
         colors.append(_mesh_face_colors(mesh))
     all_vertices, all_faces = np.concatenate(vertices), np.concatenate(faces)
     height = _check_floor(path, all_vertices, all_faces, floor_height)
-    return Scene(
+    scene = Scene(
         vertices=all_vertices,
         faces=all_faces,
         face_object=np.concatenate(face_object),
@@ -286,6 +286,33 @@ def load_mesh(path: str | os.PathLike[str], up: str = "y", floor_height: float |
         floor_height=height,
         metadata={"source": str(path), "up": up},
     )
+    upper = upper_floor_area(scene)
+    if upper >= MIN_FLOOR_AREA:
+        logger.info("%s: %.1f m² of floor 1.5 m or more above y=%.2f: a layered navigable space", path, upper, height)
+        scene.metadata["navigable_space"] = "layered"
+    return scene
+
+
+def upper_floor_area(scene: Scene, cell: float = 0.1) -> float:
+    """m² of upward-facing near-horizontal surface 1.5 m or more above the floor (another storey, a
+    landing) wide enough to stand on (strips narrower than 0.3 m, such as wall tops, do not count):
+    where a scan has it, one floor height cannot describe it."""
+    from scipy import ndimage
+
+    from trajwp.sim.navgrid import surface_points
+    from trajwp.sim.surfaces import outward_normal_y
+
+    y, _, horizontal = _horizontal_triangles(scene.vertices, scene.faces)
+    up = outward_normal_y(scene) > 0.95
+    chosen = horizontal & up & (y >= scene.floor_height + 1.5)
+    if not chosen.any():
+        return 0.0
+    points = surface_points(scene.vertices[scene.faces[chosen]], cell / 2)[:, [0, 2]]
+    cells = np.floor((points - points.min(axis=0)) / cell).astype(np.int64)
+    grid = np.zeros(cells.max(axis=0) + 1, bool)
+    grid[cells[:, 0], cells[:, 1]] = True
+    wide = ndimage.binary_erosion(grid, np.ones((3, 3), bool))
+    return float(wide.sum()) * cell**2
 
 
 def load_scene(path: str | os.PathLike[str], up: str = "y", floor_height: float | None = None) -> Scene:
