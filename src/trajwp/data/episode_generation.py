@@ -59,7 +59,7 @@ class EpisodeConfig:
     )
     goal_radius: float = 3.0
     instruction_weights: tuple[float, float, float] = (0.05, 0.15, 0.8)
-    other_floor_share: float = 0.5
+    other_floor_share: float = 0.35
     floor_change: float = 1.0
 
     def __post_init__(self) -> None:

@@ -162,12 +162,15 @@ def _standable_surfaces(
 
 
 def _node_tables(frame: GridFrame, cell: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """``node_of`` (L, rows, cols) and (N, 2) node cells, nodes ordered by cell then height."""
+    """``node_of`` (L, rows, cols) and (N, 2) node cells; nodes numbered by level (the l-th surface from
+    the bottom of its cell) then cell, so that a storey's nodes lie together in memory."""
     order = np.lexsort((y, cell))
     cell, y = cell[order], y[order]
     first = np.r_[True, cell[1:] != cell[:-1]]
     start = np.maximum.accumulate(np.where(first, np.arange(len(cell)), 0))
     level = np.arange(len(cell)) - start
+    by_level = np.lexsort((cell, level))
+    cell, y, level = cell[by_level], y[by_level], level[by_level]
     levels = int(level.max()) + 1 if len(level) else 1
     node_of = np.full((levels, frame.shape[0] * frame.shape[1]), -1, np.int64)
     node_of[level, cell] = np.arange(len(cell))
@@ -194,10 +197,24 @@ def _neighbour_table(node_of: np.ndarray, cell: np.ndarray, y: np.ndarray, max_c
     return neighbours
 
 
+def edge_points(triangles: np.ndarray, spacing: float) -> np.ndarray:
+    """(P, 3) points along the three edges of every triangle, at most ``spacing`` apart, vertices included."""
+    starts = triangles.astype(np.float64)
+    ends = np.roll(starts, -1, axis=1)
+    a, b = starts.reshape(-1, 3), ends.reshape(-1, 3)
+    counts = np.maximum(1, np.ceil(np.linalg.norm(b - a, axis=1) / spacing)).astype(np.int64)
+    edge = np.repeat(np.arange(len(a)), counts)
+    t = (np.arange(counts.sum()) - np.repeat(np.cumsum(counts) - counts, counts)) / counts[edge]
+    return (a[edge] + t[:, None] * (b[edge] - a[edge])).astype(np.float32)
+
+
 def _band_blocked(
     scene: Scene, frame: GridFrame, node_of: np.ndarray, y: np.ndarray, agent: AgentConfig, spacing: float
 ) -> np.ndarray:
-    """(N,) bool: some geometry lies in the cell with y_node + max_climb < y <= y_node + height."""
+    """(N,) bool: some geometry lies in the cell with y_node + max_climb < y <= y_node + height.
+
+    Steep triangles (walls) are sampled all over; a flat one only along its edges, since where it
+    covers a cell centre the column of rays has already found it above the node."""
     levels = node_of.shape[0]
     flat_nodes = node_of.reshape(levels, -1)
     node_y = np.where(flat_nodes >= 0, y[np.maximum(flat_nodes, 0)], np.nan)
@@ -206,9 +223,13 @@ def _band_blocked(
     low = float(np.nanmin(node_y)) + agent.max_climb if np.isfinite(node_y).any() else 0.0
     high = float(np.nanmax(node_y)) + agent.height if np.isfinite(node_y).any() else 0.0
     ys = triangles[:, :, 1]
-    triangles = triangles[(ys.max(axis=1) > low) & (ys.min(axis=1) <= high)]
-    for start in range(0, len(triangles), 20000):
-        points = surface_points(triangles[start : start + 20000], spacing)
+    inside_band = (ys.max(axis=1) > low) & (ys.min(axis=1) <= high)
+    flat = np.abs(scene.face_normals[:, 1]) > 0.7
+    steep, level = triangles[inside_band & ~flat], triangles[inside_band & flat]
+    chunks = [(steep[k : k + 20000], surface_points) for k in range(0, len(steep), 20000)]
+    chunks += [(level[k : k + 20000], edge_points) for k in range(0, len(level), 20000)]
+    for chunk, sampler in chunks:
+        points = sampler(chunk, spacing)
         rows, cols = frame.cells(points[:, [0, 2]])
         inside = (rows >= 0) & (rows < frame.shape[0]) & (cols >= 0) & (cols < frame.shape[1])
         flat = rows[inside] * frame.shape[1] + cols[inside]
