@@ -61,7 +61,9 @@ def main() -> None:
 
     with tempfile.TemporaryDirectory() as tmp:
         data = Path(tmp) / "data"
-        config = DatasetConfig(train_scenes=args.scenes, val_unseen_scenes=0, seed=args.seed, style=args.style)
+        config = DatasetConfig(
+            train_scenes=args.scenes, val_unseen_scenes=0, seed=args.seed, style=args.style, two_storey_share=0.0
+        )
         started = time.perf_counter()
         generate_dataset(data, config, 2)
         results["generate_seconds_per_scene"] = (time.perf_counter() - started) / args.scenes

@@ -51,7 +51,7 @@ def fake_batch(batch: int, resolution: int, waypoints: int = 4) -> dict[str, tor
 
 def small_shards(root: Path) -> Path:
     """Shards of a 3-scene generated dataset at 128² (about 150 source poses)."""
-    config = DatasetConfig(train_scenes=3, val_unseen_scenes=1, episodes_per_scene=4, seed=0)
+    config = DatasetConfig(train_scenes=3, val_unseen_scenes=1, episodes_per_scene=4, seed=0, two_storey_share=0.0)
     generate_dataset(root / "data", config, workers=2)
     collect(root / "data", "train", root / "shards", workers=2)
     return root / "shards"

@@ -92,7 +92,9 @@ def small_dataset(tmp_path_factory):
     from trajwp.data.dataset import DatasetConfig, generate_dataset
 
     out = tmp_path_factory.mktemp("dataset")
-    config = DatasetConfig(train_scenes=2, val_unseen_scenes=1, episodes_per_scene=8, val_seen_per_scene=3, seed=3)
+    config = DatasetConfig(
+        train_scenes=2, val_unseen_scenes=1, episodes_per_scene=8, val_seen_per_scene=3, seed=3, two_storey_share=0.0
+    )
     manifest = generate_dataset(out, config, workers=2)
     return out, manifest
 

@@ -624,7 +624,9 @@ def test_an_unwritable_folder_is_named(monkeypatch, capsys, tmp_path):
 def test_the_same_seed_gives_byte_identical_datasets(tmp_path):
     from trajwp.data.dataset import DatasetConfig, generate_dataset
 
-    config = DatasetConfig(train_scenes=1, val_unseen_scenes=1, episodes_per_scene=2, val_seen_per_scene=1, seed=5)
+    config = DatasetConfig(
+        train_scenes=1, val_unseen_scenes=1, episodes_per_scene=2, val_seen_per_scene=1, seed=5, two_storey_share=0.0
+    )
     files = {}
     for name in ("a", "b"):
         manifest = generate_dataset(tmp_path / name, config, workers=1)

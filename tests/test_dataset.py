@@ -79,7 +79,9 @@ def test_train_vocabulary_encodes_every_split(small_dataset):
 
 def test_same_seed_same_files(small_dataset, tmp_path):
     out, _ = small_dataset
-    config = DatasetConfig(train_scenes=2, val_unseen_scenes=1, episodes_per_scene=8, val_seen_per_scene=3, seed=3)
+    config = DatasetConfig(
+        train_scenes=2, val_unseen_scenes=1, episodes_per_scene=8, val_seen_per_scene=3, seed=3, two_storey_share=0.0
+    )
     generate_dataset(tmp_path / "again", config, workers=1)
     for split in SPLITS:
         for name in (f"{split}.json.gz", f"{split}_gt.json.gz"):

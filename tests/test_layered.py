@@ -317,3 +317,24 @@ def test_missing_matterport_scenes_are_named_with_how_to_get_them(tmp_path, caps
     assert main(["dataset", "check", "--data", str(tmp_path), "--scenes", str(tmp_path / "scans")]) == 2
     error = capsys.readouterr().err
     assert "1 of 1 scenes are missing" in error and "zsNo4HB9uLZ.glb" in error and "download_mp.py" in error
+
+
+def test_the_cluttered_benchmark_has_two_storey_homes_and_the_clean_one_none():
+    from trajwp.data.dataset import DatasetConfig, is_two_storey
+
+    cluttered = [is_two_storey(DatasetConfig(), i) for i in range(70)]
+    assert 0.45 <= np.mean(cluttered) <= 0.75  # MP3D: 63 of 90 scans span floors
+    assert not any(is_two_storey(DatasetConfig(style="clean"), i) for i in range(70))
+    pinned = DatasetConfig(two_storey_share=0.0)
+    assert not any(is_two_storey(pinned, i) for i in range(70))
+
+
+@pytest.mark.slow
+def test_dataset_stats_count_the_episodes_that_change_floor(two_storey_dataset):
+    from trajwp.data.benchmark_stats import dataset_statistics
+
+    rows = {r["statistic"]: r for r in dataset_statistics(two_storey_dataset, "train")["episodes_vs_r2rce"]}
+    row = rows["episodes changing floor (start-goal |dy| > 1 m)"]
+    crossing = [e for e in _episodes(two_storey_dataset, "train") if abs(e.start_position[1] - e.goal_position[1]) > 1]
+    assert row["ours"] == pytest.approx(len(crossing) / len(_episodes(two_storey_dataset, "train")))
+    assert row["ours"] > 0

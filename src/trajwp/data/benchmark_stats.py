@@ -50,6 +50,12 @@ EPISODE_ROWS: tuple[tuple[str, str, str, float | None], ...] = (
     ("reference path nodes, mean", "reference_path_nodes.mean", "reference_path_nodes.mean", None),
     ("words per instruction, mean", "words_alnum_tokens.mean", "words_alnum_tokens.mean", None),
     ("vocabulary (words)", "vocab_lowercase_alnum", "vocab_lowercase_alnum", None),
+    (
+        "episodes changing floor (start-goal |dy| > 1 m)",
+        "frac_episodes_abs_dy_start_goal_gt_1m",
+        "frac_episodes_abs_dy_start_goal_gt_1m",
+        None,
+    ),
 )
 WORDS_TARGET = (20.0, 35.0)
 VOCAB_TARGET = 500

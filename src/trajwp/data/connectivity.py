@@ -119,6 +119,13 @@ class ConnectivityGraph:
         )
         return graph
 
+    def on_floor(self, height: float, tolerance: float = 0.5) -> ConnectivityGraph:
+        """The graph of the nodes within ``tolerance`` metres of a floor height (renumbered in order)."""
+        keep = np.flatnonzero(np.abs(self.positions[:, 1] - height) <= tolerance)
+        index = {int(old): new for new, old in enumerate(keep)}
+        edges = [(index[a], index[b], length) for a, b, length in self.edges if a in index and b in index]
+        return ConnectivityGraph(self.positions[keep], edges, [self.rooms[k] for k in keep])
+
     def neighbours(self, node: int) -> list[int]:
         return sorted({b for a, b, _ in self.edges if a == node} | {a for a, b, _ in self.edges if b == node})
 

@@ -47,6 +47,7 @@ DATASET_VERSION = "trajwp-r2r-1"
 # 300 scenes (10,800 train episodes, R2R-CE has 10,819); with ``collect --preset large`` its shards hold
 # about 120,000 waypoint-trajectory pairs.
 DATASET_PRESETS: dict[str, dict[str, int]] = {"default": {}, "large": {"train_scenes": 300}}
+STYLE_TWO_STOREY_SHARE = {"cluttered": 0.6, "clean": 0.0}
 
 
 @dataclass(frozen=True)
@@ -60,8 +61,10 @@ class DatasetConfig:
         val_seen_per_scene: val_seen episodes per train scene.
         seed: the seed every scene and episode derives from.
         two_storey_share: the share of scenes that are two-storey homes (:mod:`trajwp.sim.two_storey`),
-            drawn per scene from the seed; 0 (the default) keeps the single-storey benchmark
-            byte-identical. About 0.3 gives R2R-CE's share of episodes that change floor (8-14 %).
+            drawn per scene from the seed (the other scenes are the same as without them); None takes
+            the style's: 0.6 for ``cluttered`` (MP3D: 63 of its 90 scans span floors; 9 % of the
+            episodes then change floor, R2R-CE's train 8.5 % and val_unseen 14.2 %), 0 for ``clean``
+            (the first benchmark, byte-identical).
         style: the apartments' style, ``cluttered`` (the default benchmark, with the ``sight`` graph) or
             ``clean`` (the first benchmark's scenes and ``walk`` graph).
         clutter_density: 0-1, floor clutter of cluttered scenes.
@@ -74,18 +77,26 @@ class DatasetConfig:
     seed: int = 0
     style: str = "cluttered"
     clutter_density: float = 0.5
-    two_storey_share: float = 0.0
+    two_storey_share: float | None = None
 
     def __post_init__(self) -> None:
         owner = type(self).__name__
         require_seed(owner, self.seed)
-        require(0.0 <= self.two_storey_share <= 1.0, owner, "two_storey_share", self.two_storey_share, "in [0, 1]")
+        share = self.two_storey_share
+        require(share is None or 0.0 <= share <= 1.0, owner, "two_storey_share", share, "None or in [0, 1]")
         for name in ("val_unseen_scenes", "episodes_per_scene", "val_seen_per_scene"):
             require(getattr(self, name) >= 0, owner, name, getattr(self, name), ">= 0")
         require(
             self.train_scenes > 0, owner, "train_scenes", self.train_scenes, "> 0 (the vocabulary comes from train)"
         )
         self.apartment()  # validates style and clutter density
+
+    @property
+    def storey_share(self) -> float:
+        """The share of two-storey homes (``two_storey_share``, or the style's)."""
+        if self.two_storey_share is not None:
+            return self.two_storey_share
+        return STYLE_TWO_STOREY_SHARE.get(self.style, 0.0)
 
     def apartment(self) -> ApartmentConfig:
         """The generator settings of the scenes."""
@@ -99,9 +110,8 @@ def scene_seed(dataset_seed: int, index: int) -> int:
 
 def is_two_storey(cfg: DatasetConfig, index: int) -> bool:
     """Whether scene ``index`` is a two-storey home (a draw of its own, so other scenes do not move)."""
-    return cfg.two_storey_share > 0 and bool(
-        np.random.default_rng([cfg.seed, index, 2]).random() < cfg.two_storey_share
-    )
+    share = cfg.storey_share
+    return share > 0 and bool(np.random.default_rng([cfg.seed, index, 2]).random() < share)
 
 
 def _generate_scene(cfg: DatasetConfig, index: int) -> Scene:
@@ -214,10 +224,12 @@ def generate_dataset(
 
 
 def _config_json(cfg: DatasetConfig) -> dict[str, Any]:
-    """The manifest's config; a single-storey dataset's without ``two_storey_share`` (as before it existed)."""
+    """The manifest's config, with the share of two-storey homes it used; a single-storey dataset's
+    without it (as before there were any)."""
     fields = asdict(cfg)
-    if not cfg.two_storey_share:
-        del fields["two_storey_share"]
+    del fields["two_storey_share"]
+    if cfg.storey_share:
+        fields["two_storey_share"] = cfg.storey_share
     return fields
 
 

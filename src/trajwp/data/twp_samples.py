@@ -39,6 +39,7 @@ from trajwp.geometry.polar import (
 from trajwp.geometry.polyline import polyline_length
 from trajwp.geometry.tsdf import LocalTSDF, TSDFConfig, build_tsdf
 from trajwp.sim.config import CameraConfig
+from trajwp.sim.navigable_space import is_layered
 from trajwp.sim.pathfinder import PathFinder
 from trajwp.sim.render import PanoramaRenderer
 from trajwp.sim.scene_io import load_scene
@@ -162,6 +163,12 @@ class _SceneCollector:
         else:
             logger.info("%s: no connectivity.json beside the scene; building the graph", scene_path)
             self.graph = build_connectivity_graph(scene, self.pathfinder, rng)
+        if is_layered(scene):
+            # The predictors' samples are single-storey: a multi-storey scene gives its ground floor's.
+            self.graph = self.graph.on_floor(self.pathfinder.floor_height)
+            logger.info(
+                "%s: multi-storey; sampling its ground floor (%d graph nodes)", scene_path, len(self.graph.positions)
+            )
         self.stats = SceneStats()
         self.max_turn = math.radians(cfg.max_turn_deg)
         cells = cfg.tsdf.cells
