@@ -262,10 +262,10 @@ def _episodes(folder, split):
 def test_two_storey_episodes_change_floor_and_the_oracle_scores_them(two_storey_dataset, tmp_path):
     from trajwp.eval.harness import EvalConfig, evaluate
 
-    episodes = _episodes(two_storey_dataset, "train")
+    episodes = _episodes(two_storey_dataset, "val_unseen")
     crossing = [e for e in episodes if abs(e.start_position[1] - e.goal_position[1]) > 1.0]
-    assert crossing, "a two-storey home gives episodes between its floors"
-    metrics = evaluate(two_storey_dataset, "train", tmp_path / "run", EvalConfig(agent="oracle"), workers=1)
+    assert len(crossing) >= 3, "a two-storey home gives episodes between its floors"
+    metrics = evaluate(two_storey_dataset, "val_unseen", tmp_path / "run", EvalConfig(agent="oracle"), workers=1)
     assert metrics["sr"] == pytest.approx(1.0)
     assert metrics["cr"] <= 0.02
 
@@ -333,8 +333,26 @@ def test_the_cluttered_benchmark_has_two_storey_homes_and_the_clean_one_none():
 def test_dataset_stats_count_the_episodes_that_change_floor(two_storey_dataset):
     from trajwp.data.benchmark_stats import dataset_statistics
 
-    rows = {r["statistic"]: r for r in dataset_statistics(two_storey_dataset, "train")["episodes_vs_r2rce"]}
+    rows = {r["statistic"]: r for r in dataset_statistics(two_storey_dataset, "val_unseen")["episodes_vs_r2rce"]}
     row = rows["episodes changing floor (start-goal |dy| > 1 m)"]
-    crossing = [e for e in _episodes(two_storey_dataset, "train") if abs(e.start_position[1] - e.goal_position[1]) > 1]
-    assert row["ours"] == pytest.approx(len(crossing) / len(_episodes(two_storey_dataset, "train")))
+    episodes = _episodes(two_storey_dataset, "val_unseen")
+    crossing = [e for e in episodes if abs(e.start_position[1] - e.goal_position[1]) > 1]
+    assert row["ours"] == pytest.approx(len(crossing) / len(episodes))
     assert row["ours"] > 0
+
+
+def test_instructions_of_a_path_between_floors_say_the_stairs_and_name_rooms_of_its_storey(two_storey_dataset):
+    from trajwp.sim.scene_io import load_scene
+
+    episodes = _episodes(two_storey_dataset, "val_unseen")
+    up = [e for e in episodes if e.goal_position[1] - e.start_position[1] > 1.0]
+    down = [e for e in episodes if e.start_position[1] - e.goal_position[1] > 1.0]
+    stairs = ("stairs", "staircase", "steps", "upstairs", "downstairs")
+    said = [e for e in up + down if any(w in e.instruction_text for w in stairs)]
+    assert len(said) >= 0.8 * len(up + down)  # a clause of priority may be dropped for length
+    assert not any(w in e.instruction_text for e in episodes if e not in up + down for w in ("upstairs", "downstairs"))
+    scene = load_scene(two_storey_dataset / episodes[0].scene_id)
+    upper = scene.metadata["storey_heights"][1]
+    for e in up:  # the goal's room is the upper storey's
+        room = scene.room_at(e.goal_position[0], e.goal_position[2], e.goal_position[1])
+        assert room is not None and (room.floor == pytest.approx(upper) or room.type == "hallway")

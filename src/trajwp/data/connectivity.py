@@ -166,7 +166,7 @@ class ConnectivityGraph:
 
 
 def _room_name(scene: Scene, point: np.ndarray) -> str | None:
-    room = scene.room_at(point[0], point[2])
+    room = scene.room_at(point[0], point[2], point[1])
     return room.type if room else None
 
 

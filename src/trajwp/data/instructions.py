@@ -31,6 +31,8 @@ _AROUND = math.radians(135.0)
 LANDMARK_DISTANCE = 1.0  # metres from the path segment to the object's footprint
 STOP_DISTANCE = 2.0  # metres from the goal to the object it names
 _MAX_CLAUSES = 3  # besides the stop: R2R's instructions are two or three short sentences
+_STAIR_RISE = 0.5  # metres of height over one path segment that make it a climb
+_STOREY = 1.5  # metres: a landmark more than this below or above a point is on another storey
 
 CATEGORY_WORDS: dict[str, tuple[str, ...]] = {
     "bed": ("bed", "double bed", "mattress", "queen bed", "king size bed"),
@@ -241,6 +243,22 @@ _PASS = (
     "leave the {thing} to your {side}",
     "keep the {thing} on your {side}-hand side",
 )
+_UP_STAIRS = (
+    "go up the stairs",
+    "climb the stairs",
+    "head upstairs",
+    "take the stairs up",
+    "walk up the staircase",
+    "go up the steps",
+)
+_DOWN_STAIRS = (
+    "go down the stairs",
+    "head downstairs",
+    "take the stairs down",
+    "walk down the staircase",
+    "go down the steps",
+    "descend the stairs",
+)
 _STOP_AT = (
     "stop next to the {thing}",
     "wait by the {thing}",
@@ -382,6 +400,7 @@ class _Landmark:
     size: str | None  # "large" / "small" against its category's pieces in the scene
     tallness: str | None
     location: str | None  # "corner" / "middle" / "wall" of its room
+    floor: float = 0.0  # height of the floor it stands on (its room's)
 
 
 @dataclass(frozen=True)
@@ -471,9 +490,15 @@ def _landmarks(scene: Scene) -> list[_Landmark]:
                 size,
                 tallness,
                 _location(rect, room),
+                room.floor if room else scene.floor_height,
             )
         )
     return marks
+
+
+def _on_storey(mark: _Landmark, height: float) -> bool:
+    """Whether a landmark stands on the storey of a point at ``height`` (within a storey's height)."""
+    return abs(mark.floor - height) < _STOREY
 
 
 def _rect_distance(rect: tuple[float, float, float, float], point: np.ndarray) -> float:
@@ -526,7 +551,8 @@ class InstructionGenerator:
         self._rects = np.array([m.rect for m in self.landmarks], dtype=np.float64).reshape(-1, 4)
 
     def _room(self, point: np.ndarray) -> Room | None:
-        return self.scene.room_at(float(point[0]), float(point[1]))
+        """The room of a world point [x, y, z] (on its own storey)."""
+        return self.scene.room_at(float(point[0]), float(point[2]), float(point[1]))
 
     def describe(self, nodes: np.ndarray, start_heading: float, rng: np.random.Generator) -> str:
         """One instruction for the path through ``nodes`` ((K, 3) world points) starting at ``start_heading``."""
@@ -536,9 +562,10 @@ class InstructionGenerator:
         self, nodes: np.ndarray, start_heading: float, rng: np.random.Generator
     ) -> tuple[str, list[Mention]]:
         """The instruction and what each of its landmark phrases refers to."""
-        xz = np.asarray(nodes, dtype=np.float64)[:, [0, 2]]
+        xyz = np.asarray(nodes, dtype=np.float64)
+        xz, heights = xyz[:, [0, 2]], xyz[:, 1]
         headings = [heading_towards(*(b - a)) for a, b in itertools.pairwise(xz)]
-        rooms = [self._room(p) for p in xz]
+        rooms = [self._room(p) for p in xyz]
         pick = lambda options: options[int(rng.integers(len(options)))]  # noqa: E731
         mentions: list[Mention] = []
         # (priority, clause): the lowest priorities are dropped first to keep the length
@@ -555,7 +582,13 @@ class InstructionGenerator:
                 move += " " + pick(_THROUGH_ROOM).format(room=self._room_name(rooms[0], rng))
             clauses.append((1.0, move))
         mentioned: set[int] = set()
+        climbing = 0
         for i in range(len(headings)):
+            rise = heights[i + 1] - heights[i]
+            direction = 0 if abs(rise) < _STAIR_RISE else (1 if rise > 0 else -1)
+            if direction and direction != climbing:
+                clauses.append((2.9, pick(_UP_STAIRS if direction > 0 else _DOWN_STAIRS)))
+            climbing = direction
             if i > 0:
                 turn = _turn_word(float(wrap_angle(headings[i] - headings[i - 1])))
                 entered = rooms[i] if rooms[i] and rooms[i] is not rooms[i - 1] else None
@@ -569,7 +602,7 @@ class InstructionGenerator:
                     length = float(np.linalg.norm(xz[i + 1] - xz[i]))
                     if 2 <= round(length) < len(_NUMBERS):
                         clauses.append((1.2 + rng.random(), pick(_MOVE_FAR).format(n=_NUMBERS[round(length)])))
-            near = self._near(xz[i], xz[i + 1], mentioned)
+            near = self._near(xz[i], xz[i + 1], mentioned, heights[i])
             if not near or rng.random() >= 0.6:
                 continue
             mark = near[0]
@@ -591,7 +624,7 @@ class InstructionGenerator:
             clauses.pop(int(np.argmin([p for p, _ in clauses])))
         kept = [c for _, c in clauses]
         mentions = [m for m in mentions if any(m.phrase in c for c in kept)]
-        stop, stop_mention = self._stop(xz, rooms, rng, pick)
+        stop, stop_mention = self._stop(xz, rooms, rng, pick, float(heights[-1]))
         if stop_mention:
             mentions.append(stop_mention)
         return self._text(kept, stop, rng, pick), mentions
@@ -670,10 +703,15 @@ class InstructionGenerator:
             phrase += " " + words["location"]
         return phrase, words
 
-    def _near(self, a: np.ndarray, b: np.ndarray, mentioned: set[int]) -> list[_Landmark]:
-        """Landmarks within ``LANDMARK_DISTANCE`` of the segment a-b not yet named, largest first."""
+    def _near(self, a: np.ndarray, b: np.ndarray, mentioned: set[int], height: float) -> list[_Landmark]:
+        """Landmarks on the storey at ``height`` within ``LANDMARK_DISTANCE`` of the floor segment a-b
+        not yet named, largest first."""
         close = segment_distances(self._rects, a, b) <= LANDMARK_DISTANCE
-        near = [m for m, ok in zip(self.landmarks, close, strict=True) if ok and m.object_id not in mentioned]
+        near = [
+            m
+            for m, ok in zip(self.landmarks, close, strict=True)
+            if ok and m.object_id not in mentioned and _on_storey(m, height)
+        ]
         return sorted(near, key=lambda m: -m.area)
 
     @staticmethod
@@ -682,9 +720,11 @@ class InstructionGenerator:
         left = np.array([d[1], -d[0]])  # the direction's left in (x, z): a +90° yaw
         return "left" if float((point - a) @ left) > 0 else "right"
 
-    def _stop(self, xz: np.ndarray, rooms: list[Room | None], rng, pick) -> tuple[str, Mention | None]:
+    def _stop(
+        self, xz: np.ndarray, rooms: list[Room | None], rng, pick, height: float = 0.0
+    ) -> tuple[str, Mention | None]:
         goal = xz[-1]
-        near = [m for m in self.landmarks if _rect_distance(m.rect, goal) <= STOP_DISTANCE]
+        near = [m for m in self.landmarks if _rect_distance(m.rect, goal) <= STOP_DISTANCE and _on_storey(m, height)]
         if near:
             best = min(near, key=lambda m: _rect_distance(m.rect, goal))
             phrase, words = self._phrase(best, rng)

@@ -20,11 +20,13 @@ logger = logging.getLogger(__name__)
 
 @dataclass(frozen=True)
 class Room:
-    """An axis-aligned room: ``rect`` = (x0, z0, x1, z1) in metres on the floor plane."""
+    """An axis-aligned room: ``rect`` = (x0, z0, x1, z1) in metres on the floor plane, its floor at
+    height ``floor`` (the upper storey's rooms of a house stand above the ground storey's)."""
 
     id: int
     type: str
     rect: tuple[float, float, float, float]
+    floor: float = 0.0
 
     def contains(self, x: float, z: float) -> bool:
         x0, z0, x1, z1 = self.rect
@@ -150,9 +152,15 @@ class Scene:
             raise KeyError(f"object {object_id} has no triangles")
         return np.stack([verts.min(axis=0), verts.max(axis=0)])
 
-    def room_at(self, x: float, z: float) -> Room | None:
-        """The room containing floor point (x, z), or None."""
+    def room_at(self, x: float, z: float, y: float | None = None) -> Room | None:
+        """The room containing floor point (x, z), or None; with a height ``y``, the room of the
+        highest floor at most 0.5 m above it (of storeys over one plan, the one the point is on)."""
+        found: Room | None = None
         for room in self.rooms:
-            if room.contains(x, z):
+            if not room.contains(x, z):
+                continue
+            if y is None:
                 return room
-        return None
+            if room.floor <= y + 0.5 and (found is None or room.floor > found.floor):
+                found = room
+        return found

@@ -65,7 +65,10 @@ def save_scene(scene: Scene, out_dir: str | os.PathLike[str]) -> Path:
         "version": SCENE_FORMAT_VERSION,
         "floor_height": scene.floor_height,
         "num_faces": len(scene.faces),
-        "rooms": [{"id": r.id, "type": r.type, "rect": list(r.rect)} for r in scene.rooms],
+        "rooms": [
+            {"id": r.id, "type": r.type, "rect": list(r.rect)} | ({"floor": r.floor} if r.floor else {})
+            for r in scene.rooms
+        ],
         "objects": [
             {
                 "id": o.id,
@@ -231,7 +234,14 @@ def _scene_from_sidecar(glb_path: Path, json_path: Path) -> Scene:
     rooms = []
     for i, entry in enumerate(data.get("rooms", [])):
         try:
-            rooms.append(Room(int(entry["id"]), str(entry["type"]), tuple(float(v) for v in entry["rect"])))
+            rooms.append(
+                Room(
+                    int(entry["id"]),
+                    str(entry["type"]),
+                    tuple(float(v) for v in entry["rect"]),
+                    float(entry.get("floor", 0.0)),
+                )
+            )
         except (KeyError, TypeError, ValueError) as exc:
             raise SceneError(f"{json_path}: rooms[{i}] has a missing or bad field ({exc!r})") from exc
         if rooms[-1].type not in ROOM_TYPES:

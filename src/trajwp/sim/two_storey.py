@@ -127,7 +127,7 @@ def _merge(parts: list[tuple[Scene, float]], metadata: dict) -> Scene:
             objects[obj.id + id_base] = SceneObject(
                 obj.id + id_base, obj.category, room, obj.name, obj.rgb, obj.texture, obj.colour, obj.material
             )
-        rooms += [Room(r.id + room_base, r.type, r.rect) for r in scene.rooms]
+        rooms += [Room(r.id + room_base, r.type, r.rect, r.floor + lift) for r in scene.rooms]
         for door in scene.doors:
             moved = dict(door, floor=lift)
             moved["rooms"] = [r + room_base if r >= 0 else -1 for r in door["rooms"]]
