@@ -38,6 +38,7 @@ bench: $(STAMP)
 	$(BIN)/python benchmarks/collect.py
 	$(BIN)/python benchmarks/twp.py
 	$(BIN)/python benchmarks/nav.py
+	$(BIN)/python benchmarks/layered.py
 
 clean:
 	rm -rf $(VENV) runs .pytest_cache .ruff_cache

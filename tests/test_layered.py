@@ -334,7 +334,7 @@ def test_dataset_stats_count_the_episodes_that_change_floor(two_storey_dataset):
     from trajwp.data.benchmark_stats import dataset_statistics
 
     rows = {r["statistic"]: r for r in dataset_statistics(two_storey_dataset, "val_unseen")["episodes_vs_r2rce"]}
-    row = rows["episodes changing floor (start-goal |dy| > 1 m)"]
+    row = rows["episodes changing floor (|dy| > 1 m)"]
     episodes = _episodes(two_storey_dataset, "val_unseen")
     crossing = [e for e in episodes if abs(e.start_position[1] - e.goal_position[1]) > 1]
     assert row["ours"] == pytest.approx(len(crossing) / len(episodes))
@@ -356,3 +356,34 @@ def test_instructions_of_a_path_between_floors_say_the_stairs_and_name_rooms_of_
     for e in up:  # the goal's room is the upper storey's
         room = scene.room_at(e.goal_position[0], e.goal_position[2], e.goal_position[1])
         assert room is not None and (room.floor == pytest.approx(upper) or room.type == "hallway")
+
+
+def test_the_command_line_generates_a_house_and_walks_up_its_stairs(tmp_path, capsys):
+    import json
+
+    from trajwp.cli.main import main
+
+    assert (
+        main(["scene", "generate", "--seed", "4", "--stairs", "straight", "--out", str(tmp_path / "h"), "--json"]) == 0
+    )
+    assert json.loads(capsys.readouterr().out)["storeys"] == 2
+    scene = load_scene_folder(tmp_path / "h")
+    upper = scene.metadata["storey_heights"][1]
+    pf = LayeredPathFinder(scene)
+    rng = np.random.default_rng(0)
+    points = [pf.random_navigable_point(rng) for _ in range(200)]
+    below = next(p for p in points if p[1] < 0.5)
+    above = next(p for p in points if p[1] > upper - 0.5)
+    args = ["scene", "geodesic", str(tmp_path / "h"), "--from", *map(str, below), "--to", *map(str, above), "--json"]
+    assert main(args) == 0
+    geodesic = json.loads(capsys.readouterr().out)["geodesic_distance"]
+    assert math.isfinite(geodesic) and geodesic >= np.linalg.norm(above - below)
+    between = [str(below[0]), str(upper / 2), str(below[2])]
+    assert main(["scene", "geodesic", str(tmp_path / "h"), "--from", *between, "--to", *map(str, above)]) == 2
+    assert "off the navigable space" in capsys.readouterr().err
+
+
+def load_scene_folder(folder):
+    from trajwp.sim.scene_io import load_scene
+
+    return load_scene(folder)

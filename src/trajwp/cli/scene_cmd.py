@@ -31,9 +31,18 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     scene = subparsers.add_parser("scene", help="procedural scenes and mesh files: generate, render, geodesics, maps")
     commands = scene.add_subparsers(dest="scene_command", metavar="COMMAND", required=True)
 
-    gen = commands.add_parser("generate", help="generate a procedural apartment: DIR/scene.glb + DIR/scene.json")
+    gen = commands.add_parser(
+        "generate", help="generate a procedural apartment or two-storey home: DIR/scene.glb + DIR/scene.json"
+    )
     gen.add_argument("--seed", type=seed_value, default=0, help="random seed: the same seed gives the same apartment")
     gen.add_argument("--out", required=True, help="output folder")
+    gen.add_argument(
+        "--stairs",
+        choices=("straight", "landing", "any"),
+        default=None,
+        help="a two-storey home joined by a straight flight, a switchback with a half landing, or either "
+        "(default: a one-storey apartment)",
+    )
     add_style_arguments(gen)
     add_output_arguments(gen)
     gen.set_defaults(func=cmd_generate)
@@ -127,7 +136,13 @@ def cmd_generate(args: argparse.Namespace) -> int:
 
     ensure_folder(args.out)
     start = time.perf_counter()
-    scene = generate_apartment(args.seed, apartment_config(args))
+    if args.stairs:
+        from trajwp.sim.two_storey import generate_two_storey
+
+        kind = None if args.stairs == "any" else args.stairs
+        scene = generate_two_storey(args.seed, apartment_config(args), kind=kind)
+    else:
+        scene = generate_apartment(args.seed, apartment_config(args))
     out = save_scene(scene, args.out)
     result = {
         "scene": str(out),
@@ -136,13 +151,15 @@ def cmd_generate(args: argparse.Namespace) -> int:
         "rooms": [r.type for r in scene.rooms],
         "objects": len(scene.objects),
         "triangles": len(scene.faces),
+        "storeys": int(scene.metadata.get("storeys", 1)),
         "seconds": round(time.perf_counter() - start, 3),
     }
     emit(
         result,
         args.json,
         [
-            f"wrote {out / 'scene.glb'} and {out / 'scene.json'}: {len(scene.rooms)} rooms ({', '.join(result['rooms'])}), {len(scene.objects)} objects, {len(scene.faces)} triangles"
+            f"wrote {out / 'scene.glb'} and {out / 'scene.json'}: {result['storeys']} storey(s), {len(scene.rooms)} rooms "
+            f"({', '.join(result['rooms'])}), {len(scene.objects)} objects, {len(scene.faces)} triangles"
         ],
     )
     return 0

@@ -51,7 +51,7 @@ EPISODE_ROWS: tuple[tuple[str, str, str, float | None], ...] = (
     ("words per instruction, mean", "words_alnum_tokens.mean", "words_alnum_tokens.mean", None),
     ("vocabulary (words)", "vocab_lowercase_alnum", "vocab_lowercase_alnum", None),
     (
-        "episodes changing floor (start-goal |dy| > 1 m)",
+        "episodes changing floor (|dy| > 1 m)",
         "frac_episodes_abs_dy_start_goal_gt_1m",
         "frac_episodes_abs_dy_start_goal_gt_1m",
         None,

@@ -40,10 +40,6 @@ class EpisodeConfig:
             is drawn from (piecewise linear; R2R-CE v1-3 val_unseen's).
         goal_radius: the success radius written in the goals (3.0).
         instruction_weights: chances of 1, 2 or 3 instructions per path.
-        other_floor_share: in a multi-storey scene, the chance a path's goal is drawn from the goals on
-            another floor (more than ``floor_change`` metres up or down) where there are any; R2R-CE
-            val_unseen has 14.2 % such episodes, train 8.5 %.
-        floor_change: metres of height between start and goal that make an episode change floor.
     """
 
     min_nodes: int = 4
@@ -59,8 +55,6 @@ class EpisodeConfig:
     )
     goal_radius: float = 3.0
     instruction_weights: tuple[float, float, float] = (0.05, 0.15, 0.8)
-    other_floor_share: float = 0.35
-    floor_change: float = 1.0
 
     def __post_init__(self) -> None:
         name = type(self).__name__
@@ -78,8 +72,6 @@ class EpisodeConfig:
             self.max_distance,
             f"> min_distance ({self.min_distance}) >= 0",
         )
-        require(0 <= self.other_floor_share <= 1, name, "other_floor_share", self.other_floor_share, "in [0, 1]")
-        require(self.floor_change > 0, name, "floor_change", self.floor_change, "> 0 metres")
 
 
 def oracle_ground_truth(agent: Agent, start: np.ndarray, heading: float, goal: np.ndarray) -> GroundTruth | None:
@@ -135,7 +127,6 @@ def generate_paths(
     paths: list[GeneratedPath] = []
     episodes = 0
     nodes = list(g.nodes)
-    multi_storey = int(scene.metadata.get("storeys", 1)) > 1
     for _ in range(20 * count + 50):
         if episodes >= count or not nodes:
             break
@@ -151,9 +142,6 @@ def generate_paths(
                 candidates.append((int(goal), route, distance))
         if not candidates:
             continue
-        if multi_storey and rng.random() < cfg.other_floor_share:
-            upstairs = [c for c in candidates if abs(graph.positions[c[0]][1] - start_pos[1]) > cfg.floor_change]
-            candidates = upstairs or candidates
         probability, metres = np.asarray(cfg.geodesic_quantiles).T
         wanted = float(np.interp(rng.random(), probability, metres))
         # the goal nearest the drawn distance; of near ties, the route with the least detour

@@ -132,7 +132,7 @@ class ApartmentConfig:
         require(self.door_height < self.wall_height[0], name, "door_height", self.door_height, "below the lowest wall")
 
 
-def _snap(v: float) -> float:
+def snap_to_grid(v: float) -> float:
     return round(round(v / GRID) * GRID, 4)
 
 
@@ -147,7 +147,7 @@ def _split(rect: Rect, count: int, rng: np.random.Generator, min_side: float) ->
         return [rect]
     first = max(1, min(count - 1, int(round(count * rng.uniform(0.35, 0.65)))))
     fraction = np.clip(first / count + rng.uniform(-0.08, 0.08), min_side / length, 1 - min_side / length)
-    cut = _snap((x0 if along_x else z0) + fraction * length)
+    cut = snap_to_grid((x0 if along_x else z0) + fraction * length)
     if along_x:
         a, b = (x0, z0, cut, z1), (cut, z0, x1, z1)
     else:
@@ -155,20 +155,20 @@ def _split(rect: Rect, count: int, rng: np.random.Generator, min_side: float) ->
     return _split(a, first, rng, min_side) + _split(b, count - first, rng, min_side)
 
 
-def _layout(cfg: ApartmentConfig, rng: np.random.Generator) -> tuple[list[Rect], int | None]:
+def room_layout(cfg: ApartmentConfig, rng: np.random.Generator) -> tuple[list[Rect], int | None]:
     """Room rectangles and the index of the hallway (None without one)."""
     n = int(rng.integers(cfg.min_rooms, cfg.max_rooms + 1))
     area = n * rng.uniform(*cfg.room_area)
     aspect = rng.uniform(1.0, 1.6)
-    width = _snap(float(np.clip(math.sqrt(area * aspect), 2 * cfg.min_room_side, cfg.max_footprint[0])))
-    depth = _snap(float(np.clip(area / width, cfg.min_room_side, cfg.max_footprint[1])))
-    x0, z0 = _snap(-width / 2), _snap(-depth / 2)
-    x1, z1 = _snap(x0 + width), _snap(z0 + depth)
-    hall_width = _snap(rng.uniform(*cfg.hallway_width))
+    width = snap_to_grid(float(np.clip(math.sqrt(area * aspect), 2 * cfg.min_room_side, cfg.max_footprint[0])))
+    depth = snap_to_grid(float(np.clip(area / width, cfg.min_room_side, cfg.max_footprint[1])))
+    x0, z0 = snap_to_grid(-width / 2), snap_to_grid(-depth / 2)
+    x1, z1 = snap_to_grid(x0 + width), snap_to_grid(z0 + depth)
+    hall_width = snap_to_grid(rng.uniform(*cfg.hallway_width))
     if n >= 5 and rng.random() < cfg.hallway_probability and depth >= 2 * cfg.min_room_side + hall_width:
-        hz0 = _snap(z0 + rng.uniform(0.4, 0.6) * (depth - hall_width))
+        hz0 = snap_to_grid(z0 + rng.uniform(0.4, 0.6) * (depth - hall_width))
         hz0 = float(np.clip(hz0, z0 + cfg.min_room_side, z1 - cfg.min_room_side - hall_width))
-        hz1 = _snap(hz0 + hall_width)
+        hz1 = snap_to_grid(hz0 + hall_width)
         rest = n - 1
         south = max(1, int(round(rest * (hz0 - z0) / (depth - hall_width))))
         north = max(1, rest - south)
@@ -234,8 +234,10 @@ def _doors(rects: list[Rect], hallway: int | None, cfg: ApartmentConfig, rng: np
             continue
         parent[find(a)] = find(b)
         widest = math.floor((hi - lo - 2 * margin) / GRID + 1e-9) * GRID
-        width = round(min(_snap(rng.uniform(*cfg.door_width)), widest), 4)
-        centre = _snap(rng.uniform(lo + margin + width / 2, max(lo + margin + width / 2, hi - margin - width / 2)))
+        width = round(min(snap_to_grid(rng.uniform(*cfg.door_width)), widest), 4)
+        centre = snap_to_grid(
+            rng.uniform(lo + margin + width / 2, max(lo + margin + width / 2, hi - margin - width / 2))
+        )
         doors.append({"rooms": [a, b], "axis": axis, "line": line, "span": [centre - width / 2, centre + width / 2]})
     return doors
 
@@ -294,7 +296,7 @@ def _open_plan(
             continue
         if rng.random() < cfg.open_plan_probability:
             lo, hi = shared[key]
-            door["span"] = [_snap(lo + 0.3), _snap(hi - 0.3)]
+            door["span"] = [snap_to_grid(lo + 0.3), snap_to_grid(hi - 0.3)]
             door["open_plan"] = True
 
 
@@ -314,11 +316,11 @@ def generate_apartment(
     """
     cfg = config or ApartmentConfig()
     rng = np.random.default_rng(seed)
-    rects, hallway = _layout(cfg, rng if layout_seed is None else np.random.default_rng(layout_seed))
+    rects, hallway = room_layout(cfg, rng if layout_seed is None else np.random.default_rng(layout_seed))
     types = _room_types(rects, hallway, rng)
     rooms = [Room(i, room_type, rect) for i, (room_type, rect) in enumerate(zip(types, rects, strict=True))]
     doors = _doors(rects, hallway, cfg, rng)
-    height = _snap(rng.uniform(*cfg.wall_height))
+    height = snap_to_grid(rng.uniform(*cfg.wall_height))
     cluttered = cfg.style == "cluttered"
     if cluttered:
         _open_plan(rects, types, doors, cfg, rng)

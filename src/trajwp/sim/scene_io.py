@@ -161,11 +161,23 @@ def _horizontal_triangles(vertices: np.ndarray, faces: np.ndarray) -> tuple[np.n
 def estimate_floor_height(vertices: np.ndarray, faces: np.ndarray) -> tuple[float, float]:
     """The floor's y and the area (m²) of horizontal surfaces there.
 
-    The floor is the 5 cm height bin, in the lower half of the mesh, holding the most area of
-    near-horizontal triangles; the returned height is their area-weighted mean.
+    The floor is the lowest 5 cm height bin holding at least half the area of the fullest bin of
+    upward-facing near-horizontal triangles (the ground storey of a multi-storey scan, not the slab
+    over it); the returned height is their area-weighted mean. A mesh with no upward-facing floor
+    (inverted winding) falls back to the fullest bin of any-facing ones in its lower half.
     """
+    from trajwp.sim.surfaces import outward_normal_y
+
     y, area, horizontal = _horizontal_triangles(vertices, faces)
     y_min, y_max = float(vertices[:, 1].min()), float(vertices[:, 1].max())
+    facing_up = horizontal & (outward_normal_y(vertices, faces) > 0.95)
+    if area[facing_up].sum() >= MIN_FLOOR_AREA:
+        bins = np.floor((y[facing_up] - y_min) / 0.05).astype(int)
+        weights = area[facing_up]
+        per_bin = np.bincount(bins, weights=weights)
+        lowest = int(np.flatnonzero(per_bin >= 0.5 * per_bin.max())[0])
+        near = np.abs(bins - lowest) <= 1
+        return float(np.average(y[facing_up][near], weights=weights[near])), float(weights[near].sum())
     candidates = horizontal & (y <= y_min + 0.5 * (y_max - y_min) + 0.05)
     if not np.any(candidates):
         return y_min, 0.0
@@ -313,7 +325,7 @@ def upper_floor_area(scene: Scene, cell: float = 0.1) -> float:
     from trajwp.sim.surfaces import outward_normal_y
 
     y, _, horizontal = _horizontal_triangles(scene.vertices, scene.faces)
-    up = outward_normal_y(scene) > 0.95
+    up = outward_normal_y(scene.vertices, scene.faces) > 0.95
     chosen = horizontal & up & (y >= scene.floor_height + 1.5)
     if not chosen.any():
         return 0.0

@@ -24,7 +24,7 @@ import numpy as np
 from trajwp.errors import SceneError, require
 from trajwp.sim.builder import SceneBuilder
 from trajwp.sim.furniture import box_mesh, quad_mesh
-from trajwp.sim.procedural import ApartmentConfig, _layout, _snap, generate_apartment
+from trajwp.sim.procedural import ApartmentConfig, generate_apartment, room_layout, snap_to_grid
 from trajwp.sim.scene import Room, Scene, SceneObject
 
 STAIR_KINDS = ("straight", "landing")
@@ -96,18 +96,14 @@ def _place_openings(rects, kind: str, run: float, stairs: StairConfig, rng: np.r
     offset = 0.0 if kind == "landing" else stairs.landing + run
     options = []
     for z in np.arange(z_lo + MARGIN + half, z_hi - MARGIN - half + 1e-9, 0.05):
-        for sign in (1, -1):
+        for sign in (1, -1) if kind == "straight" else (1,):
             zb = z + sign * offset
+            # The tower runs from the landing at z along the flight (and back, for a switchback).
+            far_end = z + sign * (offset + stairs.landing / 2) if kind == "straight" else z + run + 1.5 * stairs.landing
+            tower = sorted((z - sign * stairs.landing / 2, far_end))
             a, b = _fits(rects, rooms, z, half), _fits(rects, rooms, zb, half)
-            tower = (
-                (z - stairs.landing / 2, zb + stairs.landing / 2)
-                if sign > 0
-                else (zb - stairs.landing / 2, z + stairs.landing / 2)
-            )
-            if kind == "landing":
-                tower = (z - stairs.landing / 2, z + stairs.landing / 2 + run + stairs.landing)
             if a is not None and b is not None and z_lo <= tower[0] and tower[1] <= z_hi:
-                options.append((a, _snap(float(z)), b, _snap(float(zb)), sign))
+                options.append((a, snap_to_grid(float(z)), b, snap_to_grid(float(zb)), sign))
     if not options:
         return None
     return options[int(rng.integers(len(options)))]
@@ -167,7 +163,7 @@ def generate_two_storey(
     stairs = stairs or StairConfig()
     require(kind is None or kind in STAIR_KINDS, "generate_two_storey", "kind", kind, f"one of {STAIR_KINDS}")
     rng = np.random.default_rng([seed, 2])
-    rects, _ = _layout(cfg, np.random.default_rng(seed))
+    rects, _ = room_layout(cfg, np.random.default_rng(seed))
     rise = float(rng.uniform(*stairs.rise))
     tread = round(float(rng.uniform(*stairs.tread)), 2)
     kinds = [kind] if kind else ["straight", "landing"]
