@@ -4,7 +4,8 @@ import json
 
 import numpy as np
 
-from trajwp.sim.habitat_stage import ensure_y_up_stage, habitat_collided, scene_up_axis
+from trajwp.sim.habitat_stage import ensure_y_up_stage, habitat_collided
+from trajwp.sim.scene_io import scene_up_axis
 
 
 def test_the_collision_rule_is_habitat_sims():

@@ -387,3 +387,36 @@ def load_scene_folder(folder):
     from trajwp.sim.scene_io import load_scene
 
     return load_scene(folder)
+
+
+@pytest.mark.slow
+def test_r2rce_files_on_a_z_up_scan_run_end_to_end_without_habitat(two_storey_dataset, tmp_path):
+    """The R2R-CE route: episodes in Habitat's y-up frame on an MP3D-like .glb that holds z-up geometry."""
+    import gzip
+    import json
+    import shutil
+
+    from trajwp.eval.dataset_check import check_episodes
+    from trajwp.eval.harness import EvalConfig, evaluate
+    from trajwp.sim.scene_io import load_scene
+
+    episodes = _episodes(two_storey_dataset, "val_unseen")
+    scene = load_scene(two_storey_dataset / episodes[0].scene_id)
+    world = scene.vertices.astype(np.float64)
+    file_frame = np.stack([world[:, 0], -world[:, 2], world[:, 1]], axis=1)  # Habitat turns (x, y, z) -> (x, z, -y)
+    scan = tmp_path / "scans" / "mp3d" / "house" / "house.glb"
+    scan.parent.mkdir(parents=True)
+    trimesh.Trimesh(file_frame, scene.faces, process=False).export(scan)
+    data = tmp_path / "R2R_VLNCE_v1-3_preprocessed"
+    shutil.copytree(two_storey_dataset / "val_unseen", data / "val_unseen")
+    split_file = data / "val_unseen" / "val_unseen.json.gz"
+    split = json.loads(gzip.decompress(split_file.read_bytes()))
+    for episode in split["episodes"]:
+        episode["scene_id"] = "mp3d/house/house.glb"
+    split_file.write_bytes(gzip.compress(json.dumps(split).encode()))
+
+    result = check_episodes(data, "val_unseen", scenes_dir=tmp_path / "scans")
+    assert result["within"] >= 0.95 and result["off_navigable"] == 0
+    assert next(iter((tmp_path / "scans" / "mp3d" / "house").glob("house.glb.navspace-*.npz")))  # cached beside it
+    run = evaluate(data, "val_unseen", tmp_path / "run", EvalConfig(agent="oracle"), scenes_dir=tmp_path / "scans")
+    assert run["sr"] == pytest.approx(1.0)

@@ -47,9 +47,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 def cmd_episode(args: argparse.Namespace) -> int:
     from trajwp.eval.harness import read_results
+    from trajwp.sim.config import AgentConfig
     from trajwp.sim.episodes import EpisodeError, read_split, resolve_scene
-    from trajwp.sim.pathfinder import PathFinder
-    from trajwp.sim.scene_io import load_scene
+    from trajwp.sim.navigable_space import build_pathfinder
+    from trajwp.sim.scene_io import load_scene, scene_up_axis
     from trajwp.viz.episode import draw_episode
     from trajwp.viz.topdown import save_figure
 
@@ -71,8 +72,10 @@ def cmd_episode(args: argparse.Namespace) -> int:
         agent_path = rows[args.episode]["path"]
         decisions = rows[args.episode].get("decisions")
         label = f"agent (SR {rows[args.episode]['sr']:.0f}, SPL {rows[args.episode]['spl']:.2f})"
-    scene = load_scene(resolve_scene(episode.scene_id, Path(args.scenes or args.data), episode.episode_id))
-    out = save_figure(draw_episode(scene, PathFinder(scene), episode, agent_path, label, decisions), args.out)
+    scene_path = resolve_scene(episode.scene_id, Path(args.scenes or args.data), episode.episode_id)
+    scene = load_scene(scene_path, up=scene_up_axis(scene_path))
+    pathfinder = build_pathfinder(scene, AgentConfig())
+    out = save_figure(draw_episode(scene, pathfinder, episode, agent_path, label, decisions), args.out)
     print(f"wrote {out}")
     return 0
 

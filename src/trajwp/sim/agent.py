@@ -139,8 +139,7 @@ class Agent:
                 raise NavigationError(
                     f"position {np.round(position, 3).tolist()} is off the navigable space (use snap to move it)"
                 )
-            position = self.pathfinder.snap_point(position)
-        position = self.pathfinder.snap_point(position)  # on the floor it stands on
+        position = self.pathfinder.snap_point(position)  # the nearest point, on the floor it stands on
         self.state = AgentState(position, float(wrap_angle(state.heading)))
 
     @property

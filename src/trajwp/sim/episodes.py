@@ -314,12 +314,16 @@ MATTERPORT_HINT = (
 )
 
 
+def _unresolved(scene_id: str, path: Path, episode_id: int) -> str:
+    hint = f"; {MATTERPORT_HINT}" if scene_id.startswith(("mp3d/", "data/scene_datasets/mp3d/")) else ""
+    return f"episode {episode_id}: scene_id {scene_id!r} does not resolve (no file {path}){hint}"
+
+
 def resolve_scene(scene_id: str, scenes_dir: Path, episode_id: int) -> Path:
     """The scene file an episode's ``scene_id`` names, relative to ``scenes_dir``."""
     path = scenes_dir / scene_id
     if not path.is_file():
-        hint = f"; {MATTERPORT_HINT}" if scene_id.startswith(("mp3d/", "data/scene_datasets/mp3d/")) else ""
-        raise EpisodeError(f"episode {episode_id}: scene_id {scene_id!r} does not resolve (no file {path}){hint}")
+        raise EpisodeError(_unresolved(scene_id, path, episode_id))
     return path
 
 
@@ -339,10 +343,8 @@ def resolve_scenes(episodes: list[Episode], scenes_dir: Path) -> dict[int, Path]
             missing.setdefault(episode.scene_id, episode.episode_id)
     if missing:
         scene_id, episode_id = next(iter(missing.items()))
-        try:
-            resolve_scene(scene_id, scenes_dir, episode_id)
-        except EpisodeError as exc:
-            raise EpisodeError(
-                f"{len(missing)} of {len({e.scene_id for e in episodes})} scenes are missing: {exc}"
-            ) from None
+        scenes = len({e.scene_id for e in episodes})
+        raise EpisodeError(
+            f"{len(missing)} of {scenes} scenes are missing: {_unresolved(scene_id, scenes_dir / scene_id, episode_id)}"
+        )
     return paths

@@ -24,8 +24,9 @@ from trajwp.errors import NavigationError, SceneError, TrajwpError
 from trajwp.geometry import heading_from_quaternion, heading_towards, panorama_view_headings, wrap_angle
 from trajwp.sim.agent import Action, AgentState, MoveResult, parse_action, trajectory_floor_points
 from trajwp.sim.config import AgentConfig, CameraConfig
-from trajwp.sim.habitat_stage import ensure_y_up_stage, habitat_collided, scene_up_axis
+from trajwp.sim.habitat_stage import ensure_y_up_stage, habitat_collided
 from trajwp.sim.render import Panorama
+from trajwp.sim.scene_io import scene_up_axis
 
 try:
     import habitat_sim

@@ -45,13 +45,3 @@ def ensure_y_up_stage(scene_path: Path) -> Path:
         except OSError as exc:
             raise SceneError(f"{config}: cannot write habitat-sim's stage config ({exc.strerror})") from exc
     return config
-
-
-def scene_up_axis(scene_path: Path) -> str:
-    """The up axis of a scene file: "y" for a trajwp scene (a ``scene.json`` sidecar of the same stem), "z" for an MP3D /
-    HM3D scan."""
-    sidecar = scene_path.with_suffix(".json")
-    try:
-        return "y" if sidecar.is_file() and "format" in json.loads(sidecar.read_text()) else "z"
-    except (OSError, ValueError):
-        return "z"

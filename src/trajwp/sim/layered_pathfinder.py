@@ -14,6 +14,7 @@ from __future__ import annotations
 import itertools
 import math
 from collections import OrderedDict
+from functools import cached_property
 
 import numpy as np
 from scipy.spatial import cKDTree
@@ -95,12 +96,21 @@ class LayeredPathFinder:
         node_of = self.layers.node_of
         return (np.where(node_of >= 0, per_node[np.maximum(node_of, 0)], False)).any(axis=0)
 
+    def navigable_xz(self, xz: np.ndarray) -> np.ndarray:
+        """(...) bool: the floor points (..., 2) [x, z] are navigable on some storey (a top-down view,
+        for drawings; the queries on world points say on which)."""
+        rows, cols = self.frame.cells(xz)
+        inside = (rows >= 0) & (rows < self.shape[0]) & (cols >= 0) & (cols < self.shape[1])
+        result = np.zeros(rows.shape, bool)
+        result[inside] = self.navigable[rows[inside], cols[inside]]
+        return result
+
     @property
     def floor(self) -> np.ndarray:
         """(rows, cols) bool: the cell has a surface the agent's body fits on (any storey)."""
         return (self.layers.node_of >= 0).any(axis=0)
 
-    @property
+    @cached_property
     def navigable(self) -> np.ndarray:
         """(rows, cols) bool: the cell is navigable on some storey."""
         return self._projection(self.layers.navigable)

@@ -355,3 +355,13 @@ def load_scene(path: str | os.PathLike[str], up: str = "y", floor_height: float 
             "(the floor height applies to bare mesh files)"
         )
     return _scene_from_sidecar(glb, sidecar)
+
+
+def scene_up_axis(scene_path: Path) -> str:
+    """The up axis of a scene file: "y" for a trajwp scene (a ``scene.json`` sidecar of the same stem), "z" for an MP3D /
+    HM3D scan."""
+    sidecar = scene_path.with_suffix(".json")
+    try:
+        return "y" if sidecar.is_file() and "format" in json.loads(sidecar.read_text()) else "z"
+    except (OSError, ValueError):
+        return "z"
