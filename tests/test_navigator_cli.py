@@ -184,3 +184,32 @@ def test_train_ten_under_torchrun_with_two_gloo_processes(navigator_run, tmp_pat
     assert [r["stage"] for r in rows] == ["stage1"]  # one process writes
     assert len(list((out / "cache" / "expert").glob("*.pt"))) == 3  # the processes shared the episodes
     assert done.stdout.count("wrote ") == 1
+
+
+@pytest.mark.slow
+def test_the_navigator_runs_episodes_that_change_floor(navigator_run, tmp_path):
+    from dataclasses import replace
+
+    from trajwp.data.dataset import DatasetConfig, generate_dataset
+    from trajwp.sim.episodes import read_split, write_split
+
+    small, root, _ = navigator_run
+    data = tmp_path / "houses"
+    generate_dataset(
+        data, DatasetConfig(train_scenes=1, val_unseen_scenes=1, episodes_per_scene=24, two_storey_share=1.0), 2
+    )
+    episodes = read_split(data / "val_unseen" / "val_unseen.json.gz").episodes
+    upstairs = [e for e in episodes if abs(e.goal_position[1] - e.start_position[1]) > 1.0]
+    assert upstairs
+    # In the navigator's vocabulary (its train split's), the floor-changing episodes first.
+    vocab = read_split(small / "train" / "train.json.gz").vocab
+    episodes = [replace(e, instruction_tokens=tuple(vocab.encode(e.instruction_text))) for e in upstairs + episodes]
+    write_split(data / "val_unseen" / "val_unseen.json.gz", list({e.episode_id: e for e in episodes}.values()), vocab)
+    out = tmp_path / "eval"
+    args = ["eval", "nav", "--data", str(data), "--split", "val_unseen", "--agent", "twp", "--ckpt", str(root / "run")]
+    assert main([*args, "--out", str(out), "--resolution", "32", "--episodes", "3"]) == 0
+    rows = _lines(out / "episodes.jsonl")
+    assert len(rows) == 3 and all(0.0 <= r["ndtw"] <= 1.0 and r["steps"] >= 1 for r in rows)
+    # Every step of every path stands on the layered space: heights only at floor, stair or landing levels.
+    heights = {round(p[1], 1) for r in rows for p in r["path"]}
+    assert min(heights) >= -0.05

@@ -55,6 +55,20 @@ def test_a_candidate_0_3_m_from_a_visited_node_becomes_an_edge_to_it():
     assert topo.graph.has_edge(second, first)
 
 
+def test_nodes_one_storey_apart_do_not_merge():
+    topo = TopologicalMap()
+    downstairs = topo.add_visited(np.zeros(2), np.zeros(2), height=0.0)
+    topo.add_visited(np.array([3.0, 0.0]), np.zeros(2), path=_line(np.array([3.0, 0.0])), height=2.9)
+    # Upstairs, right above the first node and above a ghost proposed downstairs: neither is reached.
+    kind, node = topo.add_candidate(_line(np.array([0.2, 0.0]), np.array([3.0, 0.0])), np.zeros(2))
+    assert kind == "ghost" and node != downstairs and topo.ghosts[node].height == 2.9
+    topo.current = downstairs
+    kind_low, low = topo.add_candidate(_line(np.array([0.0, 2.0])), np.zeros(2))
+    topo.current = max(topo.visited)
+    kind_high, high = topo.add_candidate(_line(np.array([0.0, 2.1]), np.array([3.0, 0.0])), np.zeros(2))
+    assert (kind_low, kind_high) == ("ghost", "ghost") and low != high
+
+
 def test_graph_distances_routes_and_edge_paths():
     topo = TopologicalMap()
     a = topo.add_visited(np.zeros(2), np.zeros(2))

@@ -45,6 +45,7 @@ from trajwp.sim.episodes import Episode, EpisodeError
 from trajwp.sim.protocol import Simulator
 
 CANDIDATE_SOURCES = ("twp", "cwp")
+STOREY_SPACING = 3.0  # metres between storeys: the metric map is kept per storey
 Policy = Callable[[dict[str, Any], "NavigatorAgent"], int]
 
 
@@ -149,9 +150,8 @@ class NavigatorAgent:
         self.camera = simulator.camera
         state = simulator.get_state()
         self.topo = TopologicalMap(self.config.merge_radius)
-        self.metric = WorldFeatureMap(
-            state.position[[0, 2]], self.twp.encoder.map_channels, self.config.map_extent, self.config.map_cell
-        )
+        self._start_height = float(state.position[1])
+        self._maps: dict[int, WorldFeatureMap] = {}
         self.decisions = 0
         self._plan: list[tuple[str, np.ndarray]] = []
         self._controller: RotateThenForward | None = None
@@ -161,6 +161,17 @@ class NavigatorAgent:
         self.decision_log: list[dict[str, Any]] = []
         if self.record and self.teacher_radius is not None:
             self.teacher = Teacher(simulator.pathfinder, episode.goal_position, self.teacher_radius)
+
+    @property
+    def metric(self) -> WorldFeatureMap:
+        """The metric map of the storey the agent is on (one per storey, each centred where the agent
+        first reached it; storeys are about 3 m apart, as MP3D's and the two-storey homes')."""
+        storey = round((float(self._position[1]) - self._start_height) / STOREY_SPACING)
+        if storey not in self._maps:
+            self._maps[storey] = WorldFeatureMap(
+                self._position[[0, 2]], self.twp.encoder.map_channels, self.config.map_extent, self.config.map_cell
+            )
+        return self._maps[storey]
 
     def act(self, observation: dict[str, Any]):
         pose = np.asarray(observation["pose"], np.float64)
@@ -214,7 +225,7 @@ class NavigatorAgent:
             return int(Action.STOP)
         f_env, spatial, depth, rgb = self._encode(observation)
         self.metric.add_panorama(spatial[0].numpy(), depth, xz, heading, self.camera.hfov_deg)
-        self.topo.add_visited(xz, f_env[0].mean(dim=0).numpy(), self._last_path)
+        self.topo.add_visited(xz, f_env[0].mean(dim=0).numpy(), self._last_path, height=float(self._position[1]))
         candidates_world = []
         for points, direction_bin in self._propose(observation, f_env, depth, rgb):
             world = egocentric_to_world(points, xz, heading)

@@ -46,7 +46,8 @@ class Teacher:
         for slot, (kind, node_id) in enumerate(zip(state["node_kind"], state["slot_ids"], strict=True)):
             if kind != KIND_GHOST:
                 continue
-            distance = self.distance_to_goal(topo.ghosts[int(node_id)].position, y)
+            ghost = topo.ghosts[int(node_id)]
+            distance = self.distance_to_goal(ghost.position, ghost.height)
             if distance < best_distance:
                 best, best_distance = slot, distance
         return best

@@ -7,6 +7,10 @@ one more front node it was seen from) or starts a new ghost. Every ghost keeps, 
 trajectory (world floor points, metres) that reaches it from there. Edges carry their length in metres
 (the Euclidean length of the executed path or the candidate's trajectory); graph distances and shortest
 paths come from networkx.
+
+Positions are floor points; every node also keeps the height of the floor it was seen on, and nodes
+merge only on the same storey (heights within ``STOREY_GAP``), so that a two-storey house's rooms one
+above the other stay apart.
 """
 
 from __future__ import annotations
@@ -18,14 +22,18 @@ import numpy as np
 
 from trajwp.geometry.polyline import densify_polyline, polyline_length
 
+STOREY_GAP = 1.0  # metres: nodes whose floor heights differ by more are on different storeys
+
 
 @dataclass
 class VisitedNode:
-    """A node the agent stood on: ``position`` (2,) world [x, z], ``embedding`` (H,) its panorama's."""
+    """A node the agent stood on: ``position`` (2,) world [x, z], ``embedding`` (H,) its panorama's,
+    ``height`` the y of the floor there (metres)."""
 
     node_id: int
     position: np.ndarray
     embedding: np.ndarray
+    height: float = 0.0
 
 
 @dataclass
@@ -39,6 +47,7 @@ class GhostNode:
         trajectories: per front node, the trajectory (k, 2) world [x, z] that reaches it (the latest).
         trajectory_features: per front node, the metric-map features (k, C) at those points.
         count: candidates merged into it.
+        height: y of the floor of the node it was first proposed from (metres).
     """
 
     node_id: int
@@ -48,6 +57,7 @@ class GhostNode:
     trajectories: dict[int, np.ndarray] = field(default_factory=dict)
     trajectory_features: dict[int, np.ndarray] = field(default_factory=dict)
     count: int = 1
+    height: float = 0.0
 
 
 class TopologicalMap:
@@ -70,11 +80,15 @@ class TopologicalMap:
         self._next_id += 1
         return self._next_id - 1
 
-    def add_visited(self, position: np.ndarray, embedding: np.ndarray, path: np.ndarray | None = None) -> int:
-        """The agent decided at ``position`` (2,): a new visited node, made current, with an edge to the
-        previous current node along the executed ``path`` (k, 2) when given."""
+    def add_visited(
+        self, position: np.ndarray, embedding: np.ndarray, path: np.ndarray | None = None, height: float = 0.0
+    ) -> int:
+        """The agent decided at ``position`` (2,) on a floor at ``height``: a new visited node, made
+        current, with an edge to the previous current node along the executed ``path`` (k, 2) when given."""
         node_id = self._new_id()
-        self.visited[node_id] = VisitedNode(node_id, np.asarray(position, np.float64), np.asarray(embedding))
+        self.visited[node_id] = VisitedNode(
+            node_id, np.asarray(position, np.float64), np.asarray(embedding), float(height)
+        )
         self.graph.add_node(node_id)
         if self.current is not None:
             # The executed path from the previous node's position to this one (both ends included).
@@ -120,14 +134,15 @@ class TopologicalMap:
         assert self.current is not None, "add the current visited node first"
         trajectory = np.asarray(trajectory, np.float64)
         end = trajectory[-1]
+        height = self.visited[self.current].height
         length = polyline_length(np.vstack([self.visited[self.current].position, trajectory]))
         self._distances = None
-        visited = self._nearest(self.visited, end)
+        visited = self._nearest(self.visited, end, height)
         if visited is not None and visited[1] <= self.merge_radius:
             if visited[0] != self.current:
                 self.graph.add_edge(self.current, visited[0], weight=max(length, 1e-3))
             return "edge", visited[0]
-        ghost = self._nearest(self.ghosts, end)
+        ghost = self._nearest(self.ghosts, end, height)
         if ghost is not None and ghost[1] <= self.merge_radius:
             node = self.ghosts[ghost[0]]
             node.position = (node.position * node.count + end) / (node.count + 1)
@@ -141,7 +156,7 @@ class TopologicalMap:
             self.graph.add_edge(self.current, node.node_id, weight=max(length, 1e-3))
             return "merged", node.node_id
         node_id = self._new_id()
-        ghost_node = GhostNode(node_id, end.copy(), np.asarray(embedding, np.float64), [self.current])
+        ghost_node = GhostNode(node_id, end.copy(), np.asarray(embedding, np.float64), [self.current], height=height)
         ghost_node.trajectories[self.current] = trajectory
         if features is not None:
             ghost_node.trajectory_features[self.current] = features
@@ -150,10 +165,11 @@ class TopologicalMap:
         return "ghost", node_id
 
     @staticmethod
-    def _nearest(nodes: dict, point: np.ndarray) -> tuple[int, float] | None:
-        if not nodes:
+    def _nearest(nodes: dict, point: np.ndarray, height: float) -> tuple[int, float] | None:
+        """The node nearest a floor point among those on the storey at ``height``, and its distance."""
+        ids = [i for i in nodes if abs(nodes[i].height - height) <= STOREY_GAP]
+        if not ids:
             return None
-        ids = list(nodes)
         distances = np.linalg.norm(np.stack([nodes[i].position for i in ids]) - point, axis=1)
         best = int(np.argmin(distances))
         return ids[best], float(distances[best])
