@@ -420,3 +420,24 @@ def test_r2rce_files_on_a_z_up_scan_run_end_to_end_without_habitat(two_storey_da
     assert next(iter((tmp_path / "scans" / "mp3d" / "house").glob("house.glb.navspace-*.npz")))  # cached beside it
     run = evaluate(data, "val_unseen", tmp_path / "run", EvalConfig(agent="oracle"), scenes_dir=tmp_path / "scans")
     assert run["sr"] == pytest.approx(1.0)
+
+
+def test_a_house_is_drawn_storey_by_storey(tmp_path, capsys):
+    from trajwp.cli.main import main
+    from trajwp.sim.scene_io import save_scene
+
+    scene = generate_two_storey(2, kind="landing")
+    save_scene(scene, tmp_path / "h")
+    pf = LayeredPathFinder(scene)
+    floors = pf.storey_floors()
+    assert floors == pytest.approx([0.0, scene.metadata["storey_heights"][1]], abs=0.1)
+    ground, upper = pf.on_storey(pf.storey_band(0)), pf.on_storey(pf.storey_band(1))
+    both = ground.navigable | upper.navigable
+    np.testing.assert_array_equal(both, pf.navigable)  # the stairs' cells are in one band or the other
+    assert ground.navigable.sum() > 0.3 * pf.navigable.sum() and upper.navigable.sum() > 0.3 * pf.navigable.sum()
+    for storey in (0, 1):
+        out = tmp_path / f"storey{storey}.png"
+        assert main(["scene", "topdown", str(tmp_path / "h"), "--storey", str(storey), "--out", str(out)]) == 0
+        assert out.stat().st_size > 10_000
+    assert main(["scene", "topdown", str(tmp_path / "h"), "--storey", "2", "--out", str(tmp_path / "x.png")]) == 2
+    assert "storey 2 does not exist" in capsys.readouterr().err

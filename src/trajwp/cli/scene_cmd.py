@@ -18,6 +18,7 @@ from trajwp.cli.common import (
     apartment_config,
     emit,
     finite_float,
+    int_at_least,
     resolution_value,
     seed_value,
 )
@@ -104,6 +105,12 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     top = commands.add_parser("topdown", help="a top-down PNG: navigable space, objects by category, room names")
     add_scene_arguments(top)
     top.add_argument("--out", required=True, help="output .png")
+    top.add_argument(
+        "--storey",
+        type=int_at_least(0),
+        default=None,
+        help="of a multi-storey scene, draw only this storey (0 the lowest; default: all, seen from above)",
+    )
     top.set_defaults(func=cmd_topdown)
 
 
@@ -262,6 +269,14 @@ def cmd_topdown(args: argparse.Namespace) -> int:
 
     ensure_output_file(args.out, suffixes=(".png",))
     sim = _simulator(args)
-    out = save_figure(draw_topdown(sim.scene, sim.pathfinder, title=str(args.scene)), args.out)
+    heights, title = None, str(args.scene)
+    if args.storey is not None:
+        if not hasattr(sim.pathfinder, "storey_band"):
+            if args.storey > 0:
+                raise NavigationError(f"{args.scene} has one storey; --storey {args.storey} does not exist")
+        else:
+            heights = sim.pathfinder.storey_band(args.storey)
+            title += f", storey {args.storey}"
+    out = save_figure(draw_topdown(sim.scene, sim.pathfinder, title=title, heights=heights), args.out)
     print(f"wrote {out}")
     return 0

@@ -11,6 +11,8 @@ walks over the surface.
 
 from __future__ import annotations
 
+import copy
+import dataclasses
 import itertools
 import math
 from collections import OrderedDict
@@ -70,6 +72,7 @@ class LayeredPathFinder:
         self._normals = self._wall_normals()
         self._fields: OrderedDict[tuple[int, int, int], np.ndarray] = OrderedDict()
         self._cache_size = cache_size
+        self._storey_cells = np.ones(self.layers.size, bool)  # the nodes a top-down view shows
 
     # -- frames ---------------------------------------------------------------------------------
 
@@ -108,17 +111,56 @@ class LayeredPathFinder:
     @property
     def floor(self) -> np.ndarray:
         """(rows, cols) bool: the cell has a surface the agent's body fits on (any storey)."""
-        return (self.layers.node_of >= 0).any(axis=0)
+        return self._projection(self._storey_cells)
 
     @cached_property
     def navigable(self) -> np.ndarray:
         """(rows, cols) bool: the cell is navigable on some storey."""
         return self._projection(self.layers.navigable)
 
+    def storey_floors(self) -> list[float]:
+        """Floor heights of the storeys (metres, ascending): the walking heights holding the most
+        navigable cells, each at least 1.5 m above the one below and holding a tenth of the largest's."""
+        heights = self.layers.walk_y[self._navigable_nodes]
+        bins = np.round(heights / 0.1).astype(np.int64)
+        values, counts = np.unique(bins, return_counts=True)
+        floors: list[float] = []
+        for k in np.argsort(-counts, kind="stable"):
+            if counts[k] < 0.1 * counts.max():
+                break
+            height = float(values[k]) * 0.1
+            if all(abs(height - f) >= 1.5 for f in floors):
+                floors.append(height)
+        return sorted(floors)
+
+    def storey_band(self, storey: int) -> tuple[float, float]:
+        """(low, high) walking heights of storey ``storey`` (0 the lowest): from 0.5 m under its floor to
+        0.5 m under the next one's.
+
+        Raises:
+            NavigationError: no such storey.
+        """
+        floors = self.storey_floors()
+        if not 0 <= storey < len(floors):
+            raise NavigationError(f"storey {storey} does not exist: the scene has {len(floors)} (0-{len(floors) - 1})")
+        high = floors[storey + 1] - 0.5 if storey + 1 < len(floors) else math.inf
+        return floors[storey] - 0.5, high
+
+    def on_storey(self, band: tuple[float, float]) -> LayeredPathFinder:
+        """A top-down view of one storey: ``floor``, ``navigable``, ``occupied`` and ``navigable_xz`` of
+        the nodes with walking heights in ``band`` (the other queries are the whole space's)."""
+        view = copy.copy(self)
+        low, high = band
+        within = (self.layers.walk_y >= low) & (self.layers.walk_y < high)
+        view.layers = dataclasses.replace(self.layers, navigable=self.layers.navigable & within)
+        view.__dict__.pop("navigable", None)
+        view._storey_cells = within
+        return view
+
     @property
     def occupied(self) -> np.ndarray:
         """(rows, cols) bool: geometry in the body band over some surface of the cell."""
-        return self._projection(self.layers.blocked)
+        return self._projection(self.layers.blocked & self._storey_cells)
 
     # -- nodes ----------------------------------------------------------------------------------
 

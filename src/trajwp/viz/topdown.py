@@ -49,22 +49,34 @@ def draw_topdown(
     goal: np.ndarray | None = None,
     goal_radius: float | None = None,
     title: str | None = None,
+    heights: tuple[float, float] | None = None,
 ):
-    """A matplotlib figure of the map; ``paths`` maps a legend label to an (N, 3) polyline."""
+    """A matplotlib figure of the map; ``paths`` maps a legend label to an (N, 3) polyline.
+
+    Args:
+        heights: (low, high) walking heights of one storey of a layered space (its
+            :meth:`~trajwp.sim.layered_pathfinder.LayeredPathFinder.storey_band`): only that storey's
+            navigable space, objects and rooms are drawn.
+    """
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
     from matplotlib.patches import Circle, Polygon
 
+    if heights is not None:
+        pathfinder = pathfinder.on_storey(heights)
     image = navigability_image(pathfinder)
     x0, x1, z0, z1 = pathfinder.extent
     width, depth = x1 - x0, z1 - z0
     fig, ax = plt.subplots(figsize=(min(12.0, 2.0 + 0.6 * width), min(10.0, 1.5 + 0.6 * depth)), dpi=110)
     ax.imshow(image, extent=(x0, x1, z1, z0), origin="upper", interpolation="nearest")
     seen: set[str] = set()
+    rooms = {room.id: room for room in scene.rooms}
     for obj in scene.objects.values():
         if obj.category in _SKIP:
+            continue
+        if heights is not None and not heights[0] <= (rooms[obj.room].floor if obj.room in rooms else 0.0) < heights[1]:
             continue
         label = obj.category if obj.category not in seen else None
         seen.add(obj.category)
@@ -80,6 +92,8 @@ def draw_topdown(
             )
         )
     for room in scene.rooms:
+        if heights is not None and not heights[0] <= room.floor < heights[1]:
+            continue
         cx, cz = room.center
         ax.text(
             cx,
