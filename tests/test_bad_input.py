@@ -237,6 +237,9 @@ CASES = [
     ),
     ("nan-floor", ["scene", "topdown", "{scene}", "--floor-height", "nan", "--out", "{tmp}/t.png"], "finite"),
     ("density-range", ["scene", "generate", "--out", "{tmp}/s", "--clutter-density", "2"], "[0, 1]"),
+    ("two-storey-share", ["dataset", "generate", "--out", "{tmp}/d", "--two-storey-share", "1.5"], "[0, 1]"),
+    ("stairs-kind", ["scene", "generate", "--out", "{tmp}/s", "--stairs", "spiral"], "invalid choice"),
+    ("storey-negative", ["scene", "topdown", "{tmp}/nothing", "--storey", "-1", "--out", "{tmp}/t.png"], ">= 0"),
     # 6. wrong types in configuration files
     (
         "collect-iterations-text",

@@ -286,11 +286,17 @@ def test_dataset_check_agrees_with_its_own_files_and_flags_a_wrong_geodesic(two_
     split_file = copy / "val_unseen" / "val_unseen.json.gz"
     data = json.loads(gzip.decompress(split_file.read_bytes()))
     data["episodes"][0]["info"]["geodesic_distance"] *= 1.1
+    start = data["episodes"][1]["start_position"]
+    start[1] += 1.3  # between two floors, or in the air: on no surface
     split_file.write_bytes(gzip.compress(json.dumps(data).encode()))
     result = check_episodes(copy, "val_unseen")
-    assert result["worst"][0]["episode_id"] == data["episodes"][0]["episode_id"]
-    assert result["worst"][0]["relative_error"] == pytest.approx(0.1 / 1.1, rel=0.01)  # |e - 1.1 e| / 1.1 e
-    assert result["within"] == pytest.approx(1 - 1 / result["episodes"])
+    assert result["off_navigable"] == 1
+    off = next(r for r in result["rows"] if r["episode_id"] == data["episodes"][1]["episode_id"])
+    assert "not on the navigable space" in off["problem"]
+    worst = [r["episode_id"] for r in result["worst"][:2]]
+    assert worst == [data["episodes"][1]["episode_id"], data["episodes"][0]["episode_id"]]  # off first
+    assert result["worst"][1]["relative_error"] == pytest.approx(0.1 / 1.1, rel=0.01)  # |e - 1.1 e| / 1.1 e
+    assert result["within"] == pytest.approx(1 - 2 / result["episodes"])
 
 
 def test_missing_matterport_scenes_are_named_with_how_to_get_them(tmp_path, capsys):
