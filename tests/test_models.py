@@ -138,6 +138,21 @@ def test_losses_are_finite_and_the_denoiser_learns_a_batch():
     assert float(losses["diffusion"].detach()) < 0.8 * first["diffusion"]
 
 
+def test_a_batch_without_a_valid_trajectory_adds_nothing_to_training():
+    """Every waypoint of the batch collided: the diffusion loss is 0 with zero gradients (an empty
+    mean would be NaN, as stage 2 of two-stage training logged on a small last batch)."""
+    torch.manual_seed(0)
+    model = TWP(TINY)
+    batch = tiny_batch(2)
+    model.fit_normaliser(batch["adjusted"].numpy())
+    batch["filled"] = torch.zeros_like(batch["filled"])
+    losses = model.losses(batch, torch.Generator().manual_seed(0))
+    assert float(losses["diffusion"]) == 0.0 and np.isfinite(float(losses["loss"]))
+    losses["loss"].backward()
+    grads = [p.grad for p in model.denoiser.parameters() if p.grad is not None]
+    assert all(torch.count_nonzero(g) == 0 for g in grads)
+
+
 def test_checkpoint_round_trip_and_shape_errors(tmp_path):
     torch.manual_seed(0)
     model = TWP(TINY).eval()

@@ -162,8 +162,11 @@ class TWP(nn.Module):
         self, f_env: torch.Tensor, batch: dict[str, torch.Tensor], generator: torch.Generator | None = None
     ) -> torch.Tensor:
         """The denoiser's ε-MSE on the adjusted ground-truth trajectories of a batch (collided rollouts
-        and padding left out), conditioned on F_env (B, 12, H): from the encoder, or cached (stage 2)."""
+        and padding left out), conditioned on F_env (B, 12, H): from the encoder, or cached (stage 2).
+        A batch without one such trajectory gives 0 (not the NaN of an empty mean), with no gradient."""
         valid = batch["waypoint_mask"] & (batch["filled"] > 0)
+        if not bool(valid.any()):
+            return f_env.sum() * 0.0
         batch_index = torch.nonzero(valid, as_tuple=True)[0]
         x0 = self.normalise(batch["adjusted"][valid].float())
         cond = self.condition(f_env, batch_index, batch["direction_bin"][valid].long(), batch["steps"][valid].long())
