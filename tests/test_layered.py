@@ -246,7 +246,12 @@ def two_storey_dataset(tmp_path_factory):
 
     out = tmp_path_factory.mktemp("two_storey")
     config = DatasetConfig(
-        train_scenes=1, val_unseen_scenes=1, episodes_per_scene=24, val_seen_per_scene=2, two_storey_share=1.0
+        train_scenes=1,
+        val_unseen_scenes=1,
+        episodes_per_scene=24,
+        val_seen_per_scene=2,
+        two_storey_share=1.0,
+        seed=3,  # 4 of its val_unseen episodes change floor
     )
     generate_dataset(out, config, workers=2)
     return out
@@ -353,10 +358,14 @@ def test_instructions_of_a_path_between_floors_say_the_stairs_and_name_rooms_of_
     episodes = _episodes(two_storey_dataset, "val_unseen")
     up = [e for e in episodes if e.goal_position[1] - e.start_position[1] > 1.0]
     down = [e for e in episodes if e.start_position[1] - e.goal_position[1] > 1.0]
-    stairs = ("stairs", "staircase", "steps", "upstairs", "downstairs")
-    said = [e for e in up + down if any(w in e.instruction_text for w in stairs)]
-    assert len(said) >= 0.8 * len(up + down)  # a clause of priority may be dropped for length
-    assert not any(w in e.instruction_text for e in episodes if e not in up + down for w in ("upstairs", "downstairs"))
+    from trajwp.data.instructions import _DOWN_STAIRS, _UP_STAIRS
+
+    def says(episode, phrases):
+        return any(p in episode.instruction_text.lower() for p in phrases)
+
+    assert all(says(e, _UP_STAIRS) for e in up) and all(says(e, _DOWN_STAIRS) for e in down)
+    level = [e for e in episodes if np.ptp(np.asarray(e.reference_path)[:, 1]) < 0.5]  # never on the stairs
+    assert level and not any(says(e, _UP_STAIRS + _DOWN_STAIRS) for e in level)
     scene = load_scene(two_storey_dataset / episodes[0].scene_id)
     upper = scene.metadata["storey_heights"][1]
     for e in up:  # the goal's room is the upper storey's

@@ -196,7 +196,7 @@ def test_the_navigator_runs_episodes_that_change_floor(navigator_run, tmp_path):
     small, root, _ = navigator_run
     data = tmp_path / "houses"
     generate_dataset(
-        data, DatasetConfig(train_scenes=1, val_unseen_scenes=1, episodes_per_scene=24, two_storey_share=1.0), 2
+        data, DatasetConfig(train_scenes=1, val_unseen_scenes=1, episodes_per_scene=24, two_storey_share=1.0, seed=3), 2
     )
     episodes = read_split(data / "val_unseen" / "val_unseen.json.gz").episodes
     upstairs = [e for e in episodes if abs(e.goal_position[1] - e.start_position[1]) > 1.0]

@@ -250,6 +250,9 @@ _UP_STAIRS = (
     "take the stairs up",
     "walk up the staircase",
     "go up the steps",
+    "climb the flight of stairs to the upper floor",
+    "ascend the staircase to the next level",
+    "walk up to the landing and on to the second floor",
 )
 _DOWN_STAIRS = (
     "go down the stairs",
@@ -258,6 +261,9 @@ _DOWN_STAIRS = (
     "walk down the staircase",
     "go down the steps",
     "descend the stairs",
+    "take the flight of stairs down to the lower floor",
+    "walk down past the landing to the ground floor",
+    "go back down to the first level",
 )
 _STOP_AT = (
     "stop next to the {thing}",
@@ -587,7 +593,7 @@ class InstructionGenerator:
             rise = heights[i + 1] - heights[i]
             direction = 0 if abs(rise) < _STAIR_RISE else (1 if rise > 0 else -1)
             if direction and direction != climbing:
-                clauses.append((2.9, pick(_UP_STAIRS if direction > 0 else _DOWN_STAIRS)))
+                clauses.append((3.5, pick(_UP_STAIRS if direction > 0 else _DOWN_STAIRS)))  # always kept
             climbing = direction
             if i > 0:
                 turn = _turn_word(float(wrap_angle(headings[i] - headings[i - 1])))

@@ -154,7 +154,8 @@ def generate_two_storey(
     """A two-storey home; the same arguments always give the same scene.
 
     Args:
-        kind: ``straight`` or ``landing``; None draws one (a straight flight where the wall allows).
+        kind: ``straight`` or ``landing``; None draws one (a switchback where no wall is long enough for
+            a straight flight).
 
     Raises:
         SceneError: the plan has no outer wall that takes the staircase (another seed will).
@@ -166,7 +167,7 @@ def generate_two_storey(
     rects, _ = room_layout(cfg, np.random.default_rng(seed))
     rise = float(rng.uniform(*stairs.rise))
     tread = round(float(rng.uniform(*stairs.tread)), 2)
-    kinds = [kind] if kind else ["straight", "landing"]
+    kinds = [kind] if kind else [str(k) for k in rng.permutation(STAIR_KINDS)]
     ground = generate_apartment(seed, cfg)
     ground_height = float(ground.metadata["wall_height"]) + SLAB  # floor to floor
     chosen = None
