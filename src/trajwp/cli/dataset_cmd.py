@@ -54,7 +54,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         type=finite_float(0.0, 1.0),
         default=None,
         help="share of scenes that are two-storey homes with stairs (default: 0.6 for the cluttered style, "
-        "which gives 9%% of episodes changing floor as R2R-CE's 8-14%%; 0 for clean)",
+        "which gives 10%% of episodes changing floor as R2R-CE's 8-14%%; 0 for clean)",
     )
     add_style_arguments(gen)
     add_output_arguments(gen)

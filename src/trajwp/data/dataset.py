@@ -62,7 +62,7 @@ class DatasetConfig:
         seed: the seed every scene and episode derives from.
         two_storey_share: the share of scenes that are two-storey homes (:mod:`trajwp.sim.two_storey`),
             drawn per scene from the seed (the other scenes are the same as without them); None takes
-            the style's: 0.6 for ``cluttered`` (MP3D: 63 of its 90 scans span floors; 9 % of the
+            the style's: 0.6 for ``cluttered`` (MP3D: 63 of its 90 scans span floors; 10 % of the
             episodes then change floor, R2R-CE's train 8.5 % and val_unseen 14.2 %), 0 for ``clean``
             (the first benchmark, byte-identical).
         style: the apartments' style, ``cluttered`` (the default benchmark, with the ``sight`` graph) or
