@@ -210,6 +210,13 @@ def test_the_navigator_runs_episodes_that_change_floor(navigator_run, tmp_path):
     assert main([*args, "--out", str(out), "--resolution", "32", "--episodes", "3"]) == 0
     rows = _lines(out / "episodes.jsonl")
     assert len(rows) == 3 and all(0.0 <= r["ndtw"] <= 1.0 and r["steps"] >= 1 for r in rows)
-    # Every step of every path stands on the layered space: heights only at floor, stair or landing levels.
-    heights = {round(p[1], 1) for r in rows for p in r["path"]}
-    assert min(heights) >= -0.05
+    # Every point of every path stands on the house's surfaces at their height: on the upper floor and the
+    # stairs too, not at the ground floor's height.
+    from trajwp.sim.config import AgentConfig
+    from trajwp.sim.navigable_space import build_pathfinder
+    from trajwp.sim.scene_io import load_scene
+
+    pathfinder = build_pathfinder(load_scene(data / upstairs[0].scene_id), AgentConfig())
+    points = [p for r in rows for p in r["path"]]
+    assert all(pathfinder.is_navigable(p) for p in points)
+    assert max(p[1] for p in points) > 1.0  # some of it upstairs or on the stairs

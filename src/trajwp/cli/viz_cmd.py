@@ -50,7 +50,7 @@ def cmd_episode(args: argparse.Namespace) -> int:
     from trajwp.sim.config import AgentConfig
     from trajwp.sim.episodes import EpisodeError, read_split, resolve_scene
     from trajwp.sim.navigable_space import build_pathfinder
-    from trajwp.sim.scene_io import load_scene, scene_up_axis
+    from trajwp.sim.scene_io import load_episode_scene
     from trajwp.viz.episode import draw_episode
     from trajwp.viz.topdown import save_figure
 
@@ -72,8 +72,7 @@ def cmd_episode(args: argparse.Namespace) -> int:
         agent_path = rows[args.episode]["path"]
         decisions = rows[args.episode].get("decisions")
         label = f"agent (SR {rows[args.episode]['sr']:.0f}, SPL {rows[args.episode]['spl']:.2f})"
-    scene_path = resolve_scene(episode.scene_id, Path(args.scenes or args.data), episode.episode_id)
-    scene = load_scene(scene_path, up=scene_up_axis(scene_path))
+    scene = load_episode_scene(resolve_scene(episode.scene_id, Path(args.scenes or args.data), episode.episode_id))
     pathfinder = build_pathfinder(scene, AgentConfig())
     out = save_figure(draw_episode(scene, pathfinder, episode, agent_path, label, decisions), args.out)
     print(f"wrote {out}")
@@ -110,7 +109,7 @@ def cmd_candidates(args: argparse.Namespace) -> int:
     from trajwp.geometry.polyline import straight_line_path
     from trajwp.models.checkpoint import load_checkpoint
     from trajwp.sim.pathfinder import PathFinder
-    from trajwp.sim.scene_io import load_scene
+    from trajwp.sim.scene_io import load_episode_scene
     from trajwp.viz.candidates import draw_candidates
     from trajwp.viz.topdown import save_figure
 
@@ -135,7 +134,7 @@ def cmd_candidates(args: argparse.Namespace) -> int:
         rgb, depth, tsdf, guidance=not args.no_guidance, generator=torch.Generator().manual_seed(0)
     )
     panels["trajectory waypoints (TWP)"] = [[c.points for c in cs] for cs in candidates]
-    pathfinder = PathFinder(load_scene(entry["scene_path"]))
+    pathfinder = PathFinder(load_episode_scene(entry["scene_path"]))
     title = f"{args.scene}: {len(samples)} source nodes"
     save_figure(draw_candidates(pathfinder, [s["pose"] for s in samples], panels, title), Path(args.out))
     print(f"wrote {args.out}")

@@ -42,7 +42,7 @@ from trajwp.sim.config import CameraConfig
 from trajwp.sim.navigable_space import is_layered
 from trajwp.sim.pathfinder import PathFinder
 from trajwp.sim.render import PanoramaRenderer
-from trajwp.sim.scene_io import load_scene, scene_up_axis
+from trajwp.sim.scene_io import load_episode_scene
 
 logger = logging.getLogger(__name__)
 
@@ -153,7 +153,7 @@ class _SceneCollector:
 
     def __init__(self, scene_path: Path, cfg: CollectConfig, rng: np.random.Generator) -> None:
         self.cfg = cfg
-        scene = load_scene(scene_path, up=scene_up_axis(scene_path))
+        scene = load_episode_scene(scene_path)
         self.pathfinder = PathFinder(scene)
         self.camera = CameraConfig(resolution=cfg.resolution, threads=1)
         self.renderer = PanoramaRenderer(scene, self.camera)

@@ -78,7 +78,7 @@ def check_episodes(
     """
     from trajwp.sim.config import AgentConfig
     from trajwp.sim.navigable_space import build_pathfinder
-    from trajwp.sim.scene_io import load_scene, scene_up_axis
+    from trajwp.sim.scene_io import load_episode_scene
 
     data = Path(data_dir)
     split_file = data / split / f"{split}.json.gz"
@@ -92,8 +92,7 @@ def check_episodes(
         by_scene.setdefault(episode.scene_id, []).append(episode)
     rows: list[EpisodeCheck] = []
     for scene_id, group in sorted(by_scene.items()):
-        path = paths[group[0].episode_id]
-        pathfinder = build_pathfinder(load_scene(path, up=scene_up_axis(path)), AgentConfig())
+        pathfinder = build_pathfinder(load_episode_scene(paths[group[0].episode_id]), AgentConfig())
         for episode in group:
             truth = loaded.ground_truth.get(episode.episode_id)
             follower = polyline_length(np.asarray(truth.locations)) if truth and len(truth.locations) > 1 else None

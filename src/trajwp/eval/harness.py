@@ -78,9 +78,9 @@ def make_simulator(scene_path: Path, cfg: EvalConfig) -> Simulator:
 
         return HabitatSimulator(scene_path, camera=camera)
     from trajwp.sim.embedded import EmbeddedSimulator
-    from trajwp.sim.scene_io import scene_up_axis
+    from trajwp.sim.scene_io import load_episode_scene
 
-    return EmbeddedSimulator.from_path(scene_path, up=scene_up_axis(scene_path), camera=camera)
+    return EmbeddedSimulator(load_episode_scene(scene_path), camera=camera)
 
 
 def observe(sim: Simulator, episode: Episode) -> dict[str, Any]:

@@ -12,7 +12,6 @@ walks over the surface.
 from __future__ import annotations
 
 import copy
-import dataclasses
 import itertools
 import math
 from collections import OrderedDict
@@ -25,7 +24,7 @@ from trajwp.errors import NavigationError
 from trajwp.geometry.polyline import densify_polyline, polyline_length
 from trajwp.sim.config import AgentConfig, NavGridConfig
 from trajwp.sim.marching import march
-from trajwp.sim.pathfinder import MAX_Y_DELTA, substep_count
+from trajwp.sim.pathfinder import MAX_Y_DELTA, farthest_visible, substep_count
 from trajwp.sim.raycast import RayCaster
 from trajwp.sim.scene import Scene
 from trajwp.sim.surfaces import DIRECTIONS, LayeredGrid, build_layered_grid, navigable_components, ramp_spacing
@@ -66,13 +65,16 @@ class LayeredPathFinder:
         self.node_islands = navigable_components(self.layers)
         self.island_sizes = np.bincount(self.node_islands, minlength=2)[1:]
         self._axes, self._spacing = ramp_spacing(self.layers)
-        navigable = np.flatnonzero(self.layers.navigable)
-        self._navigable_nodes = navigable
-        self._tree = cKDTree(self.layers.centres(navigable))
+        self._navigable_nodes = np.flatnonzero(self.layers.navigable)
         self._normals = self._wall_normals()
         self._fields: OrderedDict[tuple[int, int, int], np.ndarray] = OrderedDict()
         self._cache_size = cache_size
         self._storey_cells = np.ones(self.layers.size, bool)  # the nodes a top-down view shows
+
+    @cached_property
+    def _tree(self) -> cKDTree:
+        """The navigable cell centres in 3-D, for snapping points off the surface (built when first needed)."""
+        return cKDTree(self.layers.centres(self._navigable_nodes))
 
     # -- frames ---------------------------------------------------------------------------------
 
@@ -91,8 +93,7 @@ class LayeredPathFinder:
     @property
     def extent(self) -> tuple[float, float, float, float]:
         """(x_min, x_max, z_min, z_max) of the grid, metres (for imshow)."""
-        x0, z0 = self.frame.origin
-        return (x0, x0 + self.shape[1] * self.cell_size, z0, z0 + self.shape[0] * self.cell_size)
+        return self.frame.extent
 
     def _projection(self, per_node: np.ndarray) -> np.ndarray:
         """(rows, cols) bool: some node of the cell has ``per_node`` set (a top-down view)."""
@@ -115,8 +116,8 @@ class LayeredPathFinder:
 
     @cached_property
     def navigable(self) -> np.ndarray:
-        """(rows, cols) bool: the cell is navigable on some storey."""
-        return self._projection(self.layers.navigable)
+        """(rows, cols) bool: the cell is navigable on some storey (of the view's)."""
+        return self._projection(self.layers.navigable & self._storey_cells)
 
     def storey_floors(self) -> list[float]:
         """Floor heights of the storeys (metres, ascending): the walking heights holding the most
@@ -150,11 +151,8 @@ class LayeredPathFinder:
         """A top-down view of one storey: ``floor``, ``navigable``, ``occupied`` and ``navigable_xz`` of
         the nodes with walking heights in ``band`` (the other queries are the whole space's)."""
         view = copy.copy(self)
-        low, high = band
-        within = (self.layers.walk_y >= low) & (self.layers.walk_y < high)
-        view.layers = dataclasses.replace(self.layers, navigable=self.layers.navigable & within)
-        view.__dict__.pop("navigable", None)
-        view._storey_cells = within
+        view.__dict__.pop("navigable", None)  # the cached projection of the whole space
+        view._storey_cells = (self.layers.walk_y >= band[0]) & (self.layers.walk_y < band[1])
         return view
 
     @property
@@ -318,16 +316,8 @@ class LayeredPathFinder:
     def walk(self, start_node: int, a: np.ndarray, b: np.ndarray) -> int:
         """The node reached walking the straight floor segment a -> b (x, z) from ``start_node`` over
         joined navigable nodes, -1 where the walk leaves the navigable space."""
-        ga, gb = (a - self.origin) / self.cell_size, (b - self.origin) / self.cell_size
-        crossings = [np.zeros(1), np.ones(1)]
-        for axis in (0, 1):
-            lo, hi = sorted((ga[axis], gb[axis]))
-            lines = np.arange(math.floor(lo) + 1, math.ceil(hi))
-            if len(lines) and gb[axis] != ga[axis]:
-                crossings.append((lines - ga[axis]) / (gb[axis] - ga[axis]))
-        t = np.unique(np.concatenate(crossings))
         node = start_node
-        for point in a + np.r_[0.5 * (t[:-1] + t[1:]), 1.0][:, None] * (b - a):
+        for point in self.frame.segment_pieces(a, b):
             node = self._step_node(node, point)
             if node < 0:
                 return -1
@@ -367,31 +357,10 @@ class LayeredPathFinder:
         return self._with_heights(taut, taut_nodes)
 
     def _farthest_visible(self, points: list[np.ndarray], owners: list[int]) -> tuple[list[np.ndarray], list[int]]:
-        """From each kept vertex, jump to the farthest later point its walk reaches (galloping, then
-        bisection), as :meth:`PathFinder._farthest_visible_chain` does on one floor."""
-
-        def sees(i: int, j: int) -> bool:
-            return self.walk(owners[i], points[i], points[j]) == owners[j]
-
-        chain, chain_nodes, i, n = [points[0]], [owners[0]], 0, len(points)
-        while i < n - 1:
-            good, stride = i + 1, 1
-            while good + stride < n and sees(i, good + stride):
-                good += stride
-                stride *= 2
-            lo, hi = good, min(good + stride, n - 1)
-            while hi - lo > 1:
-                mid = (lo + hi) // 2
-                if sees(i, mid):
-                    lo = mid
-                else:
-                    hi = mid
-            if hi > lo and sees(i, hi):
-                lo = hi
-            chain.append(points[lo])
-            chain_nodes.append(owners[lo])
-            i = lo
-        return chain, chain_nodes
+        """From each kept vertex, the farthest later point its walk over the surface reaches
+        (:func:`~trajwp.sim.pathfinder.farthest_visible`), with the nodes of the kept points."""
+        chain = farthest_visible(len(points), lambda i, j: self.walk(owners[i], points[i], points[j]) == owners[j])
+        return [points[k] for k in chain], [owners[k] for k in chain]
 
     def _pull_taut(self, points: list[np.ndarray], owners: list[int]) -> tuple[list[np.ndarray], list[int]]:
         """Line-of-sight shortcuts over the surface (twice: the second pass on the result resampled

@@ -80,6 +80,27 @@ class GridFrame:
         cells = np.floor(scaled + BOUNDARY_TIE).astype(np.int64)
         return cells[..., 1], cells[..., 0]
 
+    @property
+    def extent(self) -> tuple[float, float, float, float]:
+        """(x_min, x_max, z_min, z_max) of the grid, metres (for imshow)."""
+        x0, z0 = self.origin
+        return (x0, x0 + self.shape[1] * self.cell_size, z0, z0 + self.shape[0] * self.cell_size)
+
+    def segment_pieces(self, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+        """(P + 1, 2) the midpoints of the pieces the floor segment a -> b (x, z) splits into where it
+        crosses grid lines, then b: one point in every cell the segment passes through, in order
+        (exact, unlike sampling at a fixed spacing)."""
+        ga = (a - np.asarray(self.origin)) / self.cell_size
+        gb = (b - np.asarray(self.origin)) / self.cell_size
+        crossings = [np.zeros(1), np.ones(1)]
+        for axis in (0, 1):
+            lo, hi = sorted((ga[axis], gb[axis]))
+            lines = np.arange(math.floor(lo) + 1, math.ceil(hi))
+            if len(lines) and gb[axis] != ga[axis]:
+                crossings.append((lines - ga[axis]) / (gb[axis] - ga[axis]))
+        t = np.unique(np.concatenate(crossings))
+        return np.vstack([a + (0.5 * (t[:-1] + t[1:]))[:, None] * (b - a), b[None]])
+
     def centres(self) -> tuple[np.ndarray, np.ndarray]:
         """(rows, cols) x and z of every cell centre, metres."""
         rows, cols = np.indices(self.shape)

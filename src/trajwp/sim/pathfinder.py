@@ -13,6 +13,7 @@ from __future__ import annotations
 import logging
 import math
 from collections import OrderedDict
+from collections.abc import Callable
 
 import numpy as np
 from scipy import ndimage
@@ -126,8 +127,7 @@ class PathFinder:
     @property
     def extent(self) -> tuple[float, float, float, float]:
         """(x_min, x_max, z_min, z_max) of the grid, metres (for imshow)."""
-        x0, z0 = self.origin
-        return (x0, x0 + self.shape[1] * self.cell_size, z0, z0 + self.shape[0] * self.cell_size)
+        return self.frame.extent
 
     def _lookup(self, grid: np.ndarray, xz: np.ndarray, fill: float | bool) -> np.ndarray:
         """Values of a per-cell ``grid`` at floor points (..., 2) [x, z]; ``fill`` off the grid."""
@@ -282,19 +282,7 @@ class PathFinder:
 
     def segment_is_navigable(self, a: np.ndarray, b: np.ndarray) -> bool:
         """Whether the straight floor segment a -> b ((x, z) or [x, y, z]) stays on navigable cells."""
-        a, b = _xz(a), _xz(b)
-        # Every cell the segment passes through: split it where it crosses a grid line and test the
-        # midpoint of each piece (exact, unlike sampling at a fixed spacing).
-        ga, gb = (a - self.origin) / self.cell_size, (b - self.origin) / self.cell_size
-        crossings = [np.zeros(1), np.ones(1)]
-        for axis in (0, 1):
-            lo, hi = sorted((ga[axis], gb[axis]))
-            lines = np.arange(math.floor(lo) + 1, math.ceil(hi))
-            if len(lines) and gb[axis] != ga[axis]:
-                crossings.append((lines - ga[axis]) / (gb[axis] - ga[axis]))
-        t = np.unique(np.concatenate(crossings))
-        midpoints = a + (0.5 * (t[:-1] + t[1:]))[:, None] * (b - a) if len(t) > 1 else a[None]
-        return bool(self.navigable_xz(midpoints).all() and self.navigable_xz(b[None]).all())
+        return bool(self.navigable_xz(self.frame.segment_pieces(_xz(a), _xz(b))).all())
 
     def shortest_path(self, start: np.ndarray | list[float], goal: np.ndarray | list[float]) -> np.ndarray:
         """(N, 3) polyline of world points from ``start`` to ``goal`` along the navigable space, pulled
@@ -397,25 +385,9 @@ class PathFinder:
         return centres
 
     def _farthest_visible_chain(self, points: list[np.ndarray]) -> list[np.ndarray]:
-        """From each kept vertex, jump to the farthest later point it sees (galloping, then bisection)."""
-        chain, i, n = [points[0]], 0, len(points)
-        while i < n - 1:
-            good, stride = i + 1, 1
-            while good + stride < n and self.segment_is_navigable(points[i], points[good + stride]):
-                good += stride
-                stride *= 2
-            lo, hi = good, min(good + stride, n - 1)
-            while hi - lo > 1:
-                mid = (lo + hi) // 2
-                if self.segment_is_navigable(points[i], points[mid]):
-                    lo = mid
-                else:
-                    hi = mid
-            if hi > lo and self.segment_is_navigable(points[i], points[hi]):
-                lo = hi
-            chain.append(points[lo])
-            i = lo
-        return chain
+        """From each kept vertex, the farthest later point it sees (:func:`farthest_visible`)."""
+        chain = farthest_visible(len(points), lambda i, j: self.segment_is_navigable(points[i], points[j]))
+        return [points[k] for k in chain]
 
     def _pull_taut(self, points: list[np.ndarray], passes: int = 3) -> list[np.ndarray]:
         """Shorten a walkable polyline of floor points by repeated line-of-sight shortcuts: each pass
@@ -481,6 +453,30 @@ class PathFinder:
             np.asarray(start, float)[[0, 2]], np.asarray(end, float)[[0, 2]], allow_sliding
         )
         return np.array([end_xz[0], self.floor_height, end_xz[1]]), collided
+
+
+def farthest_visible(n: int, sees: Callable[[int, int], bool]) -> list[int]:
+    """Indices of a chain through points 0 .. n-1 that jumps from each kept point to the farthest
+    later one it ``sees`` (galloping, then bisection), 0 and n - 1 included: line-of-sight
+    shortcuts of a walkable polyline."""
+    chain, i = [0], 0
+    while i < n - 1:
+        good, stride = i + 1, 1
+        while good + stride < n and sees(i, good + stride):
+            good += stride
+            stride *= 2
+        lo, hi = good, min(good + stride, n - 1)
+        while hi - lo > 1:
+            mid = (lo + hi) // 2
+            if sees(i, mid):
+                lo = mid
+            else:
+                hi = mid
+        if hi > lo and sees(i, hi):
+            lo = hi
+        chain.append(lo)
+        i = lo
+    return chain
 
 
 def _xz(point: np.ndarray | list[float]) -> np.ndarray:

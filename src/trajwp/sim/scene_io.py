@@ -19,7 +19,7 @@ import numpy as np
 
 from trajwp.atomic import write_bytes_atomic
 from trajwp.errors import SceneError
-from trajwp.sim.scene import Room, Scene, SceneObject
+from trajwp.sim.scene import Room, Scene, SceneObject, outward_normal_y
 from trajwp.sim.semantics import ROOM_TYPES, UNKNOWN_STYLE
 
 logger = logging.getLogger(__name__)
@@ -158,19 +158,23 @@ def _horizontal_triangles(vertices: np.ndarray, faces: np.ndarray) -> tuple[np.n
     return tri[:, :, 1].mean(axis=1), 0.5 * double_area, horizontal
 
 
-def estimate_floor_height(vertices: np.ndarray, faces: np.ndarray) -> tuple[float, float]:
+def estimate_floor_height(
+    vertices: np.ndarray, faces: np.ndarray, normal_y: np.ndarray | None = None
+) -> tuple[float, float]:
     """The floor's y and the area (m²) of horizontal surfaces there.
 
     The floor is the lowest 5 cm height bin holding at least half the area of the fullest bin of
     upward-facing near-horizontal triangles (the ground storey of a multi-storey scan, not the slab
     over it); the returned height is their area-weighted mean. A mesh with no upward-facing floor
     (inverted winding) falls back to the fullest bin of any-facing ones in its lower half.
-    """
-    from trajwp.sim.surfaces import outward_normal_y
 
+    Args:
+        normal_y: (F,) the triangles' :func:`~trajwp.sim.scene.outward_normal_y`, where already known.
+    """
     y, area, horizontal = _horizontal_triangles(vertices, faces)
     y_min, y_max = float(vertices[:, 1].min()), float(vertices[:, 1].max())
-    facing_up = horizontal & (outward_normal_y(vertices, faces) > 0.95)
+    normal_y = outward_normal_y(vertices, faces) if normal_y is None else normal_y
+    facing_up = horizontal & (normal_y > 0.95)
     if area[facing_up].sum() >= MIN_FLOOR_AREA:
         bins = np.floor((y[facing_up] - y_min) / 0.05).astype(int)
         weights = area[facing_up]
@@ -189,8 +193,9 @@ def estimate_floor_height(vertices: np.ndarray, faces: np.ndarray) -> tuple[floa
     return height, float(weights[near].sum())
 
 
-def _check_floor(path: Path, vertices: np.ndarray, faces: np.ndarray, floor_height: float | None) -> float:
-    estimated, area = estimate_floor_height(vertices, faces)
+def _check_floor(path: Path, scene: Scene, floor_height: float | None) -> float:
+    vertices, faces = scene.vertices, scene.faces
+    estimated, area = estimate_floor_height(vertices, faces, scene.outward_normal_y)
     if floor_height is None:
         if area < MIN_FLOOR_AREA:
             raise SceneError(
@@ -296,18 +301,17 @@ def load_mesh(path: str | os.PathLike[str], up: str = "y", floor_height: float |
         offset += len(mesh.vertices)
         face_object.append(np.full(len(mesh.faces), object_id, np.int32))
         colors.append(_mesh_face_colors(mesh))
-    all_vertices, all_faces = np.concatenate(vertices), np.concatenate(faces)
-    height = _check_floor(path, all_vertices, all_faces, floor_height)
+    all_faces = np.concatenate(faces)
     scene = Scene(
-        vertices=all_vertices,
+        vertices=np.concatenate(vertices),
         faces=all_faces,
         face_object=np.concatenate(face_object),
         face_colors=np.concatenate(colors),
         face_texture=np.zeros(len(all_faces), np.uint8),
         objects=objects,
-        floor_height=height,
         metadata={"source": str(path), "up": up},
     )
+    scene.floor_height = height = _check_floor(path, scene, floor_height)
     upper = upper_floor_area(scene)
     if upper >= MIN_FLOOR_AREA:
         logger.info("%s: %.1f m² of floor 1.5 m or more above y=%.2f: a layered navigable space", path, upper, height)
@@ -315,17 +319,16 @@ def load_mesh(path: str | os.PathLike[str], up: str = "y", floor_height: float |
     return scene
 
 
-def upper_floor_area(scene: Scene, cell: float = 0.1) -> float:
+def upper_floor_area(scene: Scene, cell: float = 0.2) -> float:
     """m² of upward-facing near-horizontal surface 1.5 m or more above the floor (another storey, a
-    landing) wide enough to stand on (strips narrower than 0.3 m, such as wall tops, do not count):
+    landing) wide enough to stand on (strips narrower than 3 cells, 0.6 m, such as wall tops, do not count):
     where a scan has it, one floor height cannot describe it."""
     from scipy import ndimage
 
     from trajwp.sim.navgrid import surface_points
-    from trajwp.sim.surfaces import outward_normal_y
 
     y, _, horizontal = _horizontal_triangles(scene.vertices, scene.faces)
-    up = outward_normal_y(scene.vertices, scene.faces) > 0.95
+    up = scene.outward_normal_y > 0.95
     chosen = horizontal & up & (y >= scene.floor_height + 1.5)
     if not chosen.any():
         return 0.0
@@ -365,3 +368,10 @@ def scene_up_axis(scene_path: Path) -> str:
         return "y" if sidecar.is_file() and "format" in json.loads(sidecar.read_text()) else "z"
     except (OSError, ValueError):
         return "z"
+
+
+def load_episode_scene(path: str | os.PathLike[str]) -> Scene:
+    """The scene an episode's ``scene_id`` names: a trajwp scene as saved, a bare scan turned y-up as
+    habitat-sim turns MP3D's and HM3D's (:func:`scene_up_axis`), so the episode's coordinates land on it."""
+    path = Path(path)
+    return load_scene(path, up=scene_up_axis(path))

@@ -90,35 +90,6 @@ class LayeredGrid:
         return np.stack([x, self.walk_y[nodes], z], axis=-1)
 
 
-def outward_normal_y(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
-    """(F,) the y of every triangle's unit normal, turned outward for closed parts wound inward.
-
-    A closed part (triangles joined by shared vertices, every edge shared by two of them: a box, a
-    cylinder) whose signed volume is negative is wound inward, and its normals are flipped; an open
-    surface (a floor, a scan) keeps its winding, which scans and exporters orient towards the viewer.
-    """
-    faces = np.asarray(faces, dtype=np.int64)
-    n_vertices = len(vertices)
-    links = sparse.coo_matrix(
-        (np.ones(2 * len(faces)), (np.r_[faces[:, 0], faces[:, 1]], np.r_[faces[:, 1], faces[:, 2]])),
-        shape=(n_vertices, n_vertices),
-    )
-    _, vertex_part = csgraph.connected_components(links, directed=False)
-    part = vertex_part[faces[:, 0]]
-    tri = np.asarray(vertices)[faces].astype(np.float64)
-    normal = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
-    length = np.linalg.norm(normal, axis=1)
-    normal_y = np.divide(normal[:, 1], length, out=np.zeros(len(faces)), where=length > 0)
-    signed = np.einsum("ij,ij->i", tri[:, 0], np.cross(tri[:, 1], tri[:, 2])) / 6.0
-    volume = np.bincount(part, weights=signed, minlength=vertex_part.max() + 1)
-    edges = np.sort(np.stack([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]], axis=1).reshape(-1, 2), axis=1)
-    _, edge_index, counts = np.unique(edges[:, 0] * n_vertices + edges[:, 1], return_inverse=True, return_counts=True)
-    open_edge = counts[edge_index.ravel()] != 2
-    is_open = np.bincount(np.repeat(part, 3), weights=open_edge, minlength=len(volume)) > 0
-    sign = np.where(~is_open & (volume < 0), -1.0, 1.0)
-    return normal_y * sign[part]
-
-
 def _column_hits(scene: Scene, frame: GridFrame, caster: RayCaster) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Every surface under every cell centre, top down.
 
@@ -128,7 +99,7 @@ def _column_hits(scene: Scene, frame: GridFrame, caster: RayCaster) -> tuple[np.
         order found (per cell, from the top).
     """
     x, z = frame.centres()
-    facing_up = outward_normal_y(scene.vertices, scene.faces) > 0.7
+    facing_up = scene.outward_normal_y > 0.7
     top = float(scene.bounds[1, 1]) + 1.0
     alive = np.arange(x.size)
     y_start = np.full(x.size, top)
