@@ -117,3 +117,15 @@ def small_shards(small_dataset, tmp_path_factory):
     out = tmp_path_factory.mktemp("shards")
     stats = collect(small_dataset[0], "train", out, SMALL_COLLECT, workers=2)
     return out, stats
+
+
+@pytest.fixture(scope="session")
+def tiny_reproduction(tmp_path_factory):
+    """``trajwp reproduce --preset tiny`` run once, uninterrupted: (folder, record, stage flags)."""
+    from trajwp.pipeline.presets import PRESETS
+    from trajwp.pipeline.reproduce import reproduce
+
+    out = tmp_path_factory.mktemp("reproduce") / "tiny"
+    reached: list[tuple[str, bool]] = []
+    record = reproduce(out, PRESETS["tiny"], on_stage=lambda i, stage, skipped: reached.append((stage.name, skipped)))
+    return out, record, reached

@@ -133,10 +133,11 @@ def test_walk_reports_the_final_pose(scene_dir, capsys):
     assert result["heading_deg"] == pytest.approx(15.0)
 
 
-def test_topdown_and_demo_write_pictures(scene_dir, tmp_path, capsys):
+def test_topdown_and_the_oracle_demo_write_pictures(scene_dir, tmp_path, capsys):
     code, _, _ = run(capsys, "scene", "topdown", str(scene_dir), "--out", str(tmp_path / "map.png"))
     assert code == 0 and (tmp_path / "map.png").stat().st_size > 10_000
-    code, out, _ = run(capsys, "demo", "--seed", "3", "--out", str(tmp_path / "demo"), "--resolution", "32", "--json")
+    argv = ["demo", "--oracle", "--seed", "3", "--out", str(tmp_path / "demo"), "--resolution", "32", "--json"]
+    code, out, _ = run(capsys, *argv)
     assert code == 0
     result = json.loads(out)
     assert result["final_distance_to_goal"] < 0.25 and result["spl"] > 0.9

@@ -22,6 +22,42 @@ def test_oracle_calibrates_the_metrics(small_dataset, tmp_path):
     assert summary["metrics"]["sr"] == 1.0
 
 
+@pytest.mark.slow
+def test_ray_tasks_give_the_rows_of_the_process_pool_and_resume(small_dataset, tmp_path):
+    pytest.importorskip("ray")
+    out, _ = small_dataset
+    config = EvalConfig(agent="random", resolution=8)
+    pool = evaluate(out, "val_unseen", tmp_path / "pool", config, episodes=4, workers=2)
+    assert (
+        main(
+            [
+                "eval",
+                "nav",
+                "--data",
+                str(out),
+                "--split",
+                "val_unseen",
+                "--agent",
+                "random",
+                "--resolution",
+                "8",
+                "--episodes",
+                "2",
+                "--ray",
+                "--workers",
+                "2",
+                "--out",
+                str(tmp_path / "ray"),
+            ]
+        )
+        == 0
+    )
+    assert len(read_results(tmp_path / "ray" / "episodes.jsonl")) == 2
+    resumed = evaluate(out, "val_unseen", tmp_path / "ray", config, episodes=4, workers=2)  # the same run folder
+    assert resumed == pool
+    assert read_results(tmp_path / "ray" / "episodes.jsonl") == read_results(tmp_path / "pool" / "episodes.jsonl")
+
+
 def test_baselines_are_worse_than_the_oracle(small_dataset, tmp_path):
     out, _ = small_dataset
     random = evaluate(out, "val_unseen", tmp_path / "random", EvalConfig(agent="random", resolution=8), episodes=4)

@@ -136,3 +136,47 @@ def reaped_if_killed() -> Iterator[Callable[[list[int]], None]]:
         stdin.write("done\n")
         stdin.close()
         watchdog.wait()
+
+
+RAY_WATCH_S = 1.0  # how often a local Ray node's processes are looked up for the watchdog
+
+
+def ray_tasks(
+    function: Callable[..., Any], jobs: list[tuple[Any, ...]], workers: int, what: str = "--ray"
+) -> Iterator[Any]:
+    """``function(*job)`` for every job as a Ray task (one CPU each), results in the order they finish.
+
+    Uses Ray as it is where it is already initialised; else joins the cluster ``$RAY_ADDRESS`` names
+    (a ``ray start --head`` on the cluster), else starts a local one of ``workers`` CPUs whose node
+    processes die with this one (:func:`reaped_if_killed`).
+
+    Raises:
+        TrajwpError: Ray is not installed (``what`` names the option that asked for it).
+    """
+    from trajwp.errors import TrajwpError
+
+    try:
+        import ray
+    except ImportError as exc:
+        raise TrajwpError(f"{what} needs Ray: pip install 'trajwp[ray]'") from exc
+    started = not ray.is_initialized()
+    address = os.environ.get("RAY_ADDRESS")
+    local = started and not address
+    before = set(descendant_pids())
+    if local:  # a local cluster: its node processes go down with this one, however it ends
+        ray.init(num_cpus=workers, include_dashboard=False, logging_level=logging.WARNING)
+    elif started:
+        ray.init(address=address, logging_level=logging.WARNING)
+    try:
+        with reaped_if_killed() as watch:
+            task = ray.remote(num_cpus=1)(function)
+            pending = [task.remote(*job) for job in jobs]
+            while pending:
+                if local:  # the node's processes, those that started late included
+                    watch([pid for pid in descendant_pids() if pid not in before])
+                done, pending = ray.wait(pending, num_returns=1, timeout=RAY_WATCH_S)
+                for ref in done:
+                    yield ray.get(ref)
+    finally:
+        if started:
+            ray.shutdown()

@@ -1,29 +1,145 @@
-"""``trajwp demo``: a scene, a panorama, the shortest-path agent walking to a goal, a top-down picture."""
+"""``trajwp demo``: the shipped agent (TWP + TEN) beside the ``cwp`` baseline on a few held-out
+episodes, their metrics side by side and ``report.html``; ``--oracle``: one scene, a panorama and the
+shortest-path agent walking to a goal, drawn from above (no weights needed)."""
 
 from __future__ import annotations
 
 import argparse
+import html
+import json
 import math
+from pathlib import Path
 
 import numpy as np
 
-from trajwp.atomic import ensure_folder
-from trajwp.cli.common import add_output_arguments, emit, finite_float, progress, resolution_value, seed_value
+from trajwp.atomic import ensure_folder, write_bytes_atomic
+from trajwp.cli.common import (
+    add_output_arguments,
+    emit,
+    finite_float,
+    int_at_least,
+    progress,
+    resolution_value,
+    seed_value,
+)
+
+DEMO_AGENTS = {"TWP + TEN (twp)": "twp", "CWP + TEN (cwp)": "cwp"}
+DEMO_METRICS = (("sr", "SR", 100), ("spl", "SPL", 100), ("ne", "NE (m)", 1), ("osr", "OSR", 100))
+DEMO_METRICS += (("ndtw", "nDTW", 100), ("path_length", "path (m)", 1), ("cr", "CR", 1))
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
-    demo = subparsers.add_parser("demo", help="generate a scene, render a panorama, walk the oracle to a goal, draw it")
-    demo.add_argument("--seed", type=seed_value, default=0, help="random seed for the scene, start and goal")
-    demo.add_argument("--out", default="runs/demo", help="output folder (default runs/demo)")
-    demo.add_argument("--resolution", type=resolution_value, default=128, help="panorama image side in pixels")
+    demo = subparsers.add_parser(
+        "demo",
+        help="the shipped agent and the cwp baseline on a few val_unseen episodes, side by side, and a report",
+        description="Generates the first val_unseen scenes of the default benchmark (the shipped models' "
+        "held-out scenes), runs the shipped TWP + TEN agent and the cwp baseline on their first episodes, "
+        "prints the metrics side by side and writes OUT/report.html. --oracle walks the shortest-path agent "
+        "through one generated apartment instead.",
+    )
     demo.add_argument(
-        "--min-distance", type=finite_float(0.0), default=8.0, help="least geodesic start-goal distance, metres"
+        "--seed", type=seed_value, default=None, help="benchmark seed (default: the shipped models' benchmark's, 0)"
+    )
+    demo.add_argument("--out", default="runs/demo", help="output folder (default runs/demo)")
+    demo.add_argument("--episodes", type=int_at_least(1), default=8, help="episodes per agent (default 8)")
+    demo.add_argument("--scenes", type=int_at_least(1), default=1, help="val_unseen scenes generated (default 1)")
+    demo.add_argument("--workers", type=int_at_least(1), default=2, help="processes (default 2)")
+    demo.add_argument("--resolution", type=resolution_value, default=128, help="panorama image side in pixels")
+    demo.add_argument("--oracle", action="store_true", help="the shortest-path agent in one apartment instead")
+    demo.add_argument(
+        "--min-distance", type=finite_float(0.0), default=8.0, help="--oracle: least geodesic start-goal distance, m"
     )
     add_output_arguments(demo)
     demo.set_defaults(func=cmd_demo)
 
 
 def cmd_demo(args: argparse.Namespace) -> int:
+    return _oracle_demo(args) if args.oracle else _agent_demo(args)
+
+
+def _agent_demo(args: argparse.Namespace) -> int:
+    from dataclasses import replace
+
+    from trajwp.data.dataset import DatasetConfig, dataset_config_json, generate_dataset
+    from trajwp.eval.harness import EvalConfig, evaluate
+    from trajwp.pipeline.shipped import PROVENANCE_FILE, VOCAB_FILE, shipped_dir, shipped_folder
+    from trajwp.report.html_report import write_report
+    from trajwp.sim.episodes import InstructionVocab
+
+    out = ensure_folder(args.out)
+    shipped_folder("ten")  # a clear error before any work where nothing is shipped
+    shipped = shipped_dir()
+    provenance = json.loads((shipped / PROVENANCE_FILE).read_text())
+    vocab = InstructionVocab(tuple(json.loads((shipped / VOCAB_FILE).read_text())["word_list"]))
+    trained_on = DatasetConfig(**provenance["stages"]["dataset"]["settings"])  # the shipped models' benchmark
+    config = replace(
+        trained_on,
+        seed=trained_on.seed if args.seed is None else args.seed,
+        val_unseen_scenes=min(args.scenes, trained_on.val_unseen_scenes),
+    )
+    if _dataset_config(out) != dataset_config_json(config):
+        generate_dataset(out / "data", config, workers=args.workers, held_out_only=True, vocab=vocab)
+    results = {}
+    for label, agent in DEMO_AGENTS.items():
+        bar = progress(desc=label, unit="episode")
+
+        def report(done: int, total: int, bar=bar) -> None:
+            bar.total = total
+            bar.update(done - bar.n)
+
+        results[label] = evaluate(
+            out / "data",
+            "val_unseen",
+            out / agent,
+            EvalConfig(agent=agent, resolution=args.resolution, checkpoint="shipped"),
+            episodes=args.episodes,
+            workers=args.workers,
+            progress=report,
+            overwrite=True,
+        )
+        bar.close()
+    header = f"{'':>10}" + "".join(f"{label:>20}" for label in results)
+    rows = [header]
+    for key, name, scale in DEMO_METRICS:
+        rows.append(f"{name:>10}" + "".join(f"{scale * m[key]:>20.2f}" for m in results.values()))
+    table = "<table><thead><tr><th></th>" + "".join(f"<th>{html.escape(k)}</th>" for k in results) + "</tr></thead>"
+    table += "".join(
+        f"<tr><td>{name}</td>" + "".join(f"<td>{scale * m[key]:.2f}</td>" for m in results.values()) + "</tr>"
+        for key, name, scale in DEMO_METRICS
+    )
+    episodes = int(next(iter(results.values()))["episodes"])
+    demo = {
+        "title": f"trajwp demo: the shipped agent on {episodes} val_unseen episodes",
+        "intro": f"The shipped checkpoints (preset {provenance['preset']}, seed {provenance['seed']}, commit "
+        f"{provenance.get('commit')}) on the first {episodes} episodes of the default benchmark's first "
+        f"{args.scenes} val_unseen scene(s). The tables are the shipped models' own, measured by the "
+        "reproduction they came from; the paper's rows are Matterport3D's.",
+        "summary_html": f"<h2>This demo's episodes</h2>{table}</table>",
+        "tables": str(shipped / "tables"),
+        "data": "data",
+        "split": "val_unseen",
+        "runs": {label: agent for label, agent in DEMO_AGENTS.items()},
+    }
+    write_bytes_atomic(out / "demo.json", json.dumps(demo, indent=1).encode())
+    report_file = write_report(out, out / "report.html", episodes=args.episodes)
+    emit(
+        {"metrics": results, "report": str(report_file)},
+        args.json,
+        [f"the shipped agent and the cwp baseline on {episodes} val_unseen episodes:", *rows, f"wrote {report_file}"],
+    )
+    return 0
+
+
+def _dataset_config(out: Path) -> dict | None:
+    """The config of the episodes an earlier demo generated in ``out`` (None: none there)."""
+    try:
+        return json.loads((out / "data" / "dataset.json").read_text())["config"]
+    except (OSError, ValueError, KeyError):
+        return None
+
+
+def _oracle_demo(args: argparse.Namespace) -> int:
+    args.seed = args.seed or 0
     from PIL import Image
 
     from trajwp.sim.config import CameraConfig

@@ -28,7 +28,12 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         required=True,
         help="oracle, random, forward, or a navigator agent from --ckpt: twp, twp-no-ten, twp-no-guidance, cwp",
     )
-    nav.add_argument("--ckpt", default=None, help="navigator run folder of 'trajwp train ten' (navigator agents)")
+    nav.add_argument(
+        "--ckpt",
+        default=None,
+        help="navigator run folder of 'trajwp train ten' (navigator agents), or 'shipped': the checkpoints that "
+        "come with trajwp",
+    )
     nav.add_argument(
         "--guidance-steps",
         type=int_at_least(0),
@@ -38,6 +43,12 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     nav.add_argument("--guidance-end", choices=("first", "last"), default=None, help="which end they are counted from")
     nav.add_argument("--episodes", type=int_at_least(1), default=None, help="only the first N episodes")
     nav.add_argument("--workers", type=int_at_least(1), default=1, help="processes (default 1)")
+    nav.add_argument(
+        "--ray",
+        action="store_true",
+        help="run the episodes as Ray tasks (the 'ray' extra): a local cluster of --workers CPUs, or the "
+        "cluster RAY_ADDRESS names",
+    )
     nav.add_argument("--out", required=True, help="run folder")
     nav.add_argument(
         "--overwrite",
@@ -95,6 +106,7 @@ def cmd_nav(args: argparse.Namespace) -> int:
         scenes_dir=args.scenes,
         progress=report,
         overwrite=args.overwrite,
+        use_ray=args.ray,
     )
     bar.close()
     emit(metrics, args.json, format_table(metrics))

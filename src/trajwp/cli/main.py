@@ -28,7 +28,17 @@ class CommandParser(argparse.ArgumentParser):
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from trajwp.cli import collect_cmd, dataset_cmd, demo_cmd, eval_cmd, predictor_cmd, scene_cmd, train_cmd, viz_cmd
+    from trajwp.cli import (
+        collect_cmd,
+        dataset_cmd,
+        demo_cmd,
+        eval_cmd,
+        predictor_cmd,
+        reproduce_cmd,
+        scene_cmd,
+        train_cmd,
+        viz_cmd,
+    )
 
     parser = CommandParser(
         prog="trajwp",
@@ -45,6 +55,7 @@ def build_parser() -> argparse.ArgumentParser:
     eval_cmd.register(commands)
     predictor_cmd.register(commands)
     viz_cmd.register(commands)
+    reproduce_cmd.register(commands)
     return parser
 
 

@@ -100,42 +100,11 @@ def cmd_tsdf(args: argparse.Namespace) -> int:
 
 
 def cmd_candidates(args: argparse.Namespace) -> int:
-    import numpy as np
-    import torch
-
-    from trajwp.data.shards import ShardIndex, ShardReader
-    from trajwp.data.twp_samples import GRAPH_SOURCE
-    from trajwp.errors import TrajwpError
-    from trajwp.geometry.polyline import straight_line_path
-    from trajwp.models.checkpoint import load_checkpoint
-    from trajwp.sim.pathfinder import PathFinder
-    from trajwp.sim.scene_io import load_episode_scene
-    from trajwp.viz.candidates import draw_candidates
+    from trajwp.viz.candidates import candidates_figure
     from trajwp.viz.topdown import save_figure
 
     ensure_output_file(args.out, suffixes=(".png",))
-    index = ShardIndex.load(Path(args.shards))
-    if index is None or args.scene not in index.shards:
-        raise TrajwpError(f"{args.shards}: no shard for scene {args.scene!r}")
-    entry = index.shards[args.scene]
-    reader = ShardReader.indexed(Path(args.shards), entry)
-    samples = [s for s in (reader.sample(i) for i in range(len(reader))) if int(s["kind"]) == GRAPH_SOURCE]
-    samples = samples[: args.sources]
-    rgb = torch.from_numpy(np.stack([s["rgb"] for s in samples]))
-    depth = torch.from_numpy(np.stack([s["depth"] for s in samples]).astype(np.float32))
-    tsdf = torch.from_numpy(np.stack([s["tsdf"] for s in samples]))
-    panels = {}
-    if args.cwp:
-        _, cwp = load_checkpoint(args.cwp, expect=("cwp",))
-        waypoints = cwp.predict_waypoints(rgb if cwp.config.encoder.rgb != "none" else None, depth)
-        panels["node-centric (CWP)"] = [[straight_line_path(w) for w in ws] for ws in waypoints]
-    _, twp = load_checkpoint(args.twp, expect=("twp",))
-    candidates = twp.predict(
-        rgb, depth, tsdf, guidance=not args.no_guidance, generator=torch.Generator().manual_seed(0)
-    )
-    panels["trajectory waypoints (TWP)"] = [[c.points for c in cs] for cs in candidates]
-    pathfinder = PathFinder(load_episode_scene(entry["scene_path"]))
-    title = f"{args.scene}: {len(samples)} source nodes"
-    save_figure(draw_candidates(pathfinder, [s["pose"] for s in samples], panels, title), Path(args.out))
+    figure = candidates_figure(args.shards, args.scene, args.twp, args.cwp, args.sources, not args.no_guidance)
+    save_figure(figure, Path(args.out))
     print(f"wrote {args.out}")
     return 0

@@ -23,14 +23,13 @@ from trajwp.data.collection_stats import SceneStats
 from trajwp.data.shards import STATS_FILE, ShardError, ShardIndex, shard_file_name, write_shard
 from trajwp.data.twp_samples import CollectConfig, collect_scene_samples
 from trajwp.errors import TrajwpError, require
-from trajwp.processes import descendant_pids, reaped_if_killed, worker_pool
+from trajwp.processes import ray_tasks, worker_pool
 from trajwp.run_folder import file_digest, first_difference, locked_run
 from trajwp.sim.episodes import read_split, resolve_scene
 
 logger = logging.getLogger(__name__)
 
 TIMING_KEY = "timing"
-RAY_WATCH_S = 1.0  # how often the Ray node's processes are looked up for the watchdog
 LOG_FILE = "collect_log.jsonl"  # per shard as it arrives: scene, seconds, worker memory (not part of the data)
 
 
@@ -98,27 +97,7 @@ def _run_processes(jobs: list[tuple[str, str, dict, str]], workers: int) -> Iter
 
 
 def _run_ray(jobs: list[tuple[str, str, dict, str]], workers: int) -> Iterator[dict[str, Any]]:
-    try:
-        import ray
-    except ImportError as exc:
-        raise TrajwpError("--ray needs Ray: pip install 'trajwp[ray]'") from exc
-    started = not ray.is_initialized()
-    before = set(descendant_pids())
-    if started:  # a local cluster: its node processes go down with this one, however it ends
-        ray.init(num_cpus=workers, include_dashboard=False, logging_level=logging.WARNING)
-    try:
-        with reaped_if_killed() as watch:
-            task = ray.remote(num_cpus=1)(collect_scene_shard)
-            pending = [task.remote(*job) for job in jobs]
-            while pending:
-                if started:  # the node's processes, those that started late included
-                    watch([pid for pid in descendant_pids() if pid not in before])
-                done, pending = ray.wait(pending, num_returns=1, timeout=RAY_WATCH_S)
-                for ref in done:
-                    yield ray.get(ref)
-    finally:
-        if started:
-            ray.shutdown()
+    return ray_tasks(collect_scene_shard, jobs, workers)
 
 
 def summarise(index: ShardIndex) -> dict[str, Any]:

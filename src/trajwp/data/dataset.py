@@ -159,19 +159,29 @@ def _build_scene(out: str, index: int, held_out: bool, cfg: DatasetConfig) -> _S
 
 
 def generate_dataset(
-    out: str | os.PathLike[str], config: DatasetConfig | None = None, workers: int = 1, progress=None
+    out: str | os.PathLike[str],
+    config: DatasetConfig | None = None,
+    workers: int = 1,
+    progress=None,
+    held_out_only: bool = False,
+    vocab: InstructionVocab | None = None,
 ) -> dict[str, Any]:
     """Generate the benchmark into ``out``; returns the manifest (``dataset.json``) and the ``seconds`` it took.
 
     Args:
         workers: processes building scenes in parallel.
         progress: a callable taking the number of scenes done so far (for a progress bar).
+        held_out_only: build only the val_unseen scenes and split (the same files as the whole
+            benchmark's, given its ``vocab``): what an evaluation of a trained agent needs.
+        vocab: the vocabulary the episodes are tokenised with (default: built from the train split's
+            instructions; required with ``held_out_only``).
     """
     cfg = config or DatasetConfig()
     require(workers >= 1, "generate_dataset", "workers", workers, ">= 1 processes")
+    require(not held_out_only or vocab is not None, "generate_dataset", "vocab", vocab, "given with held_out_only")
     out = Path(out)
     started = time.perf_counter()
-    jobs = [(i, False) for i in range(cfg.train_scenes)]
+    jobs = [] if held_out_only else [(i, False) for i in range(cfg.train_scenes)]
     jobs += [(cfg.train_scenes + i, True) for i in range(cfg.val_unseen_scenes)]
     results: list[_SceneResult] = []
     if workers <= 1:
@@ -188,7 +198,7 @@ def generate_dataset(
                     progress(len(results))
     results.sort(key=lambda r: r.index)
     splits: dict[str, tuple[list[Episode], dict[int, GroundTruth]]] = {}
-    for split in SPLITS:
+    for split in ("val_unseen",) if held_out_only else SPLITS:
         episodes: list[Episode] = []
         truth: dict[int, GroundTruth] = {}
         trajectories = 0
@@ -200,7 +210,7 @@ def generate_dataset(
                     truth[eid] = path.ground_truth
                 trajectories += 1
         splits[split] = (episodes, truth)
-    vocab = InstructionVocab.build([e.instruction_text for e in splits["train"][0]])
+    vocab = vocab or InstructionVocab.build([e.instruction_text for e in splits["train"][0]])
     counts = {}
     for split, (episodes, truth) in splits.items():
         encoded = [_with_tokens(e, vocab) for e in episodes]
@@ -210,7 +220,7 @@ def generate_dataset(
     manifest = {
         "format": DATASET_VERSION,
         "generator": GENERATOR_VERSION if cfg.style == "clean" else CLUTTERED_VERSION,
-        "config": _config_json(cfg),
+        "config": dataset_config_json(cfg),
         "scenes": {
             "train": [r.scene_id for r in results if "train" in r.paths],
             "val_seen": [r.scene_id for r in results if "val_seen" in r.paths],
@@ -218,12 +228,12 @@ def generate_dataset(
         },
         "episodes": counts,
         "vocab_size": len(vocab.word_list),
-    }
+    } | ({"held_out_only": True} if held_out_only else {})
     write_bytes_atomic(out / "dataset.json", json.dumps(manifest, indent=1).encode())
     return manifest | {"seconds": round(time.perf_counter() - started, 2)}  # not in the file: same seed, same bytes
 
 
-def _config_json(cfg: DatasetConfig) -> dict[str, Any]:
+def dataset_config_json(cfg: DatasetConfig) -> dict[str, Any]:
     """The manifest's config, with the share of two-storey homes it used; a single-storey dataset's
     without it (as before there were any)."""
     fields = asdict(cfg)

@@ -12,9 +12,9 @@ import json
 import logging
 import math
 import os
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from concurrent.futures import as_completed
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -24,7 +24,7 @@ from trajwp.atomic import write_bytes_atomic
 from trajwp.errors import require, require_seed
 from trajwp.eval.nav_metrics import mean_metrics, run_metrics
 from trajwp.nav.agents import NAVIGATOR_AGENTS, make_agent
-from trajwp.processes import worker_pool
+from trajwp.processes import ray_tasks, worker_pool
 from trajwp.run_folder import claim_run, file_digest, locked_run
 from trajwp.sim.config import CameraConfig
 from trajwp.sim.episodes import Episode, EpisodeError, EpisodeSplit, GroundTruth, read_split, resolve_scenes
@@ -197,6 +197,22 @@ def read_results(path: Path) -> dict[int, dict[str, Any]]:
     return rows
 
 
+def _run_jobs(jobs: list[tuple[Any, ...]], workers: int, use_ray: bool, uses_torch: bool) -> Iterator[dict[str, Any]]:
+    """The rows of ``_run_in_worker(*job)`` for every job, in the order they finish: in this process, a
+    pool of ``workers`` processes, or Ray tasks."""
+    if use_ray:
+        yield from ray_tasks(_run_in_worker, jobs, workers, "eval nav --ray")
+    elif workers <= 1:
+        for job in jobs:
+            yield _run_in_worker(*job)
+    else:
+        threads = max(1, (os.cpu_count() or 1) // workers)
+        with worker_pool(workers, _init_worker, (uses_torch, threads)) as pool:
+            futures = [pool.submit(_run_in_worker, *job) for job in jobs]
+            for future in as_completed(futures):
+                yield future.result()
+
+
 def _append(handle, row: dict[str, Any]) -> None:
     handle.write(json.dumps(row, separators=(",", ":")) + "\n")
     handle.flush()
@@ -213,6 +229,7 @@ def evaluate(
     scenes_dir: str | os.PathLike[str] | None = None,
     progress: Callable[[int, int], None] | None = None,
     overwrite: bool = False,
+    use_ray: bool = False,
 ) -> dict[str, Any]:
     """Evaluate an agent on a split; returns the means (``ne``, ``osr``, ``sr``, ``spl``, ``ndtw``,
     ``sdtw``, ``path_length``, ``steps``, ``cr``, ``episodes``).
@@ -228,12 +245,18 @@ def evaluate(
         progress: called with (done, total) as episodes finish.
         overwrite: remove the results already in ``out_dir`` (of this run or another) and start again,
             instead of resuming them or refusing a different run's.
+        use_ray: run the episodes as Ray tasks (a local cluster of ``workers`` CPUs, or the cluster
+            ``ray.init`` joins where Ray is already initialised) instead of a process pool; the same
+            ``episodes.jsonl``, appended as tasks finish, and the same resume.
 
     Raises:
         EpisodeError: a bad split, episode or scene. RunFolderError: ``out_dir`` is in use, or holds a
             different run (another agent, checkpoint, split, dataset or setting) and ``overwrite`` is not set.
     """
+    from trajwp.pipeline.shipped import resolve_checkpoint
+
     cfg = config or EvalConfig()
+    cfg = replace(cfg, checkpoint=resolve_checkpoint(cfg.checkpoint, cfg.agent))
     data = Path(data_dir)
     split_file = data / split / f"{split}.json.gz"
     if not split_file.is_file():
@@ -258,7 +281,7 @@ def evaluate(
     with locked_run(out_dir, "eval nav") as out:
         recorded = {"data": str(data.resolve()), "scenes": str(scenes.resolve()), "checkpoint": cfg.checkpoint}
         claim_run(out, "eval nav", run_identity(cfg, split_file), overwrite, RESULT_FILES, recorded=recorded)
-        return _evaluate_into(out, cfg, loaded, chosen, paths, agent_kwargs, workers, split, progress)
+        return _evaluate_into(out, cfg, loaded, chosen, paths, agent_kwargs, workers, split, progress, use_ray)
 
 
 def run_identity(cfg: EvalConfig, split_file: Path) -> dict[str, Any]:
@@ -283,6 +306,7 @@ def _evaluate_into(
     workers: int,
     split: str,
     progress: Callable[[int, int], None] | None,
+    use_ray: bool = False,
 ) -> dict[str, Any]:
     results_file = out / "episodes.jsonl"
     done = read_results(results_file)
@@ -290,40 +314,13 @@ def _evaluate_into(
     total, finished = len(chosen), len(chosen) - len(todo)
     if progress:
         progress(finished, total)
+    jobs = [(str(paths[e.episode_id]), e, loaded.ground_truth.get(e.episode_id), cfg, agent_kwargs) for e in todo]
     with results_file.open("a", encoding="utf-8") as handle:
-        if workers <= 1:
-            for episode in todo:
-                row = _run_in_worker(
-                    str(paths[episode.episode_id]),
-                    episode,
-                    loaded.ground_truth.get(episode.episode_id),
-                    cfg,
-                    agent_kwargs,
-                )
-                _append(handle, row)
-                finished += 1
-                if progress:
-                    progress(finished, total)
-        else:
-            with worker_pool(
-                workers, _init_worker, (cfg.agent in NAVIGATOR_AGENTS, max(1, (os.cpu_count() or 1) // workers))
-            ) as pool:
-                futures = [
-                    pool.submit(
-                        _run_in_worker,
-                        str(paths[e.episode_id]),
-                        e,
-                        loaded.ground_truth.get(e.episode_id),
-                        cfg,
-                        agent_kwargs,
-                    )
-                    for e in todo
-                ]
-                for future in as_completed(futures):
-                    _append(handle, future.result())
-                    finished += 1
-                    if progress:
-                        progress(finished, total)
+        for row in _run_jobs(jobs, workers, use_ray, cfg.agent in NAVIGATOR_AGENTS):
+            _append(handle, row)
+            finished += 1
+            if progress:
+                progress(finished, total)
     rows = read_results(results_file)
     wanted = [rows[e.episode_id] for e in chosen if e.episode_id in rows]
     summary = mean_metrics({k: (math.nan if v is None else v) for k, v in row.items()} for row in wanted)

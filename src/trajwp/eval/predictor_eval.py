@@ -17,6 +17,7 @@ from trajwp.errors import require
 from trajwp.eval.predictor_metrics import PredictorMetrics
 from trajwp.geometry.polyline import straight_line_path
 from trajwp.models.checkpoint import load_checkpoint
+from trajwp.pipeline.shipped import resolve_checkpoint
 
 
 def evaluate_predictor(
@@ -40,7 +41,7 @@ def evaluate_predictor(
             (:func:`~trajwp.eval.predictor_metrics.reference_decoded`).
     """
     torch.set_num_threads(threads)
-    kind, model = load_checkpoint(checkpoint, overrides, expect=("twp", "cwp"))
+    kind, model = load_checkpoint(resolve_checkpoint(str(checkpoint)), overrides, expect=("twp", "cwp"))
     horizon = getattr(model.config, "horizon", None)
     dataset = TWPShardDataset(shards, horizon=horizon)
     size = float(dataset.config["tsdf"]["size"])

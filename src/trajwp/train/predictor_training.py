@@ -298,7 +298,7 @@ def _train_predictor(
         torch.set_rng_state(state["rng"])
         start_epoch = state["epoch"]
         logger.info("%s: resuming after epoch %d", out, start_epoch)
-    generator = torch.Generator().manual_seed(cfg.seed + 7 * start_epoch)
+    generator = torch.Generator()
     row: dict[str, Any] = {}
     model.train()
     two_stage = cfg.stages == "two_stage"
@@ -307,6 +307,7 @@ def _train_predictor(
     features: FeatureSamples | None = None
     for epoch in range(start_epoch, cfg.epochs):
         started, sums, seen = time.perf_counter(), {}, 0
+        generator.manual_seed(cfg.seed + 7 * epoch)  # a resumed run draws the noise an unbroken one draws
         stage2 = two_stage and epoch >= cfg.stage1_epochs
         if stage2 and features is None:
             features = encode_training_set(model, train_set, cfg.batch_size)

@@ -7,7 +7,9 @@ not; the TWP's trajectories are drawn in green.
 
 from __future__ import annotations
 
+import os
 from collections.abc import Sequence
+from pathlib import Path
 
 import numpy as np
 
@@ -77,3 +79,48 @@ def draw_candidates(
         fig.suptitle(title, fontsize=10)
     fig.tight_layout()
     return fig
+
+
+def candidates_figure(
+    shards: str | os.PathLike[str],
+    scene: str,
+    twp: str | os.PathLike[str],
+    cwp: str | os.PathLike[str] | None = None,
+    sources: int = 12,
+    guidance: bool = True,
+):
+    """Figure 3 for one scene of a shard folder: the CWP's straight lines (when ``cwp`` is given) beside
+    the TWP's trajectories from the scene's first ``sources`` graph-node samples.
+
+    Raises:
+        TrajwpError: no shard for ``scene``; a checkpoint of the wrong kind.
+    """
+    import torch
+
+    from trajwp.data.shards import ShardIndex, ShardReader
+    from trajwp.data.twp_samples import GRAPH_SOURCE
+    from trajwp.errors import TrajwpError
+    from trajwp.geometry.polyline import straight_line_path
+    from trajwp.models.checkpoint import load_checkpoint
+    from trajwp.sim.scene_io import load_episode_scene
+
+    index = ShardIndex.load(Path(shards))
+    if index is None or scene not in index.shards:
+        raise TrajwpError(f"{shards}: no shard for scene {scene!r}")
+    entry = index.shards[scene]
+    reader = ShardReader.indexed(Path(shards), entry)
+    samples = [s for s in (reader.sample(i) for i in range(len(reader))) if int(s["kind"]) == GRAPH_SOURCE]
+    samples = samples[:sources]
+    rgb = torch.from_numpy(np.stack([s["rgb"] for s in samples]))
+    depth = torch.from_numpy(np.stack([s["depth"] for s in samples]).astype(np.float32))
+    tsdf = torch.from_numpy(np.stack([s["tsdf"] for s in samples]))
+    panels = {}
+    if cwp:
+        _, baseline = load_checkpoint(cwp, expect=("cwp",))
+        waypoints = baseline.predict_waypoints(rgb if baseline.config.encoder.rgb != "none" else None, depth)
+        panels["node-centric (CWP)"] = [[straight_line_path(w) for w in ws] for ws in waypoints]
+    _, predictor = load_checkpoint(twp, expect=("twp",))
+    candidates = predictor.predict(rgb, depth, tsdf, guidance=guidance, generator=torch.Generator().manual_seed(0))
+    panels["trajectory waypoints (TWP)"] = [[c.points for c in cs] for cs in candidates]
+    pathfinder = PathFinder(load_episode_scene(entry["scene_path"]))
+    return draw_candidates(pathfinder, [s["pose"] for s in samples], panels, f"{scene}: {len(samples)} source nodes")

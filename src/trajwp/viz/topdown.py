@@ -15,7 +15,7 @@ from trajwp.sim.pathfinder import PathFinder
 from trajwp.sim.render import Panorama
 from trajwp.sim.scene import Scene
 
-_SKIP = {"floor", "ceiling", "wall", "unknown"}
+SKIPPED_CATEGORIES = {"floor", "ceiling", "wall", "unknown"}
 
 
 def navigability_image(pathfinder: PathFinder) -> np.ndarray:
@@ -74,7 +74,7 @@ def draw_topdown(
     seen: set[str] = set()
     rooms = {room.id: room for room in scene.rooms}
     for obj in scene.objects.values():
-        if obj.category in _SKIP:
+        if obj.category in SKIPPED_CATEGORIES:
             continue
         if heights is not None and not heights[0] <= (rooms[obj.room].floor if obj.room in rooms else 0.0) < heights[1]:
             continue

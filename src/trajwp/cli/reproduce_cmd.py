@@ -1,0 +1,107 @@
+"""``trajwp reproduce``: dataset -> collection -> predictors -> navigators -> benchmarks -> report;
+``trajwp report``: the HTML report of a reproduction or a demo folder."""
+
+from __future__ import annotations
+
+import argparse
+
+from trajwp.cli.common import add_output_arguments, emit, int_at_least, progress, seed_value
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    from trajwp.pipeline import PRESET_NAMES, STAGE_NAMES
+
+    reproduce = subparsers.add_parser(
+        "reproduce",
+        help="one command from nothing to the paper's tables and the report (resumable stage by stage)",
+        description=(
+            "Stages: " + ", ".join(STAGE_NAMES) + ". A finished stage whose outputs still have the checksums in "
+            "OUT/reproduce.json is skipped; an unfinished one resumes (episodes, shards and epochs are its units). "
+            "Presets: tiny (CI, a few minutes), small (the shipped checkpoints' recipe, about 1.5 hours on 2 "
+            "cores), paper (full size, about 3 days on 2 cores); their settings are in trajwp.pipeline.presets."
+        ),
+    )
+    reproduce.add_argument("--preset", choices=PRESET_NAMES, default="small", help="the recipe (default small)")
+    reproduce.add_argument("--out", required=True, help="reproduction folder")
+    reproduce.add_argument("--seed", type=seed_value, default=0, help="every seed of the recipe (default 0)")
+    reproduce.add_argument("--from", dest="start", choices=STAGE_NAMES, default=None, help="rerun from this stage")
+    reproduce.add_argument("--workers", type=int_at_least(1), default=None, help="processes (default: the preset's)")
+    add_output_arguments(reproduce)
+    reproduce.set_defaults(func=cmd_reproduce)
+    report = subparsers.add_parser(
+        "report",
+        help="one static HTML file: Tables 1-4 beside the paper's, Figures 3 and 5, episodes with a step slider",
+    )
+    report.add_argument("--run", required=True, help="a reproduction folder (reproduce.json) or a demo folder")
+    report.add_argument("--out", default=None, help="the .html file (default RUN/report.html)")
+    report.add_argument("--episodes", type=int_at_least(1), default=12, help="episodes shown (default 12)")
+    add_output_arguments(report)
+    report.set_defaults(func=cmd_report)
+    ship = subparsers.add_parser(
+        "ship",
+        help="write a finished reproduction's models (half precision), tables and provenance as --ckpt shipped",
+    )
+    ship.add_argument("--run", required=True, help="a finished reproduction folder")
+    ship.add_argument("--to", default=None, help="the folder to write (default: the package's own, src/trajwp/shipped)")
+    add_output_arguments(ship)
+    ship.set_defaults(func=cmd_ship)
+
+
+def cmd_reproduce(args: argparse.Namespace) -> int:
+    from dataclasses import replace
+
+    from trajwp.pipeline.presets import PRESETS
+    from trajwp.pipeline.reproduce import STAGES, reproduce
+
+    preset = PRESETS[args.preset].with_seed(args.seed)
+    if args.workers is not None:
+        preset = replace(preset, workers=args.workers)
+    overall = progress(total=len(STAGES), desc=f"reproduce {preset.name}", unit="stage", position=0, leave=True)
+    bars: list = []
+
+    def on_stage(index: int, stage, skipped: bool) -> None:
+        overall.set_postfix_str(f"{stage.name}{' (done)' if skipped else ''}")
+        overall.update(index - overall.n)
+
+    def stage_progress(stage):
+        for bar in bars:
+            bar.close()
+        bars[:] = [progress(total=None, desc=stage.name, position=1)]
+
+        def advance(done: int, total: int | None) -> None:
+            bar = bars[0]
+            if total is not None and bar.total != total:
+                bar.reset(total=total)
+            bar.update(done - bar.n)
+
+        return advance
+
+    record = reproduce(args.out, preset, args.start, stage_progress, on_stage)
+    for bar in bars:
+        bar.close()
+    overall.update(len(STAGES) - overall.n)
+    overall.close()
+    lines = [f"wrote {args.out}/report.html and {args.out}/reproduce.json"]
+    lines += [f"{name:>20}: {entry['seconds']:8.1f} s" for name, entry in record["stages"].items()]
+    emit(record, args.json, lines)
+    return 0
+
+
+def cmd_report(args: argparse.Namespace) -> int:
+    from trajwp.atomic import ensure_output_file
+    from trajwp.report.html_report import write_report
+
+    if args.out:
+        ensure_output_file(args.out, suffixes=(".html",))
+    out = write_report(args.run, args.out, args.episodes)
+    emit({"report": str(out)}, args.json, [f"wrote {out}"])
+    return 0
+
+
+def cmd_ship(args: argparse.Namespace) -> int:
+    from trajwp.pipeline.shipped import SHIPPED_DIR, ship_reproduction
+
+    target = args.to or SHIPPED_DIR
+    provenance = ship_reproduction(args.run, target)
+    emit(provenance, args.json, [f"wrote {target}: preset {provenance['preset']}, seed {provenance['seed']}"])
+    return 0

@@ -1,0 +1,19 @@
+"""The reproduction: its recipes (:mod:`~trajwp.pipeline.presets`), its stages
+(:mod:`~trajwp.pipeline.reproduce`) and the shipped checkpoints (:mod:`~trajwp.pipeline.shipped`).
+
+The names live here, without the heavy imports, for the command line's parser."""
+
+PRESET_NAMES = ("tiny", "small", "paper")
+STAGE_NAMES = (
+    "dataset",
+    "collect",
+    "twp",
+    "cwp_depth",
+    "cwp_rgbd",
+    "ten",
+    "ten_no_trajectory",
+    "ten_cwp",
+    "predictor_benchmark",
+    "nav_benchmark",
+    "report",
+)

@@ -1,0 +1,177 @@
+"""The recipes of ``trajwp reproduce``: every setting of every stage, from the dataset to the report.
+
+- ``tiny``: a few scenes and one-epoch models at 16-32 pixels, for CI (a few minutes on 2 cores): it
+  exercises every stage and every artefact, and its numbers mean nothing.
+- ``small``: the default benchmark (70 scenes, seed 0), the predictors at the paper's settings (6
+  epochs on the default collection) and a navigator trained on 300 teacher episodes plus one DAgger
+  round; the shipped checkpoints (:mod:`trajwp.pipeline.shipped`) came from it.
+- ``paper``: the full-size recipe: the large dataset and collection (~124,000 waypoint-trajectory pairs),
+  the predictors for 20 epochs, the navigator on every train episode with three DAgger rounds, and the
+  benchmarks on every episode.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, field, replace
+from typing import Any
+
+from trajwp.data.dataset import DatasetConfig
+from trajwp.data.demonstrations import DemonstrationConfig
+from trajwp.data.twp_samples import CollectConfig
+from trajwp.errors import require, require_seed
+from trajwp.models.config import CWPConfig, EncoderConfig, TWPConfig
+from trajwp.models.navigator_config import TENConfig, TextConfig
+from trajwp.nav.navigator_agent import NavigatorAgentConfig
+from trajwp.pipeline import PRESET_NAMES
+from trajwp.train.navigator_training import NavigatorTrainConfig
+from trajwp.train.predictor_training import TrainConfig
+
+FIGURE5_SWEEP = (0, 1, 3, 5, 10)
+
+
+@dataclass(frozen=True)
+class ReproducePreset:
+    """Every setting of one reproduction.
+
+    Attributes:
+        name: the preset's name.
+        dataset: the benchmark (``trajwp dataset generate``).
+        collect: the TWP training data of the train and val_unseen splits (``trajwp collect``).
+        twp, twp_train: the TWP and its training.
+        cwp_depth, cwp_rgbd, cwp_train: the node-centric baselines (depth-only, RGB-D) and their training.
+        ten, ten_train, agent: the navigator, its training (expert stage + DAgger) and how the agent acts.
+        predictor_samples: graph-node samples of the predictor benchmark (None: all).
+        nav_episodes: episodes per split and agent of the navigation benchmark (None: all).
+        nav_resolution: the navigation benchmark's panorama side, pixels.
+        sweep: Figure 5's guided-step counts.
+        report_episodes: episodes the report shows with their decisions.
+        workers: processes of every stage that has them.
+        expected: the expected duration, as the README states it.
+    """
+
+    name: str
+    dataset: DatasetConfig
+    collect: CollectConfig
+    twp: TWPConfig
+    twp_train: TrainConfig
+    cwp_depth: CWPConfig
+    cwp_rgbd: CWPConfig
+    cwp_train: TrainConfig
+    ten: TENConfig
+    ten_train: NavigatorTrainConfig
+    agent: NavigatorAgentConfig = field(default_factory=NavigatorAgentConfig)
+    predictor_samples: int | None = None
+    nav_episodes: int | None = None
+    nav_resolution: int = 128
+    sweep: tuple[int, ...] = FIGURE5_SWEEP
+    report_episodes: int = 12
+    workers: int = 2
+    expected: str = ""
+
+    def __post_init__(self) -> None:
+        owner = f"ReproducePreset {self.name!r}"
+        require(self.workers >= 1, owner, "workers", self.workers, ">= 1")
+        require(self.report_episodes >= 1, owner, "report_episodes", self.report_episodes, ">= 1")
+        require(self.nav_resolution >= 1, owner, "nav_resolution", self.nav_resolution, ">= 1 pixels")
+        for name in ("predictor_samples", "nav_episodes"):
+            value = getattr(self, name)
+            require(value is None or value >= 1, owner, name, value, "None or >= 1")
+
+    @property
+    def seed(self) -> int:
+        return self.dataset.seed
+
+    def with_seed(self, seed: int) -> ReproducePreset:
+        """The same recipe with every seed (dataset, collection, each training) set to ``seed``."""
+        require_seed(f"ReproducePreset {self.name!r}", seed)
+        return replace(
+            self,
+            dataset=replace(self.dataset, seed=seed),
+            collect=replace(self.collect, seed=seed),
+            twp_train=replace(self.twp_train, seed=seed),
+            cwp_train=replace(self.cwp_train, seed=seed),
+            ten_train=replace(self.ten_train, seed=seed),
+        )
+
+    def to_json(self) -> dict[str, Any]:
+        return asdict(self)
+
+
+def _tiny() -> ReproducePreset:
+    encoder = EncoderConfig(image_size=16, hidden=32, layers=1)
+    train = TrainConfig(epochs=1, batch_size=8, val_samples=16, calibration_samples=16)
+    return ReproducePreset(
+        name="tiny",
+        dataset=DatasetConfig(
+            train_scenes=2, val_unseen_scenes=1, episodes_per_scene=6, val_seen_per_scene=2, two_storey_share=0.0
+        ),
+        collect=CollectConfig(resolution=32, demonstrations=DemonstrationConfig(sources_per_scene=2)),
+        twp=TWPConfig(encoder=encoder, denoiser_width=32, denoiser_layers=1, location_embedding=16),
+        twp_train=train,
+        cwp_depth=CWPConfig(encoder=replace(encoder, rgb="none")),
+        cwp_rgbd=CWPConfig(encoder=encoder),
+        cwp_train=train,
+        ten=TENConfig(hidden=32, layers=1, metric_grid=5, text=TextConfig(layers=1)),
+        ten_train=NavigatorTrainConfig(
+            episodes=4,
+            epochs=1,
+            dagger_rounds=1,
+            dagger_episodes=2,
+            dagger_epochs=1,
+            batch_size=8,
+            val_episodes=0,
+            resolution=32,
+            workers=1,
+        ),
+        agent=NavigatorAgentConfig(max_decisions=3),
+        predictor_samples=16,
+        nav_episodes=2,
+        nav_resolution=32,
+        sweep=(0, 3),
+        report_episodes=2,
+        workers=1,  # two episodes a run: a pool's start-up would cost more than it saves
+        expected="about 2 minutes on 2 cores",
+    )
+
+
+def _small() -> ReproducePreset:
+    return ReproducePreset(
+        name="small",
+        dataset=DatasetConfig(),
+        collect=CollectConfig(),
+        twp=TWPConfig(),
+        twp_train=TrainConfig(),
+        cwp_depth=CWPConfig(encoder=EncoderConfig(rgb="none")),
+        cwp_rgbd=CWPConfig(),
+        cwp_train=TrainConfig(),
+        ten=TENConfig(),
+        ten_train=NavigatorTrainConfig(
+            episodes=300, epochs=5, dagger_rounds=1, dagger_episodes=100, dagger_epochs=2, val_episodes=0
+        ),
+        nav_episodes=48,
+        expected="about 1.5 hours on 2 cores",
+    )
+
+
+def _paper() -> ReproducePreset:
+    return ReproducePreset(
+        name="paper",
+        dataset=DatasetConfig(train_scenes=300),
+        collect=CollectConfig(demonstrations=DemonstrationConfig(sources_per_scene=110)),
+        twp=TWPConfig(),
+        twp_train=TrainConfig(epochs=20),
+        cwp_depth=CWPConfig(encoder=EncoderConfig(rgb="none")),
+        cwp_rgbd=CWPConfig(),
+        cwp_train=TrainConfig(epochs=20),
+        ten=TENConfig(),
+        ten_train=NavigatorTrainConfig(epochs=10, dagger_rounds=3, dagger_episodes=1000, dagger_epochs=3),
+        expected="about 3 days on 2 cores; about 10 hours with the training on one GPU (--device cuda)",
+    )
+
+
+PRESETS: dict[str, ReproducePreset] = {preset.name: preset for preset in (_tiny(), _small(), _paper())}
+if tuple(PRESETS) != PRESET_NAMES:  # the parser's names are the presets'
+    raise ImportError("trajwp.pipeline.PRESET_NAMES differs from the presets of trajwp.pipeline.presets")
+
+
+__all__ = ["FIGURE5_SWEEP", "PRESETS", "ReproducePreset"]

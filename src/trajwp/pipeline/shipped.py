@@ -1,0 +1,147 @@
+"""The checkpoints that ship with trajwp (``--ckpt shipped``), and how a reproduction becomes them.
+
+``src/trajwp/shipped/`` holds the ``small`` reproduction's models in half precision, each a
+``model.safetensors`` + ``config.json`` as training wrote it (the navigators name their predictors
+relative to themselves, ``../twp``), its tables and figures (``tables/``), the train split's
+vocabulary (``vocab.json``, which the navigator's word encoder was sized to and ``make demo``
+tokenises its episodes with) and ``PROVENANCE.json``: the preset, the seed, the commit, each stage's
+record and the sha256 of the full-precision weights they came from. ``TRAJWP_SHIPPED_DIR`` points
+``shipped`` at another folder of that layout (e.g. one ``trajwp ship`` wrote from your own run).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+from datetime import datetime, timezone
+from pathlib import Path
+from typing import Any
+
+from trajwp.atomic import write_bytes_atomic
+from trajwp.errors import TrajwpError
+from trajwp.models.checkpoint import CONFIG_FILE, WEIGHTS_FILE
+
+SHIPPED_DIR = Path(__file__).resolve().parent.parent / "shipped"
+SHIPPED_DIR_VARIABLE = "TRAJWP_SHIPPED_DIR"
+SHIPPED = "shipped"
+PROVENANCE_FILE = "PROVENANCE.json"
+VOCAB_FILE = "vocab.json"
+MODELS = ("twp", "cwp_depth", "cwp_rgbd", "ten", "ten_no_trajectory", "ten_cwp")
+AGENT_MODELS = {"twp": "ten", "twp-no-guidance": "ten", "twp-no-ten": "ten_no_trajectory", "cwp": "ten_cwp"}
+SHIPPED_TABLES = ("predictor", "nav")
+
+
+def shipped_dir() -> Path:
+    """Where ``shipped`` points: ``$TRAJWP_SHIPPED_DIR``, or the checkpoints inside the package."""
+    return Path(os.environ.get(SHIPPED_DIR_VARIABLE) or SHIPPED_DIR)
+
+
+def shipped_folder(name: str) -> Path:
+    """The shipped model ``name`` (one of ``MODELS``).
+
+    Raises:
+        TrajwpError: this installation has no shipped checkpoints.
+    """
+    root = shipped_dir()
+    folder = root / name
+    if not (folder / WEIGHTS_FILE).is_file():
+        raise TrajwpError(
+            f"--ckpt shipped: no shipped {name!r} checkpoint in {root} (this installation has none; "
+            "'trajwp reproduce --preset small' trains them and 'trajwp ship --run DIR' writes them there)"
+        )
+    return folder
+
+
+def resolve_checkpoint(reference: str | None, agent: str | None = None) -> str | None:
+    """``reference`` as a checkpoint folder: ``shipped`` gives the shipped navigator of ``agent`` (the
+    TWP for a predictor, ``agent=None``); anything else is returned as it is."""
+    if reference != SHIPPED:
+        return reference
+    return str(shipped_folder(AGENT_MODELS.get(agent, "ten") if agent else "twp"))
+
+
+def _half_precision(source: Path, target: Path) -> None:
+    from safetensors.torch import load_file, save_file
+
+    tensors = load_file(str(source / WEIGHTS_FILE))
+    halved = {k: v.half() if v.is_floating_point() else v for k, v in tensors.items()}
+    target.mkdir(parents=True, exist_ok=True)
+    tmp = target / f".{WEIGHTS_FILE}.tmp"
+    save_file(halved, str(tmp))
+    os.replace(tmp, target / WEIGHTS_FILE)
+
+
+def _shipped_config(source: Path) -> dict[str, Any]:
+    """A checkpoint's config with the folders it names made relative to the shipped folder."""
+    data = json.loads((source / CONFIG_FILE).read_text())
+    for key in ("twp", "cwp"):
+        if data.get(key):
+            data[key] = f"../{Path(data[key]).name}"
+    for key in ("shards",):  # where it was trained: only a path on the training machine
+        data.pop(key, None)
+    return data
+
+
+def ship_reproduction(run: str | os.PathLike[str], target: str | os.PathLike[str] = SHIPPED_DIR) -> dict[str, Any]:
+    """Write the models, tables and provenance of a finished reproduction as the shipped checkpoints.
+
+    Raises:
+        TrajwpError: ``run`` is not a finished reproduction (the first missing stage named).
+    """
+    from trajwp.pipeline.reproduce import read_record
+    from trajwp.run_folder import file_digest
+    from trajwp.sim.episodes import read_split
+
+    run, target = Path(run), Path(target)
+    record = read_record(run)
+    if record is None:
+        raise TrajwpError(f"--run {run}: not a reproduction (no reproduce.json)")
+    for stage in ("ten_cwp", "nav_benchmark"):
+        if stage not in record["stages"]:
+            raise TrajwpError(f"--run {run}: the reproduction has not finished stage {stage!r}")
+    staging = target.with_name(f".{target.name}.tmp")
+    if staging.exists():
+        shutil.rmtree(staging)
+    sources = {}
+    for name in MODELS:
+        source = run / "models" / name
+        _half_precision(source, staging / name)
+        write_bytes_atomic(staging / name / CONFIG_FILE, json.dumps(_shipped_config(source), indent=1).encode())
+        sources[name] = file_digest(source / WEIGHTS_FILE)
+    for table in SHIPPED_TABLES:
+        folder = run / "tables" / table
+        (staging / "tables" / table).mkdir(parents=True)
+        for file in sorted(folder.iterdir()):
+            if file.is_file() and file.suffix in (".md", ".png", ".json"):
+                shutil.copy2(file, staging / "tables" / table / file.name)
+    vocab = read_split(run / "data" / "train" / "train.json.gz").vocab
+    write_bytes_atomic(staging / VOCAB_FILE, json.dumps({"word_list": vocab.word_list}).encode())
+    provenance = {
+        "preset": record["preset"],
+        "seed": record["seed"],
+        "commit": record.get("commit"),
+        "shipped": datetime.now(timezone.utc).isoformat(timespec="seconds"),
+        "precision": "float16 (trained in float32)",
+        "float32_sha256": sources,
+        "stages": {
+            name: {k: v for k, v in entry.items() if k != "outputs"} for name, entry in record["stages"].items()
+        },
+    }
+    write_bytes_atomic(staging / PROVENANCE_FILE, json.dumps(provenance, indent=1).encode())
+    if target.exists():
+        shutil.rmtree(target)
+    os.replace(staging, target)
+    return provenance
+
+
+__all__ = [
+    "AGENT_MODELS",
+    "MODELS",
+    "SHIPPED",
+    "SHIPPED_DIR",
+    "resolve_checkpoint",
+    "ship_reproduction",
+    "shipped_dir",
+    "shipped_folder",
+]
