@@ -17,7 +17,7 @@ The stages, in order (``STAGE_NAMES``), each writing under the reproduction fold
 ========================  =====================================================================
 
 ``DIR/reproduce.json`` records the preset, the seed, the commit and, per finished stage, its settings,
-duration and the sha256 of its outputs. A stage is skipped when its record is there and its outputs
+the commit that ran it, its duration and the sha256 of its outputs. A stage is skipped when its record is there and its outputs
 still have those checksums; otherwise it runs, and every stage resumes what a killed run left
 (episodes, shards and epochs are its units; the dataset is one unit). When a rerun stage's outputs
 come out different, the stages after it are cleared. ``start`` (``--from``) clears a stage and every
@@ -266,20 +266,23 @@ if tuple(stage.name for stage in STAGES) != STAGE_NAMES:  # the parser's names a
 # -- the record ------------------------------------------------------------------------------------
 
 
-def source_commit() -> str | None:
-    """The git commit trajwp was imported from (None outside a git checkout)."""
+def _git(*args: str) -> str | None:
     try:
         result = subprocess.run(
-            ["git", "rev-parse", "HEAD"],
-            cwd=Path(__file__).parent,
-            capture_output=True,
-            text=True,
-            timeout=10,
-            check=False,
+            ["git", *args], cwd=Path(__file__).parents[1], capture_output=True, text=True, timeout=10, check=False
         )
     except (OSError, subprocess.SubprocessError):
         return None
-    return result.stdout.strip() or None if result.returncode == 0 else None
+    return result.stdout.strip() if result.returncode == 0 else None
+
+
+def source_commit() -> str | None:
+    """The git commit trajwp was imported from, ``+dirty`` when its source has uncommitted changes (None
+    outside a git checkout)."""
+    commit = _git("rev-parse", "HEAD")
+    if not commit:
+        return None
+    return commit + ("+dirty" if _git("status", "--porcelain", "--untracked-files=no", "--", ".") else "")
 
 
 def read_record(root: Path) -> dict[str, Any] | None:
@@ -387,6 +390,7 @@ def reproduce(
             record["stages"][stage.name] = {
                 "settings": _settings(stage, preset),
                 "seed": preset.seed,
+                "commit": record["commit"],
                 "started": began,
                 "seconds": round(time.perf_counter() - started, 1),
                 "outputs": outputs,

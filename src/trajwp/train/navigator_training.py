@@ -192,7 +192,6 @@ def _rollout_episodes(
         bundle.ten.load_state_dict(ten_state)
     loaded = read_split(Path(data) / split / f"{split}.json.gz")
     episodes = {e.episode_id: e for e in loaded.episodes}
-    rng = random.Random(seed)
     decisions = 0
     sims: dict[str, Any] = {}
     for episode_id in episode_ids:
@@ -205,14 +204,17 @@ def _rollout_episodes(
             sims.clear()
             sims[scene] = make_simulator(Path(scene), EvalConfig(resolution=resolution))
         student = bundle.policy()
+        rng = random.Random(seed * 1_000_003 + episode_id)  # the episode's own: a resumed cache draws the same
 
-        def policy(state, agent, student=student):
+        def policy(state, agent, student=student, rng=rng):
             if mode == "expert" or rng.random() < beta:
                 return int(state["target"])
             return student(state, agent)
 
         agent = bundle.agent(policy, record=True, teacher_radius=teacher_radius, seed=seed + episode_id)
-        run_episode(sims[scene], agent, episode, None)
+        with torch.random.fork_rng(devices=[]):  # the episode's own draws, whatever ran in this process before
+            torch.manual_seed(seed * 1_000_003 + episode_id)
+            run_episode(sims[scene], agent, episode, None)
         _save_states(target, agent.records, agent.instruction, agent.tokens)
         decisions += len(agent.records)
     return decisions
@@ -239,11 +241,12 @@ def build_cache(
     args = (data, split)
     common = (str(out), mode, beta, seed, cfg.teacher_radius, cfg.resolution, ten_state)
     decisions = 0
-    if cfg.workers <= 1 or len(todo) < 2:
+    if todo and (cfg.workers <= 1 or len(todo) < 2):
         if _WORKER.get("args") != bundle_args:  # this process's bundle, for these predictors
-            _WORKER.update(bundle=load_bundle(**bundle_args), args=bundle_args)
+            with torch.random.fork_rng(devices=[]):  # building it leaves the training's draws as they were
+                _WORKER.update(bundle=load_bundle(**bundle_args), args=bundle_args)
         decisions = _rollout_episodes(*args, todo, *common)
-    else:
+    elif todo:
         chunks = [todo[i :: cfg.workers] for i in range(cfg.workers)]
         with worker_pool(cfg.workers, _rollout_worker_init, (bundle_args, max(1, cfg.threads // cfg.workers))) as pool:
             futures = [pool.submit(_rollout_episodes, *args, chunk, *common) for chunk in chunks if chunk]
@@ -436,8 +439,10 @@ def _train_navigator(
         raise TrajwpError(f"{expert}: the teacher produced no decisions to learn from")
     logger.info("stage 1: %d decisions cached (%d new)", len(pool), decisions)
     schedule = torch.optim.lr_scheduler.LambdaLR(optimiser, _lr_factor)
-    if resuming:
+    if resuming:  # (a new scheduler sets its first step's rate: the saved one's is put back)
         schedule.load_state_dict(saved["schedule"])
+        for group, lr in zip(optimiser.param_groups, schedule.get_last_lr(), strict=True):
+            group["lr"] = lr
     row: dict[str, Any] = {}
 
     def finish_epoch(stage: str, epoch: int, losses: dict[str, float], last: bool) -> dict[str, Any]:
@@ -482,9 +487,10 @@ def _train_navigator(
             rng = np.random.default_rng([cfg.seed, round_index])
             chosen = sorted(rng.choice(ids, size=min(cfg.dagger_episodes, len(ids)), replace=False).tolist())
             state = {k: v.cpu() for k, v in ten.state_dict().items()}
-            new = build_cache(
+            build_cache(
                 bundle_args, data, "train", chosen, folder, cfg, "dagger", beta, cfg.seed + round_index, state, ctx
             )
+            new = len(load_cache([folder]))  # the whole round's, those cached before a kill included
             run.iterations += new
             logger.info("DAgger round %d: %d decisions at teacher probability %.3f", round_index, new, beta)
         pool = load_cache(folders)
