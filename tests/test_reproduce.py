@@ -10,6 +10,7 @@ import signal
 import subprocess
 import sys
 import time
+from dataclasses import replace
 
 import pytest
 
@@ -17,7 +18,7 @@ from trajwp.cli.main import main
 from trajwp.errors import TrajwpError
 from trajwp.pipeline import PRESET_NAMES, STAGE_NAMES
 from trajwp.pipeline.presets import PRESETS
-from trajwp.pipeline.reproduce import RECORD_FILE, STAGES, output_checksums, reproduce
+from trajwp.pipeline.reproduce import RECORD_FILE, STAGES, dependents, output_checksums, reproduce
 from trajwp.run_folder import file_digest
 
 pytestmark = pytest.mark.slow
@@ -69,6 +70,19 @@ def test_a_rerun_skips_what_is_done_and_from_reruns_from_a_stage(tiny_reproducti
     reproduce(out, PRESETS["tiny"], "report", on_stage=lambda i, stage, skipped: reached.append((stage.name, skipped)))
     assert reached[-1] == ("report", False) and all(skipped for _, skipped in reached[:-1])
     assert report.stat().st_mtime > 0
+
+
+def test_changed_settings_rerun_the_stage_and_what_reads_it(tiny_reproduction):
+    out, _, _ = tiny_reproduction
+    assert [s.name for s in dependents("cwp_rgbd")] == ["predictor_benchmark", "report"]
+    assert [s.name for s in dependents("ten_cwp")] == ["nav_benchmark", "report"]
+    reached: list[tuple[str, bool]] = []
+    reproduce(
+        out, replace(PRESETS["tiny"], report_episodes=1), on_stage=lambda i, s, skip: reached.append((s.name, skip))
+    )
+    assert [name for name, skipped in reached if not skipped] == ["report"]
+    assert json.loads((out / RECORD_FILE).read_text())["stages"]["report"]["settings"] == {"episodes": 1}
+    reproduce(out, PRESETS["tiny"])
 
 
 def test_a_changed_output_reruns_its_stage(tiny_reproduction):

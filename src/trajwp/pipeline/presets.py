@@ -142,7 +142,7 @@ def _small() -> ReproducePreset:
         twp=TWPConfig(),
         twp_train=TrainConfig(),
         cwp_depth=CWPConfig(encoder=EncoderConfig(rgb="none")),
-        cwp_rgbd=CWPConfig(),
+        cwp_rgbd=CWPConfig(encoder=EncoderConfig(rgb="cnn")),
         cwp_train=TrainConfig(),
         ten=TENConfig(),
         ten_train=NavigatorTrainConfig(
@@ -161,7 +161,7 @@ def _paper() -> ReproducePreset:
         twp=TWPConfig(),
         twp_train=TrainConfig(epochs=20),
         cwp_depth=CWPConfig(encoder=EncoderConfig(rgb="none")),
-        cwp_rgbd=CWPConfig(),
+        cwp_rgbd=CWPConfig(encoder=EncoderConfig(rgb="cnn")),
         cwp_train=TrainConfig(epochs=20),
         ten=TENConfig(),
         ten_train=NavigatorTrainConfig(epochs=10, dagger_rounds=3, dagger_episodes=1000, dagger_epochs=3),

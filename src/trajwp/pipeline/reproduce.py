@@ -19,9 +19,10 @@ The stages, in order (``STAGE_NAMES``), each writing under the reproduction fold
 ``DIR/reproduce.json`` records the preset, the seed, the commit and, per finished stage, its settings,
 the commit that ran it, its duration and the sha256 of its outputs. A stage is skipped when its record is there and its outputs
 still have those checksums; otherwise it runs, and every stage resumes what a killed run left
-(episodes, shards and epochs are its units; the dataset is one unit). When a rerun stage's outputs
-come out different, the stages after it are cleared. ``start`` (``--from``) clears a stage and every
-later one first.
+(episodes, shards and epochs are its units; the dataset is one unit). When a stage's settings
+changed, it and the stages that read its outputs (``Stage.needs``, followed through) are cleared and
+run again; so are those readers when a rerun stage's outputs come out different. ``start``
+(``--from``) clears a stage and every later one first.
 """
 
 from __future__ import annotations
@@ -63,6 +64,7 @@ class Stage:
         outputs: the files whose checksums the record keeps (relative paths).
         settings: the preset's parts it uses, as JSON.
         run: does (or resumes) the work.
+        needs: the stages whose outputs it reads (rerun when theirs change).
     """
 
     name: str
@@ -70,6 +72,7 @@ class Stage:
     outputs: tuple[str, ...]
     settings: Callable[[ReproducePreset], dict[str, Any]]
     run: Callable[[Path, ReproducePreset, StageProgress], None]
+    needs: tuple[str, ...] = ()
 
 
 def _model_files(folder: str) -> tuple[str, ...]:
@@ -119,7 +122,7 @@ def _predictor_stage(folder: str, kind: str, model: Callable[[ReproducePreset], 
     def settings(preset: ReproducePreset) -> dict[str, Any]:
         return {"model": asdict(model(preset)), "train": asdict(getattr(preset, training))}
 
-    return Stage(folder, (f"models/{folder}",), _model_files(f"models/{folder}"), settings, run)
+    return Stage(folder, (f"models/{folder}",), _model_files(f"models/{folder}"), settings, run, ("collect",))
 
 
 def _navigator_variant(preset: ReproducePreset, name: str) -> tuple[Any, Any, str | None]:
@@ -155,7 +158,8 @@ def _navigator_stage(name: str) -> Stage:
         ten, agent, cwp = _navigator_variant(preset, name)
         return {"model": asdict(ten), "train": asdict(preset.ten_train), "agent": asdict(agent), "cwp": cwp}
 
-    return Stage(name, (f"models/{name}",), _model_files(f"models/{name}"), settings, run)
+    needs = ("dataset", "twp", "cwp_depth") if name == "ten_cwp" else ("dataset", "twp")
+    return Stage(name, (f"models/{name}",), _model_files(f"models/{name}"), settings, run, needs)
 
 
 def _link_files(source: Path, target: Path) -> None:
@@ -236,6 +240,7 @@ STAGES: tuple[Stage, ...] = (
         ("shards/train/index.json", "shards/val_unseen/index.json"),
         lambda p: p.collect.to_json(),
         _run_collect,
+        ("dataset",),
     ),
     _predictor_stage("twp", "twp", lambda p: p.twp, "twp_train"),
     _predictor_stage("cwp_depth", "cwp", lambda p: p.cwp_depth, "cwp_train"),
@@ -249,6 +254,7 @@ STAGES: tuple[Stage, ...] = (
         tuple(f"tables/predictor/{name}" for name in (*PREDICTOR_TABLES, FIGURE3)),
         lambda p: {"samples": p.predictor_samples},
         _run_predictor_benchmark,
+        ("dataset", "collect", "twp", "cwp_depth", "cwp_rgbd"),
     ),
     Stage(
         "nav_benchmark",
@@ -256,8 +262,16 @@ STAGES: tuple[Stage, ...] = (
         tuple(f"tables/nav/{name}" for name in NAV_TABLES),
         lambda p: {"episodes": p.nav_episodes, "resolution": p.nav_resolution, "sweep": list(p.sweep)},
         _run_nav_benchmark,
+        ("dataset", "ten", "ten_no_trajectory", "ten_cwp"),
     ),
-    Stage("report", ("report.html",), ("report.html",), lambda p: {"episodes": p.report_episodes}, _run_report),
+    Stage(
+        "report",
+        ("report.html",),
+        ("report.html",),
+        lambda p: {"episodes": p.report_episodes},
+        _run_report,
+        ("dataset", "predictor_benchmark", "nav_benchmark"),
+    ),
 )
 if tuple(stage.name for stage in STAGES) != STAGE_NAMES:  # the parser's names are the stages'
     raise ImportError("trajwp.pipeline.STAGE_NAMES differs from the stages of trajwp.pipeline.reproduce")
@@ -323,6 +337,16 @@ def _settings(stage: Stage, preset: ReproducePreset) -> dict[str, Any]:
     return json.loads(json.dumps(stage.settings(preset)))  # tuples as lists, as the record reads back
 
 
+def dependents(name: str) -> tuple[Stage, ...]:
+    """The stages that read ``name``'s outputs, directly or through others, in order."""
+    changed, found = {name}, []
+    for stage in STAGES:
+        if changed.intersection(stage.needs):
+            changed.add(stage.name)
+            found.append(stage)
+    return tuple(found)
+
+
 def _clear(root: Path, stages: tuple[Stage, ...], record: dict[str, Any]) -> None:
     for stage in stages:
         record["stages"].pop(stage.name, None)
@@ -376,6 +400,11 @@ def reproduce(
                 on_stage(index, stage, skipped)
             if skipped:
                 continue
+            if entry and entry.get("settings") != _settings(stage, preset):  # another recipe: start it again
+                logger.info("stage %s: its settings changed; its outputs and its dependents' are cleared", stage.name)
+                _clear(folder, (stage, *dependents(stage.name)), record)
+                _write_record(folder, record)
+                entry = None
             before = (entry or {}).get("outputs")
             started = time.perf_counter()
             began = datetime.now(timezone.utc).isoformat(timespec="seconds")
@@ -385,8 +414,8 @@ def reproduce(
             missing = [name for name, digest in outputs.items() if digest is None]
             if missing:
                 raise TrajwpError(f"stage {stage.name}: finished without writing {', '.join(missing)}")
-            if before and before != outputs:  # new inputs for everything after it
-                _clear(folder, STAGES[index + 1 :], record)
+            if before and before != outputs:  # new inputs for the stages that read them
+                _clear(folder, dependents(stage.name), record)
             record["stages"][stage.name] = {
                 "settings": _settings(stage, preset),
                 "seed": preset.seed,
@@ -399,4 +428,13 @@ def reproduce(
         return record
 
 
-__all__ = ["RECORD_FILE", "STAGES", "STAGE_NAMES", "Stage", "output_checksums", "read_record", "reproduce"]
+__all__ = [
+    "RECORD_FILE",
+    "STAGES",
+    "STAGE_NAMES",
+    "Stage",
+    "dependents",
+    "output_checksums",
+    "read_record",
+    "reproduce",
+]

@@ -124,6 +124,8 @@ def _init_distributed(device: str) -> _Distributed:
         return _Distributed()
     import torch.distributed as dist
 
+    if device == "cuda":  # one GPU per process on a node: "cuda" is then this process's own
+        torch.cuda.set_device(int(os.environ.get("LOCAL_RANK", "0")))
     if not dist.is_initialized():
         dist.init_process_group("nccl" if device == "cuda" else "gloo")
     return _Distributed(dist.get_rank(), dist.get_world_size())

@@ -1,0 +1,95 @@
+"""The shipped checkpoints: ``trajwp ship`` writes a reproduction's models in half precision with their
+provenance, ``--ckpt shipped`` loads them by name, ``make demo``'s episodes are the benchmark's own, and
+the checkpoints in the repository are what the README says they are."""
+
+from __future__ import annotations
+
+import gzip
+import json
+
+import pytest
+import torch
+from safetensors.torch import load_file
+
+from trajwp.cli.main import main
+from trajwp.eval.harness import EvalConfig, evaluate
+from trajwp.pipeline.shipped import MODELS, SHIPPED_DIR, SHIPPED_DIR_VARIABLE, ship_reproduction
+
+pytestmark = pytest.mark.slow
+
+
+@pytest.fixture(scope="module")
+def shipped_tiny(tiny_reproduction, tmp_path_factory):
+    out, _, _ = tiny_reproduction
+    target = tmp_path_factory.mktemp("shipped") / "shipped"
+    return out, target, ship_reproduction(out, target)
+
+
+def test_ship_writes_half_precision_models_that_name_their_predictors(shipped_tiny):
+    run, target, provenance = shipped_tiny
+    assert (
+        provenance["preset"] == "tiny" and provenance["seed"] == 0 and set(provenance["float32_sha256"]) == set(MODELS)
+    )
+    for name in MODELS:
+        tensors = load_file(str(target / name / "model.safetensors"))
+        full = load_file(str(run / "models" / name / "model.safetensors"))
+        assert tensors.keys() == full.keys()
+        for key, value in tensors.items():
+            assert value.dtype == (torch.float16 if full[key].is_floating_point() else full[key].dtype), key
+            torch.testing.assert_close(value.float(), full[key].float(), rtol=1e-3, atol=1e-3)
+    assert json.loads((target / "ten" / "config.json").read_text())["twp"] == "../twp"
+    assert json.loads((target / "ten_cwp" / "config.json").read_text())["cwp"] == "../cwp_depth"
+    assert (target / "tables" / "nav" / "table3.md").read_text() == (run / "tables" / "nav" / "table3.md").read_text()
+    vocab = json.loads((target / "vocab.json").read_text())["word_list"]
+    with gzip.open(run / "data" / "train" / "train.json.gz", "rt") as handle:
+        assert vocab == json.load(handle)["instruction_vocab"]["word_list"]
+
+
+def test_ckpt_shipped_evaluates_the_shipped_navigator_of_each_agent(shipped_tiny, monkeypatch, tmp_path):
+    run, target, _ = shipped_tiny
+    monkeypatch.setenv(SHIPPED_DIR_VARIABLE, str(target))
+    config = EvalConfig(agent="cwp", resolution=32, checkpoint="shipped")
+    metrics = evaluate(run / "data", "val_unseen", tmp_path / "cwp", config, episodes=1)
+    recorded = json.loads((tmp_path / "cwp" / "run.json").read_text())
+    assert metrics["episodes"] == 1 and recorded["recorded"]["checkpoint"] == str(target / "ten_cwp")
+
+
+def test_ckpt_shipped_without_shipped_checkpoints_is_one_line(small_dataset, monkeypatch, tmp_path, capsys):
+    monkeypatch.setenv(SHIPPED_DIR_VARIABLE, str(tmp_path / "empty"))
+    argv = ["eval", "nav", "--data", str(small_dataset[0]), "--split", "val_unseen", "--agent", "twp"]
+    assert main([*argv, "--ckpt", "shipped", "--out", str(tmp_path / "run")]) == 2
+    assert "no shipped 'ten' checkpoint" in capsys.readouterr().err
+
+
+def test_held_out_scenes_alone_give_the_benchmarks_own_val_unseen_files(small_dataset, tmp_path):
+    from trajwp.data.dataset import DatasetConfig, generate_dataset
+    from trajwp.sim.episodes import read_split
+
+    data, _ = small_dataset
+    config = DatasetConfig(  # the small_dataset fixture's
+        train_scenes=2, val_unseen_scenes=1, episodes_per_scene=8, val_seen_per_scene=3, seed=3, two_storey_share=0.0
+    )
+    vocab = read_split(data / "train" / "train.json.gz").vocab
+    generate_dataset(tmp_path / "held_out", config, workers=1, held_out_only=True, vocab=vocab)
+    for name in ("val_unseen.json.gz", "val_unseen_gt.json.gz"):
+        assert (tmp_path / "held_out" / "val_unseen" / name).read_bytes() == (data / "val_unseen" / name).read_bytes()
+    assert not (tmp_path / "held_out" / "train").exists()
+
+
+@pytest.mark.skipif(not (SHIPPED_DIR / "ten" / "model.safetensors").is_file(), reason="no shipped checkpoints")
+def test_the_repositorys_checkpoints_and_the_demo(tmp_path, capsys):
+    provenance = json.loads((SHIPPED_DIR / "PROVENANCE.json").read_text())
+    assert provenance["preset"] == "small" and "commit" in provenance
+    size = sum(f.stat().st_size for f in SHIPPED_DIR.rglob("*") if f.is_file())
+    assert size <= 40 * 2**20
+    out = tmp_path / "demo"
+    argv = ["demo", "--out", str(out), "--episodes", "2", "--resolution", "32", "--workers", "1", "--json"]
+    assert main(argv) == 0
+    shown = json.loads(capsys.readouterr().out)
+    assert set(shown["metrics"]) == {"TWP + TEN (twp)", "CWP + TEN (cwp)"}
+    again = evaluate(
+        out / "data", "val_unseen", tmp_path / "eval", EvalConfig(agent="twp", resolution=32, checkpoint="shipped"), 2
+    )
+    assert again == shown["metrics"]["TWP + TEN (twp)"]  # the demo's figures are what eval nav prints
+    page = (out / "report.html").read_text()
+    assert "Table 3: navigation" in page and page.count('<details class="episode"') == 2
