@@ -28,30 +28,8 @@ def test_ray_tasks_give_the_rows_of_the_process_pool_and_resume(small_dataset, t
     out, _ = small_dataset
     config = EvalConfig(agent="random", resolution=8)
     pool = evaluate(out, "val_unseen", tmp_path / "pool", config, episodes=4, workers=2)
-    assert (
-        main(
-            [
-                "eval",
-                "nav",
-                "--data",
-                str(out),
-                "--split",
-                "val_unseen",
-                "--agent",
-                "random",
-                "--resolution",
-                "8",
-                "--episodes",
-                "2",
-                "--ray",
-                "--workers",
-                "2",
-                "--out",
-                str(tmp_path / "ray"),
-            ]
-        )
-        == 0
-    )
+    argv = ["eval", "nav", "--data", str(out), "--split", "val_unseen", "--agent", "random", "--resolution", "8"]
+    assert main([*argv, "--episodes", "2", "--ray", "--workers", "2", "--out", str(tmp_path / "ray")]) == 0
     assert len(read_results(tmp_path / "ray" / "episodes.jsonl")) == 2
     resumed = evaluate(out, "val_unseen", tmp_path / "ray", config, episodes=4, workers=2)  # the same run folder
     assert resumed == pool

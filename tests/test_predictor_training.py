@@ -138,7 +138,10 @@ def test_cli_train_eval_benchmark_and_figure(runs, small_shards, tmp_path, capsy
     table1 = (out / "table1.md").read_text()
     assert "CWP depth-only" in table1 and "TWP without guidance" in table1 and "95.84" in table1
     result = json.loads((out / "predictor_benchmark.json").read_text())
-    assert len(result["table2"]) == 3 and len(result["guidance_steps"]) == 6
+    assert len(result["table2"]) == 3 and len(result["guidance_steps"]) == 7
+    rows = {row["name"]: row["metrics"] for row in result["guidance_steps"] + result["table1"]}
+    in_cells = rows["TWP (guidance on the last 3 steps)"]
+    assert rows["last 3 of 10 steps, J_safe in metres"] != in_cells  # the units reach the sampler
     sampling = [row["name"] for row in result["sampling"]]
     assert sampling == [
         f"{s}, {n} steps (last {min(3, n)} guided)" for s, n in (("DDPM", 10), ("DDIM", 10), ("DDIM", 5), ("DDIM", 3))

@@ -133,6 +133,8 @@ def predictor_benchmark(
             jobs.append(
                 ("guidance_steps", f"{end} {steps} of 10 steps", Path(twp), True, _guidance(end, steps), None, False)
             )
+    in_metres = {"guidance": _guidance("last")["guidance"] | {"cost_in_cells": False}}
+    jobs.append(("guidance_steps", "last 3 of 10 steps, J_safe in metres", Path(twp), True, in_metres, None, False))
     for sampler, steps in sampling_rows(int(read_checkpoint_config(twp)["config"]["diffusion_steps"])):
         overrides = {"sampler": sampler, "inference_steps": steps} | _guidance("last", min(3, steps))
         name = f"{sampler.upper()}, {steps} steps (last {min(3, steps)} guided)"
