@@ -231,3 +231,19 @@ def test_cli_dataset_generate(tmp_path, capsys):
     assert code == 0
     manifest = json.loads(capsys.readouterr().out)
     assert manifest["episodes"] == {"train": 3, "val_seen": 1, "val_unseen": 3}
+
+
+def test_spread_takes_the_episodes_evenly_over_the_split(small_dataset):
+    from trajwp.eval.harness import select_episodes
+    from trajwp.sim.episodes import read_split
+
+    episodes = read_split(small_dataset[0] / "train" / "train.json.gz").episodes
+    ids = [e.episode_id for e in episodes]
+    n = len(ids)
+    assert [e.episode_id for e in select_episodes(episodes, 3, spread=True)] == [
+        ids[0],
+        ids[round((n - 1) / 2)],
+        ids[-1],
+    ]
+    assert select_episodes(episodes, 3) == episodes[:3] and select_episodes(episodes, n + 5, spread=True) == episodes
+    assert {e.scene_id for e in select_episodes(episodes, 2, spread=True)} == {e.scene_id for e in episodes}

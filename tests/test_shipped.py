@@ -22,10 +22,10 @@ pytestmark = pytest.mark.slow
 def shipped_tiny(tiny_reproduction, tmp_path_factory):
     out, _, _ = tiny_reproduction
     target = tmp_path_factory.mktemp("shipped") / "shipped"
-    return out, target, ship_reproduction(out, target)
+    return out, target, ship_reproduction(out, target, half=True)
 
 
-def test_ship_writes_half_precision_models_that_name_their_predictors(shipped_tiny):
+def test_ship_writes_models_that_name_their_predictors_in_half_precision_if_asked(shipped_tiny, tmp_path):
     run, target, provenance = shipped_tiny
     assert (
         provenance["preset"] == "tiny" and provenance["seed"] == 0 and set(provenance["float32_sha256"]) == set(MODELS)
@@ -37,6 +37,11 @@ def test_ship_writes_half_precision_models_that_name_their_predictors(shipped_ti
         for key, value in tensors.items():
             assert value.dtype == (torch.float16 if full[key].is_floating_point() else full[key].dtype), key
             torch.testing.assert_close(value.float(), full[key].float(), rtol=1e-3, atol=1e-3)
+    full_precision = ship_reproduction(run, tmp_path / "full")
+    assert full_precision["precision"] == "float32" and provenance["precision"].startswith("float16")
+    assert (tmp_path / "full" / "twp" / "model.safetensors").read_bytes() == (
+        run / "models/twp/model.safetensors"
+    ).read_bytes()
     assert json.loads((target / "ten" / "config.json").read_text())["twp"] == "../twp"
     assert json.loads((target / "ten_cwp" / "config.json").read_text())["cwp"] == "../cwp_depth"
     assert (target / "tables" / "nav" / "table3.md").read_text() == (run / "tables" / "nav" / "table3.md").read_text()

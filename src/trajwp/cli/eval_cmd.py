@@ -42,6 +42,11 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     )
     nav.add_argument("--guidance-end", choices=("first", "last"), default=None, help="which end they are counted from")
     nav.add_argument("--episodes", type=int_at_least(1), default=None, help="only the first N episodes")
+    nav.add_argument(
+        "--spread",
+        action="store_true",
+        help="--episodes N spread evenly over the split (whose episodes come scene by scene)",
+    )
     nav.add_argument("--workers", type=int_at_least(1), default=1, help="processes (default 1)")
     nav.add_argument(
         "--ray",
@@ -107,6 +112,7 @@ def cmd_nav(args: argparse.Namespace) -> int:
         progress=report,
         overwrite=args.overwrite,
         use_ray=args.ray,
+        spread=args.spread,
     )
     bar.close()
     emit(metrics, args.json, format_table(metrics))

@@ -90,7 +90,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         help="an agent and its navigator run: twp=RUN (the full agent), twp-no-ten=RUN, twp-no-guidance=RUN, cwp=RUN",
     )
     nav.add_argument("--out", required=True, help="folder for table3.md, table4.md, figure5.png, nav_benchmark.json")
-    nav.add_argument("--episodes", type=int_at_least(1), default=None, help="only the first N episodes of each split")
+    nav.add_argument(
+        "--episodes", type=int_at_least(1), default=None, help="N episodes of each split, spread evenly over it"
+    )
     nav.add_argument("--workers", type=int_at_least(1), default=1, help="processes (default 1)")
     nav.add_argument("--resolution", type=resolution_value, default=128, help="panorama side in pixels (default 128)")
     nav.add_argument(

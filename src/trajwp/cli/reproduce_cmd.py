@@ -17,8 +17,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         description=(
             "Stages: " + ", ".join(STAGE_NAMES) + ". A finished stage whose outputs still have the checksums in "
             "OUT/reproduce.json is skipped; an unfinished one resumes (episodes, shards and epochs are its units). "
-            "Presets: tiny (CI, a few minutes), small (the shipped checkpoints' recipe, about 1.5 hours on 2 "
-            "cores), paper (full size, about 3 days on 2 cores); their settings are in trajwp.pipeline.presets."
+            "Presets: tiny (CI, about 2 minutes), small (the shipped checkpoints' recipe, about 1 hour on 2 "
+            "cores), paper (full size, about 2 days on 2 cores, estimated); their settings are in "
+            "trajwp.pipeline.presets."
         ),
     )
     reproduce.add_argument("--preset", choices=PRESET_NAMES, default="small", help="the recipe (default small)")
@@ -26,6 +27,12 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     reproduce.add_argument("--seed", type=seed_value, default=0, help="every seed of the recipe (default 0)")
     reproduce.add_argument("--from", dest="start", choices=STAGE_NAMES, default=None, help="rerun from this stage")
     reproduce.add_argument("--workers", type=int_at_least(1), default=None, help="processes (default: the preset's)")
+    reproduce.add_argument(
+        "--device",
+        choices=("cpu", "cuda"),
+        default=None,
+        help="where the navigators train (default: the preset's, cpu)",
+    )
     add_output_arguments(reproduce)
     reproduce.set_defaults(func=cmd_reproduce)
     report = subparsers.add_parser(
@@ -39,10 +46,11 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     report.set_defaults(func=cmd_report)
     ship = subparsers.add_parser(
         "ship",
-        help="write a finished reproduction's models (half precision), tables and provenance as --ckpt shipped",
+        help="write a finished reproduction's models, tables and provenance as the checkpoints of --ckpt shipped",
     )
     ship.add_argument("--run", required=True, help="a finished reproduction folder")
     ship.add_argument("--to", default=None, help="the folder to write (default: the package's own, src/trajwp/shipped)")
+    ship.add_argument("--half", action="store_true", help="float16 weights (half the size; check the metrics)")
     add_output_arguments(ship)
     ship.set_defaults(func=cmd_ship)
 
@@ -55,7 +63,9 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
 
     preset = PRESETS[args.preset].with_seed(args.seed)
     if args.workers is not None:
-        preset = replace(preset, workers=args.workers)
+        preset = replace(preset, workers=args.workers, ten_train=replace(preset.ten_train, workers=args.workers))
+    if args.device is not None:
+        preset = replace(preset, ten_train=replace(preset.ten_train, device=args.device))
     overall = progress(total=len(STAGES), desc=f"reproduce {preset.name}", unit="stage", position=0, leave=True)
     bars: list = []
 
@@ -102,6 +112,6 @@ def cmd_ship(args: argparse.Namespace) -> int:
     from trajwp.pipeline.shipped import SHIPPED_DIR, ship_reproduction
 
     target = args.to or SHIPPED_DIR
-    provenance = ship_reproduction(args.run, target)
+    provenance = ship_reproduction(args.run, target, args.half)
     emit(provenance, args.json, [f"wrote {target}: preset {provenance['preset']}, seed {provenance['seed']}"])
     return 0

@@ -230,6 +230,7 @@ def evaluate(
     progress: Callable[[int, int], None] | None = None,
     overwrite: bool = False,
     use_ray: bool = False,
+    spread: bool = False,
 ) -> dict[str, Any]:
     """Evaluate an agent on a split; returns the means (``ne``, ``osr``, ``sr``, ``spl``, ``ndtw``,
     ``sdtw``, ``path_length``, ``steps``, ``cr``, ``episodes``).
@@ -238,7 +239,8 @@ def evaluate(
         data_dir: the dataset folder holding ``{split}/{split}.json.gz``.
         split: the split's name.
         out_dir: the run folder (``episodes.jsonl``, ``summary.json``).
-        episodes: evaluate only the first N episodes of the split.
+        episodes: evaluate only N episodes of the split: its first N, or with ``spread`` N spread evenly
+            over it (the split's episodes come scene by scene, so its first N may all be one scene's).
         workers: processes.
         scenes_dir: where ``scene_id`` resolves (default: ``data_dir``; for R2R-CE, the folder holding
             ``mp3d/``).
@@ -267,7 +269,7 @@ def evaluate(
     require(episodes is None or episodes >= 1, "evaluate", "episodes", episodes, "None or >= 1")
     require(workers >= 1, "evaluate", "workers", workers, ">= 1 processes")
     loaded: EpisodeSplit = read_split(split_file)
-    chosen = loaded.episodes[:episodes] if episodes is not None else loaded.episodes
+    chosen = select_episodes(loaded.episodes, episodes, spread)
     if not chosen:
         raise EpisodeError(f"{split_file}: the split has no episodes to evaluate")
     if any(not e.goals for e in chosen):
@@ -282,6 +284,15 @@ def evaluate(
         recorded = {"data": str(data.resolve()), "scenes": str(scenes.resolve()), "checkpoint": cfg.checkpoint}
         claim_run(out, "eval nav", run_identity(cfg, split_file), overwrite, RESULT_FILES, recorded=recorded)
         return _evaluate_into(out, cfg, loaded, chosen, paths, agent_kwargs, workers, split, progress, use_ray)
+
+
+def select_episodes(episodes: list[Episode], count: int | None, spread: bool = False) -> list[Episode]:
+    """``count`` of ``episodes`` (None: all): the first ones, or evenly spaced over the list with ``spread``."""
+    if count is None or count >= len(episodes):
+        return list(episodes)
+    if not spread:
+        return list(episodes[:count])
+    return [episodes[i] for i in np.linspace(0, len(episodes) - 1, count).round().astype(int)]
 
 
 def run_identity(cfg: EvalConfig, split_file: Path) -> dict[str, Any]:

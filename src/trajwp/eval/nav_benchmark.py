@@ -120,7 +120,7 @@ def nav_benchmark(
     Args:
         agents: agent name (``twp``, ``twp-no-ten``, ``twp-no-guidance``, ``cwp``) -> navigator run folder;
             ``twp`` is the full agent of Table 3 and Figure 5.
-        episodes: the first N episodes of each split (None: all).
+        episodes: N episodes of each split, spread evenly over it (None: all).
         sweep: Figure 5's guided-step counts (empty: no figure).
     """
     out = Path(out)
@@ -140,7 +140,7 @@ def nav_benchmark(
         config = EvalConfig(
             agent=agent, resolution=resolution, checkpoint=str(agents[agent]), guidance_steps=steps, guidance_end=end
         )
-        metrics = evaluate(data, split, out / "runs" / name, config, episodes=episodes, workers=workers)
+        metrics = evaluate(data, split, out / "runs" / name, config, episodes=episodes, workers=workers, spread=True)
         runs[name] = {"agent": agent, "split": split, "guidance_steps": steps, "guidance_end": end, "metrics": metrics}
         if progress:
             progress(i + 1, len(jobs))
@@ -165,6 +165,7 @@ def nav_benchmark(
     result = {
         "data": str(data),
         "episodes": episodes,
+        "episodes_spread": True,
         "agents": {k: str(v) for k, v in agents.items()},
         "runs": runs,
         "paper": {"table3": PAPER_TABLE3, "table4": {k: v[1] for k, v in PAPER_TABLE4.items()}},

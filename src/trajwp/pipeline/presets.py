@@ -149,7 +149,7 @@ def _small() -> ReproducePreset:
             episodes=300, epochs=5, dagger_rounds=1, dagger_episodes=100, dagger_epochs=2, val_episodes=0
         ),
         nav_episodes=48,
-        expected="about 1.5 hours on 2 cores",
+        expected="about 1 hour 5 minutes on 2 cores",
     )
 
 
@@ -165,7 +165,7 @@ def _paper() -> ReproducePreset:
         cwp_train=TrainConfig(epochs=20),
         ten=TENConfig(),
         ten_train=NavigatorTrainConfig(epochs=10, dagger_rounds=3, dagger_episodes=1000, dagger_epochs=3),
-        expected="about 3 days on 2 cores; about 10 hours with the training on one GPU (--device cuda)",
+        expected="about 2 days on 2 cores (estimated); about half a day with 16 cores and one GPU (--device cuda)",
     )
 
 

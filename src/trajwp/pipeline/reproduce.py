@@ -125,6 +125,9 @@ def _predictor_stage(folder: str, kind: str, model: Callable[[ReproducePreset], 
     return Stage(folder, (f"models/{folder}",), _model_files(f"models/{folder}"), settings, run, ("collect",))
 
 
+_WHERE_IT_RUNS = ("workers", "threads", "device")  # not what is trained: a resume may change them
+
+
 def _navigator_variant(preset: ReproducePreset, name: str) -> tuple[Any, Any, str | None]:
     """(TEN config, agent config, CWP folder) of a navigator stage."""
     if name == "ten_no_trajectory":
@@ -156,7 +159,8 @@ def _navigator_stage(name: str) -> Stage:
 
     def settings(preset: ReproducePreset) -> dict[str, Any]:
         ten, agent, cwp = _navigator_variant(preset, name)
-        return {"model": asdict(ten), "train": asdict(preset.ten_train), "agent": asdict(agent), "cwp": cwp}
+        train = {k: v for k, v in asdict(preset.ten_train).items() if k not in _WHERE_IT_RUNS}
+        return {"model": asdict(ten), "train": train, "agent": asdict(agent), "cwp": cwp}
 
     needs = ("dataset", "twp", "cwp_depth") if name == "ten_cwp" else ("dataset", "twp")
     return Stage(name, (f"models/{name}",), _model_files(f"models/{name}"), settings, run, needs)
@@ -260,7 +264,7 @@ STAGES: tuple[Stage, ...] = (
         "nav_benchmark",
         ("tables/nav",),
         tuple(f"tables/nav/{name}" for name in NAV_TABLES),
-        lambda p: {"episodes": p.nav_episodes, "resolution": p.nav_resolution, "sweep": list(p.sweep)},
+        lambda p: {"episodes": p.nav_episodes, "spread": True, "resolution": p.nav_resolution, "sweep": list(p.sweep)},
         _run_nav_benchmark,
         ("dataset", "ten", "ten_no_trajectory", "ten_cwp"),
     ),

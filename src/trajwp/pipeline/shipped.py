@@ -1,6 +1,6 @@
 """The checkpoints that ship with trajwp (``--ckpt shipped``), and how a reproduction becomes them.
 
-``src/trajwp/shipped/`` holds the ``small`` reproduction's models in half precision, each a
+``src/trajwp/shipped/`` holds the ``small`` reproduction's models (float32), each a
 ``model.safetensors`` + ``config.json`` as training wrote it (the navigators name their predictors
 relative to themselves, ``../twp``), its tables and figures (``tables/``), the train split's
 vocabulary (``vocab.json``, which the navigator's word encoder was sized to and ``make demo``
@@ -61,12 +61,15 @@ def resolve_checkpoint(reference: str | None, agent: str | None = None) -> str |
     return str(shipped_folder(AGENT_MODELS.get(agent, "ten") if agent else "twp"))
 
 
-def _half_precision(source: Path, target: Path) -> None:
+def _copy_weights(source: Path, target: Path, half: bool) -> None:
     from safetensors.torch import load_file, save_file
 
+    target.mkdir(parents=True, exist_ok=True)
+    if not half:
+        shutil.copy2(source / WEIGHTS_FILE, target / WEIGHTS_FILE)
+        return
     tensors = load_file(str(source / WEIGHTS_FILE))
     halved = {k: v.half() if v.is_floating_point() else v for k, v in tensors.items()}
-    target.mkdir(parents=True, exist_ok=True)
     tmp = target / f".{WEIGHTS_FILE}.tmp"
     save_file(halved, str(tmp))
     os.replace(tmp, target / WEIGHTS_FILE)
@@ -83,8 +86,14 @@ def _shipped_config(source: Path) -> dict[str, Any]:
     return data
 
 
-def ship_reproduction(run: str | os.PathLike[str], target: str | os.PathLike[str] = SHIPPED_DIR) -> dict[str, Any]:
+def ship_reproduction(
+    run: str | os.PathLike[str], target: str | os.PathLike[str] = SHIPPED_DIR, half: bool = False
+) -> dict[str, Any]:
     """Write the models, tables and provenance of a finished reproduction as the shipped checkpoints.
+
+    Args:
+        half: store the weights in float16 (half the size). The small preset's are stored in float32:
+            in float16 the full agent's SR on the 48 benchmark episodes moved from 41.7 % to 29.2 %.
 
     Raises:
         TrajwpError: ``run`` is not a finished reproduction (the first missing stage named).
@@ -106,7 +115,7 @@ def ship_reproduction(run: str | os.PathLike[str], target: str | os.PathLike[str
     sources = {}
     for name in MODELS:
         source = run / "models" / name
-        _half_precision(source, staging / name)
+        _copy_weights(source, staging / name, half)
         write_bytes_atomic(staging / name / CONFIG_FILE, json.dumps(_shipped_config(source), indent=1).encode())
         sources[name] = file_digest(source / WEIGHTS_FILE)
     for table in SHIPPED_TABLES:
@@ -122,7 +131,7 @@ def ship_reproduction(run: str | os.PathLike[str], target: str | os.PathLike[str
         "seed": record["seed"],
         "commit": record.get("commit"),
         "shipped": datetime.now(timezone.utc).isoformat(timespec="seconds"),
-        "precision": "float16 (trained in float32)",
+        "precision": "float16 (trained in float32)" if half else "float32",
         "float32_sha256": sources,
         "stages": {
             name: {k: v for k, v in entry.items() if k != "outputs"} for name, entry in record["stages"].items()
