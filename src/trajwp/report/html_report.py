@@ -193,10 +193,19 @@ def episode_svg(scene, pathfinder, episode, rows: dict[str, dict[str, Any]]) -> 
         )
         parts.append("".join(group) + "</g>")
     start = np.asarray(episode.start_position, dtype=np.float64)
-    parts.append(f'<circle class="start" cx="{start[0]:.3f}" cy="{start[2]:.3f}" r="0.2"/>')
-    parts.append(f'<circle class="goal" cx="{goal[0]:.3f}" cy="{goal[2]:.3f}" r="0.2"/>')
+    parts.append(
+        f'<circle class="start" cx="{start[0]:.3f}" cy="{start[2]:.3f}" r="0.25"><title>start</title></circle>'
+    )
+    parts.append(f'<polygon class="goal" points="{_points(_star(goal[[0, 2]]))}"><title>goal</title></polygon>')
     parts.append("</svg>")
     return "".join(parts), steps
+
+
+def _star(centre: np.ndarray, outer: float = 0.45, inner: float = 0.18) -> np.ndarray:
+    """(10, 2) corners of a five-pointed star around ``centre`` (metres)."""
+    angles = np.pi / 2 + np.arange(10) * np.pi / 5
+    radii = np.where(np.arange(10) % 2 == 0, outer, inner)
+    return centre + np.stack([radii * np.cos(angles), -radii * np.sin(angles)], axis=1)
 
 
 def _metrics_line(row: dict[str, Any]) -> str:
@@ -268,7 +277,7 @@ svg .other{stroke:#2ca02c;stroke-width:2;stroke-dasharray:6 3}
 svg .candidate{stroke:#555;stroke-width:1}svg .chosen{stroke:#ff7f0e;stroke-width:4}
 svg .reachable{fill:gold;stroke:#000;stroke-width:.02}svg .unreachable{fill:#1f77b4;stroke:#000;stroke-width:.02}
 svg .ghost{fill:none;stroke:magenta;stroke-width:.04}svg .here{fill:#000}
-svg .start{fill:#2ca02c;stroke:#000;stroke-width:.03}svg .goal{fill:#d62728;stroke:#000;stroke-width:.03}
+svg .start{fill:#fff;stroke:#2ca02c;stroke-width:.12}svg .goal{fill:#d62728;stroke:#000;stroke-width:.05}
 svg .goal-radius{fill:none;stroke:#d62728;stroke-width:.04;stroke-dasharray:.2 .1}
 .legend span{margin-right:1em}.instruction{font-style:italic}
 """
@@ -310,7 +319,8 @@ _SCRIPT = """
 """
 
 _LEGEND = (
-    '<p class="legend"><span style="color:#1f77b4">━ reference path</span>'
+    '<p class="legend"><span style="color:#2ca02c">◯ start</span><span style="color:#d62728">★ goal</span>'
+    '<span style="color:#1f77b4">━ reference path</span>'
     '<span style="color:#d62728">━ executed path</span><span style="color:#2ca02c">┅ other agent</span>'
     '<span style="color:#ff7f0e">━ chosen trajectory</span><span>● candidate reachable (yellow) / '
     'unreachable (blue)</span><span style="color:magenta">○ ghost</span></p>'
