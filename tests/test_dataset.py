@@ -86,3 +86,32 @@ def test_same_seed_same_files(small_dataset, tmp_path):
     for split in SPLITS:
         for name in (f"{split}.json.gz", f"{split}_gt.json.gz"):
             assert (tmp_path / "again" / split / name).read_bytes() == (out / split / name).read_bytes()
+
+
+def test_a_killed_generation_resumes_scene_by_scene_to_the_same_files(tmp_path, monkeypatch):
+    import trajwp.data.dataset as dataset_module
+    from trajwp.data.dataset import SCENES_DONE, DatasetConfig, generate_dataset
+
+    config = DatasetConfig(
+        train_scenes=2, val_unseen_scenes=1, episodes_per_scene=2, val_seen_per_scene=1, seed=4, two_storey_share=0.0
+    )
+    generate_dataset(tmp_path / "whole", config)
+    real, built = dataset_module._generate_scene_result, []
+
+    def dies_at_the_third(out, index, held_out, cfg):
+        if len(built) == 2:
+            raise KeyboardInterrupt  # the kill
+        built.append(index)
+        return real(out, index, held_out, cfg)
+
+    monkeypatch.setattr(dataset_module, "_generate_scene_result", dies_at_the_third)
+    with pytest.raises(KeyboardInterrupt):
+        generate_dataset(tmp_path / "killed", config)
+    assert sorted(p.stem for p in (tmp_path / "killed" / SCENES_DONE).iterdir()) == ["0", "1"]
+    built.clear()
+    monkeypatch.setattr(dataset_module, "_generate_scene_result", lambda *a: built.append(a[1]) or real(*a))
+    generate_dataset(tmp_path / "killed", config)
+    assert built == [2]  # only the scene the kill stopped is built again
+    assert not (tmp_path / "killed" / SCENES_DONE).exists()
+    for name in ("train/train.json.gz", "val_unseen/val_unseen_gt.json.gz", "dataset.json"):
+        assert (tmp_path / "killed" / name).read_bytes() == (tmp_path / "whole" / name).read_bytes(), name

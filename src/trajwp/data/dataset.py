@@ -17,6 +17,8 @@ from __future__ import annotations
 import json
 import logging
 import os
+import pickle
+import shutil
 import time
 from dataclasses import asdict, dataclass, replace
 from pathlib import Path
@@ -135,8 +137,28 @@ class _SceneResult:
     paths: dict[str, list[GeneratedPath]]
 
 
+SCENES_DONE = ".scenes_done"  # per finished scene its episodes, so that a killed generation resumes
+
+
 def _build_scene(out: str, index: int, held_out: bool, cfg: DatasetConfig) -> _SceneResult:
-    """One scene: generate and save it, its graph and its episodes (runs in a worker process)."""
+    """One scene: generate and save it, its graph and its episodes (runs in a worker process); a scene a
+    killed run of the same config finished is read back instead."""
+    done = Path(out) / SCENES_DONE / f"{index}.pkl"
+    key = (dataset_config_json(cfg), GENERATOR_VERSION if cfg.style == "clean" else CLUTTERED_VERSION, held_out)
+    if done.is_file():
+        try:
+            saved_key, saved = pickle.loads(done.read_bytes())
+        except (OSError, pickle.UnpicklingError, EOFError, ValueError):
+            saved_key = None
+        if saved_key == key:
+            return saved
+    result = _generate_scene_result(out, index, held_out, cfg)
+    done.parent.mkdir(parents=True, exist_ok=True)
+    write_bytes_atomic(done, pickle.dumps((key, result)))
+    return result
+
+
+def _generate_scene_result(out: str, index: int, held_out: bool, cfg: DatasetConfig) -> _SceneResult:
     rng = np.random.default_rng([cfg.seed, index])
     scene = _generate_scene(cfg, index)
     folder = Path(out) / "scenes" / f"apt_{index:04d}"
@@ -230,6 +252,7 @@ def generate_dataset(
         "vocab_size": len(vocab.word_list),
     } | ({"held_out_only": True} if held_out_only else {})
     write_bytes_atomic(out / "dataset.json", json.dumps(manifest, indent=1).encode())
+    shutil.rmtree(out / SCENES_DONE, ignore_errors=True)
     return manifest | {"seconds": round(time.perf_counter() - started, 2)}  # not in the file: same seed, same bytes
 
 

@@ -19,7 +19,7 @@ The stages, in order (``STAGE_NAMES``), each writing under the reproduction fold
 ``DIR/reproduce.json`` records the preset, the seed, the commit and, per finished stage, its settings,
 the commit that ran it, its duration and the sha256 of its outputs. A stage is skipped when its record is there and its outputs
 still have those checksums; otherwise it runs, and every stage resumes what a killed run left
-(episodes, shards and epochs are its units; the dataset is one unit). When a stage's settings
+(scenes, shards, epochs and episodes are its units). When a stage's settings
 changed, it and the stages that read its outputs (``Stage.needs``, followed through) are cleared and
 run again; so are those readers when a rerun stage's outputs come out different. ``start``
 (``--from``) clears a stage and every later one first.
