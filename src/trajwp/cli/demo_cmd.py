@@ -139,7 +139,7 @@ def _dataset_config(out: Path) -> dict | None:
 
 
 def _oracle_demo(args: argparse.Namespace) -> int:
-    args.seed = args.seed or 0
+    seed = 0 if args.seed is None else args.seed
     from PIL import Image
 
     from trajwp.sim.config import CameraConfig
@@ -150,11 +150,11 @@ def _oracle_demo(args: argparse.Namespace) -> int:
     from trajwp.viz.topdown import draw_topdown, panorama_strip, save_figure
 
     out = ensure_folder(args.out)
-    scene = generate_apartment(args.seed)
+    scene = generate_apartment(seed)
     save_scene(scene, out / "scene")
     sim = EmbeddedSimulator(scene, camera=CameraConfig(resolution=args.resolution))
     pf = sim.pathfinder
-    rng = np.random.default_rng(args.seed)
+    rng = np.random.default_rng(seed)
     start, goal, distance = pf.random_navigable_point(rng), None, 0.0
     for _ in range(200):
         candidate = pf.random_navigable_point(rng)
@@ -177,7 +177,7 @@ def _oracle_demo(args: argparse.Namespace) -> int:
     length = sim.agent.path_length
     reference = pf.shortest_path(start, goal)
     room = scene.room_at(goal[0], goal[2])
-    title = f"seed {args.seed}: oracle from start to goal ({room.type if room else 'goal'}), geodesic {distance:.2f} m"
+    title = f"seed {seed}: oracle from start to goal ({room.type if room else 'goal'}), geodesic {distance:.2f} m"
     fig = draw_topdown(
         scene,
         pf,
