@@ -8,7 +8,6 @@ import argparse
 import html
 import json
 import math
-from pathlib import Path
 
 import numpy as np
 
@@ -24,8 +23,15 @@ from trajwp.cli.common import (
 )
 
 DEMO_AGENTS = {"TWP + TEN (twp)": "twp", "CWP + TEN (cwp)": "cwp"}
-DEMO_METRICS = (("sr", "SR", 100), ("spl", "SPL", 100), ("ne", "NE (m)", 1), ("osr", "OSR", 100))
-DEMO_METRICS += (("ndtw", "nDTW", 100), ("path_length", "path (m)", 1), ("cr", "CR", 1))
+DEMO_METRICS = (  # (key, shown as, scale)
+    ("sr", "SR", 100),
+    ("spl", "SPL", 100),
+    ("ne", "NE (m)", 1),
+    ("osr", "OSR", 100),
+    ("ndtw", "nDTW", 100),
+    ("path_length", "path (m)", 1),
+    ("cr", "CR", 1),
+)
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -60,7 +66,7 @@ def cmd_demo(args: argparse.Namespace) -> int:
 def _agent_demo(args: argparse.Namespace) -> int:
     from dataclasses import replace
 
-    from trajwp.data.dataset import DatasetConfig, dataset_config_json, generate_dataset
+    from trajwp.data.dataset import DatasetConfig, generate_dataset, generated_with
     from trajwp.eval.harness import EvalConfig, evaluate
     from trajwp.pipeline.shipped import PROVENANCE_FILE, VOCAB_FILE, shipped_dir, shipped_folder
     from trajwp.report.html_report import write_report
@@ -77,7 +83,7 @@ def _agent_demo(args: argparse.Namespace) -> int:
         seed=trained_on.seed if args.seed is None else args.seed,
         val_unseen_scenes=min(args.scenes, trained_on.val_unseen_scenes),
     )
-    if _dataset_config(out) != dataset_config_json(config):
+    if not generated_with(out / "data", config, held_out_only=True):
         generate_dataset(out / "data", config, workers=args.workers, held_out_only=True, vocab=vocab)
     results = {}
     for label, agent in DEMO_AGENTS.items():
@@ -98,14 +104,12 @@ def _agent_demo(args: argparse.Namespace) -> int:
             overwrite=True,
         )
         bar.close()
-    header = f"{'':>10}" + "".join(f"{label:>20}" for label in results)
-    rows = [header]
-    for key, name, scale in DEMO_METRICS:
-        rows.append(f"{name:>10}" + "".join(f"{scale * m[key]:>20.2f}" for m in results.values()))
+    side_by_side = [(name, [scale * m[key] for m in results.values()]) for key, name, scale in DEMO_METRICS]
+    rows = [f"{'':>10}" + "".join(f"{label:>20}" for label in results)]
+    rows += [f"{name:>10}" + "".join(f"{v:>20.2f}" for v in values) for name, values in side_by_side]
     table = "<table><thead><tr><th></th>" + "".join(f"<th>{html.escape(k)}</th>" for k in results) + "</tr></thead>"
     table += "".join(
-        f"<tr><td>{name}</td>" + "".join(f"<td>{scale * m[key]:.2f}</td>" for m in results.values()) + "</tr>"
-        for key, name, scale in DEMO_METRICS
+        f"<tr><td>{name}</td>" + "".join(f"<td>{v:.2f}</td>" for v in values) + "</tr>" for name, values in side_by_side
     )
     episodes = int(next(iter(results.values()))["episodes"])
     demo = {
@@ -128,14 +132,6 @@ def _agent_demo(args: argparse.Namespace) -> int:
         [f"the shipped agent and the cwp baseline on {episodes} val_unseen episodes:", *rows, f"wrote {report_file}"],
     )
     return 0
-
-
-def _dataset_config(out: Path) -> dict | None:
-    """The config of the episodes an earlier demo generated in ``out`` (None: none there)."""
-    try:
-        return json.loads((out / "data" / "dataset.json").read_text())["config"]
-    except (OSError, ValueError, KeyError):
-        return None
 
 
 def _oracle_demo(args: argparse.Namespace) -> int:

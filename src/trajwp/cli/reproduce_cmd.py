@@ -67,28 +67,25 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
     if args.device is not None:
         preset = replace(preset, ten_train=replace(preset.ten_train, device=args.device))
     overall = progress(total=len(STAGES), desc=f"reproduce {preset.name}", unit="stage", position=0, leave=True)
-    bars: list = []
+    stage_bar = progress(total=None, position=1)
 
     def on_stage(index: int, stage, skipped: bool) -> None:
         overall.set_postfix_str(f"{stage.name}{' (done)' if skipped else ''}")
         overall.update(index - overall.n)
 
     def stage_progress(stage):
-        for bar in bars:
-            bar.close()
-        bars[:] = [progress(total=None, desc=stage.name, position=1)]
+        stage_bar.reset(total=None)
+        stage_bar.set_description(stage.name)
 
         def advance(done: int, total: int | None) -> None:
-            bar = bars[0]
-            if total is not None and bar.total != total:
-                bar.reset(total=total)
-            bar.update(done - bar.n)
+            if total is not None and stage_bar.total != total:
+                stage_bar.reset(total=total)
+            stage_bar.update(done - stage_bar.n)
 
         return advance
 
     record = reproduce(args.out, preset, args.start, stage_progress, on_stage)
-    for bar in bars:
-        bar.close()
+    stage_bar.close()
     overall.update(len(STAGES) - overall.n)
     overall.close()
     lines = [f"wrote {args.out}/report.html and {args.out}/reproduce.json"]

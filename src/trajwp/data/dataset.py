@@ -256,6 +256,21 @@ def generate_dataset(
     return manifest | {"seconds": round(time.perf_counter() - started, 2)}  # not in the file: same seed, same bytes
 
 
+def generated_with(folder: str | os.PathLike[str], cfg: DatasetConfig, held_out_only: bool = False) -> bool:
+    """Whether ``folder`` holds a finished benchmark of ``cfg``: its manifest's config and its split files."""
+    folder = Path(folder)
+    try:
+        manifest = json.loads((folder / "dataset.json").read_text())
+    except (OSError, ValueError):
+        return False
+    splits = ("val_unseen",) if held_out_only else SPLITS
+    return (
+        isinstance(manifest, dict)
+        and manifest.get("config") == dataset_config_json(cfg)
+        and all((folder / split / f"{split}.json.gz").is_file() for split in splits)
+    )
+
+
 def dataset_config_json(cfg: DatasetConfig) -> dict[str, Any]:
     """The manifest's config, with the share of two-storey homes it used; a single-storey dataset's
     without it (as before there were any)."""

@@ -1,7 +1,8 @@
 """The reproduction: its recipes (:mod:`~trajwp.pipeline.presets`), its stages
 (:mod:`~trajwp.pipeline.reproduce`) and the shipped checkpoints (:mod:`~trajwp.pipeline.shipped`).
 
-The names live here, without the heavy imports, for the command line's parser."""
+The names live here, without the heavy imports, for the command line's parser
+(``tests/test_reproduce.py`` checks them against the presets and the stages)."""
 
 PRESET_NAMES = ("tiny", "small", "paper")
 STAGE_NAMES = (

@@ -22,7 +22,6 @@ from trajwp.errors import require, require_seed
 from trajwp.models.config import CWPConfig, EncoderConfig, TWPConfig
 from trajwp.models.navigator_config import TENConfig, TextConfig
 from trajwp.nav.navigator_agent import NavigatorAgentConfig
-from trajwp.pipeline import PRESET_NAMES
 from trajwp.train.navigator_training import NavigatorTrainConfig
 from trajwp.train.predictor_training import TrainConfig
 
@@ -170,8 +169,6 @@ def _paper() -> ReproducePreset:
 
 
 PRESETS: dict[str, ReproducePreset] = {preset.name: preset for preset in (_tiny(), _small(), _paper())}
-if tuple(PRESETS) != PRESET_NAMES:  # the parser's names are the presets'
-    raise ImportError("trajwp.pipeline.PRESET_NAMES differs from the presets of trajwp.pipeline.presets")
 
 
 __all__ = ["FIGURE5_SWEEP", "PRESETS", "ReproducePreset"]

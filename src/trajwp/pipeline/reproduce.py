@@ -40,6 +40,7 @@ from pathlib import Path
 from typing import Any
 
 from trajwp.atomic import write_bytes_atomic
+from trajwp.data.dataset import SPLITS
 from trajwp.errors import TrajwpError
 from trajwp.pipeline import STAGE_NAMES
 from trajwp.pipeline.presets import ReproducePreset
@@ -49,7 +50,6 @@ logger = logging.getLogger(__name__)
 
 RECORD_FILE = "reproduce.json"
 RECORD_VERSION = 1
-SPLITS = ("train", "val_seen", "val_unseen")
 
 StageProgress = Callable[[int, int | None], None]
 
@@ -83,16 +83,10 @@ def _model_files(folder: str) -> tuple[str, ...]:
 
 
 def _run_dataset(root: Path, preset: ReproducePreset, progress: StageProgress) -> None:
-    from trajwp.data.dataset import dataset_config_json, generate_dataset
+    from trajwp.data.dataset import generate_dataset, generated_with
 
-    manifest = root / "data" / "dataset.json"
-    if manifest.is_file():  # generated before (by this stage, or by hand with the same settings)
-        try:
-            same = json.loads(manifest.read_text()).get("config") == dataset_config_json(preset.dataset)
-        except ValueError:
-            same = False
-        if same and all((root / "data" / s / f"{s}.json.gz").is_file() for s in SPLITS):
-            return
+    if generated_with(root / "data", preset.dataset):  # before, by this stage or by hand with the same settings
+        return
     total = preset.dataset.train_scenes + preset.dataset.val_unseen_scenes
     generate_dataset(root / "data", preset.dataset, preset.workers, lambda n: progress(n, total))
 
@@ -277,8 +271,6 @@ STAGES: tuple[Stage, ...] = (
         ("dataset", "predictor_benchmark", "nav_benchmark"),
     ),
 )
-if tuple(stage.name for stage in STAGES) != STAGE_NAMES:  # the parser's names are the stages'
-    raise ImportError("trajwp.pipeline.STAGE_NAMES differs from the stages of trajwp.pipeline.reproduce")
 
 
 # -- the record ------------------------------------------------------------------------------------

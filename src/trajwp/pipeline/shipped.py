@@ -81,8 +81,7 @@ def _shipped_config(source: Path) -> dict[str, Any]:
     for key in ("twp", "cwp"):
         if data.get(key):
             data[key] = f"../{Path(data[key]).name}"
-    for key in ("shards",):  # where it was trained: only a path on the training machine
-        data.pop(key, None)
+    data.pop("shards", None)  # where it was trained: only a path on the training machine
     return data
 
 

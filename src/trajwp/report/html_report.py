@@ -119,26 +119,19 @@ def _decision_indices(path_xz: np.ndarray, decisions: list[dict]) -> list[int]:
     """For each decision, the index of the path point it was taken at (the path in order)."""
     indices, start = [], 0
     for decision in decisions:
-        position = np.asarray(decision["position"], dtype=np.float64)
-        distances = np.linalg.norm(path_xz[start:] - position, axis=1) if start < len(path_xz) else np.zeros(0)
-        index = start + int(np.argmin(distances)) if len(distances) else len(path_xz) - 1
-        indices.append(max(index, 0))
-        start = max(index, start)
+        distances = np.linalg.norm(path_xz[start:] - np.asarray(decision["position"], dtype=np.float64), axis=1)
+        start += int(np.argmin(distances))
+        indices.append(start)
     return indices
 
 
-def _reachable(pathfinder, origin: np.ndarray, candidate: np.ndarray) -> bool:
-    from trajwp.viz.candidates import path_is_reachable
-
-    return path_is_reachable(pathfinder, np.vstack([origin[None], candidate]))
-
-
-def episode_svg(scene, pathfinder, episode, rows: dict[str, dict[str, Any]]) -> tuple[str, int]:
-    """The SVG map of one episode and the number of decisions of its first run's agent.
+def episode_svg(scene, pathfinder, episode, rows: dict[str, dict[str, Any]]) -> str:
+    """The SVG map of one episode, one ``data-step`` group per decision of its first run's agent.
 
     Args:
         rows: run label -> the episode's ``episodes.jsonl`` row; the first run's decisions drive the slider.
     """
+    from trajwp.viz.candidates import path_is_reachable
     from trajwp.viz.topdown import SKIPPED_CATEGORIES, navigability_image, object_outline
 
     x0, x1, z0, z1 = pathfinder.extent
@@ -180,8 +173,9 @@ def episode_svg(scene, pathfinder, episode, rows: dict[str, dict[str, Any]]) -> 
             points = np.asarray(candidate, dtype=np.float64).reshape(-1, 2)
             if not len(points):
                 continue
-            kind = "reachable" if _reachable(pathfinder, origin, points) else "unreachable"
-            group.append(f'<polyline class="candidate" points="{_points(np.vstack([origin[None], points]))}"/>')
+            executed = np.vstack([origin[None], points])
+            kind = "reachable" if path_is_reachable(pathfinder, executed) else "unreachable"
+            group.append(f'<polyline class="candidate" points="{_points(executed)}"/>')
             group.append(f'<circle class="{kind}" cx="{points[-1, 0]:.3f}" cy="{points[-1, 1]:.3f}" r="0.12"/>')
         for ghost in decision["ghosts"]:
             group.append(f'<circle class="ghost" cx="{ghost[0]:.3f}" cy="{ghost[1]:.3f}" r="0.18"/>')
@@ -198,7 +192,7 @@ def episode_svg(scene, pathfinder, episode, rows: dict[str, dict[str, Any]]) -> 
     )
     parts.append(f'<polygon class="goal" points="{_points(_star(goal[[0, 2]]))}"><title>goal</title></polygon>')
     parts.append("</svg>")
-    return "".join(parts), steps
+    return "".join(parts)
 
 
 def _star(centre: np.ndarray, outer: float = 0.45, inner: float = 0.18) -> np.ndarray:
@@ -241,8 +235,9 @@ def _episodes_html(data: Path, split: str, runs: list[EpisodeRun], limit: int) -
             loaded[episode.scene_id] = (scene, build_pathfinder(scene, AgentConfig()))
         scene, pathfinder = loaded[episode.scene_id]
         rows = {label: results[label][episode_id] for label in results if episode_id in results[label]}
-        svg, steps = episode_svg(scene, pathfinder, episode, rows)
+        svg = episode_svg(scene, pathfinder, episode, rows)
         main = rows[first]
+        steps = len(main.get("decisions") or [])
         anchor = f"episode-{episode_id}"
         outcome = "success" if main["sr"] >= 0.5 else "failure"
         index_items.append(
@@ -252,7 +247,7 @@ def _episodes_html(data: Path, split: str, runs: list[EpisodeRun], limit: int) -
         metrics = "".join(f"<li><b>{html.escape(label)}</b>: {_metrics_line(row)}</li>" for label, row in rows.items())
         sections.append(
             f'<details class="episode" id="{anchor}" data-steps="{steps}"{" open" if not sections else ""}>'
-            f"<summary>episode {episode_id} ({html.escape(episode.scene_id.split('/')[-2] if '/' in episode.scene_id else episode.scene_id)}) · "
+            f"<summary>episode {episode_id} ({html.escape(Path(episode.scene_id).parent.name or episode.scene_id)}) · "
             f"{html.escape(first)} {outcome}</summary>"
             f'<p class="instruction">{html.escape(episode.instruction_text)}</p><ul class="metrics">{metrics}</ul>'
             f'<div class="controls"><input type="range" min="0" max="{steps}" value="{steps}" '

@@ -436,7 +436,16 @@ def _train_navigator(
     expert = out / "cache" / "expert"
     decisions = build_cache(bundle_args, data, "train", ids, expert, cfg, "expert", 1.0, cfg.seed, None, ctx)
     folders = [expert]
-    pool = load_cache(folders)
+    loaded: dict[Path, list[tuple[dict[str, Any], str, np.ndarray]]] = {}
+
+    def pooled(chosen: list[Path]) -> list[tuple[dict[str, Any], str, np.ndarray]]:
+        """The decisions cached in ``chosen``, each folder read from disk once."""
+        for folder in chosen:
+            if folder not in loaded:
+                loaded[folder] = load_cache([folder])
+        return [item for folder in chosen for item in loaded[folder]]
+
+    pool = pooled(folders)
     if not pool:
         raise TrajwpError(f"{expert}: the teacher produced no decisions to learn from")
     logger.info("stage 1: %d decisions cached (%d new)", len(pool), decisions)
@@ -492,10 +501,10 @@ def _train_navigator(
             build_cache(
                 bundle_args, data, "train", chosen, folder, cfg, "dagger", beta, cfg.seed + round_index, state, ctx
             )
-            new = len(load_cache([folder]))  # the whole round's, those cached before a kill included
+            new = len(pooled([folder]))  # the whole round's, those cached before a kill included
             run.iterations += new
             logger.info("DAgger round %d: %d decisions at teacher probability %.3f", round_index, new, beta)
-        pool = load_cache(folders)
+        pool = pooled(folders)
         while run.dagger_epoch < cfg.dagger_epochs:
             seed = cfg.seed + 1000 * (round_index + 1) + run.dagger_epoch
             losses = train_epoch(model, optimiser, schedule, pool, cfg, seed, ctx, report(f"dagger{round_index}"))
