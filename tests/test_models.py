@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 import torch
 
+from trajwp.atomic import umask
 from trajwp.errors import TrajwpError
 from trajwp.models.checkpoint import load_checkpoint, save_checkpoint
 from trajwp.models.config import EncoderConfig, GuidanceConfig, TWPConfig
@@ -163,6 +164,8 @@ def test_checkpoint_round_trip_and_shape_errors(tmp_path):
     for (name, a), (_, b) in zip(model.state_dict().items(), loaded.state_dict().items(), strict=True):
         assert torch.equal(a, b), name
     assert torch.equal(loaded.delta_min, model.delta_min)
+    ordinary = 0o666 & ~umask()  # what a plain open() gives, so a shared run folder can be read by others
+    assert all((tmp_path / "run" / f).stat().st_mode & 0o777 == ordinary for f in ("model.safetensors", "config.json"))
     config = (tmp_path / "run" / "config.json").read_text().replace('"hidden": 32', '"hidden": 64')
     (tmp_path / "run" / "config.json").write_text(config)
     with pytest.raises(TrajwpError, match=r"tensor '.*' has shape .*, the config gives"):

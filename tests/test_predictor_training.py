@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import csv
 import json
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -82,6 +83,33 @@ def test_a_killed_run_resumes_and_an_existing_run_is_not_overwritten(small_shard
         train_predictor("cwp", shards, tmp_path / "run", CWP_TINY, QUICK)
     row = train_predictor("cwp", shards, tmp_path / "run", CWP_TINY, QUICK, resume=True)
     assert row["epoch"] == 2
+    assert [int(r["epoch"]) for r in csv.DictReader(open(tmp_path / "run" / "log.csv"))] == [1, 2]
+
+
+def test_a_run_killed_inside_an_epoch_resumes_at_its_step_with_the_weights_of_an_unbroken_run(small_shards, tmp_path):
+    from safetensors.torch import load_file
+
+    shards, _ = small_shards
+    config = replace(QUICK, checkpoint_every=3)  # 49 samples: 7 steps an epoch, saved after steps 3 and 6
+    unbroken = train_predictor("twp", shards, tmp_path / "unbroken", TWP_TINY, config, val_shards=shards)
+
+    def kill_at_step_5_of_epoch_2(step, total, losses):
+        if step == 7 + 5:
+            raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        train_predictor("twp", shards, tmp_path / "run", TWP_TINY, config, shards, progress=kill_at_step_5_of_epoch_2)
+    state = torch.load(tmp_path / "run" / "trainer.pt", weights_only=True)
+    assert (state["epoch"], state["step"]) == (1, 3)  # the last checkpoint: step 3 of epoch 2
+    assert json.loads((tmp_path / "run" / "config.json").read_text())["step"] == 3
+    resumed = train_predictor("twp", shards, tmp_path / "run", TWP_TINY, config, shards, resume=True)
+    assert resumed["train_loss"] == unbroken["train_loss"]  # the epoch's running sums carried over
+    assert resumed["nms_threshold"] == unbroken["nms_threshold"]
+    final, expected = (
+        load_file(tmp_path / "run" / "model.safetensors"),
+        load_file(tmp_path / "unbroken" / "model.safetensors"),
+    )
+    assert final.keys() == expected.keys() and all(torch.equal(final[k], expected[k]) for k in final)
     assert [int(r["epoch"]) for r in csv.DictReader(open(tmp_path / "run" / "log.csv"))] == [1, 2]
 
 
@@ -177,10 +205,14 @@ def test_path_shape_known_answers_and_the_reach_of_a_waypoint():
     np.testing.assert_allclose(lengths, [0.25, 0.25, 0.25])
     metrics = PredictorMetrics()
     free = np.ones((128, 128), bool)
+    tsdf = np.ones((128, 128), np.float32)
+    for rows in (slice(52, 57), slice(72, 77)):  # 0.1 m from an obstacle around (±0.5, ±0.5), either axis order
+        for columns in (slice(52, 57), slice(72, 77)):
+            tsdf[rows, columns] = 0.1
     sample = {
         "waypoints": np.array([[0.0, 1.0]]),
         "navigable": free,
-        "tsdf": np.ones((128, 128), np.float32),
+        "tsdf": tsdf,
         "adjusted": np.array([[[0.0, 0.25]] * 2 + [[0.25, 0.0]] * 2 + [[0.0, 0.0]] * 8]),
         "steps": np.array([4]),
     }
@@ -191,6 +223,8 @@ def test_path_shape_known_answers_and_the_reach_of_a_waypoint():
     assert summary["reach"] == pytest.approx(0.9 / 1.0)  # 4 steps of 0.25 m asked, 0.9 m reached
     assert summary["gt_turn_deg"] == pytest.approx(30.0)  # one 90° turn over three step pairs
     assert summary["gt_step_m"] == pytest.approx(0.25)
+    assert summary["near_obstacle"] == 0.0  # the predicted path keeps to x = 0
+    assert summary["gt_near_obstacle"] == pytest.approx(25.0)  # the ground truth's last of 4 points, (0.5, 0.5)
 
 
 def test_stage_two_on_cached_features_is_the_joint_loss_with_a_frozen_encoder():

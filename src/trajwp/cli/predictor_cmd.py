@@ -16,6 +16,7 @@ _ORDER = (
     "d_c",
     "d_h",
     "near_obstacle",
+    "gt_near_obstacle",
     "turn_deg",
     "gt_turn_deg",
     "step_m",

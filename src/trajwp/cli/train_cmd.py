@@ -17,7 +17,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         help="train the Trajectory Waypoint Predictor (or the CWP baseline) on shards of 'trajwp collect'",
         description=(
             "AdamW with a cosine schedule; validation on --val-shards after every epoch; OUT/model.safetensors + "
-            "OUT/config.json after every epoch, OUT/log.csv; --resume continues a killed run. --config takes a YAML "
+            "OUT/config.json + OUT/trainer.pt after every epoch and every 500 steps (train: {checkpoint_every: N}), "
+            "OUT/log.csv; --resume continues a killed run from its last checkpoint. --config takes a YAML "
             "or JSON file with 'model:' (TWPConfig / CWPConfig fields) and 'train:' (TrainConfig fields)."
         ),
     )

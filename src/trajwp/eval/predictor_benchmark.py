@@ -38,12 +38,16 @@ COLUMNS = (
     ("open_points", "%Open (all points)", 2),
     ("d_c", "d_C", 3),
     ("d_h", "d_H", 3),
-    ("near_obstacle", "% points < ε", 2),
+    ("near_obstacle", "% points < ε (GT)", 2),
     ("turn_deg", "turn ° (GT)", 1),
     ("step_m", "step m (GT)", 3),
     ("reach", "reach", 2),
 )
-_GROUND_TRUTH = {"turn_deg": "gt_turn_deg", "step_m": "gt_step_m"}  # shown beside ours in brackets
+_GROUND_TRUTH = {
+    "near_obstacle": "gt_near_obstacle",
+    "turn_deg": "gt_turn_deg",
+    "step_m": "gt_step_m",
+}  # shown beside ours in brackets
 
 
 def sampling_rows(diffusion_steps: int) -> list[tuple[str, int]]:

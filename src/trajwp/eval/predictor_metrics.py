@@ -19,7 +19,7 @@ sample's egocentric grid.
   count): ``turn_deg``, the mean angle between consecutive steps (degrees); ``step_m``, the mean step
   length (metres); ``reach``, the mean ratio of a predicted waypoint's distance to its seed's distance
   bin (TWP only: a node-centric waypoint lies on its bin by construction); ``gt_turn_deg``,
-  ``gt_step_m`` the same of the ground truth.
+  ``gt_step_m`` and ``gt_near_obstacle`` the same of the ground truth.
 
 ``reference_decoding`` reproduces the known defect of the reference CWP evaluation (REFERENCE.md): its
 decoding of a predicted bin back to (x, z) uses (+sin a, cos a), mirroring the predictions left-right
@@ -75,7 +75,7 @@ def grid_lookup(grid: np.ndarray, points: np.ndarray, size: float, fill) -> np.n
     return out
 
 
-SHAPE_KEYS = ("turn_deg", "step_m", "reach", "gt_turn_deg", "gt_step_m")
+SHAPE_KEYS = ("turn_deg", "step_m", "reach", "gt_turn_deg", "gt_step_m", "gt_near_obstacle")
 
 
 @dataclass
@@ -135,9 +135,12 @@ class PredictorMetrics:
             self.shape["reach"].append(float(np.hypot(*waypoint)) / (max(int(steps), 1) * DISTANCE_BIN_SIZE))
         if "adjusted" in sample and "steps" in sample:
             for deltas, steps in zip(np.asarray(sample["adjusted"]), np.asarray(sample["steps"]), strict=True):
-                turns, lengths = path_shape(np.cumsum(deltas[: int(steps)], axis=0))
+                points = np.cumsum(deltas[: int(steps)], axis=0)
+                turns, lengths = path_shape(points)
                 self.shape["gt_turn_deg"] += turns.tolist()
                 self.shape["gt_step_m"] += lengths.tolist()
+                near = grid_lookup(tsdf, points, self.size, -np.inf) < self.epsilon
+                self.shape["gt_near_obstacle"] += (100.0 * near).tolist()  # its mean: a share in %
 
     def summary(self) -> dict[str, float]:
         deltas = np.array(self.deltas, dtype=np.float64)

@@ -10,8 +10,6 @@ from __future__ import annotations
 
 import json
 import logging
-import os
-import tempfile
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
@@ -56,18 +54,11 @@ def _saved_state(model: nn.Module) -> dict[str, Any]:
 
 def save_checkpoint(folder: str | Path, kind: str, model: nn.Module, extra: dict[str, Any] | None = None) -> Path:
     """Write the weights and the config atomically into ``folder``."""
-    from safetensors.torch import save_file
+    from safetensors.torch import save
 
     folder = Path(folder)
-    folder.mkdir(parents=True, exist_ok=True)
     state = {k: v.detach().contiguous() for k, v in _saved_state(model).items()}
-    fd, tmp = tempfile.mkstemp(dir=folder, prefix=".model.", suffix=".tmp")
-    os.close(fd)
-    try:
-        save_file(state, tmp)
-        os.replace(tmp, folder / WEIGHTS_FILE)
-    finally:
-        Path(tmp).unlink(missing_ok=True)
+    write_bytes_atomic(folder / WEIGHTS_FILE, save(state))
     payload = {"model": kind, "config": config_to_json(model.config)} | (extra or {})
     write_bytes_atomic(folder / CONFIG_FILE, json.dumps(payload, indent=1).encode())
     return folder

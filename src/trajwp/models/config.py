@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 from dataclasses import asdict, dataclass, field
 from typing import Any
 
@@ -174,4 +175,5 @@ class CWPConfig:
 
 
 def config_to_json(config: Any) -> dict[str, Any]:
-    return asdict(config)
+    """A config as its JSON reads back (tuples as lists), so a saved one compares equal to it."""
+    return json.loads(json.dumps(asdict(config)))

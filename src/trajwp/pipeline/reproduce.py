@@ -114,7 +114,8 @@ def _predictor_stage(folder: str, kind: str, model: Callable[[ReproducePreset], 
         )
 
     def settings(preset: ReproducePreset) -> dict[str, Any]:
-        return {"model": asdict(model(preset)), "train": asdict(getattr(preset, training))}
+        train = {k: v for k, v in asdict(getattr(preset, training)).items() if k != "checkpoint_every"}
+        return {"model": asdict(model(preset)), "train": train}  # how often a run saves is not what it trains
 
     return Stage(folder, (f"models/{folder}",), _model_files(f"models/{folder}"), settings, run, ("collect",))
 

@@ -1,11 +1,13 @@
 """Training the waypoint predictors (TWP and the CWP baseline) on TWP shards.
 
 AdamW with a linear warm-up and a cosine decay over all steps; validation on a second shard folder
-(val_unseen) after every epoch; a checkpoint after every epoch (``model.safetensors`` + ``config.json``
-with the model config, and ``trainer.pt`` with the optimiser, the schedule and the random state), so a
-killed run resumes at the last finished epoch; ``log.csv`` gets one row per epoch. After the last
-epoch the NMS threshold is calibrated on training samples so that the mean number of predicted
-waypoints matches the ground truth's (the same rule for every model, never on the evaluation split).
+(val_unseen) after every epoch; a checkpoint after every epoch and every ``checkpoint_every`` steps
+inside one (``model.safetensors`` + ``config.json`` with the model config, and ``trainer.pt`` with the
+optimiser, the schedule, the random states and the epoch's step and running losses), so a killed run
+resumes at its last checkpoint and ends with the weights an unbroken run ends with; ``log.csv`` gets one
+row per epoch. After the last epoch the NMS threshold is calibrated on training samples so that the
+mean number of predicted waypoints matches the ground truth's (the same rule for every model, never on
+the evaluation split).
 """
 
 from __future__ import annotations
@@ -62,6 +64,9 @@ class TrainConfig:
             remaining epochs train the denoiser and E_loc on the cached F_env (no image is read or
             encoded again).
         stage1_epochs: the first stage's epochs (two_stage).
+        checkpoint_every: also save the run every this many optimiser steps inside an epoch (0: at the
+            ends of epochs only); an epoch of the large preset is ~2,800 steps and 20-40 minutes on 2
+            cores, which a killed run would otherwise lose.
     """
 
     epochs: int = 6
@@ -76,6 +81,7 @@ class TrainConfig:
     cache: bool = True
     stages: str = "joint"
     stage1_epochs: int = 3
+    checkpoint_every: int = 500
 
     def __post_init__(self) -> None:
         owner = type(self).__name__
@@ -83,6 +89,7 @@ class TrainConfig:
         for name in ("epochs", "batch_size", "threads"):
             require(getattr(self, name) > 0, owner, name, getattr(self, name), "> 0")
         require(self.lr > 0, owner, "lr", self.lr, "> 0")
+        require(self.checkpoint_every >= 0, owner, "checkpoint_every", self.checkpoint_every, ">= 0 (0: per epoch)")
         require(self.stages in TRAINING_STAGES, owner, "stages", self.stages, f"one of {TRAINING_STAGES}")
         require(
             self.stages == "joint" or 1 <= self.stage1_epochs < self.epochs,
@@ -166,9 +173,13 @@ def encode_training_set(model, dataset, batch_size: int) -> FeatureSamples:
     return FeatureSamples(items)
 
 
-def _batches(dataset, batch_size: int, shuffle: bool, seed: int) -> DataLoader:
+def _batches(dataset, batch_size: int, shuffle: bool, seed: int, skip: int = 0) -> DataLoader:
+    """Batches in the order ``seed`` shuffles (or index order), from batch ``skip`` on; the loader has
+    its own generator, so iterating it leaves the global random state alone."""
     generator = torch.Generator().manual_seed(seed)
-    return DataLoader(dataset, batch_size=batch_size, shuffle=shuffle, collate_fn=collate_samples, generator=generator)
+    order = torch.randperm(len(dataset), generator=generator).tolist() if shuffle else list(range(len(dataset)))
+    rest = Subset(dataset, order[skip * batch_size :])
+    return DataLoader(rest, batch_size=batch_size, collate_fn=collate_samples, generator=generator)
 
 
 def _inputs(model_kind: str, model, batch: dict[str, Any]) -> dict[str, Any]:
@@ -222,6 +233,18 @@ def calibrate_threshold(model, kind: str, dataset, cfg: TrainConfig) -> float:
         if abs(mean_count - target) < best_gap:
             best, best_gap = threshold, abs(mean_count - target)
     return float(best if math.isfinite(best) else min(candidates, default=0.0) - 1.0)
+
+
+def _save_run(out: Path, kind: str, model, cfg: TrainConfig, shards, optimiser, schedule, epoch: int, within) -> None:
+    """Checkpoint a run after ``epoch`` finished epochs and, inside the next one, ``within``'s ``step``
+    steps (with its running loss sums, sample count and noise generator state; empty at an epoch's end)."""
+    extra = {"train": asdict(cfg), "epoch": epoch, "shards": str(shards)} | ({"step": within["step"]} if within else {})
+    save_checkpoint(out, kind, model, extra)
+    state = {"model": model.state_dict(), "optimiser": optimiser.state_dict(), "schedule": schedule.state_dict()}
+    state["rng"] = torch.get_rng_state()
+    tmp = out / f"{TRAINER_STATE}.tmp"
+    torch.save(state | {"epoch": epoch} | within, tmp)
+    os.replace(tmp, out / TRAINER_STATE)
 
 
 def train_predictor(
@@ -293,11 +316,15 @@ def _train_predictor(
         _, loaded = load_checkpoint(out, expect=(kind,))
         model.load_state_dict(loaded.state_dict())
         state = read_torch_file(state_file, "trainer state")
+        if "model" in state:  # the weights saved with the optimiser (a kill between the two files: these match it)
+            model.load_state_dict(state["model"])
         optimiser.load_state_dict(state["optimiser"])
         schedule.load_state_dict(state["schedule"])
         torch.set_rng_state(state["rng"])
         start_epoch = state["epoch"]
-        logger.info("%s: resuming after epoch %d", out, start_epoch)
+        logger.info("%s: resuming after epoch %d, step %d", out, start_epoch, state.get("step", 0))
+    else:
+        state = {}
     generator = torch.Generator()
     row: dict[str, Any] = {}
     model.train()
@@ -306,14 +333,17 @@ def _train_predictor(
         raise TrajwpError("train.stages 'two_stage' is for the TWP (the CWP has no denoiser to train on features)")
     features: FeatureSamples | None = None
     for epoch in range(start_epoch, cfg.epochs):
-        started, sums, seen = time.perf_counter(), {}, 0
+        skip = state.get("step", 0) if epoch == start_epoch else 0  # steps of this epoch done before a resume
+        sums, seen = (dict(state["sums"]), state["seen"]) if skip else ({}, 0)
+        started, seen_before = time.perf_counter(), seen
         generator.manual_seed(cfg.seed + 7 * epoch)  # a resumed run draws the noise an unbroken one draws
+        if skip:
+            generator.set_state(state["noise"])
         stage2 = two_stage and epoch >= cfg.stage1_epochs
         if stage2 and features is None:
             features = encode_training_set(model, train_set, cfg.batch_size)
-        for step, batch in enumerate(
-            _batches(features if stage2 else train_set, cfg.batch_size, True, cfg.seed + epoch)
-        ):
+        batches = _batches(features if stage2 else train_set, cfg.batch_size, True, cfg.seed + epoch, skip)
+        for step, batch in enumerate(batches, start=skip):
             if stage2:
                 diffusion = model.diffusion_loss(batch["f_env"], batch, generator)
                 losses = {"diffusion": diffusion, "loss": diffusion}
@@ -331,21 +361,16 @@ def _train_predictor(
             seen += n
             for name, value in losses.items():
                 sums[name] = sums.get(name, 0.0) + float(value.detach()) * n
+            if cfg.checkpoint_every and (step + 1) % cfg.checkpoint_every == 0 and step + 1 < steps_per_epoch:
+                within = {"step": step + 1, "sums": sums, "seen": seen, "noise": generator.get_state()}
+                _save_run(out, kind, model, cfg, shards, optimiser, schedule, epoch, within)
             if progress:
                 progress(epoch * steps_per_epoch + step + 1, total, {k: v / seen for k, v in sums.items()})
         seconds = time.perf_counter() - started
-        row = {"epoch": epoch + 1, "lr": schedule.get_last_lr()[0], "samples_per_s": seen / seconds}
+        row = {"epoch": epoch + 1, "lr": schedule.get_last_lr()[0], "samples_per_s": (seen - seen_before) / seconds}
         row |= {f"train_{k}": v / seen for k, v in sums.items()} | validate(model, kind, val_set, cfg)
         append_log_row(out / LOG_FILE, row)
-        extra = {"train": asdict(cfg), "epoch": epoch + 1, "shards": str(shards)}
-        save_checkpoint(out, kind, model, extra)
-        tmp = state_file.with_suffix(".tmp")
-        rng = torch.get_rng_state()
-        torch.save(
-            {"optimiser": optimiser.state_dict(), "schedule": schedule.state_dict(), "rng": rng, "epoch": epoch + 1},
-            tmp,
-        )
-        os.replace(tmp, state_file)
+        _save_run(out, kind, model, cfg, shards, optimiser, schedule, epoch + 1, {})
         logger.info("epoch %d: %s", epoch + 1, json.dumps(row))
     threshold = calibrate_threshold(model, kind, train_set, cfg)
     model.config = replace(model.config, nms_threshold=threshold)

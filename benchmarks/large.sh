@@ -1,0 +1,48 @@
+#!/usr/bin/env bash
+# Issue 11's runs: the TWP and both CWPs trained on the large preset (~124,000 waypoint-trajectory
+# pairs from 300 single-storey cluttered train scenes), then Table 1, the guided-steps and sampling
+# tables and Figure 3 on the default benchmark's val_unseen and on the clean benchmark's.
+#   bash benchmarks/large.sh [WORKDIR]   (default runs/large; ~35 GB of disk: shards 2.3 GB, cache 11 GB)
+# Every step is skipped when its output is there and a killed training resumes from its last
+# checkpoint (every 500 steps), so a rerun continues. The three trainings run side by side, one thread
+# each (EPOCHS, default 3; the RGB-D CWP RGBD_EPOCHS, default 2); on 2 cores they take ~1.5 h.
+set -euo pipefail
+T="$(cd "$(dirname "$0")/.." && pwd)/.venv/bin/trajwp"
+[ -x "$T" ] || T=trajwp
+EPOCHS=${EPOCHS:-3}
+RGBD_EPOCHS=${RGBD_EPOCHS:-2}
+mkdir -p "${1:-runs/large}" && cd "${1:-runs/large}"
+log() { echo "[$(date +%T)] $*"; }
+# The training scenes: the large preset without two-storey homes (the TWP's labels are of the ground
+# storey); the evaluation scenes: the default benchmark (cluttered, with them) and the clean one.
+[ -f large/dataset.json ] || { log "generate large"; $T dataset generate --preset large --two-storey-share 0 --out large --workers 2; }
+[ -f default/dataset.json ] || { log "generate default"; $T dataset generate --out default --workers 2; }
+[ -f clean/dataset.json ] || { log "generate clean"; $T dataset generate --style clean --out clean --workers 2; }
+[ -f shards/train/index.json ] || { log "collect large"; $T collect --preset large --data large --split train --out shards/train --workers 2; }
+for bench in default clean; do
+  [ -f "shards/$bench/index.json" ] || { log "collect $bench"; $T collect --data "$bench" --split val_unseen --out "shards/$bench" --workers 2; }
+done
+train() {  # NAME EPOCHS EXTRA-ARGS...
+  local name=$1 epochs=$2; shift 2
+  [ -f "models/$name/done" ] && return
+  printf 'train:\n  epochs: %s\n  threads: 1\n' "$epochs" > "models/$name.yaml"
+  log "train $name"; local start; start=$(date +%s)
+  $T train twp --shards shards/train --val-shards shards/default --out "models/$name" --config "models/$name.yaml" \
+    "$@" $( [ -f "models/$name/trainer.pt" ] && echo --resume ) --json > "models/$name.json"
+  echo $(( $(date +%s) - start )) > "models/$name/done"
+}
+mkdir -p models
+PY="$(dirname "$T")/python"; [ -x "$PY" ] || PY=python3
+"$PY" -c "from trajwp.data.training_cache import build_training_cache as build; build('shards/train', image_size=64)"
+train twp "$EPOCHS" & twp=$!  # the cache was built once above; the three runs read it
+{ train cwp_depth "$EPOCHS" --model cwp --rgb none; train cwp_rgbd "$RGBD_EPOCHS" --model cwp --rgb cnn; } & cwps=$!
+wait "$twp"; wait "$cwps"
+for bench in default clean; do
+  [ -f "tables/$bench/table1.md" ] || {
+    log "benchmark $bench"
+    $T benchmark predictor --shards "shards/$bench" --twp models/twp --cwp-depth models/cwp_depth \
+      --cwp-rgbd models/cwp_rgbd --out "tables/$bench"
+  }
+  cat "tables/$bench/table1.md"
+done
+log done
