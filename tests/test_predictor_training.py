@@ -113,6 +113,20 @@ def test_a_run_killed_inside_an_epoch_resumes_at_its_step_with_the_weights_of_an
     assert [int(r["epoch"]) for r in csv.DictReader(open(tmp_path / "run" / "log.csv"))] == [1, 2]
 
 
+def test_training_batches_keep_the_earlier_runs_order_and_a_resume_skips_to_its_step(monkeypatch):
+    from torch.utils.data import DataLoader
+
+    import trajwp.train.predictor_training as training
+
+    monkeypatch.setattr(training, "collate_samples", torch.tensor)
+    samples = list(range(20))
+    shuffled = DataLoader(samples, batch_size=4, shuffle=True, generator=torch.Generator().manual_seed(5))
+    earlier = [batch.tolist() for batch in shuffled]  # how the shipped checkpoints were trained
+    assert [batch.tolist() for batch in training._batches(samples, 4, True, 5)] == earlier
+    assert [batch.tolist() for batch in training._batches(samples, 4, True, 5, skip=3)] == earlier[3:]
+    assert torch.cat(list(training._batches(samples, 4, False, 5))).tolist() == samples
+
+
 def test_evaluation_metrics_are_in_range_and_guidance_is_switchable(runs, small_shards):
     root, _, _ = runs
     shards, _ = small_shards

@@ -177,7 +177,10 @@ def _batches(dataset, batch_size: int, shuffle: bool, seed: int, skip: int = 0) 
     """Batches in the order ``seed`` shuffles (or index order), from batch ``skip`` on; the loader has
     its own generator, so iterating it leaves the global random state alone."""
     generator = torch.Generator().manual_seed(seed)
-    order = torch.randperm(len(dataset), generator=generator).tolist() if shuffle else list(range(len(dataset)))
+    order = list(range(len(dataset)))
+    if shuffle:  # the order DataLoader(shuffle=True) drew, whose iterator takes a worker seed first
+        torch.empty((), dtype=torch.int64).random_(generator=generator)
+        order = torch.randperm(len(dataset), generator=generator).tolist()
     rest = Subset(dataset, order[skip * batch_size :])
     return DataLoader(rest, batch_size=batch_size, collate_fn=collate_samples, generator=generator)
 
