@@ -98,3 +98,47 @@ def test_the_repositorys_checkpoints_and_the_demo(tmp_path, capsys):
     assert again == shown["metrics"]["TWP + TEN (twp)"]  # the demo's figures are what eval nav prints
     page = (out / "report.html").read_text()
     assert "Table 3: navigation" in page and page.count('<details class="episode"') == 2
+
+
+def test_shipped_name_references_resolve_inside_the_shipped_folder_only(monkeypatch, tmp_path):
+    from trajwp.errors import TrajwpError
+    from trajwp.pipeline.shipped import resolve_checkpoint, shipped_names
+
+    for name in ("twp", "cwp_depth", "large/twp"):
+        (tmp_path / name).mkdir(parents=True)
+        (tmp_path / name / "model.safetensors").write_bytes(b"")
+    (tmp_path / "tables").mkdir()
+    monkeypatch.setenv(SHIPPED_DIR_VARIABLE, str(tmp_path))
+    assert shipped_names() == ["cwp_depth", "large/twp", "twp"]
+    assert resolve_checkpoint("shipped:large/twp") == str(tmp_path / "large" / "twp")
+    assert resolve_checkpoint("shipped") == str(tmp_path / "twp") == resolve_checkpoint("shipped:twp")
+    assert resolve_checkpoint("runs/twp") == "runs/twp"
+    for wrong in ("shipped:tables", "shipped:../twp", "shipped:large"):
+        with pytest.raises(TrajwpError, match=r"it has cwp_depth, large/twp, twp"):
+            resolve_checkpoint(wrong)
+    assert set(MODELS) <= set(shipped_names(SHIPPED_DIR))  # the repository's own
+
+
+def test_ship_predictors_writes_a_named_set_that_a_new_ship_keeps(shipped_tiny, monkeypatch, tmp_path):
+    from trajwp.errors import TrajwpError
+    from trajwp.pipeline.shipped import resolve_checkpoint, ship_predictors
+
+    run, _, _ = shipped_tiny
+    target = tmp_path / "shipped"
+    ship_reproduction(run, target)
+    runs = {"twp": run / "models" / "twp", "cwp_depth": run / "models" / "cwp_depth"}
+    provenance = ship_predictors(runs, {"default": run / "tables" / "predictor"}, target / "large", {"data": "tiny"})
+    for name, source in runs.items():
+        assert (target / "large" / name / "model.safetensors").read_bytes() == (
+            source / "model.safetensors"
+        ).read_bytes()
+        assert "shards" not in json.loads((target / "large" / name / "config.json").read_text())
+        assert provenance["models"][name]["log"] == (source / "log.csv").read_text()
+    assert json.loads((target / "large" / "PROVENANCE.json").read_text())["data"] == "tiny"
+    table = (target / "large" / "tables" / "default" / "table1.md").read_text()
+    assert table == (run / "tables" / "predictor" / "table1.md").read_text()
+    ship_reproduction(run, target)  # the reproduction's models again: the named set stays
+    monkeypatch.setenv(SHIPPED_DIR_VARIABLE, str(target))
+    assert resolve_checkpoint("shipped:large/twp") == str(target / "large" / "twp")
+    with pytest.raises(TrajwpError, match="not a finished 'trajwp train twp' run"):
+        ship_predictors({"ten": run / "models" / "ten"}, {}, tmp_path / "navigator", {})

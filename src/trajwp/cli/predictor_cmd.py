@@ -32,7 +32,9 @@ def register_eval(commands: argparse._SubParsersAction) -> None:
         help="waypoint-predictor metrics of a checkpoint on shards: |Δ|, %%Open, d_C, d_H, points near obstacles",
     )
     predictor.add_argument("--shards", required=True, help="evaluation shards (e.g. val_unseen)")
-    predictor.add_argument("--ckpt", required=True, help="run folder of 'trajwp train twp'")
+    predictor.add_argument(
+        "--ckpt", required=True, help="run folder of 'trajwp train twp', 'shipped' or 'shipped:NAME' (large/twp)"
+    )
     predictor.add_argument("--no-guidance", action="store_true", help="TWP without the TSDF guidance")
     predictor.add_argument("--guidance-end", choices=("first", "last"), default=None, help="which end is guided")
     predictor.add_argument("--guidance-steps", type=int_at_least(0), default=None, help="guided denoising steps")
@@ -61,7 +63,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         help="Table 1 (CWP baselines vs TWP) and Table 2 (encoder x guidance) as Markdown and JSON",
     )
     table.add_argument("--shards", required=True, help="evaluation shards (the embedded val_unseen split)")
-    table.add_argument("--twp", required=True, help="TWP run folder")
+    table.add_argument("--twp", required=True, help="TWP run folder (or shipped:NAME, as --cwp-*)")
     table.add_argument("--cwp-depth", default=None, help="depth-only CWP run folder (ETPNav's predictor)")
     table.add_argument("--cwp-rgbd", default=None, help="RGB-D CWP run folder (RecBERT / SmartWay's)")
     table.add_argument(
@@ -142,19 +144,20 @@ def cmd_eval_predictor(args: argparse.Namespace) -> int:
 def cmd_benchmark(args: argparse.Namespace) -> int:
     from trajwp.errors import TrajwpError
     from trajwp.eval.predictor_benchmark import predictor_benchmark
+    from trajwp.pipeline.shipped import resolve_checkpoint
 
     ensure_folder(args.out)
     baselines = {}
     if args.cwp_depth:
-        baselines["CWP depth-only (ETPNav)"] = (args.cwp_depth, "ETPNav (CWP, depth)")
+        baselines["CWP depth-only (ETPNav)"] = (resolve_checkpoint(args.cwp_depth), "ETPNav (CWP, depth)")
     if args.cwp_rgbd:
-        baselines["CWP RGB-D (RecBERT / SmartWay)"] = (args.cwp_rgbd, "SmartWay (CWP, RGB-D)")
+        baselines["CWP RGB-D (RecBERT / SmartWay)"] = (resolve_checkpoint(args.cwp_rgbd), "SmartWay (CWP, RGB-D)")
     encoders = {}
     for item in args.encoder:
         name, sep, run = item.partition("=")
         if not sep or not name or not run:
             raise TrajwpError(f"--encoder {item!r}: expected NAME=RUN")
-        encoders[name] = run
+        encoders[name] = resolve_checkpoint(run)
     bar = progress(total=None, desc="evaluations", unit="run")
 
     def advance(done: int, total: int) -> None:
@@ -164,7 +167,7 @@ def cmd_benchmark(args: argparse.Namespace) -> int:
     result = predictor_benchmark(
         args.shards,
         args.out,
-        args.twp,
+        resolve_checkpoint(args.twp),
         baselines,
         encoders or None,
         args.limit,

@@ -35,7 +35,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     )
     candidates.add_argument("--shards", required=True, help="shards of the scene's split")
     candidates.add_argument("--scene", required=True, help="scene name, as in the shards (e.g. apt_0061)")
-    candidates.add_argument("--twp", required=True, help="TWP run folder")
+    candidates.add_argument("--twp", required=True, help="TWP run folder (or shipped, shipped:NAME)")
     candidates.add_argument("--cwp", default=None, help="CWP run folder (the node-centric panel)")
     candidates.add_argument(
         "--sources", type=int_at_least(1), default=12, help="graph-node sources to draw (default 12)"
@@ -100,11 +100,13 @@ def cmd_tsdf(args: argparse.Namespace) -> int:
 
 
 def cmd_candidates(args: argparse.Namespace) -> int:
+    from trajwp.pipeline.shipped import resolve_checkpoint
     from trajwp.viz.candidates import candidates_figure
     from trajwp.viz.topdown import save_figure
 
     ensure_output_file(args.out, suffixes=(".png",))
-    figure = candidates_figure(args.shards, args.scene, args.twp, args.cwp, args.sources, not args.no_guidance)
+    twp, cwp = resolve_checkpoint(args.twp), resolve_checkpoint(args.cwp)
+    figure = candidates_figure(args.shards, args.scene, twp, cwp, args.sources, not args.no_guidance)
     save_figure(figure, Path(args.out))
     print(f"wrote {args.out}")
     return 0

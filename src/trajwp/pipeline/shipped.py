@@ -14,6 +14,7 @@ from __future__ import annotations
 import json
 import os
 import shutil
+from collections.abc import Callable
 from datetime import datetime, timezone
 from pathlib import Path
 from typing import Any
@@ -37,17 +38,25 @@ def shipped_dir() -> Path:
     return Path(os.environ.get(SHIPPED_DIR_VARIABLE) or SHIPPED_DIR)
 
 
+def shipped_names(root: Path | None = None) -> list[str]:
+    """The shipped checkpoints' names (their folders under the shipped folder: ``twp``, ``large/twp``)."""
+    root = root or shipped_dir()
+    return sorted(str(weights.parent.relative_to(root)) for weights in root.glob(f"**/{WEIGHTS_FILE}"))
+
+
 def shipped_folder(name: str) -> Path:
-    """The shipped model ``name`` (one of ``MODELS``).
+    """The shipped model ``name`` (one of ``MODELS``, or another of :func:`shipped_names`).
 
     Raises:
-        TrajwpError: this installation has no shipped checkpoints.
+        TrajwpError: this installation has no shipped checkpoint of that name (the ones it has listed).
     """
     root = shipped_dir()
     folder = root / name
-    if not (folder / WEIGHTS_FILE).is_file():
+    if Path(name).is_absolute() or ".." in Path(name).parts or not (folder / WEIGHTS_FILE).is_file():
+        names = shipped_names(root)
+        have = f"it has {', '.join(names)}" if names else "this installation has none"
         raise TrajwpError(
-            f"--ckpt shipped: no shipped {name!r} checkpoint in {root} (this installation has none; "
+            f"--ckpt shipped: no shipped {name!r} checkpoint in {root} ({have}; "
             "'trajwp reproduce --preset small' trains them and 'trajwp ship --run DIR' writes them there)"
         )
     return folder
@@ -55,10 +64,13 @@ def shipped_folder(name: str) -> Path:
 
 def resolve_checkpoint(reference: str | None, agent: str | None = None) -> str | None:
     """``reference`` as a checkpoint folder: ``shipped`` gives the shipped navigator of ``agent`` (the
-    TWP for a predictor, ``agent=None``); anything else is returned as it is."""
-    if reference != SHIPPED:
-        return reference
-    return str(shipped_folder(AGENT_MODELS.get(agent, "ten") if agent else "twp"))
+    TWP for a predictor, ``agent=None``), ``shipped:NAME`` the shipped checkpoint ``NAME`` (``cwp_depth``,
+    ``large/twp``); anything else is returned as it is."""
+    if reference == SHIPPED:
+        return str(shipped_folder(AGENT_MODELS.get(agent, "ten") if agent else "twp"))
+    if reference and reference.startswith(f"{SHIPPED}:"):
+        return str(shipped_folder(reference.removeprefix(f"{SHIPPED}:")))
+    return reference
 
 
 def _copy_weights(source: Path, target: Path, half: bool) -> None:
@@ -137,9 +149,61 @@ def ship_reproduction(
         },
     }
     write_bytes_atomic(staging / PROVENANCE_FILE, json.dumps(provenance, indent=1).encode())
+    _replace_folder(staging, target, keep=lambda entry: entry.is_dir() and entry.name not in (*MODELS, "tables"))
+    return provenance
+
+
+def _replace_folder(staging: Path, target: Path, keep: Callable[[Path], bool] = lambda _: False) -> None:
+    """Swap ``staging`` in for ``target``, carrying over the entries of ``target`` that ``keep`` names
+    (another set of shipped predictors under the reproduction's)."""
     if target.exists():
+        for entry in sorted(target.iterdir()):
+            if keep(entry):
+                os.replace(entry, staging / entry.name)
         shutil.rmtree(target)
     os.replace(staging, target)
+
+
+def ship_predictors(
+    runs: dict[str, str | os.PathLike[str]],
+    tables: dict[str, str | os.PathLike[str]],
+    target: str | os.PathLike[str],
+    provenance: dict[str, Any],
+) -> dict[str, Any]:
+    """Write trained predictors (``trajwp train twp`` run folders) and their benchmark tables as a set
+    of shipped checkpoints (``target/NAME``, loaded as ``shipped:SET/NAME``), in float32, with
+    ``provenance`` (how they were trained) and each run's log and weights' sha256 in ``PROVENANCE.json``.
+
+    Raises:
+        TrajwpError: a run folder that holds no finished predictor.
+    """
+    from trajwp.models.checkpoint import read_checkpoint_config
+    from trajwp.run_folder import file_digest
+    from trajwp.train.run_files import LOG_FILE
+
+    target = Path(target)
+    staging = target.with_name(f".{target.name}.tmp")
+    if staging.exists():
+        shutil.rmtree(staging)
+    record: dict[str, Any] = {}
+    for name, run in runs.items():
+        run = Path(run)
+        config = read_checkpoint_config(run)
+        if config["model"] not in ("twp", "cwp") or "step" in config or "train" not in config:
+            raise TrajwpError(f"{run}: not a finished 'trajwp train twp' run (its config.json: {run / CONFIG_FILE})")
+        _copy_weights(run, staging / name, half=False)
+        write_bytes_atomic(staging / name / CONFIG_FILE, json.dumps(_shipped_config(run), indent=1).encode())
+        log = (run / LOG_FILE).read_text() if (run / LOG_FILE).is_file() else ""
+        record[name] = {"float32_sha256": file_digest(run / WEIGHTS_FILE), "train": config["train"], "log": log}
+    for name, folder in tables.items():
+        (staging / "tables" / name).mkdir(parents=True)
+        for file in sorted(Path(folder).iterdir()):
+            if file.is_file() and file.suffix in (".md", ".png", ".json"):
+                shutil.copy2(file, staging / "tables" / name / file.name)
+    shipped = datetime.now(timezone.utc).isoformat(timespec="seconds")
+    provenance = provenance | {"shipped": shipped, "precision": "float32", "models": record}
+    write_bytes_atomic(staging / PROVENANCE_FILE, json.dumps(provenance, indent=1).encode())
+    _replace_folder(staging, target)
     return provenance
 
 
@@ -149,7 +213,9 @@ __all__ = [
     "SHIPPED",
     "SHIPPED_DIR",
     "resolve_checkpoint",
+    "ship_predictors",
     "ship_reproduction",
     "shipped_dir",
     "shipped_folder",
+    "shipped_names",
 ]
