@@ -127,6 +127,26 @@ def test_training_batches_keep_the_earlier_runs_order_and_a_resume_skips_to_its_
     assert torch.cat(list(training._batches(samples, 4, False, 5))).tolist() == samples
 
 
+def test_the_threshold_is_calibrated_on_graph_nodes_spread_over_the_split():
+    from trajwp.data.twp_samples import GRAPH_SOURCE
+    from trajwp.train.predictor_training import calibration_indices
+
+    class Samples:  # a large preset's scene: 3 graph nodes, then 11 demonstration sources
+        kinds = ([GRAPH_SOURCE] * 3 + [GRAPH_SOURCE + 1] * 11) * 10
+
+        def __len__(self):
+            return len(self.kinds)
+
+        def indices_of_kind(self, kind):
+            return [i for i, k in enumerate(self.kinds) if k == kind]
+
+    picked = calibration_indices(Samples(), 6)
+    assert len(picked) == 6 and all(Samples.kinds[i] == GRAPH_SOURCE for i in picked)
+    assert picked[0] == 0 and picked[-1] == 9 * 14 + 2  # the first scene's first node to the last's last
+    assert calibration_indices(Samples(), 1000) == Samples().indices_of_kind(GRAPH_SOURCE)
+    assert calibration_indices(list(range(5)), 3) == [0, 2, 4]  # no kinds: any samples, spread
+
+
 def test_evaluation_metrics_are_in_range_and_guidance_is_switchable(runs, small_shards):
     root, _, _ = runs
     shards, _ = small_shards

@@ -29,6 +29,7 @@ from torch.utils.data import DataLoader, Dataset, Subset
 from trajwp.data.shard_dataset import TWPShardDataset, collate_samples
 from trajwp.data.shards import INDEX_FILE, ShardIndex, ShardReader
 from trajwp.data.training_cache import TrainingCacheDataset, build_training_cache
+from trajwp.data.twp_samples import GRAPH_SOURCE
 from trajwp.errors import TrajwpError, require, require_seed
 from trajwp.models.checkpoint import CONFIG_FILE, build_model, load_checkpoint, read_checkpoint_config, save_checkpoint
 from trajwp.models.config import config_to_json
@@ -52,7 +53,8 @@ class TrainConfig:
         lr, weight_decay: AdamW's.
         warmup_steps: linear warm-up before the cosine decay.
         val_samples: validation samples per epoch (at most; 0: no validation).
-        calibration_samples: training samples the NMS threshold is calibrated on.
+        calibration_samples: graph-node training samples, spread over the split, the NMS threshold is
+            calibrated on.
         seed: initialisation, shuffling and noise.
         threads: torch CPU threads.
         cache: train on the shards decoded once into ``SHARDS/train_cache_<size>`` (memory-mapped, the
@@ -211,10 +213,22 @@ def validate(model, kind: str, dataset, cfg: TrainConfig) -> dict[str, float]:
     return {f"val_{k}": v / max(1, count) for k, v in sums.items()}
 
 
+def calibration_indices(dataset, count: int) -> list[int]:
+    """The training samples the NMS threshold is calibrated on: ``count`` graph-node samples (the kind
+    the benchmark scores; a demonstration source has ``waypoints_per_source`` waypoints by construction),
+    spread evenly over the split, or any samples where it has none."""
+    pool = dataset.indices_of_kind(GRAPH_SOURCE) if hasattr(dataset, "indices_of_kind") else []
+    pool = pool or list(range(len(dataset)))
+    if not pool or count <= 0:
+        return []
+    return [pool[i] for i in sorted(set(np.linspace(0, len(pool) - 1, min(count, len(pool))).round().astype(int)))]
+
+
 def calibrate_threshold(model, kind: str, dataset, cfg: TrainConfig) -> float:
     """The NMS threshold (on the prior's probabilities or the CWP heatmap) for which the mean number of
-    predicted waypoints over training samples is closest to the mean number of ground-truth ones."""
-    subset = Subset(dataset, range(min(len(dataset), cfg.calibration_samples)))
+    predicted waypoints over training samples (:func:`calibration_indices`) is closest to the mean
+    number of ground-truth ones."""
+    subset = Subset(dataset, calibration_indices(dataset, cfg.calibration_samples))
     scores, truth = [], []
     model.eval()
     with torch.no_grad():
