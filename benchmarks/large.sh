@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # Issue 11's runs: the TWP and both CWPs trained on the large preset (~124,000 waypoint-trajectory
 # pairs from 300 single-storey cluttered train scenes), then Table 1, the guided-steps and sampling
-# tables and Figure 3 on the default benchmark's val_unseen and on the clean benchmark's.
+# tables and Figure 3 on the default benchmark's val_unseen and on the clean benchmark's (run here:
+# src/trajwp/shipped/large, --ckpt shipped:large/twp).
 #   bash benchmarks/large.sh [WORKDIR]   (default runs/large; ~35 GB of disk: shards 2.3 GB, cache 11 GB)
 # Every step is skipped when its output is there and a killed training resumes from its last
 # checkpoint (every 500 steps), so a rerun continues. The three trainings run side by side, one thread
@@ -42,6 +43,8 @@ for bench in default clean; do
     log "benchmark $bench"
     $T benchmark predictor --shards "shards/$bench" --twp models/twp --cwp-depth models/cwp_depth \
       --cwp-rgbd models/cwp_rgbd --out "tables/$bench"
+    $T viz candidates --shards "shards/$bench" --scene apt_0060 --twp models/twp --cwp models/cwp_depth \
+      --out "tables/$bench/figure3.png"  # Figure 3: the first held-out scene
   }
   cat "tables/$bench/table1.md"
 done

@@ -13,7 +13,9 @@ from safetensors.torch import load_file
 
 from trajwp.cli.main import main
 from trajwp.eval.harness import EvalConfig, evaluate
+from trajwp.models.checkpoint import load_checkpoint
 from trajwp.pipeline.shipped import MODELS, SHIPPED_DIR, SHIPPED_DIR_VARIABLE, ship_reproduction
+from trajwp.run_folder import file_digest
 
 pytestmark = pytest.mark.slow
 
@@ -87,6 +89,10 @@ def test_the_repositorys_checkpoints_and_the_demo(tmp_path, capsys):
     assert provenance["preset"] == "small" and "commit" in provenance
     size = sum(f.stat().st_size for f in SHIPPED_DIR.rglob("*") if f.is_file())
     assert size <= 40 * 2**20
+    large = json.loads((SHIPPED_DIR / "large" / "PROVENANCE.json").read_text())["models"]
+    for name in ("twp", "cwp_depth", "cwp_rgbd"):  # the predictors of benchmarks/large.sh, as trained
+        assert file_digest(SHIPPED_DIR / "large" / name / "model.safetensors") == large[name]["float32_sha256"]
+        assert load_checkpoint(SHIPPED_DIR / "large" / name)[0] == ("twp" if name == "twp" else "cwp")
     out = tmp_path / "demo"
     argv = ["demo", "--out", str(out), "--episodes", "2", "--resolution", "32", "--workers", "1", "--json"]
     assert main(argv) == 0

@@ -31,8 +31,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     nav.add_argument(
         "--ckpt",
         default=None,
-        help="navigator run folder of 'trajwp train ten' (navigator agents), or 'shipped': the checkpoints that "
-        "come with trajwp",
+        help="navigator run folder of 'trajwp train ten' (navigator agents), 'shipped' (the agent's navigator "
+        "that comes with trajwp) or 'shipped:NAME' (ten, ten_cwp, ...)",
     )
     nav.add_argument(
         "--guidance-steps",
