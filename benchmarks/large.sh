@@ -3,7 +3,7 @@
 # pairs from 300 single-storey cluttered train scenes), then Table 1, the guided-steps and sampling
 # tables and Figure 3 on the default benchmark's val_unseen and on the clean benchmark's (run here:
 # src/trajwp/shipped/large, --ckpt shipped:large/twp).
-#   bash benchmarks/large.sh [WORKDIR]   (default runs/large; ~35 GB of disk: shards 2.3 GB, cache 11 GB)
+#   bash benchmarks/large.sh [WORKDIR]   (default runs/large; ~17 GB of disk: shards 2.3 GB, training cache 14 GB)
 # Every step is skipped when its output is there and a killed training resumes from its last
 # checkpoint (every 500 steps), so a rerun continues. The three trainings run side by side, one thread
 # each (EPOCHS, default 3; the RGB-D CWP RGBD_EPOCHS, default 2); on 2 cores they take ~1.5 h.
