@@ -21,6 +21,7 @@ from typing import Any
 import numpy as np
 
 from trajwp.atomic import write_bytes_atomic
+from trajwp.data.subsets import evenly_spaced
 from trajwp.errors import require, require_seed
 from trajwp.eval.nav_metrics import mean_metrics, run_metrics
 from trajwp.nav.agents import NAVIGATOR_AGENTS, make_agent
@@ -288,11 +289,9 @@ def evaluate(
 
 def select_episodes(episodes: list[Episode], count: int | None, spread: bool = False) -> list[Episode]:
     """``count`` of ``episodes`` (None: all): the first ones, or evenly spaced over the list with ``spread``."""
-    if count is None or count >= len(episodes):
+    if count is None:
         return list(episodes)
-    if not spread:
-        return list(episodes[:count])
-    return [episodes[i] for i in np.linspace(0, len(episodes) - 1, count).round().astype(int)]
+    return evenly_spaced(episodes, count) if spread else list(episodes[:count])
 
 
 def run_identity(cfg: EvalConfig, split_file: Path) -> dict[str, Any]:

@@ -97,6 +97,32 @@ def _shipped_config(source: Path) -> dict[str, Any]:
     return data
 
 
+def _staging_folder(target: Path) -> Path:
+    """An empty folder beside ``target`` to build it in (swapped in by :func:`_replace_folder`)."""
+    staging = target.with_name(f".{target.name}.tmp")
+    if staging.exists():
+        shutil.rmtree(staging)
+    return staging
+
+
+def _ship_model(source: Path, target: Path, half: bool = False) -> str:
+    """Copy a checkpoint's weights and its shipped config into ``target``; the sha256 of its float32
+    weights."""
+    from trajwp.run_folder import file_digest
+
+    _copy_weights(source, target, half)
+    write_bytes_atomic(target / CONFIG_FILE, json.dumps(_shipped_config(source), indent=1).encode())
+    return file_digest(source / WEIGHTS_FILE)
+
+
+def _copy_tables(source: Path, target: Path) -> None:
+    """A benchmark folder's tables, figures and JSON (``.md``, ``.png``, ``.json``)."""
+    target.mkdir(parents=True)
+    for file in sorted(source.iterdir()):
+        if file.is_file() and file.suffix in (".md", ".png", ".json"):
+            shutil.copy2(file, target / file.name)
+
+
 def ship_reproduction(
     run: str | os.PathLike[str], target: str | os.PathLike[str] = SHIPPED_DIR, half: bool = False
 ) -> dict[str, Any]:
@@ -110,7 +136,6 @@ def ship_reproduction(
         TrajwpError: ``run`` is not a finished reproduction (the first missing stage named).
     """
     from trajwp.pipeline.reproduce import read_record
-    from trajwp.run_folder import file_digest
     from trajwp.sim.episodes import read_split
 
     run, target = Path(run), Path(target)
@@ -120,21 +145,10 @@ def ship_reproduction(
     for stage in ("ten_cwp", "nav_benchmark"):
         if stage not in record["stages"]:
             raise TrajwpError(f"--run {run}: the reproduction has not finished stage {stage!r}")
-    staging = target.with_name(f".{target.name}.tmp")
-    if staging.exists():
-        shutil.rmtree(staging)
-    sources = {}
-    for name in MODELS:
-        source = run / "models" / name
-        _copy_weights(source, staging / name, half)
-        write_bytes_atomic(staging / name / CONFIG_FILE, json.dumps(_shipped_config(source), indent=1).encode())
-        sources[name] = file_digest(source / WEIGHTS_FILE)
+    staging = _staging_folder(target)
+    sources = {name: _ship_model(run / "models" / name, staging / name, half) for name in MODELS}
     for table in SHIPPED_TABLES:
-        folder = run / "tables" / table
-        (staging / "tables" / table).mkdir(parents=True)
-        for file in sorted(folder.iterdir()):
-            if file.is_file() and file.suffix in (".md", ".png", ".json"):
-                shutil.copy2(file, staging / "tables" / table / file.name)
+        _copy_tables(run / "tables" / table, staging / "tables" / table)
     vocab = read_split(run / "data" / "train" / "train.json.gz").vocab
     write_bytes_atomic(staging / VOCAB_FILE, json.dumps({"word_list": vocab.word_list}).encode())
     provenance = {
@@ -178,28 +192,20 @@ def ship_predictors(
         TrajwpError: a run folder that holds no finished predictor.
     """
     from trajwp.models.checkpoint import read_checkpoint_config
-    from trajwp.run_folder import file_digest
     from trajwp.train.run_files import LOG_FILE
 
     target = Path(target)
-    staging = target.with_name(f".{target.name}.tmp")
-    if staging.exists():
-        shutil.rmtree(staging)
+    staging = _staging_folder(target)
     record: dict[str, Any] = {}
     for name, run in runs.items():
         run = Path(run)
         config = read_checkpoint_config(run)
         if config["model"] not in ("twp", "cwp") or "step" in config or "train" not in config:
             raise TrajwpError(f"{run}: not a finished 'trajwp train twp' run (its config.json: {run / CONFIG_FILE})")
-        _copy_weights(run, staging / name, half=False)
-        write_bytes_atomic(staging / name / CONFIG_FILE, json.dumps(_shipped_config(run), indent=1).encode())
         log = (run / LOG_FILE).read_text() if (run / LOG_FILE).is_file() else ""
-        record[name] = {"float32_sha256": file_digest(run / WEIGHTS_FILE), "train": config["train"], "log": log}
+        record[name] = {"float32_sha256": _ship_model(run, staging / name), "train": config["train"], "log": log}
     for name, folder in tables.items():
-        (staging / "tables" / name).mkdir(parents=True)
-        for file in sorted(Path(folder).iterdir()):
-            if file.is_file() and file.suffix in (".md", ".png", ".json"):
-                shutil.copy2(file, staging / "tables" / name / file.name)
+        _copy_tables(Path(folder), staging / "tables" / name)
     shipped = datetime.now(timezone.utc).isoformat(timespec="seconds")
     provenance = provenance | {"shipped": shipped, "precision": "float32", "models": record}
     write_bytes_atomic(staging / PROVENANCE_FILE, json.dumps(provenance, indent=1).encode())

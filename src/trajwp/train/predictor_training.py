@@ -28,6 +28,7 @@ from torch.utils.data import DataLoader, Dataset, Subset
 
 from trajwp.data.shard_dataset import TWPShardDataset, collate_samples
 from trajwp.data.shards import INDEX_FILE, ShardIndex, ShardReader
+from trajwp.data.subsets import evenly_spaced
 from trajwp.data.training_cache import TrainingCacheDataset, build_training_cache
 from trajwp.data.twp_samples import GRAPH_SOURCE
 from trajwp.errors import TrajwpError, require, require_seed
@@ -218,10 +219,7 @@ def calibration_indices(dataset, count: int) -> list[int]:
     the benchmark scores; a demonstration source has ``waypoints_per_source`` waypoints by construction),
     spread evenly over the split, or any samples where it has none."""
     pool = dataset.indices_of_kind(GRAPH_SOURCE) if hasattr(dataset, "indices_of_kind") else []
-    pool = pool or list(range(len(dataset)))
-    if not pool or count <= 0:
-        return []
-    return [pool[i] for i in sorted(set(np.linspace(0, len(pool) - 1, min(count, len(pool))).round().astype(int)))]
+    return evenly_spaced(pool or list(range(len(dataset))), count)
 
 
 def calibrate_threshold(model, kind: str, dataset, cfg: TrainConfig) -> float:
@@ -330,11 +328,10 @@ def _train_predictor(
                 f"{out}: the run being resumed trained {saved['model']!r} with another config "
                 f"({difference or 'model kind'}); resume with its settings, or use a new --out"
             )
-        _, loaded = load_checkpoint(out, expect=(kind,))
-        model.load_state_dict(loaded.state_dict())
+        _, loaded = load_checkpoint(out, expect=(kind,))  # checked tensor by tensor against the config
         state = read_torch_file(state_file, "trainer state")
-        if "model" in state:  # the weights saved with the optimiser (a kill between the two files: these match it)
-            model.load_state_dict(state["model"])
+        # the weights saved with the optimiser (after a kill between the two files, these match it)
+        model.load_state_dict(state.get("model", loaded.state_dict()))
         optimiser.load_state_dict(state["optimiser"])
         schedule.load_state_dict(state["schedule"])
         torch.set_rng_state(state["rng"])
