@@ -137,3 +137,31 @@ def test_the_end_of_an_episode_reports_the_vlnce_measures(env):
     assert metrics["steps"] == 10 and metrics["cr"] == 0.0
     with pytest.raises(NavigationError, match="over"):
         env.step(1)
+
+
+def test_an_episode_runs_only_in_its_own_scene(small_dataset):
+    """On a split of two scenes, every episode resets in the scene it names (its distance to the goal is
+    its recorded geodesic), and an env over one simulator refuses the other scene's, naming both, and
+    leaves no episode current."""
+    from trajwp.sim.episodes import read_split
+
+    data, _ = small_dataset
+    episodes = read_split(data / "val_seen" / "val_seen.json.gz").episodes
+    scenes = sorted({e.scene_id for e in episodes})
+    assert len(scenes) == 2
+    env = VLNCEEnv.from_split(data, "val_seen", camera=CameraConfig(resolution=8))
+    for episode in episodes:
+        _, info = env.reset(options={"episode": episode})
+        assert env.scene_id == episode.scene_id
+        assert info["distance_to_goal"] == pytest.approx(episode.geodesic_distance, abs=0.1), episode.episode_id
+    held = env.scene_id  # the last episode's scene, which the env's simulator now holds
+    same = next(e for e in episodes if e.scene_id == held)
+    other = next(e for e in episodes if e.scene_id != held)
+    single = VLNCEEnv(env.sim, episodes, scene_id=held)
+    single.reset(options={"episode": same})
+    with pytest.raises(
+        NavigationError, match=f"episode {other.episode_id} is in scene '{other.scene_id}'.*holds '{held}'"
+    ):
+        single.reset(options={"episode": other})
+    with pytest.raises(NavigationError, match="call reset before step"):
+        single.step(1)

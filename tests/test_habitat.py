@@ -1,10 +1,11 @@
 """The Habitat backend's contract, checked on a generated scene against the embedded backend: the y-up
-stage, the collision flag, heights that follow the navmesh, island sampling, the shared errors, and
-agreeing geodesics and actions.
+stage, the collision flag, heights that follow the navmesh, islands numbered as the embedded backend's,
+the shared errors, agreeing geodesics and actions, and the same panorama of a known room.
 
-Runs only where habitat-sim imports (the ``habitat`` extra, habitat-sim >= 0.2.5); skipped with the
-reason elsewhere. Every check compares something: a loop that could skip all its cases asserts that it
-compared enough.
+Runs only where habitat-sim imports (habitat-sim >= 0.2.3, from conda: it is not on PyPI at these
+versions); skipped with the reason elsewhere. What needs no habitat-sim is checked everywhere against a
+stand-in (``tests/test_habitat_stage.py``, ``tests/test_camera_conventions.py``). Every check compares
+something: a loop that could skip all its cases asserts that it compared enough.
 """
 
 import math
@@ -12,7 +13,7 @@ import math
 import numpy as np
 import pytest
 
-habitat_sim = pytest.importorskip("habitat_sim", reason="habitat-sim is not installed (the 'habitat' extra)")
+habitat_sim = pytest.importorskip("habitat_sim", reason="habitat-sim is not installed (conda: see the README)")
 
 
 @pytest.fixture(scope="module")
@@ -87,12 +88,21 @@ def test_heights_follow_the_navmesh(both):
     assert here[1] == pytest.approx(habitat.pathfinder.snap_point(here)[1], abs=1e-3)
 
 
-def test_islands_are_sampled_one_based(both):
-    _, habitat = both
+def test_islands_are_numbered_by_size_as_the_embedded_backends(both):
+    from trajwp.errors import NavigationError
+
+    embedded, habitat = both
+    pf = habitat.pathfinder
+    areas = [pf.island_area(i) for i in range(1, pf._pf.num_islands + 1)]
+    assert areas == sorted(areas, reverse=True)
     rng = np.random.default_rng(4)
-    for _ in range(10):
-        point = habitat.pathfinder.random_navigable_point(rng, island=1)
-        assert habitat.pathfinder._pf.get_island(point.astype(np.float32)) == 0
+    points = [pf.random_navigable_point(rng, island=island) for island in (None, 1) for _ in range(10)]
+    assert all(pf.island_of(p) == 1 for p in points)
+    main = embedded.pathfinder.largest_island  # the same island: the embedded space's largest (but near walls)
+    assert sum(embedded.pathfinder.island_of(p) == main for p in points) >= 0.8 * len(points)
+    for bad in (0, -1, pf._pf.num_islands + 1):  # habitat-sim would abort on a CORRADE_ASSERT
+        with pytest.raises(NavigationError):
+            pf.random_navigable_point(rng, island=bad)
 
 
 def test_both_backends_raise_the_same_errors(both):
@@ -117,3 +127,28 @@ def test_actions_and_panorama_match(both):
     pano = habitat.render()
     assert pano.rgb.shape == (12, 32, 32, 3) and pano.depth.shape == (12, 32, 32)
     assert pano.depth.max() <= 10.0
+
+
+def test_both_backends_render_the_same_panorama_of_a_known_room(box_room, tmp_path):
+    """The box room from (0.5, 0, -1.5): every view's centre depth names its wall (the table of
+    ``tests/test_camera_conventions.py``), and the two renderers agree pixel by pixel but for edges."""
+    from test_camera_conventions import CAMERA, POSITION, expected_depths
+    from trajwp.sim.embedded import EmbeddedSimulator
+    from trajwp.sim.habitat import HabitatSimulator
+    from trajwp.sim.scene_io import save_scene
+
+    folder = save_scene(box_room, tmp_path / "room")
+    habitat = HabitatSimulator(folder / "scene.glb", camera=CAMERA)
+    embedded = EmbeddedSimulator(box_room, camera=CAMERA)
+    try:
+        for heading_deg in (0.0, 90.0):
+            for sim in (habitat, embedded):
+                sim.reset(POSITION, math.radians(heading_deg), snap=True)
+            h_pano, e_pano = habitat.render(), embedded.render()
+            c = CAMERA.resolution // 2
+            np.testing.assert_allclose(h_pano.depth[:, c, c], expected_depths(heading_deg), atol=0.03)
+            np.testing.assert_allclose(h_pano.headings, e_pano.headings)
+            close = np.abs(h_pano.depth - e_pano.depth) < 0.05
+            assert close.mean() > 0.9, f"heading {heading_deg}: {close.mean(axis=(1, 2))}"
+    finally:
+        habitat.close()

@@ -1,5 +1,6 @@
 """Generated instructions say what the path does."""
 
+import itertools
 import math
 
 import numpy as np
@@ -45,3 +46,55 @@ def test_instructions_of_a_path_vary(apartments):
     rng = np.random.default_rng(1)
     texts = {writer.describe(nodes, 0.0, rng) for _ in range(3)}
     assert len(texts) >= 2
+
+
+FOLLOWING = ("then", "next", "finally", "afterwards", "again", "eventually", "soon after", "continuing on")
+FOLLOWING += ("moving on", "after a moment", "at that point", "once inside", "as a next step")
+
+
+def _check_reads_in_order(text: str) -> None:
+    """No word twice in a row; nothing that follows on opens the first sentence; "first" opens only the
+    first sentence and "finally" only the last before the stop."""
+    from trajwp.sim.episodes import tokenize
+
+    words = [w for w in tokenize(text) if w.isalpha()]
+    assert all(a != b for a, b in itertools.pairwise(words)), text
+    sentences = [s.strip().lower() for s in text.split(". ") if s.strip()]
+    assert not any(sentences[0].startswith(w + " ") or sentences[0].startswith(w + ",") for w in FOLLOWING), text
+    assert not any(s.startswith("first") for s in sentences[1:]), text
+    assert not any(s.startswith("finally") for s in sentences[:-2]), text
+
+
+def test_a_whole_split_reads_in_order(small_dataset):
+    from trajwp.sim.episodes import read_split
+
+    data, _ = small_dataset
+    texts = [
+        e.instruction_text
+        for s in ("train", "val_seen", "val_unseen")
+        for e in read_split(data / s / f"{s}.json.gz").episodes
+    ]
+    assert len(texts) >= 20
+    for text in texts:
+        _check_reads_in_order(text)
+
+
+def test_many_instructions_read_in_order(apartments):
+    """Hundreds of instructions over paths through every room of three apartments, many draws each."""
+    for scene in list(apartments.values())[:3]:
+        writer = InstructionGenerator(scene)
+        rooms = [np.array([r.center[0], 0.0, r.center[1]]) for r in scene.rooms]
+        rng = np.random.default_rng(0)
+        for draw in range(100):
+            order = rng.permutation(len(rooms))[: 2 + draw % max(1, len(rooms) - 1)]
+            _check_reads_in_order(writer.describe(np.array([rooms[i] for i in order]), float(rng.uniform(-3, 3)), rng))
+
+
+def test_a_colour_that_holds_its_shade_is_not_shaded_again(apartments):
+    from dataclasses import replace
+
+    writer = InstructionGenerator(apartments[0])
+    mark = replace(writer.landmarks[0], colour="dark brown", shade="dark")
+    phrases = {writer._phrase(mark, np.random.default_rng(seed))[0] for seed in range(200)}
+    assert any("dark brown" in p for p in phrases)
+    assert not any(w in p for p in phrases for w in ("dark dark", "deep dark"))

@@ -5,8 +5,10 @@ from __future__ import annotations
 
 import csv
 import json
+import shutil
 from pathlib import Path
 
+import numpy as np
 import pytest
 import yaml
 
@@ -162,7 +164,9 @@ def test_an_empty_instruction_is_an_error_naming_the_episode(small_dataset):
     data, _ = small_dataset
     episode = read_split(Path(data) / "val_unseen" / "val_unseen.json.gz").episodes[0]
     sim = EmbeddedSimulator.from_path(resolve_scene(episode.scene_id, Path(data), episode.episode_id))
-    agent = NavigatorAgent(TWP(TINY_TWP), lambda state, agent: 0)
+    agent = NavigatorAgent(
+        TWP(TINY_TWP), lambda state, agent: 0, vocab=read_split(Path(data) / "train" / "train.json.gz").vocab
+    )
     with pytest.raises(EpisodeError, match=f"episode {episode.episode_id}: the instruction is empty"):
         agent.reset(replace(episode, instruction_text="   "), sim)
 
@@ -219,4 +223,101 @@ def test_the_navigator_runs_episodes_that_change_floor(navigator_run, tmp_path):
     pathfinder = build_pathfinder(load_scene(data / upstairs[0].scene_id), AgentConfig())
     points = [p for r in rows for p in r["path"]]
     assert all(pathfinder.is_navigable(p) for p in points)
-    assert max(p[1] for p in points) > 1.0  # some of it upstairs or on the stairs
+    # Whether a barely trained navigator climbs is up to its floating point; the execution of a
+    # trajectory that climbs is not: the episode's own reference path, executed as one trajectory the way
+    # the navigator's chosen ones are, ends upstairs, every point on the surfaces at their height.
+    from trajwp.eval.harness import EvalConfig, make_simulator, run_episode
+    from trajwp.sim.episodes import read_ground_truth
+
+    truth = read_ground_truth(data / "val_unseen" / "val_unseen_gt.json.gz")[upstairs[0].episode_id]
+
+    class ReferencePath:
+        def reset(self, episode, simulator):
+            self.plan = [np.asarray(truth.locations, np.float64)[1:], 0]
+
+        def act(self, observation):
+            return self.plan.pop(0)
+
+    sim = make_simulator(data / upstairs[0].scene_id, EvalConfig(resolution=16))
+    row = run_episode(sim, ReferencePath(), upstairs[0], truth)
+    climbed = [p for p in row["path"] if abs(p[1] - upstairs[0].start_position[1]) > 1.0]
+    assert row["sr"] == 1.0 and row["called_stop"]
+    assert climbed and all(pathfinder.is_navigable(p) for p in row["path"])
+    assert abs(row["path"][-1][1] - upstairs[0].goal_position[1]) < 0.3  # on the goal's storey
+
+
+@pytest.mark.slow
+def test_the_navigator_reads_the_words_whatever_vocabulary_the_file_holds(navigator_run, tmp_path, capsys):
+    """The same episodes written under a permuted vocabulary (every token id changed) give the same
+    actions: the navigator tokenises the text with its own vocabulary, never the file's ids."""
+    import random
+    from dataclasses import replace
+
+    from trajwp.sim.episodes import InstructionVocab, read_split, write_split
+
+    data, root, _ = navigator_run
+    run = root / "run"
+    assert InstructionVocab.read(run / "vocab.json") == read_split(data / "train" / "train.json.gz").vocab
+    split = read_split(data / "val_unseen" / "val_unseen.json.gz")
+    words = list(split.vocab.word_list[2:])
+    random.Random(0).shuffle(words)
+    permuted = InstructionVocab((*split.vocab.word_list[:2], *words))
+    copy = tmp_path / "permuted"
+    shutil.copytree(data, copy)
+    episodes = [replace(e, instruction_tokens=tuple(permuted.encode(e.instruction_text))) for e in split.episodes]
+    assert episodes[0].instruction_tokens != split.episodes[0].instruction_tokens
+    write_split(copy / "val_unseen" / "val_unseen.json.gz", episodes, permuted)
+    rows = {}
+    for name, folder in (("original", data), ("permuted", copy)):
+        argv = ["eval", "nav", "--data", str(folder), "--split", "val_unseen", "--agent", "twp", "--ckpt", str(run)]
+        assert main([*argv, "--out", str(tmp_path / name), "--resolution", "32", "--episodes", "2"]) == 0
+        rows[name] = [(r["episode_id"], r["actions"], r["path"]) for r in _lines(tmp_path / name / "episodes.jsonl")]
+    assert rows["original"] == rows["permuted"]
+    capsys.readouterr()
+    # What the word encoder reads: the navigator's own ids for the text, whatever ids the file holds.
+    from trajwp.nav.navigator_checkpoint import load_bundle
+    from trajwp.sim.embedded import EmbeddedSimulator
+    from trajwp.sim.episodes import resolve_scene
+
+    bundle = load_bundle(run)
+    agent = bundle.agent()
+    sim = EmbeddedSimulator.from_path(resolve_scene(episodes[0].scene_id, copy, episodes[0].episode_id))
+    for original, rewritten in zip(split.episodes[:3], episodes[:3], strict=True):
+        agent.reset(rewritten, sim)
+        assert agent.tokens.tolist() == bundle.vocab.encode(original.instruction_text)
+
+
+def test_a_navigator_refuses_a_vocabulary_of_another_size(navigator_run, tmp_path):
+    from trajwp.errors import TrajwpError
+    from trajwp.nav.navigator_checkpoint import load_bundle
+    from trajwp.sim.episodes import InstructionVocab
+
+    _, root, _ = navigator_run
+    run = tmp_path / "run"
+    shutil.copytree(root / "run", run, ignore=shutil.ignore_patterns("cache"))
+    InstructionVocab(("<PAD>", "<UNK>", "walk")).write(run / "vocab.json")
+    with pytest.raises(TrajwpError, match="3 words, but the navigator's word encoder has"):
+        load_bundle(run, twp=root / "twp")
+    (run / "vocab.json").unlink()
+    with pytest.raises(TrajwpError, match=r"has no vocab\.json"):
+        load_bundle(run, twp=root / "twp")
+
+
+def test_words_the_navigator_does_not_know_are_counted_and_warned_of(navigator_run, tmp_path, caplog):
+    from dataclasses import replace
+
+    from trajwp.eval.harness import unknown_word_share
+    from trajwp.nav.agents import make_agent
+    from trajwp.sim.episodes import read_split
+
+    data, root, _ = navigator_run
+    agent = make_agent("twp", checkpoint=str(root / "run"))
+    episodes = read_split(data / "train" / "train.json.gz").episodes[:2]
+    with caplog.at_level("WARNING"):
+        assert unknown_word_share(agent, episodes) == 0.0  # the words of its own train split
+        assert not caplog.records
+        known = episodes[0].instruction_text.split()[:3]  # three known words and one unknown: 25 %
+        odd = [replace(e, instruction_text=" ".join([*known, "zorblax"])) for e in episodes]
+        assert unknown_word_share(agent, odd) == pytest.approx(0.25)
+    assert "25.0 % of the instructions' words are not in the navigator's vocabulary" in caplog.text
+    assert unknown_word_share(make_agent("oracle"), odd) is None

@@ -281,7 +281,12 @@ def test_the_navigator_overfits_a_handful_of_episodes_to_success_rate_one(small_
     pool = []
     for episode in episodes:
         expert = ShortestPathProposals(
-            twp, lambda state, agent: int(state["target"]), map_grid=5, record=True, teacher_radius=1.5
+            twp,
+            lambda state, agent: int(state["target"]),
+            vocab=split.vocab,
+            map_grid=5,
+            record=True,
+            teacher_radius=1.5,
         )
         row = run_episode(sim, expert, episode, None)
         assert row["sr"] == 1.0, "the teacher must succeed on its own episodes"
@@ -295,5 +300,5 @@ def test_the_navigator_overfits_a_handful_of_episodes_to_success_rate_one(small_
             break
     ten.eval()
     for episode in episodes:
-        student = ShortestPathProposals(twp, navigator_policy(ten), map_grid=5)
+        student = ShortestPathProposals(twp, navigator_policy(ten), vocab=split.vocab, map_grid=5)
         assert run_episode(sim, student, episode, None)["sr"] == 1.0

@@ -113,3 +113,48 @@ def test_collect_ray_processes_die_with_it(small_dataset, tmp_path):
     argv = ["collect", "--data", str(small_dataset[0]), "--split", "train", "--out", str(tmp_path / "shards")]
     argv += ["--ray", "--workers", "2", "--resolution", "32", "--demo-sources", "2"]
     _kill_with_workers(argv, marker=b"ray::collect_scene_shard")
+
+
+_SLOW_PARENT = """
+import sys, time
+sys.path.insert(0, sys.argv[1])
+from trajwp.processes import worker_pool
+import os, slow_to_import
+os.environ["SLOW_IMPORT"] = "1"
+pool = worker_pool(2, slow_to_import.initialise)
+futures = [pool.submit(time.sleep, 0) for _ in range(2)]
+time.sleep(600)
+"""
+
+
+def test_a_worker_is_tied_to_its_parent_before_it_imports_anything_heavy(tmp_path):
+    """The pool's initializer lives in a module that takes a minute to import (as torch and trajwp's
+    rollout modules take seconds on a busy machine): a parent killed while its workers import it must
+    take them along at once, not when the import ends."""
+    (tmp_path / "slow_to_import.py").write_text(
+        "import os, time\n"
+        "if os.environ.get('SLOW_IMPORT') == '1':  # in the workers only: set after the parent's import\n"
+        "    time.sleep(60)\n"
+        "def initialise():\n    pass\n"
+    )
+    parent = subprocess.Popen(
+        [sys.executable, "-c", _SLOW_PARENT, str(tmp_path)],
+        start_new_session=True,
+        stderr=subprocess.DEVNULL,
+    )
+    workers: list[int] = []
+    try:
+        deadline = time.monotonic() + 60.0
+        while len(workers) < 2:  # the spawned workers (the resource tracker has no multiprocessing.spawn)
+            assert parent.poll() is None and time.monotonic() < deadline, "the workers never started"
+            workers = [p for p in descendant_pids(parent.pid) if b"spawn_main" in _command_line(p)]
+            time.sleep(0.1)
+        os.kill(parent.pid, signal.SIGKILL)
+        parent.wait()
+        deadline = time.monotonic() + 15.0  # a quarter of the import they are stuck in
+        while _alive(workers) and time.monotonic() < deadline:
+            time.sleep(0.1)
+        assert _alive(workers) == [], "workers outlived their parent while importing their initializer"
+    finally:
+        for pid in _alive(workers):
+            os.kill(pid, signal.SIGKILL)

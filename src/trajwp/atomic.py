@@ -4,6 +4,8 @@ checks that an output path can be written before any work is done."""
 from __future__ import annotations
 
 import os
+import re
+import shutil
 import tempfile
 from pathlib import Path
 
@@ -11,7 +13,12 @@ from trajwp.errors import TrajwpError
 
 
 def write_bytes_atomic(path: str | os.PathLike[str], data: bytes) -> Path:
-    """Write ``data`` to ``path`` atomically (a temporary file in the same folder, then ``os.replace``)."""
+    """Write ``data`` to ``path`` atomically (a temporary file in the same folder, then ``os.replace``).
+
+    Raises:
+        OSError: the write failed (a full disk, say): the temporary file is gone, and the error names
+            ``path`` (a failed ``write`` names no file of its own).
+    """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
@@ -20,10 +27,113 @@ def write_bytes_atomic(path: str | os.PathLike[str], data: bytes) -> Path:
         with os.fdopen(fd, "wb") as handle:
             handle.write(data)
         os.replace(tmp, path)
+    except OSError as exc:
+        Path(tmp).unlink(missing_ok=True)
+        raise naming(exc, path) from exc
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
         raise
     return path
+
+
+def naming(exc: OSError, path: str | os.PathLike[str]) -> OSError:
+    """``exc`` itself where it names a file, else the same error naming ``path``: a ``write`` or ``close``
+    that fails (``ENOSPC``, ``EIO``) names none, and the user would not know which file was refused."""
+    if exc.filename is not None:
+        return exc
+    named = OSError(exc.errno, exc.strerror or str(exc), str(path)) if exc.errno else OSError(f"{path}: {exc}")
+    return named
+
+
+class _Writes:
+    """A file handle that remembers the first ``OSError`` its ``write`` raised: ``torch.save`` turns it
+    into a ``RuntimeError`` of its own ("unexpected pos ...")."""
+
+    def __init__(self, handle) -> None:
+        self.handle = handle
+        self.error: OSError | None = None
+
+    def write(self, data) -> int:
+        try:
+            return self.handle.write(data)
+        except OSError as exc:
+            self.error = self.error or exc
+            raise
+
+    def flush(self) -> None:
+        self.handle.flush()
+
+
+def save_torch_atomic(obj: object, path: str | os.PathLike[str]) -> Path:
+    """``torch.save(obj)`` to ``path`` atomically (a temporary file beside it, then ``os.replace``).
+
+    Raises:
+        OSError: the write failed (a full disk, say): the temporary file is gone and the error names
+            ``path``, rather than torch's own error from inside its zip writer.
+    """
+    import torch
+
+    path = Path(path)
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    try:
+        with open(tmp, "wb") as handle:
+            writes = _Writes(handle)
+            try:
+                torch.save(obj, writes)
+            except RuntimeError:
+                if writes.error is not None:
+                    raise writes.error from None
+                raise
+        os.replace(tmp, path)
+    except OSError as exc:
+        tmp.unlink(missing_ok=True)
+        raise naming(exc, path) from exc
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
+    return path
+
+
+def pid_alive(pid: int) -> bool:
+    """Whether a process ``pid`` runs on this machine (a zombie, which writes nothing more, does not)."""
+    if pid <= 0:
+        return False
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:  # another user's: alive
+        return True
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0] != "Z"
+    except (OSError, IndexError):
+        return True  # no /proc (macOS): os.kill said it is there
+
+
+def remove_orphaned_temp_files(folder: str | os.PathLike[str], pattern: str, folders: bool = False) -> list[Path]:
+    """Remove the temporary files in ``folder`` that a writer killed before its rename left behind:
+    those whose name matches ``pattern`` (a regular expression with a group ``pid``, the writer's) and
+    whose writer is no longer alive (with ``folders``, temporary folders too). Returns what was removed."""
+    removed = []
+    try:
+        entries = sorted(Path(folder).iterdir())
+    except OSError:
+        return removed
+    for entry in entries:
+        match = re.fullmatch(pattern, entry.name)
+        if match is None or pid_alive(int(match.group("pid"))):
+            continue
+        try:
+            if entry.is_dir() and not entry.is_symlink():
+                if not folders:
+                    continue
+                shutil.rmtree(entry)
+            else:
+                entry.unlink()
+        except OSError:
+            continue
+        removed.append(entry)
+    return removed
 
 
 def umask() -> int:

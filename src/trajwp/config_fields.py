@@ -2,13 +2,15 @@
 
 The config dataclasses validate their values at construction (``horizon > 0``); this module makes sure
 a value read from a user's file has the field's type first (``horizon: "twelve"`` or ``12.5``,
-``lr: [1, 2]``), and names the field, so that no wrong type reaches the arithmetic as a traceback.
+``lr: [1, 2]``, ``lr: .inf``: a float must be finite), and names the field, so that no wrong type
+reaches the arithmetic as a traceback.
 Where a file is involved, :func:`config_in_file` prefixes its path to the message.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import math
 import types
 import typing
 from collections.abc import Iterator
@@ -55,6 +57,8 @@ def field_value(hint: Any, value: Any, where: str) -> Any:
     if origin in (Union, types.UnionType):
         if value is None and type(None) in args:
             return None
+        if float in args and isinstance(value, float) and not math.isfinite(value):
+            raise TrajwpError(f"{where} must be a finite number, got {value!r}")
         for option in (a for a in args if a is not type(None)):
             try:
                 return field_value(option, value, where)
@@ -88,6 +92,8 @@ def field_value(hint: Any, value: Any, where: str) -> Any:
             return value
     elif hint is float:
         if isinstance(value, (int, float)) and not isinstance(value, bool):
+            if not math.isfinite(value):  # YAML's .inf / .nan, JSON's Infinity / NaN
+                raise TrajwpError(f"{where} must be a finite number, got {value!r}")
             return float(value)
     elif hint is str:
         if isinstance(value, str):

@@ -4,6 +4,10 @@ The command line turns a :class:`TrajwpError` into a one-line message and a non-
 traceback; anything else is a bug and keeps its traceback.
 """
 
+import dataclasses
+import math
+import numbers
+
 
 class TrajwpError(Exception):
     """A user-facing error whose message names the file, field or value at fault."""
@@ -25,6 +29,32 @@ def require(condition: bool, owner: str, field: str, value: object, rule: str) -
     """Config validation: raise a :class:`TrajwpError` naming ``owner.field``, the rule and the value."""
     if not condition:
         raise TrajwpError(f"{owner}.{field} must be {rule}, got {value!r}")
+
+
+def require_finite_fields(config: object) -> None:
+    """Config validation of a whole dataclass: every float it holds (in tuples and lists too) is finite.
+
+    Called first in a config's ``__post_init__``, so that ``lr: .inf`` or ``weight_decay: .nan`` is refused
+    at construction, named, before any rule compares it (NaN fails every comparison, inf passes ``> 0``).
+    Nested config dataclasses check their own fields.
+
+    Raises:
+        TrajwpError: the first non-finite value, named ``Owner.field`` (``Owner.field[1]`` in a tuple).
+    """
+    owner = type(config).__name__
+    for field in dataclasses.fields(config):  # type: ignore[arg-type]
+        for where, value in _floats(getattr(config, field.name), field.name):
+            if not math.isfinite(value):
+                raise TrajwpError(f"{owner}.{where} must be a finite number, got {value!r}")
+
+
+def _floats(value: object, where: str):
+    """(name, value) of every float in ``value``: itself, or the items of a tuple or list, recursively."""
+    if isinstance(value, numbers.Real) and not isinstance(value, numbers.Integral):  # numpy's floats too
+        yield where, float(value)
+    elif isinstance(value, (tuple, list)):
+        for index, item in enumerate(value):
+            yield from _floats(item, f"{where}[{index}]")
 
 
 MAX_SEED = 2**32 - 1  # numpy's SeedSequence and torch's manual_seed both take [0, 2**32)

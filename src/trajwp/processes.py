@@ -15,6 +15,7 @@ import ctypes
 import logging
 import multiprocessing
 import os
+import pickle
 import signal
 import subprocess
 import sys
@@ -53,8 +54,15 @@ def die_with_parent(parent_pid: int) -> None:
     threading.Thread(target=watch, name="trajwp-parent-watch", daemon=True).start()
 
 
-def _start_worker(parent_pid: int, initializer: Callable[..., None] | None, initargs: tuple[Any, ...]) -> None:
+def _start_worker(parent_pid: int, initializer_payload: bytes) -> None:
+    """A worker's first act: tie it to its parent, then unpickle and run the pool's initializer.
+
+    The initializer and its arguments travel as pickled bytes so that the spawned interpreter imports
+    nothing heavy (torch, the rollout modules) before :func:`die_with_parent`: unpickling a function
+    imports its module, which takes seconds on a busy machine, and a parent killed meanwhile would leave
+    the worker running until that import ends."""
     die_with_parent(parent_pid)
+    initializer, initargs = pickle.loads(initializer_payload)
     if initializer is not None:
         initializer(*initargs)
 
@@ -76,7 +84,7 @@ def worker_pool(
         max_workers=workers,
         mp_context=multiprocessing.get_context(start_method),
         initializer=_start_worker,
-        initargs=(os.getpid(), initializer, initargs),
+        initargs=(os.getpid(), pickle.dumps((initializer, initargs))),
     )
 
 

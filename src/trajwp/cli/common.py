@@ -158,6 +158,23 @@ def progress(iterable=None, **kwargs):
     return tqdm(iterable, **kwargs)
 
 
+def yaml_error_line(exc: Exception) -> str:
+    """A YAML parser's error in one line: "line L, column C: <problem> (<context> at line l, column c)".
+
+    PyYAML's own message spans several lines (each mark with the offending line and a caret under it)."""
+    problem = getattr(exc, "problem", None)
+    mark = getattr(exc, "problem_mark", None)
+    if problem is None:  # a ReaderError (an unprintable character) or a bare YAMLError
+        return " ".join(str(exc).split())
+    where = f"line {mark.line + 1}, column {mark.column + 1}: " if mark is not None else ""
+    text = where + " ".join(str(problem).split())
+    context, context_mark = getattr(exc, "context", None), getattr(exc, "context_mark", None)
+    if context:
+        at = f" at line {context_mark.line + 1}, column {context_mark.column + 1}" if context_mark is not None else ""
+        text += f" ({' '.join(str(context).split())}{at})"
+    return text
+
+
 def read_config_file(path: str, sections: tuple[str, ...] = ()) -> dict[str, Any]:
     """A config mapping from a ``.yaml`` / ``.yml`` or ``.json`` file.
 
@@ -177,9 +194,14 @@ def read_config_file(path: str, sections: tuple[str, ...] = ()) -> dict[str, Any
         if file.suffix.lower() in (".yaml", ".yml"):
             import yaml
 
-            data = yaml.safe_load(text)
+            try:
+                data = yaml.safe_load(text)
+            except yaml.YAMLError as exc:
+                raise TrajwpError(f"{file}: not a readable config file ({yaml_error_line(exc)})") from exc
         else:
             data = json.loads(text)
+    except TrajwpError:
+        raise
     except Exception as exc:
         raise TrajwpError(f"{file}: not a readable config file ({exc})") from exc
     if not isinstance(data, dict):

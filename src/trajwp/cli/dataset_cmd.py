@@ -88,7 +88,6 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 def cmd_generate(args: argparse.Namespace) -> int:
     from trajwp.data.dataset import DATASET_PRESETS, DatasetConfig, generate_dataset
 
-    ensure_folder(args.out)
     preset = DATASET_PRESETS[args.preset]
     config = DatasetConfig(
         train_scenes=args.train_scenes or preset.get("train_scenes", DatasetConfig.train_scenes),
@@ -99,7 +98,8 @@ def cmd_generate(args: argparse.Namespace) -> int:
         style=args.style,
         clutter_density=args.clutter_density,
         two_storey_share=args.two_storey_share,
-    )
+    )  # validated (counts bounded) before the folder is made
+    ensure_folder(args.out)
     bar = progress(total=config.train_scenes + config.val_unseen_scenes, desc="scenes", unit="scene")
     manifest = generate_dataset(
         args.out, config, workers=max(1, args.workers), progress=lambda n: bar.update(n - bar.n)

@@ -21,7 +21,10 @@ from trajwp.cli.common import (
     resolution_value,
     seed_value,
 )
+from trajwp.errors import TrajwpError
 
+ORACLE_GOAL_TRIES = 200  # --oracle: random goals tried for one at least --min-distance from the start
+ORACLE_MIN_DISTANCE = 8.0  # --oracle without --min-distance: goals this far end the search
 DEMO_AGENTS = {"TWP + TEN (twp)": "twp", "CWP + TEN (cwp)": "cwp"}
 DEMO_METRICS = (  # (key, shown as, scale)
     ("sr", "SR", 100),
@@ -53,7 +56,11 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     demo.add_argument("--resolution", type=resolution_value, default=128, help="panorama image side in pixels")
     demo.add_argument("--oracle", action="store_true", help="the shortest-path agent in one apartment instead")
     demo.add_argument(
-        "--min-distance", type=finite_float(0.0), default=8.0, help="--oracle: least geodesic start-goal distance, m"
+        "--min-distance",
+        type=finite_float(0.0),
+        default=None,
+        help="--oracle: least geodesic start-goal distance, m, refused where the apartment has none that far "
+        f"(default: the farthest goal found, up to {ORACLE_MIN_DISTANCE:g} m)",
     )
     add_output_arguments(demo)
     demo.set_defaults(func=cmd_demo)
@@ -68,15 +75,13 @@ def _agent_demo(args: argparse.Namespace) -> int:
 
     from trajwp.data.dataset import DatasetConfig, generate_dataset, generated_with
     from trajwp.eval.harness import EvalConfig, evaluate
-    from trajwp.pipeline.shipped import PROVENANCE_FILE, VOCAB_FILE, shipped_dir, shipped_folder
+    from trajwp.pipeline.shipped import PROVENANCE_FILE, shipped_dir, shipped_folder
     from trajwp.report.html_report import write_report
-    from trajwp.sim.episodes import InstructionVocab
 
     out = ensure_folder(args.out)
     shipped_folder("ten")  # a clear error before any work where nothing is shipped
     shipped = shipped_dir()
     provenance = json.loads((shipped / PROVENANCE_FILE).read_text())
-    vocab = InstructionVocab(tuple(json.loads((shipped / VOCAB_FILE).read_text())["word_list"]))
     trained_on = DatasetConfig(**provenance["stages"]["dataset"]["settings"])  # the shipped models' benchmark
     config = replace(
         trained_on,
@@ -84,7 +89,7 @@ def _agent_demo(args: argparse.Namespace) -> int:
         val_unseen_scenes=min(args.scenes, trained_on.val_unseen_scenes),
     )
     if not generated_with(out / "data", config, held_out_only=True):
-        generate_dataset(out / "data", config, workers=args.workers, held_out_only=True, vocab=vocab)
+        generate_dataset(out / "data", config, workers=args.workers, held_out_only=True)
     results = {}
     for label, agent in DEMO_AGENTS.items():
         bar = progress(desc=label, unit="episode")
@@ -145,20 +150,27 @@ def _oracle_demo(args: argparse.Namespace) -> int:
     from trajwp.sim.scene_io import save_scene
     from trajwp.viz.topdown import draw_topdown, panorama_strip, save_figure
 
-    out = ensure_folder(args.out)
     scene = generate_apartment(seed)
-    save_scene(scene, out / "scene")
     sim = EmbeddedSimulator(scene, camera=CameraConfig(resolution=args.resolution))
     pf = sim.pathfinder
     rng = np.random.default_rng(seed)
     start, goal, distance = pf.random_navigable_point(rng), None, 0.0
-    for _ in range(200):
+    for _ in range(ORACLE_GOAL_TRIES):
         candidate = pf.random_navigable_point(rng)
         d = pf.geodesic_distance(start, candidate)
         if math.isfinite(d) and d > distance:
             goal, distance = candidate, d
-        if distance >= args.min_distance:
+        if distance >= (ORACLE_MIN_DISTANCE if args.min_distance is None else args.min_distance):
             break
+    if goal is None:
+        raise TrajwpError(f"--oracle: no goal reachable from the start in seed {seed}'s apartment; try another --seed")
+    if args.min_distance is not None and distance < args.min_distance:
+        raise TrajwpError(
+            f"--min-distance {args.min_distance:g}: no goal that far from the start in seed {seed}'s apartment "
+            f"(the farthest of {ORACLE_GOAL_TRIES} tries is {distance:.2f} m); ask for less or another --seed"
+        )
+    out = ensure_folder(args.out)
+    save_scene(scene, out / "scene")
     heading = float(rng.uniform(-math.pi, math.pi))
     sim.reset(start, heading)
     Image.fromarray(panorama_strip(sim.render())).save(out / "panorama.png")

@@ -71,16 +71,33 @@ def main(argv: list[str] | None = None) -> int:
     except OSError as exc:  # the file system refused: a path the user gave cannot be read or written
         return _fail(f"trajwp: error: {describe_os_error(exc)}", 2, args.verbose)
     except MemoryError:
-        return _fail("trajwp: error: out of memory (try a smaller --resolution, batch or --workers)", 2, args.verbose)
+        return _fail(f"trajwp: error: {OUT_OF_MEMORY}", 2, args.verbose)
     except KeyboardInterrupt:
         print("trajwp: interrupted", file=sys.stderr)
         return 130
     except Exception as exc:
+        if is_allocation_failure(exc):  # torch's allocators raise RuntimeError, not MemoryError
+            return _fail(f"trajwp: error: {OUT_OF_MEMORY} ({_first_line(str(exc))})", 2, args.verbose)
         message = (
             f"trajwp: internal error ({type(exc).__name__}: {exc}); please report it on trajwp's issue tracker "
             "with the command line" + ("" if args.verbose >= 2 else " and the traceback that -vv prints")
         )
         return _fail(message, 1, args.verbose)
+
+
+OUT_OF_MEMORY = "out of memory (try a smaller --resolution, batch or --workers)"
+_ALLOCATION_FAILURES = ("can't allocate memory", "out of memory", "not enough memory")
+
+
+def is_allocation_failure(exc: BaseException) -> bool:
+    """Whether ``exc`` is an allocator's refusal (torch's CPU and CUDA allocators raise RuntimeError)."""
+    return isinstance(exc, RuntimeError) and any(text in str(exc).lower() for text in _ALLOCATION_FAILURES)
+
+
+def _first_line(text: str) -> str:
+    """The allocator's own words, without its ``[enforce fail at ...]`` prefix."""
+    line = text.strip().splitlines()[0] if text.strip() else ""
+    return line.split("] ", 1)[-1] if line.startswith("[enforce fail") else line
 
 
 def describe_os_error(exc: OSError) -> str:
@@ -96,7 +113,7 @@ def _fail(message: str, code: int, verbose: int) -> int:
     """Print the one-line ``message``; the traceback (and a user error's internal cause) under -vv."""
     if verbose >= 2:
         traceback.print_exc(file=sys.stderr)
-    print(message, file=sys.stderr)
+    print(" ".join(part.strip() for part in message.splitlines() if part.strip()), file=sys.stderr)  # one line
     return code
 
 

@@ -132,7 +132,8 @@ def _place(pathfinder, point: list[float], snap: bool, what: str) -> np.ndarray:
         return pathfinder.snap_point(p)  # at the height of the floor it stands on
     if not snap:
         raise NavigationError(
-            f"{what} {p.round(3).tolist()} is off the navigable space (pass --snap to move it to the nearest navigable point)"
+            f"{what} {[round(float(v), 3) for v in p]} is off the navigable space (pass --snap to move it to the "
+            "nearest navigable point)"
         )
     return pathfinder.snap_point(p)
 

@@ -4,7 +4,6 @@
 from __future__ import annotations
 
 import argparse
-import os
 
 from trajwp.cli.common import add_output_arguments, emit, int_at_least, progress, read_config_file, seed_value
 
@@ -34,7 +33,11 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     twp.add_argument("--epochs", type=int_at_least(1), default=None)
     twp.add_argument("--batch-size", type=int_at_least(1), default=None)
     twp.add_argument("--seed", type=seed_value, default=None)
-    twp.add_argument("--resume", action="store_true", help="continue the run in --out")
+    twp.add_argument(
+        "--resume",
+        action="store_true",
+        help="continue the run in --out with its settings (another setting is refused; more --epochs extend it)",
+    )
     add_output_arguments(twp)
     twp.set_defaults(func=cmd_train)
     register_ten(commands)
@@ -114,7 +117,12 @@ def register_ten(commands: argparse._SubParsersAction) -> None:
     ten.add_argument("--workers", type=int_at_least(1), default=None, help="rollout processes")
     ten.add_argument("--device", choices=("cpu", "cuda"), default=None)
     ten.add_argument("--seed", type=seed_value, default=None)
-    ten.add_argument("--resume", action="store_true", help="continue the run in --out")
+    ten.add_argument(
+        "--resume",
+        action="store_true",
+        help="continue the run in --out with its settings (another setting is refused; more --dagger-rounds, "
+        "or more --epochs before DAgger began, extend it; --workers and --device may change)",
+    )
     add_output_arguments(ten)
     ten.set_defaults(func=cmd_train_ten)
 
@@ -124,7 +132,10 @@ def cmd_train_ten(args: argparse.Namespace) -> int:
     from trajwp.models.navigator_config import TENConfig
     from trajwp.nav.navigator_agent import NavigatorAgentConfig
     from trajwp.train.navigator_training import NavigatorTrainConfig, train_navigator
+    from trajwp.train.run_files import environment_count
 
+    for name, default, least in (("WORLD_SIZE", 1, 1), ("RANK", 0, 0)):
+        environment_count(name, default, least)  # torchrun's: refused before any work where they do not parse
     sections = read_config_file(args.config, ("model", "train", "agent")) if args.config else {}
     model_fields = dict(sections.get("model", {}))
     text = dict(model_fields.get("text") or {})
@@ -168,6 +179,6 @@ def cmd_train_ten(args: argparse.Namespace) -> int:
         advance,
     )
     bar.close()
-    if int(os.environ.get("RANK", "0")) == 0:  # under torchrun, one process reports
+    if environment_count("RANK", 0) == 0:  # under torchrun, one process reports
         emit(row, args.json, [f"wrote {args.out}: " + ", ".join(f"{k} {v}" for k, v in row.items())])
     return 0

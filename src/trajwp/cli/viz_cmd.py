@@ -3,7 +3,11 @@
 from __future__ import annotations
 
 import argparse
+import math
 from pathlib import Path
+from typing import Any
+
+import numpy as np
 
 from trajwp.atomic import ensure_output_file
 from trajwp.cli.common import int_at_least
@@ -66,17 +70,77 @@ def cmd_episode(args: argparse.Namespace) -> int:
     if args.run:
         if not (Path(args.run) / "episodes.jsonl").is_file():
             raise EpisodeError(f"--run {args.run}: not a run folder of 'trajwp eval nav' (no episodes.jsonl)")
-        rows = read_results(Path(args.run) / "episodes.jsonl")
+        results = Path(args.run) / "episodes.jsonl"
+        rows = read_results(results, repair=False)  # a picture of the run changes nothing in it
         if args.episode not in rows:
             raise EpisodeError(f"{args.run}: the run has no episode {args.episode}")
-        agent_path = rows[args.episode]["path"]
-        decisions = rows[args.episode].get("decisions")
-        label = f"agent (SR {rows[args.episode]['sr']:.0f}, SPL {rows[args.episode]['spl']:.2f})"
+        agent_path, decisions, sr, spl = drawable_row(rows[args.episode], f"{results}: episode {args.episode}")
+        label = f"agent (SR {sr:.0f}, SPL {spl:.2f})"
     scene = load_episode_scene(resolve_scene(episode.scene_id, Path(args.scenes or args.data), episode.episode_id))
     pathfinder = build_pathfinder(scene, AgentConfig())
     out = save_figure(draw_episode(scene, pathfinder, episode, agent_path, label, decisions), args.out)
     print(f"wrote {out}")
     return 0
+
+
+def _points(value: Any, width: int, where: str, least: int = 0) -> np.ndarray:
+    """``value`` as (N, width) finite numbers, N >= ``least``: a list of points, or one point.
+
+    Raises:
+        EpisodeError: anything else, naming ``where``.
+    """
+    from trajwp.sim.episodes import EpisodeError
+
+    try:
+        points = np.asarray(value, dtype=np.float64) if isinstance(value, list) else None
+    except (TypeError, ValueError):  # ragged or not numbers
+        points = None
+    if points is not None and points.ndim == 1 and points.size in (0, width):
+        points = points.reshape(-1, width)  # one point, or none
+    if points is None or points.ndim != 2 or points.shape[1] != width or len(points) < least:
+        axes = "[x, y, z]" if width == 3 else "[x, z]"
+        raise EpisodeError(f"{where} must be a list of {axes} points, got {value!r:.80}")
+    if not np.all(np.isfinite(points)):
+        raise EpisodeError(f"{where} must hold finite numbers, got {value!r:.80}")
+    return points
+
+
+def drawable_row(row: dict[str, Any], where: str) -> tuple[np.ndarray, list[dict[str, Any]] | None, float, float]:
+    """An ``episodes.jsonl`` row's agent path (K, 3), decisions (a navigator's, or None), SR and SPL, every
+    field :func:`~trajwp.viz.episode.draw_episode` reads checked.
+
+    Raises:
+        EpisodeError: a missing field or one of the wrong type or shape, named (``where`` and the field).
+    """
+    from trajwp.sim.episodes import EpisodeError
+
+    path = _points(row.get("path"), 3, f"{where}: field 'path'")
+    scores = []
+    for name in ("sr", "spl"):
+        value = row.get(name)
+        if not isinstance(value, (int, float)) or isinstance(value, bool) or not math.isfinite(value):
+            raise EpisodeError(f"{where}: field {name!r} must be a finite number, got {value!r:.80}")
+        scores.append(float(value))
+    decisions = row.get("decisions")
+    if decisions is not None:
+        if not isinstance(decisions, list):
+            raise EpisodeError(f"{where}: field 'decisions' must be a list, got {decisions!r:.80}")
+        for number, decision in enumerate(decisions):
+            at = f"{where}: decisions[{number}]"
+            if not isinstance(decision, dict):
+                raise EpisodeError(f"{at} must be a mapping, got {decision!r:.80}")
+            candidates, ghosts = decision.get("candidates"), decision.get("ghosts")
+            for name, value in (("candidates", candidates), ("ghosts", ghosts)):
+                if not isinstance(value, list):
+                    raise EpisodeError(f"{at}.{name} must be a list, got {value!r:.80}")
+            for index, candidate in enumerate(candidates):
+                _points(candidate, 2, f"{at}.candidates[{index}]", least=1)
+            for index, ghost in enumerate(ghosts):
+                _points(ghost, 2, f"{at}.ghosts[{index}]", least=1)
+            _points(decision.get("position"), 2, f"{at}.position", least=1)
+            if decision.get("trajectory"):
+                _points(decision["trajectory"], 2, f"{at}.trajectory")
+    return path, decisions, scores[0], scores[1]
 
 
 def cmd_tsdf(args: argparse.Namespace) -> int:

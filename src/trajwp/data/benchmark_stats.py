@@ -192,11 +192,37 @@ def comparison_rows(
     return out
 
 
+def read_manifest(path: Path) -> dict[str, Any]:
+    """A dataset's ``dataset.json``, the fields the statistics read checked: ``scenes`` a mapping of split
+    to a list of scene paths, ``config`` (optional) a mapping whose ``style`` is a string.
+
+    Raises:
+        TrajwpError: the file cannot be read, is not JSON, or has a field of the wrong type (named).
+    """
+    try:
+        manifest = json.loads(path.read_text())
+    except ValueError as exc:  # UnicodeDecodeError included
+        raise TrajwpError(f"{path}: not a dataset manifest (not JSON: {exc})") from exc
+    if not isinstance(manifest, dict):
+        raise TrajwpError(f"{path}: not a dataset manifest (a {type(manifest).__name__}, not a mapping of fields)")
+    scenes = manifest.get("scenes", {})
+    if not isinstance(scenes, dict):
+        raise TrajwpError(f"{path}: field 'scenes' must be a mapping of split to scene paths, got {scenes!r:.80}")
+    for split, paths in scenes.items():
+        if not isinstance(paths, list) or not all(isinstance(p, str) for p in paths):
+            raise TrajwpError(f"{path}: field 'scenes.{split}' must be a list of scene paths, got {paths!r:.80}")
+    config = manifest.get("config", {})
+    if not isinstance(config, dict) or not isinstance(config.get("style", "clean"), str):
+        raise TrajwpError(f"{path}: field 'config' must be a mapping with a string 'style', got {config!r:.80}")
+    return manifest | {"scenes": scenes, "config": config}
+
+
 def dataset_statistics(data: str | Path, split: str) -> dict[str, Any]:
     """Graph and episode statistics of ``split`` of a generated dataset, beside MP3D's and R2R-CE's.
 
     Raises:
-        TrajwpError: no ``dataset.json`` (not a generated dataset) or a split it does not have.
+        TrajwpError: no ``dataset.json`` (not a generated dataset), a split it does not have, or one of no
+            episodes.
     """
     from trajwp.sim.episodes import read_split
 
@@ -204,12 +230,14 @@ def dataset_statistics(data: str | Path, split: str) -> dict[str, Any]:
     manifest_file = root / "dataset.json"
     if not manifest_file.is_file():
         raise TrajwpError(f"{manifest_file}: missing (is {root} a folder written by `trajwp dataset generate`?)")
-    manifest = json.loads(manifest_file.read_text())
-    scenes = manifest.get("scenes", {}).get(split)
+    manifest = read_manifest(manifest_file)
+    scenes = manifest["scenes"].get(split)
     if scenes is None:
-        raise TrajwpError(f"{manifest_file}: no split '{split}' (has {sorted(manifest.get('scenes', {}))})")
+        raise TrajwpError(f"{manifest_file}: no split '{split}' (has {sorted(manifest['scenes'])})")
     graphs = [ConnectivityGraph.load(root / Path(s).parent / "connectivity.json") for s in scenes]
     episodes = read_split(root / split / f"{split}.json.gz").episodes
+    if not episodes:  # every statistic would be the mean of nothing (NaN)
+        raise TrajwpError(f"{root / split / f'{split}.json.gz'}: split {split!r} has no episodes, so no statistics")
     graph = graph_statistics(graphs)
     episode = episode_statistics(episodes)
     mp3d = load_anchor("mp3d_graph_stats")["splits"]
@@ -220,7 +248,7 @@ def dataset_statistics(data: str | Path, split: str) -> dict[str, Any]:
     return {
         "data": str(root),
         "split": split,
-        "style": manifest.get("config", {}).get("style", "clean"),
+        "style": manifest["config"].get("style", "clean"),
         "graph": graph,
         "episodes": episode,
         "graph_vs_mp3d": comparison_rows(graph, mp3d_split, GRAPH_ROWS),

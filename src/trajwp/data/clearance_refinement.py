@@ -20,7 +20,7 @@ from enum import IntEnum
 
 import numpy as np
 
-from trajwp.errors import require
+from trajwp.errors import require, require_finite_fields
 from trajwp.geometry.polyline import polyline_length
 from trajwp.geometry.tsdf import LocalTSDF
 
@@ -54,6 +54,7 @@ class RefinementConfig:
     smoothing_passes: int = 1
 
     def __post_init__(self) -> None:
+        require_finite_fields(self)
         owner = type(self).__name__
         require(self.iterations >= 0, owner, "iterations", self.iterations, ">= 0")
         require(self.initial_step > 0, owner, "initial_step", self.initial_step, "> 0 metres")

@@ -10,17 +10,30 @@ from __future__ import annotations
 
 import json
 import logging
+import os
 import resource
+import signal
+import threading
 import time
 from collections.abc import Callable, Iterator
 from concurrent.futures import as_completed
+from contextlib import contextmanager
 from dataclasses import asdict
 from pathlib import Path
 from typing import Any
 
-from trajwp.atomic import write_bytes_atomic
+from trajwp.atomic import pid_alive, write_bytes_atomic
 from trajwp.data.collection_stats import SceneStats
-from trajwp.data.shards import STATS_FILE, ShardError, ShardIndex, shard_file_name, write_shard
+from trajwp.data.shards import (
+    INDEX_FILE,
+    STATS_FILE,
+    ShardError,
+    ShardIndex,
+    end_on_sigterm,
+    remove_orphaned_shards,
+    shard_file_name,
+    write_shard,
+)
 from trajwp.data.twp_samples import CollectConfig, collect_scene_samples
 from trajwp.errors import TrajwpError, require
 from trajwp.processes import ray_tasks, worker_pool
@@ -90,10 +103,53 @@ def _run_processes(jobs: list[tuple[str, str, dict, str]], workers: int) -> Iter
         for job in jobs:
             yield collect_scene_shard(*job)
         return
-    with worker_pool(workers, start_method="fork") as pool:
+    out = Path(jobs[0][3]) if jobs else None
+    with worker_pool(workers, start_method="fork") as pool, _workers_end_on_sigterm(pool, out):
         futures = [pool.submit(collect_scene_shard, *job) for job in jobs]
         for future in as_completed(futures):
             yield future.result()
+
+
+SIGTERM_GRACE_S = 5.0  # how long a SIGTERM'd collection waits for its workers to remove their shards
+
+
+@contextmanager
+def _workers_end_on_sigterm(pool: Any, out: Path | None) -> Iterator[None]:
+    """A SIGTERM to the collecting process in the block is passed on to its workers, which remove the
+    shards they are writing and end (:func:`~trajwp.data.shards.end_on_sigterm`); then it ends too, as
+    SIGTERM ends a process. Without this, the workers would die by ``SIGKILL`` with their parent and leave
+    their temporary shards until the next run. A handler of the program's own is left in place."""
+    owner = os.getpid()
+    main = threading.current_thread() is threading.main_thread()
+    if not main or signal.getsignal(signal.SIGTERM) not in (signal.SIG_DFL, None):
+        yield
+        return
+
+    def forward(signum: int, frame: Any) -> None:
+        if os.getpid() != owner:  # a forked worker, which inherited the handler
+            end_on_sigterm(signum, frame)
+            return
+        try:
+            children = list(getattr(pool, "_processes", None) or {})  # the pool's workers (pid -> process)
+        except RuntimeError:  # changed size while copied: the pool is replacing a worker
+            children = list(getattr(pool, "_processes", None) or {})
+        for pid in children:
+            try:
+                os.kill(pid, signal.SIGTERM)
+            except OSError:
+                pass
+        deadline = time.monotonic() + SIGTERM_GRACE_S
+        while time.monotonic() < deadline and any(pid_alive(pid) for pid in children):
+            time.sleep(0.02)
+        if out is not None:
+            remove_orphaned_shards(out)
+        end_on_sigterm(signum, frame)
+
+    signal.signal(signal.SIGTERM, forward)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, signal.SIG_DFL)
 
 
 def _run_ray(jobs: list[tuple[str, str, dict, str]], workers: int) -> Iterator[dict[str, Any]]:
@@ -134,8 +190,12 @@ def collect(
     """
     cfg = config or CollectConfig()
     require(workers >= 1, "collect", "workers", workers, ">= 1 processes")
+    if use_ray:  # an address where no cluster answers: refused now, not after minutes of Ray's retries
+        from trajwp.ray_address import require_ray_address
+
+        require_ray_address("collect --ray")
     scenes = split_scenes(Path(data_dir), split)
-    with locked_run(out, "collect") as folder:
+    with locked_run(out, "collect", scaffolding=(INDEX_FILE,)) as folder:  # an index of no shards yet
         return _collect_into(folder, Path(data_dir), split, scenes, cfg, workers, use_ray, progress)
 
 
@@ -167,6 +227,8 @@ def _collect_into(
             logger.warning("%s: shard %s is missing or fails its checksum; collecting it again", out, name)
     index.source = source
     index.save()
+    for tmp in remove_orphaned_shards(out):  # under the lock: a killed collection's half-written shards
+        logger.info("%s: removed %s, the temporary shard of a killed collection", out, tmp.name)
     todo = [name for name in scenes if name not in index.shards]
     logger.info("%s: %d of %d scenes to collect", out, len(todo), len(scenes))
     jobs = [(str(scenes[name]), name, cfg.to_json(), str(out)) for name in todo]

@@ -34,7 +34,7 @@ from scipy import ndimage
 from scipy.spatial import cKDTree
 
 from trajwp.atomic import write_bytes_atomic
-from trajwp.errors import TrajwpError, require
+from trajwp.errors import TrajwpError, require, require_finite_fields
 from trajwp.geometry.polar import DISTANCE_BIN_SIZE, NUM_DISTANCE_BINS
 from trajwp.geometry.polyline import densify_polyline
 from trajwp.sim.layered_pathfinder import LayeredPathFinder
@@ -75,6 +75,7 @@ class GraphConfig:
     bridge_spacing: float = 2.0
 
     def __post_init__(self) -> None:
+        require_finite_fields(self)
         name = type(self).__name__
         require(self.rule in GRAPH_RULES, name, "rule", self.rule, f"one of {', '.join(GRAPH_RULES)}")
         require(0 < self.min_edge < self.max_edge, name, "max_edge", self.max_edge, f"> min_edge ({self.min_edge}) > 0")

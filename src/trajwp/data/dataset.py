@@ -29,7 +29,8 @@ import numpy as np
 from trajwp.atomic import write_bytes_atomic
 from trajwp.data.connectivity import GraphConfig, build_connectivity_graph
 from trajwp.data.episode_generation import GeneratedPath, generate_paths
-from trajwp.errors import SceneError, require, require_seed
+from trajwp.data.instructions import INSTRUCTIONS_VERSION
+from trajwp.errors import SceneError, require, require_finite_fields, require_seed
 from trajwp.processes import worker_pool
 from trajwp.sim.config import AgentConfig
 from trajwp.sim.episodes import Episode, GroundTruth, InstructionVocab, write_ground_truth, write_split
@@ -50,6 +51,10 @@ DATASET_VERSION = "trajwp-r2r-1"
 # about 120,000 waypoint-trajectory pairs.
 DATASET_PRESETS: dict[str, dict[str, int]] = {"default": {}, "large": {"train_scenes": 300}}
 STYLE_TWO_STOREY_SHARE = {"cluttered": 0.6, "clean": 0.0}
+
+
+MAX_SCENES = 10_000  # per split: the large preset has 300 train scenes, MP3D 90 scans in all
+MAX_EPISODES_PER_SCENE = 1_000  # per scene and split (the default benchmark has 36)
 
 
 @dataclass(frozen=True)
@@ -82,6 +87,7 @@ class DatasetConfig:
     two_storey_share: float | None = None
 
     def __post_init__(self) -> None:
+        require_finite_fields(self)
         owner = type(self).__name__
         require_seed(owner, self.seed)
         share = self.two_storey_share
@@ -91,6 +97,11 @@ class DatasetConfig:
         require(
             self.train_scenes > 0, owner, "train_scenes", self.train_scenes, "> 0 (the vocabulary comes from train)"
         )
+        for name in ("train_scenes", "val_unseen_scenes"):  # a typo's 10^11 scenes would fill the memory first
+            require(getattr(self, name) <= MAX_SCENES, owner, name, getattr(self, name), f"<= {MAX_SCENES}")
+        for name in ("episodes_per_scene", "val_seen_per_scene"):  # the path search tries 20 per episode
+            value = getattr(self, name)
+            require(value <= MAX_EPISODES_PER_SCENE, owner, name, value, f"<= {MAX_EPISODES_PER_SCENE}")
         self.apartment()  # validates style and clutter density
 
     @property
@@ -144,7 +155,12 @@ def _build_scene(out: str, index: int, held_out: bool, cfg: DatasetConfig) -> _S
     """One scene: generate and save it, its graph and its episodes (runs in a worker process); a scene a
     killed run of the same config finished is read back instead."""
     done = Path(out) / SCENES_DONE / f"{index}.pkl"
-    key = (dataset_config_json(cfg), GENERATOR_VERSION if cfg.style == "clean" else CLUTTERED_VERSION, held_out)
+    key = (
+        dataset_config_json(cfg),
+        GENERATOR_VERSION if cfg.style == "clean" else CLUTTERED_VERSION,
+        INSTRUCTIONS_VERSION,
+        held_out,
+    )
     if done.is_file():
         try:
             saved_key, saved = pickle.loads(done.read_bytes())
@@ -193,14 +209,14 @@ def generate_dataset(
     Args:
         workers: processes building scenes in parallel.
         progress: a callable taking the number of scenes done so far (for a progress bar).
-        held_out_only: build only the val_unseen scenes and split (the same files as the whole
-            benchmark's, given its ``vocab``): what an evaluation of a trained agent needs.
+        held_out_only: build only the val_unseen scenes and split (the same scenes and episodes as the
+            whole benchmark's): what an evaluation of a trained agent needs (a navigator tokenises the
+            instructions' text with its own vocabulary, whatever the file's).
         vocab: the vocabulary the episodes are tokenised with (default: built from the train split's
-            instructions; required with ``held_out_only``).
+            instructions, or with ``held_out_only`` from val_unseen's).
     """
     cfg = config or DatasetConfig()
     require(workers >= 1, "generate_dataset", "workers", workers, ">= 1 processes")
-    require(not held_out_only or vocab is not None, "generate_dataset", "vocab", vocab, "given with held_out_only")
     out = Path(out)
     started = time.perf_counter()
     jobs = [] if held_out_only else [(i, False) for i in range(cfg.train_scenes)]
@@ -232,7 +248,9 @@ def generate_dataset(
                     truth[eid] = path.ground_truth
                 trajectories += 1
         splits[split] = (episodes, truth)
-    vocab = vocab or InstructionVocab.build([e.instruction_text for e in splits["train"][0]])
+    vocab = vocab or InstructionVocab.build(
+        [e.instruction_text for e in splits["val_unseen" if held_out_only else "train"][0]]
+    )
     counts = {}
     for split, (episodes, truth) in splits.items():
         encoded = [_with_tokens(e, vocab) for e in episodes]
@@ -242,6 +260,7 @@ def generate_dataset(
     manifest = {
         "format": DATASET_VERSION,
         "generator": GENERATOR_VERSION if cfg.style == "clean" else CLUTTERED_VERSION,
+        "instructions": INSTRUCTIONS_VERSION,
         "config": dataset_config_json(cfg),
         "scenes": {
             "train": [r.scene_id for r in results if "train" in r.paths],
@@ -257,7 +276,8 @@ def generate_dataset(
 
 
 def generated_with(folder: str | os.PathLike[str], cfg: DatasetConfig, held_out_only: bool = False) -> bool:
-    """Whether ``folder`` holds a finished benchmark of ``cfg``: its manifest's config and its split files."""
+    """Whether ``folder`` holds a finished benchmark of ``cfg``: its manifest's config, the instruction
+    generator's version and its split files."""
     folder = Path(folder)
     try:
         manifest = json.loads((folder / "dataset.json").read_text())
@@ -267,6 +287,7 @@ def generated_with(folder: str | os.PathLike[str], cfg: DatasetConfig, held_out_
     return (
         isinstance(manifest, dict)
         and manifest.get("config") == dataset_config_json(cfg)
+        and manifest.get("instructions") == INSTRUCTIONS_VERSION
         and all((folder / split / f"{split}.json.gz").is_file() for split in splits)
     )
 

@@ -15,7 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from trajwp.data.stitching import choose_next
-from trajwp.errors import require
+from trajwp.errors import require, require_finite_fields
 from trajwp.geometry.polyline import polyline_length, resample_polyline
 from trajwp.sim.pathfinder import PathFinder
 
@@ -41,6 +41,7 @@ class DemonstrationConfig:
     candidates: int = 32
 
     def __post_init__(self) -> None:
+        require_finite_fields(self)
         owner = type(self).__name__
         require(self.sources_per_scene >= 0, owner, "sources_per_scene", self.sources_per_scene, ">= 0")
         require(self.waypoints_per_source > 0, owner, "waypoints_per_source", self.waypoints_per_source, "> 0")

@@ -19,7 +19,7 @@ import numpy as np
 
 from trajwp.data.connectivity import ConnectivityGraph
 from trajwp.data.instructions import InstructionGenerator
-from trajwp.errors import require
+from trajwp.errors import require, require_finite_fields
 from trajwp.geometry import quaternion_from_heading
 from trajwp.sim.agent import Action, Agent
 from trajwp.sim.episodes import Episode, Goal, GroundTruth
@@ -57,6 +57,7 @@ class EpisodeConfig:
     instruction_weights: tuple[float, float, float] = (0.05, 0.15, 0.8)
 
     def __post_init__(self) -> None:
+        require_finite_fields(self)
         name = type(self).__name__
         require(
             2 <= self.min_nodes <= self.max_nodes,
@@ -72,6 +73,7 @@ class EpisodeConfig:
             self.max_distance,
             f"> min_distance ({self.min_distance}) >= 0",
         )
+        require(self.goal_radius > 0, name, "goal_radius", self.goal_radius, "> 0 metres")
 
 
 def oracle_ground_truth(agent: Agent, start: np.ndarray, heading: float, goal: np.ndarray) -> GroundTruth | None:

@@ -28,6 +28,9 @@ from trajwp.sim.semantics import FURNITURE_STYLE, ROOM_STYLE
 
 _STRAIGHT = math.radians(30.0)
 _AROUND = math.radians(135.0)
+# What the same seed writes: bumped when a change rewords instructions (2: sequence words where they belong,
+# no word twice in a row), so that a dataset generated before is not taken for this one's.
+INSTRUCTIONS_VERSION = "instructions-2"
 LANDMARK_DISTANCE = 1.0  # metres from the path segment to the object's footprint
 STOP_DISTANCE = 2.0  # metres from the goal to the object it names
 _MAX_CLAUSES = 3  # besides the stop: R2R's instructions are two or three short sentences
@@ -357,6 +360,25 @@ _OPENER = (
     "moving on, ",
     "as a next step, ",
 )
+# Openers that follow on from something before them: never the first sentence's.
+_FOLLOWING = frozenset(
+    {
+        "next ",
+        "then ",
+        "again, ",
+        "afterwards, ",
+        "eventually ",
+        "finally, ",
+        "soon after, ",
+        "continuing on, ",
+        "next up, ",
+        "at that point, ",
+        "moving on, ",
+        "as a next step, ",
+        "after a moment, ",
+        "once inside, ",
+    }
+)
 _JOIN = (
     ", and immediately ",
     " while heading onward, ",
@@ -384,6 +406,7 @@ _SIZE = {
 }
 _HEIGHT = {"tall": ("tall", "high", "towering"), "low": ("low", "short", "squat")}
 _SHADE = {"dark": ("dark", "deep"), "light": ("light", "pale", "soft"), "bright": ("bright", "vivid", "bold")}
+_SHADE_WORDS = frozenset(word for words in _SHADE.values() for word in words)
 _BETWEEN = (
     "walk between the {a} and the {b}",
     "go between the {a} and the {b}",
@@ -693,7 +716,9 @@ class InstructionGenerator:
         if "colour" in chosen:
             words["colour"] = mark.colour
             if mark.shade and rng.random() < 0.4:
-                words["shade"] = _SHADE[mark.shade][int(rng.integers(len(_SHADE[mark.shade])))]
+                shade = _SHADE[mark.shade][int(rng.integers(len(_SHADE[mark.shade])))]
+                if not _SHADE_WORDS & set(mark.colour.split()):  # not "dark dark brown"
+                    words["shade"] = shade
         if "material" in chosen and mark.material:
             words["material"] = mark.material
         if "size" in chosen and mark.size:
@@ -703,6 +728,9 @@ class InstructionGenerator:
         if "shape" in chosen:
             words["shape"] = "round"
         order = ("size", "height", "shape", "shade", "colour", "material", "category")
+        for key in order[:-1]:  # not "the stone stone divider"
+            if key in words and set(words[key].split()) & set(words["category"].split()):
+                del words[key]
         phrase = " ".join(words[k] for k in order if k in words)
         if mark.location and rng.random() < 0.25:
             words["location"] = _LOCATION[mark.location][int(rng.integers(len(_LOCATION[mark.location])))]
@@ -748,12 +776,27 @@ class InstructionGenerator:
         sentences = []
         for start in range(0, len(clauses), 2):
             pair = clauses[start : start + 2]
-            text = (pick(_OPENER) if start > 0 or rng.random() < 0.3 else "") + pair[0]
+            opener = pick(_OPENER) if start > 0 or rng.random() < 0.3 else ""
+            after = sentences[-1].split()[-1] if sentences else ""
+            text = _placed(opener, first=start == 0, last=start + 2 >= len(clauses), after=after) + pair[0]
             if len(pair) == 2:
                 text += pick(_JOIN) + pair[1]
             sentences.append(text)
         sentences.append(stop)
         return " ".join(_capitalise(s) + "." for s in sentences).replace(". .", ".")
+
+
+def _placed(opener: str, first: bool, last: bool, after: str = "") -> str:
+    """``opener`` where it fits its sentence's place: nothing that follows on ("then", "next",
+    "finally") opens the first sentence, "first" opens no later one, "finally" only the last before
+    the stop, and none repeats ``after``, the word that ends the sentence before ("... to your right.
+    Right away ..."). (The opener is drawn as before and only then placed, so the rest of an instruction
+    keeps its draws.)"""
+    if (first and opener in _FOLLOWING) or (opener and opener.split()[0].strip(",") == after.lower()):
+        return ""
+    if (opener == "first, " and not first) or (opener == "finally, " and not last):
+        return "then "
+    return opener
 
 
 def _capitalise(sentence: str) -> str:

@@ -17,14 +17,18 @@ from __future__ import annotations
 import hashlib
 import json
 import os
+import signal
+import threading
 import zipfile
+from collections.abc import Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from trajwp.atomic import write_bytes_atomic
+from trajwp.atomic import naming, remove_orphaned_temp_files, write_bytes_atomic
 from trajwp.data.twp_samples import TRAJECTORY_FIELDS, SourceSample
 from trajwp.errors import TrajwpError
 
@@ -62,36 +66,98 @@ def sha256_of(path: Path) -> str:
     return digest.hexdigest()
 
 
+TEMP_PATTERN = r"\..+\.zarr\.zip\.(?P<pid>\d+)\.tmp"  # a shard being written: .NAME.zarr.zip.<pid>.tmp
+
+
+def remove_orphaned_shards(folder: Path) -> list[Path]:
+    """Remove the temporary shards of writers that died before their rename (``kill -9``, a parent's
+    ``SIGTERM`` that took its workers down); a living writer's are left alone."""
+    return remove_orphaned_temp_files(folder, TEMP_PATTERN)
+
+
+_WRITING: set[Path] = set()  # this process's temporary shards, removed by end_on_sigterm
+
+
+def end_on_sigterm(signum: int, frame: Any) -> None:
+    """A SIGTERM handler: remove the shard being written (if any), then end as SIGTERM ends a process."""
+    for tmp in list(_WRITING):
+        tmp.unlink(missing_ok=True)
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
+    os.kill(os.getpid(), signal.SIGTERM)
+
+
+@contextmanager
+def _removed_on_sigterm(tmp: Path) -> Iterator[None]:
+    """Remove ``tmp`` should the process get SIGTERM in the block: :func:`end_on_sigterm` is installed
+    where SIGTERM had its default action (a handler of the program's own is left in place, and may call
+    it, as ``collect``'s does in its forked workers)."""
+    main = threading.current_thread() is threading.main_thread()
+    previous = signal.getsignal(signal.SIGTERM) if main else None
+    install = main and previous in (signal.SIG_DFL, None)
+    _WRITING.add(tmp)
+    if install:
+        signal.signal(signal.SIGTERM, end_on_sigterm)
+    try:
+        yield
+    finally:
+        if install:
+            signal.signal(signal.SIGTERM, previous)
+        _WRITING.discard(tmp)
+
+
 def write_shard(path: Path, samples: list[SourceSample], attributes: dict[str, Any]) -> str:
-    """Write one shard atomically (a temporary zip beside it, then a rename); returns its sha256."""
+    """Write one shard atomically (a temporary zip beside it, then a rename); returns its sha256. The
+    temporary file goes with an error, an interrupt or a SIGTERM; a ``kill -9``'s is removed by the
+    next collection into the folder (:func:`remove_orphaned_shards`)."""
     import zarr
     from zarr.storage import ZipStore
 
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    try:
-        store = ZipStore(tmp, mode="w")
-        root = zarr.open_group(store, mode="w", attributes=attributes)
-        for name, dtype in SAMPLE_FIELDS.items():
-            data = np.stack([np.asarray(getattr(s, name)) for s in samples]).astype(dtype)
-            root.create_array(name, data=data, chunks=(1, *data.shape[1:]))
-        counts = [len(s.waypoints) for s in samples]
-        offsets = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
-        root.create_array("waypoint_offsets", data=offsets, chunks=offsets.shape)
-        flat = {"waypoints": np.concatenate([s.waypoints for s in samples]).astype(np.float32).reshape(-1, 2)}
-        for name, (dtype, _) in TRAJECTORY_FIELDS.items():
-            flat[name] = np.concatenate([s.trajectories[name] for s in samples]).astype(dtype)
-        for name, data in flat.items():
-            root.create_array(name, data=data, chunks=(max(1, len(data)), *data.shape[1:]))
-        store.close()
-        _normalise_zip(tmp)
-        checksum = sha256_of(tmp)
-        os.replace(tmp, path)
-    except BaseException:
-        tmp.unlink(missing_ok=True)
-        raise
+    store = None
+    with _removed_on_sigterm(tmp):
+        try:
+            store = ZipStore(tmp, mode="w")
+            root = zarr.open_group(store, mode="w", attributes=attributes)
+            for name, dtype in SAMPLE_FIELDS.items():
+                data = np.stack([np.asarray(getattr(s, name)) for s in samples]).astype(dtype)
+                root.create_array(name, data=data, chunks=(1, *data.shape[1:]))
+            counts = [len(s.waypoints) for s in samples]
+            offsets = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
+            root.create_array("waypoint_offsets", data=offsets, chunks=offsets.shape)
+            flat = {"waypoints": np.concatenate([s.waypoints for s in samples]).astype(np.float32).reshape(-1, 2)}
+            for name, (dtype, _) in TRAJECTORY_FIELDS.items():
+                flat[name] = np.concatenate([s.trajectories[name] for s in samples]).astype(dtype)
+            for name, data in flat.items():
+                root.create_array(name, data=data, chunks=(max(1, len(data)), *data.shape[1:]))
+            store.close()
+            _normalise_zip(tmp)
+            checksum = sha256_of(tmp)
+            os.replace(tmp, path)
+        except OSError as exc:  # a full disk: one line naming the shard, and nothing left of it
+            _discard_zip(store)
+            tmp.unlink(missing_ok=True)
+            raise naming(exc, path) from exc
+        except BaseException:
+            _discard_zip(store)
+            tmp.unlink(missing_ok=True)
+            raise
     return checksum
+
+
+def _discard_zip(store: Any) -> None:
+    """Close a failed shard's zip without writing its central directory: ``ZipFile.close`` would write it,
+    and fail again on a full disk (from ``ZipFile.__del__``, as a traceback on stderr)."""
+    archive = getattr(store, "_zf", None)
+    handle = getattr(archive, "fp", None)
+    if handle is None:
+        return
+    archive.fp = None  # what close() leaves: ZipFile.__del__ then has nothing to write
+    try:
+        handle.close()
+    except OSError:  # its buffered tail cannot be written either
+        pass
 
 
 def _normalise_zip(path: Path) -> None:
@@ -191,6 +257,75 @@ class ShardReader:
         return cls(path)
 
 
+_ENTRY_FIELDS: dict[str, tuple[type, str]] = {  # an index entry's fields: type, in words
+    "file": (str, "a string"),
+    "samples": (int, "an integer"),
+    "sha256": (str, "a string"),
+    "stats": (dict, "a mapping"),
+}
+
+
+def _check_collect_config(path: Path, config: dict[str, Any]) -> None:
+    """An index's ``config``: the fields of a :class:`~trajwp.data.twp_samples.CollectConfig` it has, of
+    their types and values (a field this trajwp does not know, an older one's, is left to the comparison
+    a resume makes).
+
+    Raises:
+        ShardError: a field of the wrong type or value, named with the file.
+    """
+    from trajwp.data.twp_samples import CollectConfig
+
+    try:
+        CollectConfig.from_json(_known_fields(CollectConfig, config))
+    except TrajwpError as exc:
+        raise ShardError(f"{path}: field 'config' is not a collection's ({exc})") from exc
+
+
+def _known_fields(cls: type, data: dict[str, Any]) -> dict[str, Any]:
+    """``data`` without the keys that are not fields of the dataclass ``cls`` (nested ones too)."""
+    import dataclasses
+    import typing
+
+    hints = typing.get_type_hints(cls)
+    known = {f.name for f in dataclasses.fields(cls) if f.init}
+    out = {}
+    for key, value in data.items():
+        if key in known:
+            nested = hints[key]
+            out[key] = (
+                _known_fields(nested, value) if dataclasses.is_dataclass(nested) and isinstance(value, dict) else value
+            )
+    return out
+
+
+def _check_entry(path: Path, name: str, entry: Any) -> None:
+    """One ``shards`` entry of an index: a mapping whose ``file`` is a path inside the folder, ``samples``
+    a count, ``sha256`` a string and ``stats`` the collection's figures.
+
+    Raises:
+        ShardError: a missing field or one of the wrong type, named with the file and the shard.
+    """
+    from trajwp.config_fields import config_from_json
+    from trajwp.data.collection_stats import SceneStats
+
+    where = f"{path}: shards.{name}"
+    if not isinstance(entry, dict):
+        raise ShardError(f"{where} must be a mapping of the shard's fields, got {entry!r:.80}")
+    for field, (kind, words) in _ENTRY_FIELDS.items():
+        value = entry.get(field)
+        if not isinstance(value, kind) or isinstance(value, bool):
+            raise ShardError(f"{where}.{field} must be {words}, got {value!r:.80}")
+    file = Path(entry["file"])
+    if file.is_absolute() or ".." in file.parts or not file.parts:
+        raise ShardError(f"{where}.file must name a file in the shard folder, got {entry['file']!r}")
+    if entry["samples"] < 0:
+        raise ShardError(f"{where}.samples must be >= 0, got {entry['samples']!r}")
+    try:
+        config_from_json(SceneStats, entry["stats"], "stats")
+    except TrajwpError as exc:
+        raise ShardError(f"{where}.{exc}") from exc
+
+
 @dataclass
 class ShardIndex:
     """The ``index.json`` of a shard folder."""
@@ -208,11 +343,21 @@ class ShardIndex:
             return None
         try:
             data = json.loads(path.read_text())
-            if data.get("format") != SHARD_FORMAT:
-                raise ShardError(f"{path}: format {data.get('format')!r}, expected {SHARD_FORMAT!r}")
-            return cls(Path(root), data["config"], data["source"], data["shards"])
-        except (OSError, ValueError, KeyError) as exc:
+        except (OSError, ValueError) as exc:
             raise ShardError(f"{path}: not a shard index ({exc})") from exc
+        if not isinstance(data, dict):
+            raise ShardError(f"{path}: not a shard index (a {type(data).__name__}, not a mapping of fields)")
+        if data.get("format") != SHARD_FORMAT:
+            raise ShardError(f"{path}: format {data.get('format')!r}, expected {SHARD_FORMAT!r}")
+        for name in ("config", "source", "shards"):
+            if name not in data:
+                raise ShardError(f"{path}: not a shard index (no field {name!r})")
+            if not isinstance(data[name], dict):
+                raise ShardError(f"{path}: field {name!r} must be a mapping, got {data[name]!r:.80}")
+        _check_collect_config(path, data["config"])
+        for name, entry in data["shards"].items():
+            _check_entry(path, name, entry)
+        return cls(Path(root), data["config"], data["source"], data["shards"])
 
     def save(self) -> None:
         payload = {"format": SHARD_FORMAT, "config": self.config, "source": self.source, "shards": self.shards}

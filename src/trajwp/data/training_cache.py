@@ -12,14 +12,16 @@ averaging; RGB rounded to uint8, depth in float16), in ``SHARDS/train_cache_<siz
 
 Layout of ``CACHE`` (default ``SHARDS/train_cache``)::
 
-    manifest.json         format, the shards' index.json sha256, its config (horizon, TSDF grid), counts
+    manifest.json         format, the shards' index.json sha256, its config (horizon, TSDF grid), counts,
+                          and the sha256 of every ``.npy`` (verified when the cache is opened)
     <field>.npy           per-sample fields (N, ...) in index order, as SAMPLE_FIELDS stores them
     waypoint_offsets.npy  (N + 1,) int64: sample i owns rows offsets[i]:offsets[i + 1] of the next ones
     waypoints.npy, <trajectory field>.npy   the per-waypoint fields, flat over every sample
 
 It is built in a temporary folder beside it and renamed into place, so a killed build leaves no
 half-made cache; a cache whose manifest names another ``index.json`` (shards collected again) is built
-anew.
+anew. Its arrays are checksummed like the shards: a file changed or damaged since the build is refused
+when the cache is opened, named, rather than trained on.
 """
 
 from __future__ import annotations
@@ -45,10 +47,12 @@ from trajwp.models.encoders import area_resize
 
 logger = logging.getLogger(__name__)
 
-CACHE_FORMAT = "trajwp-train-cache-1"
+CACHE_FORMAT = "trajwp-train-cache-2"  # 2: the arrays' sha256 in the manifest (a cache of 1 is built anew)
 CACHE_DIR = "train_cache"
 MANIFEST = "manifest.json"
 WAYPOINT_FIELDS = ("waypoints", *TRAJECTORY_FIELDS)
+_ARRAYS = (*SAMPLE_FIELDS, *WAYPOINT_FIELDS, "waypoint_offsets")  # the cache's .npy files
+_VERIFIED: set[tuple[str, int, int, str]] = set()  # (path, size, mtime_ns, sha256) checked in this process
 
 
 def _manifest(folder: Path) -> dict[str, Any] | None:
@@ -135,6 +139,7 @@ def build_training_cache(
         for array in arrays.values():
             array.flush()
         np.save(work / "waypoint_offsets.npy", offsets)
+        checksums = {name: sha256_of(work / f"{name}.npy") for name in _ARRAYS}
         manifest = {
             "format": CACHE_FORMAT,
             "index_sha256": index_digest,
@@ -143,6 +148,7 @@ def build_training_cache(
             "samples": int(sum(counts)),
             "waypoints": int(sum(waypoint_counts)),
             "shards": [reader.path.name for reader in source.readers],
+            "sha256": checksums,
         }
         (work / MANIFEST).write_text(json.dumps(manifest, indent=1))
         del arrays
@@ -156,6 +162,28 @@ def build_training_cache(
     return folder
 
 
+def _verify_array(path: Path, expected: object, root: Path) -> None:
+    """Check one of a cache's ``.npy`` files against its sha256 in the manifest (hashed once per process
+    for a file of unchanged size and time).
+
+    Raises:
+        ShardError: the file is missing or not the one built (changed, truncated or damaged), named.
+    """
+    try:
+        info = path.stat()
+    except OSError as exc:
+        raise ShardError(f"{path}: training cache file is missing ({exc.strerror}); remove {root} to rebuild") from exc
+    key = (str(path.resolve()), info.st_size, info.st_mtime_ns, str(expected))
+    if key in _VERIFIED:
+        return
+    if sha256_of(path) != expected:
+        raise ShardError(
+            f"{path}: training cache file does not match its checksum in {MANIFEST} (changed, truncated or damaged "
+            f"since it was built); remove {root} and it is built again from the shards"
+        )
+    _VERIFIED.add(key)
+
+
 class TrainingCacheDataset(Dataset):
     """The samples of a training cache, as :class:`TWPShardDataset` gives them (``depth`` float32).
 
@@ -164,7 +192,8 @@ class TrainingCacheDataset(Dataset):
         horizon, tsdf_size, tsdf_resolution: if given, the cached shards' must equal them.
 
     Raises:
-        ShardError: no cache there, or one of another horizon or TSDF grid (the field named).
+        ShardError: no cache there, one of another horizon or TSDF grid (the field named), or an array
+            file that is missing or fails its checksum (named).
     """
 
     def __init__(
@@ -180,8 +209,14 @@ class TrainingCacheDataset(Dataset):
             raise ShardError(f"{self.root / MANIFEST}: no training cache here (build it with build_training_cache)")
         self.config = manifest["config"]
         require_collect_config(self.config, self.root / MANIFEST, horizon, tsdf_size, tsdf_resolution)
-        names = (*SAMPLE_FIELDS, *WAYPOINT_FIELDS, "waypoint_offsets")
-        self.arrays = {name: np.load(self.root / f"{name}.npy", mmap_mode="r") for name in names}
+        checksums = manifest.get("sha256")
+        if not isinstance(checksums, dict):
+            raise ShardError(
+                f"{self.root / MANIFEST}: no checksums of the cache's arrays; remove {self.root} to rebuild"
+            )
+        for name in _ARRAYS:
+            _verify_array(self.root / f"{name}.npy", checksums.get(name), self.root)
+        self.arrays = {name: np.load(self.root / f"{name}.npy", mmap_mode="r") for name in _ARRAYS}
         self._offsets = np.asarray(self.arrays["waypoint_offsets"])
 
     def __len__(self) -> int:

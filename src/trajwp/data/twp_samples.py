@@ -28,7 +28,7 @@ from trajwp.data.demonstrations import DemonstrationConfig, sample_demonstration
 from trajwp.data.rollouts import forward_rollout, free_travel_distances
 from trajwp.data.stitching import Segment, fit_horizon, stitch
 from trajwp.data.waypoint_targets import target_heatmap
-from trajwp.errors import require, require_seed
+from trajwp.errors import require, require_finite_fields, require_seed
 from trajwp.geometry.polar import (
     direction_bin_angles,
     direction_vectors,
@@ -38,6 +38,7 @@ from trajwp.geometry.polar import (
 )
 from trajwp.geometry.polyline import polyline_length
 from trajwp.geometry.tsdf import LocalTSDF, TSDFConfig, build_tsdf
+from trajwp.models.config import MAX_HORIZON
 from trajwp.sim.config import CameraConfig
 from trajwp.sim.navigable_space import is_layered
 from trajwp.sim.pathfinder import PathFinder
@@ -80,9 +81,10 @@ class CollectConfig:
     seed: int = 0
 
     def __post_init__(self) -> None:
+        require_finite_fields(self)
         owner = type(self).__name__
         require_seed(owner, self.seed)
-        require(self.horizon > 0, owner, "horizon", self.horizon, "> 0")
+        require(0 < self.horizon <= MAX_HORIZON, owner, "horizon", self.horizon, f"in [1, {MAX_HORIZON}]")
         require(self.step > 0, owner, "step", self.step, "> 0 metres")
         require(0 < self.max_turn_deg <= 180, owner, "max_turn_deg", self.max_turn_deg, "in (0, 180]")
         require(self.resolution > 0, owner, "resolution", self.resolution, "> 0 pixels")

@@ -74,7 +74,7 @@ def check_episodes(
         (episodes whose start or goal is on no surface), ``worst`` (the 10 largest errors) and ``rows``.
 
     Raises:
-        EpisodeError: no such split, or scenes the episodes name are missing.
+        EpisodeError: no such split, one of no episodes, or scenes the episodes name are missing.
     """
     from trajwp.sim.config import AgentConfig
     from trajwp.sim.navigable_space import build_pathfinder
@@ -85,6 +85,8 @@ def check_episodes(
     if not split_file.is_file():
         raise EpisodeError(f"unknown split {split!r}: no {split_file}")
     loaded = read_split(split_file)
+    if not loaded.episodes:  # every share would be of nothing
+        raise EpisodeError(f"{split_file}: split {split!r} has no episodes to check")
     chosen = loaded.episodes[:episodes] if episodes else loaded.episodes
     paths = resolve_scenes(chosen, Path(scenes_dir) if scenes_dir else data)
     by_scene: dict[str, list[Episode]] = {}
@@ -111,8 +113,8 @@ def check_episodes(
 
 def summarise(rows: list[EpisodeCheck]) -> dict[str, Any]:
     """The agreement figures of checked episodes (see :func:`check_episodes`)."""
-    errors = np.array([r.error for r in rows])
-    scored = np.isfinite(errors) | np.array([r.problem is not None for r in rows])
+    errors = np.array([r.error for r in rows], dtype=np.float64)
+    scored = np.isfinite(errors) | np.array([r.problem is not None for r in rows], dtype=bool)
     within = float(np.mean((errors <= TOLERANCE)[scored])) if scored.any() else math.nan
     follower = [
         abs(r.follower - r.embedded) / r.embedded <= TOLERANCE

@@ -4,6 +4,13 @@ Results go to ``RUN/episodes.jsonl``, one JSON line per episode (its id, the met
 path and the actions), appended and flushed as each episode ends, so a killed run loses only the
 episodes in flight, and a rerun skips the episodes the file already has (a torn last line is dropped).
 ``RUN/summary.json`` holds the means. Episodes of one scene share a simulator in each worker process.
+
+An episode's result does not depend on where it runs (this process, which worker, how many workers, Ray):
+a navigator agent's torch work runs on :data:`EPISODE_THREADS` CPU threads (:func:`episode_threads`;
+torch's CPU reductions and matrix products split their sums by the thread count, so two counts give
+results that differ in the last bits, and then in the actions) and from the episode's own random state,
+so ``--workers 1`` and ``--workers 2`` write the same rows, and a run extended with another count is
+one run.
 """
 
 from __future__ import annotations
@@ -12,8 +19,11 @@ import json
 import logging
 import math
 import os
+import signal
+import threading
 from collections.abc import Callable, Iterator
 from concurrent.futures import as_completed
+from contextlib import contextmanager
 from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 from typing import Any
@@ -22,7 +32,7 @@ import numpy as np
 
 from trajwp.atomic import write_bytes_atomic
 from trajwp.data.subsets import evenly_spaced
-from trajwp.errors import require, require_seed
+from trajwp.errors import NavigationError, require, require_finite_fields, require_seed
 from trajwp.eval.nav_metrics import mean_metrics, run_metrics
 from trajwp.nav.agents import NAVIGATOR_AGENTS, make_agent
 from trajwp.processes import ray_tasks, worker_pool
@@ -62,6 +72,7 @@ class EvalConfig:
     guidance_end: str | None = None
 
     def __post_init__(self) -> None:
+        require_finite_fields(self)
         CameraConfig(resolution=self.resolution)  # validates the resolution
         require_seed("EvalConfig", self.seed)
         if self.backend not in BACKENDS:
@@ -92,22 +103,35 @@ def observe(sim: Simulator, episode: Episode) -> dict[str, Any]:
     return observation
 
 
+class UnrunnableEpisode(EpisodeError):
+    """One episode that cannot be run on this backend's navigable space (its start or goal is off it):
+    that episode's error, which an evaluation skips (named in a warning and in ``summary.json``)."""
+
+
 def run_episode(
     sim: Simulator, agent, episode: Episode, truth: GroundTruth | None, inclusive: bool = False
 ) -> dict[str, Any]:
-    """One episode: the agent acts until STOP or the step limit; returns its result row."""
+    """One episode: the agent acts until STOP or the step limit; returns its result row.
+
+    Raises:
+        UnrunnableEpisode: the goal or the start is off the navigable space, or the simulator refuses
+            the start (either backend's ``reset`` raises NavigationError).
+    """
     pf = sim.pathfinder
     goal = episode.goal_position
     if not pf.is_navigable(goal):
-        raise EpisodeError(
+        raise UnrunnableEpisode(
             f"episode {episode.episode_id}: goal {np.round(goal, 3).tolist()} is off the navigable space"
         )
     start = np.asarray(episode.start_position)
     if not pf.is_navigable(start):
-        raise EpisodeError(
+        raise UnrunnableEpisode(
             f"episode {episode.episode_id}: start_position {np.round(start, 3).tolist()} is off the navigable space"
         )
-    sim.reset(start, episode.start_heading)
+    try:
+        sim.reset(start, episode.start_heading)
+    except NavigationError as exc:
+        raise UnrunnableEpisode(f"episode {episode.episode_id}: {exc}") from exc
     agent.reset(episode, sim)
     actions: list[Any] = []
     collided: list[bool] = []
@@ -136,9 +160,31 @@ def run_episode(
 
 _WORKER_SIMS: dict[tuple[str, str, int], Simulator] = {}  # (scene, backend, resolution)
 
+EPISODE_THREADS = 1  # torch CPU threads of an episode's model work, wherever it runs
+
+
+@contextmanager
+def episode_threads(threads: int = EPISODE_THREADS) -> Iterator[None]:
+    """Run the block's torch work on ``threads`` CPU threads, and restore the process's count after.
+
+    Every episode of a torch agent runs under it, in the calling process as in a worker (evaluation, and
+    the training's rollouts): the same count wherever an episode runs is what makes its floats the same.
+    One thread, since a worker pool already spreads the episodes over the cores; it also makes the result
+    independent of the machine's core count."""
+    import torch
+
+    before = torch.get_num_threads()
+    if before != threads:
+        torch.set_num_threads(threads)
+    try:
+        yield
+    finally:
+        if torch.get_num_threads() != before:
+            torch.set_num_threads(before)
+
 
 def _init_worker(uses_torch: bool, threads: int) -> None:
-    """A worker's share of the cores: torch threads, so that workers x threads stays within them."""
+    """A worker's torch threads (each episode runs under :func:`episode_threads` anyway)."""
     if uses_torch:
         import torch
 
@@ -161,15 +207,30 @@ def _run_in_worker(
         guidance_end=cfg.guidance_end,
         **agent_kwargs,
     )
-    return run_episode(sim, agent, episode, truth, cfg.success_inclusive)
+    if cfg.agent not in NAVIGATOR_AGENTS:
+        return run_episode(sim, agent, episode, truth, cfg.success_inclusive)
+    import torch
+
+    with episode_threads(), torch.random.fork_rng(devices=[]):  # the episode's own draws, whatever ran before
+        torch.manual_seed(cfg.seed + episode.episode_id)
+        return run_episode(sim, agent, episode, truth, cfg.success_inclusive)
 
 
-def read_results(path: Path) -> dict[int, dict[str, Any]]:
-    """Rows of an ``episodes.jsonl`` by episode id; a torn last line (a killed run) is cut off the file.
+def _run_or_skip(*job: Any) -> dict[str, Any]:
+    """``_run_in_worker(*job)``, or ``{"episode_id", "skipped": message}`` for an :class:`UnrunnableEpisode`."""
+    try:
+        return _run_in_worker(*job)
+    except UnrunnableEpisode as exc:
+        return {"episode_id": job[1].episode_id, "skipped": str(exc)}
+
+
+def read_results(path: Path, repair: bool = True) -> dict[int, dict[str, Any]]:
+    """Rows of an ``episodes.jsonl`` by episode id; a torn last line (a killed run: no newline) is cut off
+    the file (left there, and skipped, where ``repair`` is False: a reader that only shows the run).
 
     Raises:
-        EpisodeError: a line before the last is not a result row (the file was damaged, not torn): the
-            file is left as it is.
+        EpisodeError: a line before the last, or a whole last line, is not a result row (the file was
+            damaged, not torn): the file is left as it is.
     """
     rows: dict[int, dict[str, Any]] = {}
     if not path.is_file():
@@ -181,7 +242,7 @@ def read_results(path: Path) -> dict[int, dict[str, Any]]:
             row = json.loads(line)
             episode_id = int(row["episode_id"])
         except (ValueError, KeyError, TypeError) as exc:
-            if number < len(lines):
+            if number < len(lines) or line.endswith(b"\n"):  # a row is written with its newline at once
                 raise EpisodeError(
                     f"{path}: line {number} is not a result row ({type(exc).__name__}); the file is damaged "
                     "(--overwrite starts the run again)"
@@ -191,7 +252,7 @@ def read_results(path: Path) -> dict[int, dict[str, Any]]:
             break
         rows[episode_id] = row
         good += len(line)
-    if good != path.stat().st_size:
+    if good != path.stat().st_size and repair:
         logger.warning("%s: dropping a torn last line left by an interrupted run", path)
         with path.open("r+b") as handle:
             handle.truncate(good)
@@ -202,16 +263,69 @@ def _run_jobs(jobs: list[tuple[Any, ...]], workers: int, use_ray: bool, uses_tor
     """The rows of ``_run_in_worker(*job)`` for every job, in the order they finish: in this process, a
     pool of ``workers`` processes, or Ray tasks."""
     if use_ray:
-        yield from ray_tasks(_run_in_worker, jobs, workers, "eval nav --ray")
+        yield from ray_tasks(_run_or_skip, jobs, workers, "eval nav --ray")
     elif workers <= 1:
         for job in jobs:
-            yield _run_in_worker(*job)
+            yield _run_or_skip(*job)
     else:
-        threads = max(1, (os.cpu_count() or 1) // workers)
-        with worker_pool(workers, _init_worker, (uses_torch, threads)) as pool:
-            futures = [pool.submit(_run_in_worker, *job) for job in jobs]
-            for future in as_completed(futures):
-                yield future.result()
+        with worker_pool(workers, _init_worker, (uses_torch, EPISODE_THREADS)) as pool:
+            try:
+                futures = [pool.submit(_run_or_skip, *job) for job in jobs]
+                for future in as_completed(futures):
+                    yield future.result()
+            except BaseException:  # an error, an interrupt, a SIGTERM (_ends_on_sigterm), or the reader stopped
+                _stop_workers(pool)
+                raise
+
+
+def _stop_workers(pool: Any) -> None:
+    """Terminate a pool's workers and wait for the pool to wind down, abandoning the episodes they run: the
+    pool's own exit would wait for each of them to end (minutes, for a navigator on CPU)."""
+    for _ in range(3):  # the pool may be replacing a worker while its table is copied
+        try:
+            processes = list((getattr(pool, "_processes", None) or {}).values())
+            break
+        except RuntimeError:
+            processes = []
+    for process in processes:
+        if process.is_alive():
+            process.terminate()
+    pool.shutdown(wait=True, cancel_futures=True)
+
+
+class _Terminated(BaseException):
+    """SIGTERM, raised in the main thread by :func:`_ends_on_sigterm`'s handler."""
+
+
+@contextmanager
+def _ends_on_sigterm() -> Iterator[None]:
+    """A SIGTERM in the block (where it has its default action) is raised as :class:`_Terminated` in the
+    main thread, so that :func:`_run_jobs` takes its pool down in order (the workers terminated, the
+    queues' semaphores released) before the process ends as SIGTERM ends one. Without this, the workers
+    died by ``SIGKILL`` with their parent and the resource tracker warned of leaked semaphores."""
+    main = threading.current_thread() is threading.main_thread()
+    if not main or signal.getsignal(signal.SIGTERM) not in (signal.SIG_DFL, None):
+        yield
+        return
+    owner = os.getpid()
+
+    def on_sigterm(signum: int, frame: Any) -> None:
+        if os.getpid() != owner:  # a forked child, which inherited the handler: end as SIGTERM ends one
+            signal.signal(signum, signal.SIG_DFL)
+            os.kill(os.getpid(), signum)
+            return
+        signal.signal(signum, signal.SIG_IGN)  # one is enough: the shutdown is not interrupted again
+        raise _Terminated
+
+    signal.signal(signal.SIGTERM, on_sigterm)
+    try:
+        yield
+    except _Terminated:
+        signal.signal(signal.SIGTERM, signal.SIG_DFL)
+        os.kill(os.getpid(), signal.SIGTERM)
+        raise
+    finally:
+        signal.signal(signal.SIGTERM, signal.SIG_DFL)
 
 
 def _append(handle, row: dict[str, Any]) -> None:
@@ -269,13 +383,18 @@ def evaluate(
         raise EpisodeError(f"unknown split {split!r}: no {split_file} (splits here: {', '.join(available) or 'none'})")
     require(episodes is None or episodes >= 1, "evaluate", "episodes", episodes, "None or >= 1")
     require(workers >= 1, "evaluate", "workers", workers, ">= 1 processes")
+    if use_ray:  # an address where no cluster answers: refused now, not after minutes of Ray's retries
+        from trajwp.ray_address import require_ray_address
+
+        require_ray_address("eval nav --ray")
     loaded: EpisodeSplit = read_split(split_file)
     chosen = select_episodes(loaded.episodes, episodes, spread)
     if not chosen:
         raise EpisodeError(f"{split_file}: the split has no episodes to evaluate")
     if any(not e.goals for e in chosen):
         raise EpisodeError(f"{split_file}: the split has no goals (a test split cannot be scored)")
-    make_agent(cfg.agent, cfg.seed, cfg.checkpoint, cfg.guidance_steps, cfg.guidance_end)  # fail before any work
+    agent = make_agent(cfg.agent, cfg.seed, cfg.checkpoint, cfg.guidance_steps, cfg.guidance_end)  # fails first
+    unknown_word_share(agent, chosen)
     scenes = Path(scenes_dir) if scenes_dir else data
     paths = resolve_scenes(chosen, scenes)
     agent_kwargs: dict[str, Any] = {}
@@ -285,6 +404,27 @@ def evaluate(
         recorded = {"data": str(data.resolve()), "scenes": str(scenes.resolve()), "checkpoint": cfg.checkpoint}
         claim_run(out, "eval nav", run_identity(cfg, split_file), overwrite, RESULT_FILES, recorded=recorded)
         return _evaluate_into(out, cfg, loaded, chosen, paths, agent_kwargs, workers, split, progress, use_ray)
+
+
+UNKNOWN_WORDS_WARNING = 0.05  # the share of an instruction's words a navigator may not know before a warning
+
+
+def unknown_word_share(agent: Any, episodes: list[Episode]) -> float | None:
+    """The share of the episodes' instruction words that a navigator agent's vocabulary does not hold
+    (they reach its word encoder as UNK), logged as a warning above :data:`UNKNOWN_WORDS_WARNING`; None
+    for an agent that reads no words."""
+    vocab = getattr(agent, "vocab", None)
+    if vocab is None:
+        return None
+    share = vocab.unknown_share([e.instruction_text for e in episodes])
+    if share > UNKNOWN_WORDS_WARNING:
+        logger.warning(
+            "%.1f %% of the instructions' words are not in the navigator's vocabulary of %d words: it reads them "
+            "as <UNK> (a navigator trained on another benchmark's instructions?)",
+            100 * share,
+            len(vocab.word_list),
+        )
+    return share
 
 
 def select_episodes(episodes: list[Episode], count: int | None, spread: bool = False) -> list[Episode]:
@@ -325,20 +465,33 @@ def _evaluate_into(
     if progress:
         progress(finished, total)
     jobs = [(str(paths[e.episode_id]), e, loaded.ground_truth.get(e.episode_id), cfg, agent_kwargs) for e in todo]
-    with results_file.open("a", encoding="utf-8") as handle:
-        for row in _run_jobs(jobs, workers, use_ray, cfg.agent in NAVIGATOR_AGENTS):
-            _append(handle, row)
-            finished += 1
-            if progress:
-                progress(finished, total)
+    skipped: dict[int, str] = {}
+    results = _run_jobs(jobs, workers, use_ray, cfg.agent in NAVIGATOR_AGENTS)
+    with _ends_on_sigterm(), results_file.open("a", encoding="utf-8") as handle:
+        try:
+            for row in results:
+                if "skipped" in row:  # that episode's error, not the run's: the run goes on without it
+                    logger.warning("skipping %s", row["skipped"])
+                    skipped[row["episode_id"]] = row["skipped"]
+                else:
+                    _append(handle, row)
+                finished += 1
+                if progress:
+                    progress(finished, total)
+        finally:
+            results.close()  # a pool stopped here, before a SIGTERM ends the process
     rows = read_results(results_file)
     wanted = [rows[e.episode_id] for e in chosen if e.episode_id in rows]
+    if skipped and not wanted:
+        raise UnrunnableEpisode(
+            f"{next(iter(skipped.values()))} ({len(skipped)} of {total} episodes skipped, none run)"
+        )
     summary = mean_metrics({k: (math.nan if v is None else v) for k, v in row.items()} for row in wanted)
-    write_bytes_atomic(
-        out / "summary.json",
-        json.dumps({"split": split, "agent": cfg.agent, "config": asdict(cfg), "metrics": summary}, indent=1).encode(),
-    )
+    record = {"split": split, "agent": cfg.agent, "config": asdict(cfg), "metrics": summary}
+    if skipped:
+        record["skipped"] = {str(k): v for k, v in sorted(skipped.items())}
+    write_bytes_atomic(out / "summary.json", json.dumps(record, indent=1).encode())
     return summary
 
 
-__all__ = ["EvalConfig", "evaluate", "make_simulator", "observe", "read_results", "run_episode"]
+__all__ = ["EvalConfig", "episode_threads", "evaluate", "make_simulator", "observe", "read_results", "run_episode"]

@@ -36,7 +36,7 @@ import torch
 import torch.nn.functional as F
 from scipy import ndimage
 
-from trajwp.errors import ObservationError, require
+from trajwp.errors import ObservationError, require, require_finite_fields
 from trajwp.geometry.polar import egocentric_to_world, world_to_egocentric
 
 
@@ -61,6 +61,7 @@ class TSDFConfig:
     unknown_as_occupied: bool = True
 
     def __post_init__(self) -> None:
+        require_finite_fields(self)
         owner = type(self).__name__
         require(self.resolution > 0, owner, "resolution", self.resolution, "> 0 metres")
         cells = self.size / self.resolution

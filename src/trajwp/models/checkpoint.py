@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import json
 import logging
+import os
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
@@ -121,6 +122,9 @@ def load_checkpoint(
         config = config_from_json(config_class(kind), merged, "config")
     model = build_model(kind, config)
     weights = folder / WEIGHTS_FILE
+    problem = unreadable(weights)  # safetensors says "No such file" of a file it may not read
+    if problem:
+        raise TrajwpError(f"{weights}: {problem}")
     try:
         state = load_file(weights)
     except FileNotFoundError as exc:
@@ -145,6 +149,23 @@ def load_checkpoint(
     require_finite(state, str(weights))
     model.load_state_dict(state, strict=False)
     return kind, model.eval()
+
+
+def unreadable(path: Path) -> str | None:
+    """What keeps a weights file from being read, in words (None: nothing): missing, a folder, or a file
+    this process may not read (its permissions)."""
+    if not path.exists():
+        return "the checkpoint has no weights file" + (" (a broken link)" if path.is_symlink() else "")
+    if path.is_dir():
+        return "is a folder, not a weights file"
+    if not os.access(path, os.R_OK):
+        return "the weights file cannot be read (permission denied: see its permissions)"
+    try:
+        with open(path, "rb"):
+            pass
+    except OSError as exc:
+        return f"the weights file cannot be read ({exc.strerror or exc})"
+    return None
 
 
 def require_finite(tensors: Mapping[str, torch.Tensor], source: str) -> None:

@@ -6,7 +6,7 @@ import json
 from dataclasses import asdict, dataclass, field
 from typing import Any
 
-from trajwp.errors import require
+from trajwp.errors import require, require_finite_fields
 
 RGB_ENCODERS = ("cnn", "dinov3", "resnet50", "none")
 DEPTH_ENCODERS = ("cnn", "ddppo")
@@ -40,6 +40,7 @@ class EncoderConfig:
     heads: int = 4
 
     def __post_init__(self) -> None:
+        require_finite_fields(self)
         owner = type(self).__name__
         require(self.rgb in RGB_ENCODERS, owner, "rgb", self.rgb, f"one of {RGB_ENCODERS}")
         require(self.depth in DEPTH_ENCODERS, owner, "depth", self.depth, f"one of {DEPTH_ENCODERS}")
@@ -74,12 +75,16 @@ class GuidanceConfig:
     cost_in_cells: bool = True
 
     def __post_init__(self) -> None:
+        require_finite_fields(self)
         owner = type(self).__name__
         require(self.weight >= 0, owner, "weight", self.weight, ">= 0")
         require(self.step >= 0, owner, "step", self.step, ">= 0")
         require(self.steps >= 0, owner, "steps", self.steps, ">= 0")
         require(self.end in GUIDANCE_ENDS, owner, "end", self.end, f"one of {GUIDANCE_ENDS}")
         require(self.epsilon > 0, owner, "epsilon", self.epsilon, "> 0 metres")
+
+
+MAX_HORIZON = 1024  # trajectory steps (the paper's 12 are 3 m): a checkpoint's 1e12 would allocate petabytes
 
 
 @dataclass(frozen=True)
@@ -128,6 +133,7 @@ class TWPConfig:
     guidance: GuidanceConfig = field(default_factory=GuidanceConfig)
 
     def __post_init__(self) -> None:
+        require_finite_fields(self)
         owner = type(self).__name__
         levels = len(self.unet_channels)
         require(self.denoiser in DENOISERS, owner, "denoiser", self.denoiser, f"one of {DENOISERS}")
@@ -139,6 +145,7 @@ class TWPConfig:
             self.horizon,
             f"a positive multiple of 2^(levels - 1) = {2 ** (levels - 1)} (the U-Net halves it per level)",
         )
+        require(self.horizon <= MAX_HORIZON, owner, "horizon", self.horizon, f"at most {MAX_HORIZON} steps")
         require(1 <= self.max_candidates <= 5, owner, "max_candidates", self.max_candidates, "in [1, 5]")
         require(self.diffusion_steps >= 1, owner, "diffusion_steps", self.diffusion_steps, ">= 1")
         require(self.sampler in SAMPLERS, owner, "sampler", self.sampler, f"one of {SAMPLERS}")
@@ -171,6 +178,7 @@ class CWPConfig:
     nms_threshold: float = 0.0
 
     def __post_init__(self) -> None:
+        require_finite_fields(self)
         require(1 <= self.max_candidates <= 5, type(self).__name__, "max_candidates", self.max_candidates, "in [1, 5]")
 
 

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-from trajwp.errors import require
+from trajwp.errors import require, require_finite_fields
 
 TEXT_ENCODERS = ("word", "minilm", "bert")
 
@@ -35,6 +35,7 @@ class TextConfig:
     heads: int = 4
 
     def __post_init__(self) -> None:
+        require_finite_fields(self)
         owner = type(self).__name__
         require(self.kind in TEXT_ENCODERS, owner, "kind", self.kind, f"one of {TEXT_ENCODERS}")
         require(self.vocab_size >= 2, owner, "vocab_size", self.vocab_size, ">= 2 (PAD and UNK)")
@@ -82,6 +83,7 @@ class TENConfig:
     dropout: float = 0.0
 
     def __post_init__(self) -> None:
+        require_finite_fields(self)
         owner = type(self).__name__
         require(self.hidden % self.heads == 0, owner, "hidden", self.hidden, f"a multiple of heads ({self.heads})")
         require(self.layers >= 1, owner, "layers", self.layers, ">= 1")

@@ -30,7 +30,7 @@ from typing import Any
 import numpy as np
 import torch
 
-from trajwp.errors import TrajwpError, require
+from trajwp.errors import TrajwpError, require, require_finite_fields
 from trajwp.geometry.polar import egocentric_to_world, polar_bin_of
 from trajwp.geometry.polyline import straight_line_path
 from trajwp.geometry.tsdf import TSDFConfig, build_tsdf
@@ -41,7 +41,7 @@ from trajwp.nav.nav_state import STOP_SLOT, build_state, collate_states
 from trajwp.nav.teacher import Teacher
 from trajwp.nav.topo_map import TopologicalMap
 from trajwp.sim.agent import Action
-from trajwp.sim.episodes import Episode, EpisodeError
+from trajwp.sim.episodes import Episode, EpisodeError, InstructionVocab
 from trajwp.sim.protocol import Simulator
 
 CANDIDATE_SOURCES = ("twp", "cwp")
@@ -75,6 +75,7 @@ class NavigatorAgentConfig:
     tsdf: TSDFConfig = field(default_factory=TSDFConfig)
 
     def __post_init__(self) -> None:
+        require_finite_fields(self)
         owner = type(self).__name__
         require(
             self.candidates in CANDIDATE_SOURCES, owner, "candidates", self.candidates, f"one of {CANDIDATE_SOURCES}"
@@ -102,6 +103,8 @@ class NavigatorAgent:
         twp: the predictor whose panorama encoder gives the navigator's features.
         policy: picks a slot of a state; see :func:`navigator_policy`.
         config: acting settings.
+        vocab: the navigator's own vocabulary: each instruction's text is tokenised with it (an episode
+            file's ``instruction_tokens`` index that file's vocabulary, not the navigator's).
         cwp: the node-centric predictor (``config.candidates == "cwp"``).
         map_grid, map_grid_cell, max_points: the navigator's metric grid and trajectory length.
         record: keep every state (with the teacher's label when ``teacher`` is set) in ``records``.
@@ -114,6 +117,7 @@ class NavigatorAgent:
         twp: TWP,
         policy: Policy,
         config: NavigatorAgentConfig | None = None,
+        vocab: InstructionVocab | None = None,
         cwp=None,
         map_grid: int = 11,
         map_grid_cell: float = 0.5,
@@ -126,6 +130,9 @@ class NavigatorAgent:
         if cfg.candidates == "cwp" and cwp is None:
             raise TrajwpError("the cwp agent needs a CWP checkpoint (the node-centric waypoints)")
         self.twp, self.cwp, self.policy = twp, cwp, policy
+        if vocab is None:
+            raise TrajwpError("the navigator agent needs its vocabulary (a navigator run's vocab.json)")
+        self.vocab = vocab
         self.map_grid, self.map_grid_cell, self.max_points = map_grid, map_grid_cell, max_points
         self.record, self.teacher_radius = record, teacher_radius
         self.generator = torch.Generator().manual_seed(seed)
@@ -146,7 +153,7 @@ class NavigatorAgent:
             raise EpisodeError(f"episode {episode.episode_id}: the instruction is empty")
         self.episode = episode
         self.instruction = episode.instruction_text
-        self.tokens = np.asarray(episode.instruction_tokens or [1], np.int64)
+        self.tokens = np.asarray(self.vocab.encode(episode.instruction_text), np.int64)
         self.camera = simulator.camera
         state = simulator.get_state()
         self.topo = TopologicalMap(self.config.merge_radius)

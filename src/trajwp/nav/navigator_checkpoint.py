@@ -4,6 +4,10 @@ A navigator run holds ``model.safetensors`` + ``config.json`` (model "ten", its 
 in ``config.json``, ``twp`` (the TWP run whose encoder and candidates it uses), ``cwp`` (the node-centric
 predictor of the ``cwp`` agent, or null) and ``agent`` (the :class:`NavigatorAgentConfig` it was trained
 with). Relative predictor paths resolve against the current folder first, then the run folder.
+
+``vocab.json`` beside them is the navigator's own word vocabulary (its train split's): the agent
+tokenises each instruction's text with it, so an episode file's ``instruction_tokens``, which mean
+something only in that file's ``instruction_vocab``, are never read.
 """
 
 from __future__ import annotations
@@ -12,7 +16,7 @@ from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 from typing import Any
 
-from trajwp.config_fields import config_from_json
+from trajwp.config_fields import config_from_json, config_in_file
 from trajwp.errors import TrajwpError
 from trajwp.models.checkpoint import (
     CONFIG_FILE,
@@ -24,6 +28,9 @@ from trajwp.models.checkpoint import (
 )
 from trajwp.models.navigator_config import TENConfig
 from trajwp.nav.navigator_agent import NavigatorAgent, NavigatorAgentConfig, Policy, navigator_policy
+from trajwp.sim.episodes import InstructionVocab
+
+VOCAB_FILE = "vocab.json"
 
 
 @dataclass
@@ -33,6 +40,7 @@ class NavigatorBundle:
     twp: Any
     ten: Any
     agent_config: NavigatorAgentConfig
+    vocab: InstructionVocab
     cwp: Any = None
 
     def policy(self) -> Policy:
@@ -46,6 +54,7 @@ class NavigatorBundle:
             self.twp,
             policy or self.policy(),
             self.agent_config,
+            self.vocab,
             self.cwp,
             cfg.metric_grid,
             cfg.metric_cell,
@@ -91,9 +100,11 @@ def save_navigator(
     twp_checkpoint: str | Path,
     cwp_checkpoint: str | Path | None,
     agent_config: NavigatorAgentConfig,
+    vocab: InstructionVocab,
     extra: dict[str, Any] | None = None,
 ) -> Path:
-    """Write the navigator checkpoint with the predictors it runs on."""
+    """Write the navigator checkpoint with the predictors it runs on and its vocabulary."""
+    vocab.write(Path(folder) / VOCAB_FILE)
     references = {
         "twp": str(twp_checkpoint),
         "cwp": str(cwp_checkpoint) if cwp_checkpoint else None,
@@ -116,21 +127,26 @@ def load_bundle(
     cwp: str | Path | None = None,
     ten_config: TENConfig | None = None,
     agent_config: NavigatorAgentConfig | None = None,
+    vocab: InstructionVocab | None = None,
 ) -> NavigatorBundle:
-    """A navigator run folder as a bundle, or (without ``folder``) a fresh TEN of ``ten_config`` over the
-    given predictors (what the training's rollout workers use before loading the current weights).
+    """A navigator run folder as a bundle, or (without ``folder``) a fresh TEN of ``ten_config`` and
+    ``vocab`` over the given predictors (what the training's rollout workers use before loading the
+    current weights).
 
     Raises:
-        TrajwpError: a missing file, a checkpoint of another kind, or a navigator whose widths do not
-            match its TWP (named).
+        TrajwpError: a missing file, a checkpoint of another kind, a navigator whose widths do not match
+            its TWP, or a vocabulary that is not its word encoder's (named).
     """
     if folder is None:
-        if twp is None or ten_config is None:
-            raise TrajwpError("a navigator bundle needs a run folder, or a TWP checkpoint and a TEN config")
+        if twp is None or ten_config is None or vocab is None:
+            raise TrajwpError(
+                "a navigator bundle needs a run folder, or a TWP checkpoint, a TEN config and a vocabulary"
+            )
         return NavigatorBundle(
             _predictor(twp, "twp", "--twp"),
             build_model("ten", ten_config).eval(),
             agent_config or NavigatorAgentConfig(),
+            vocab,
             _predictor(cwp, "cwp", "--cwp") if cwp else None,
         )
     folder = Path(folder)
@@ -155,14 +171,40 @@ def load_bundle(
                 f"{config_path}: field 'config.{name}' is {getattr(ten_cfg, name)} but its TWP {twp_path} gives {width}"
                 " (the navigator was trained on another predictor)"
             )
+    vocab = read_navigator_vocab(folder, ten_cfg)
     _, ten = load_checkpoint(folder)
     ten.requires_grad_(False)
     cwp_reference = cwp or data.get("cwp")
     cwp_model = (
         _predictor(_resolve(str(cwp_reference), folder), "cwp", f"{config_path} field 'cwp'") if cwp_reference else None
     )
-    saved_agent = config_from_json(NavigatorAgentConfig, data.get("agent") or {}) if data.get("agent") else None
-    return NavigatorBundle(twp_model, ten, agent_config or saved_agent or NavigatorAgentConfig(), cwp_model)
+    saved_agent = None
+    if data.get("agent"):
+        with config_in_file(config_path):
+            saved_agent = config_from_json(NavigatorAgentConfig, data["agent"], "agent")
+    return NavigatorBundle(twp_model, ten, agent_config or saved_agent or NavigatorAgentConfig(), vocab, cwp_model)
+
+
+def read_navigator_vocab(folder: Path, config: TENConfig) -> InstructionVocab:
+    """The vocabulary of the navigator run ``folder`` (its ``vocab.json``).
+
+    Raises:
+        TrajwpError: there is none (a run written before navigators carried one), it is damaged, or its
+            size is not that of the word encoder's embedding table (``config.text.vocab_size``).
+    """
+    path = folder / VOCAB_FILE
+    if not path.is_file():
+        raise TrajwpError(
+            f"--ckpt: {folder} has no {VOCAB_FILE}, the navigator's own vocabulary (a run from before navigators "
+            f"carried one): write its train split's there, read_split('DATA/train/train.json.gz').vocab.write('{path}')"
+        )
+    vocab = InstructionVocab.read(path)
+    if config.text.kind == "word" and len(vocab.word_list) != config.text.vocab_size:
+        raise TrajwpError(
+            f"{path}: {len(vocab.word_list)} words, but the navigator's word encoder has "
+            f"{config.text.vocab_size} (field 'config.text.vocab_size' of {folder / CONFIG_FILE}): another run's vocabulary"
+        )
+    return vocab
 
 
 def navigator_identity(folder: str | Path) -> dict[str, Any]:

@@ -8,6 +8,7 @@ from typing import Any
 
 import numpy as np
 
+from trajwp.errors import require
 from trajwp.nav.nav_state import KIND_GHOST, STOP_SLOT
 from trajwp.nav.topo_map import TopologicalMap
 from trajwp.sim.protocol import NavigableSpace
@@ -24,10 +25,20 @@ class Teacher:
     Args:
         pathfinder: the scene's navigable space.
         goal: [x, y, z] the episode's goal.
-        stop_radius: metres.
+        stop_radius: metres, finite and > 0.
+
+    Raises:
+        TrajwpError: a ``stop_radius`` that is not a finite number > 0 (``teacher_radius`` of training).
     """
 
     def __init__(self, pathfinder: NavigableSpace, goal: np.ndarray, stop_radius: float = 1.5) -> None:
+        require(
+            math.isfinite(stop_radius) and stop_radius > 0,
+            "Teacher",
+            "stop_radius (train: teacher_radius)",
+            stop_radius,
+            "a finite number > 0 metres",
+        )
         self.pathfinder = pathfinder
         self.goal = np.asarray(goal, np.float64)
         self.stop_radius = stop_radius

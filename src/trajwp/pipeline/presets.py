@@ -18,7 +18,7 @@ from typing import Any
 from trajwp.data.dataset import DatasetConfig
 from trajwp.data.demonstrations import DemonstrationConfig
 from trajwp.data.twp_samples import CollectConfig
-from trajwp.errors import require, require_seed
+from trajwp.errors import require, require_finite_fields, require_seed
 from trajwp.models.config import CWPConfig, EncoderConfig, TWPConfig
 from trajwp.models.navigator_config import TENConfig, TextConfig
 from trajwp.nav.navigator_agent import NavigatorAgentConfig
@@ -68,6 +68,7 @@ class ReproducePreset:
     expected: str = ""
 
     def __post_init__(self) -> None:
+        require_finite_fields(self)
         owner = f"ReproducePreset {self.name!r}"
         require(self.workers >= 1, owner, "workers", self.workers, ">= 1")
         require(self.report_episodes >= 1, owner, "report_episodes", self.report_episodes, ">= 1")

@@ -13,13 +13,15 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import shutil
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from datetime import datetime, timezone
 from pathlib import Path
 from typing import Any
 
-from trajwp.atomic import write_bytes_atomic
+from trajwp.atomic import remove_orphaned_temp_files, write_bytes_atomic
 from trajwp.errors import TrajwpError
 from trajwp.models.checkpoint import CONFIG_FILE, WEIGHTS_FILE
 
@@ -97,12 +99,62 @@ def _shipped_config(source: Path) -> dict[str, Any]:
     return data
 
 
+def _staging_pattern(target: Path) -> str:
+    return rf"\.{re.escape(target.name)}\.(?P<pid>\d+)\.ship-tmp"
+
+
 def _staging_folder(target: Path) -> Path:
-    """An empty folder beside ``target`` to build it in (swapped in by :func:`_replace_folder`)."""
-    staging = target.with_name(f".{target.name}.tmp")
-    if staging.exists():
+    """A new folder beside ``target`` to build it in (swapped in by :func:`_replace_folder`), named by
+    this process; those of a ``ship`` killed before its swap are removed first."""
+    remove_orphaned_temp_files(target.parent, _staging_pattern(target), folders=True)
+    staging = target.with_name(f".{target.name}.{os.getpid()}.ship-tmp")
+    if staging.exists():  # this process's own, from an earlier call
         shutil.rmtree(staging)
     return staging
+
+
+def written_by_ship(folder: Path) -> bool:
+    """Whether ``folder`` holds the ``PROVENANCE.json`` that ``ship`` writes (its marker)."""
+    try:
+        provenance = json.loads((Path(folder) / PROVENANCE_FILE).read_text())
+    except (OSError, ValueError):
+        return False
+    return isinstance(provenance, dict) and "shipped" in provenance and "precision" in provenance
+
+
+def check_ship_target(target: str | os.PathLike[str], what: str = "--to") -> Path:
+    """``target`` as a folder ``ship`` may write: missing, empty, or one it wrote before (which it
+    replaces); anything else is refused, and nothing in it touched.
+
+    Raises:
+        TrajwpError: ``target`` is a file, or a folder of other things (a home folder, a project).
+    """
+    given = Path(target)
+    target = Path(os.path.abspath(given))
+    if target.exists() and not target.is_dir():
+        raise TrajwpError(f"{what} {given}: is a file, not a folder (nothing was written)")
+    if target.is_dir() and any(target.iterdir()) and not written_by_ship(target):
+        raise TrajwpError(
+            f"{what} {given}: a folder that 'trajwp ship' did not write (it is not empty and has no "
+            f"{PROVENANCE_FILE} of ship's); ship writes only into a new or empty folder, or one it wrote before "
+            "(nothing was touched)"
+        )
+    existing = next(folder for folder in target.parents if folder.exists())  # where it is made or renamed
+    if not os.access(existing, os.W_OK | os.X_OK):
+        raise TrajwpError(f"{what} {given}: its folder {existing} is not writable (nothing was written)")
+    return target
+
+
+@contextmanager
+def _staged(target: Path) -> Iterator[Path]:
+    """The staging folder of ``target`` for the block; removed, with whatever is in it, if the block
+    fails or is interrupted (a refusal or an error leaves no temporary file)."""
+    staging = _staging_folder(target)
+    try:
+        yield staging
+    except BaseException:
+        shutil.rmtree(staging, ignore_errors=True)
+        raise
 
 
 def _ship_model(source: Path, target: Path, half: bool = False) -> str:
@@ -112,6 +164,8 @@ def _ship_model(source: Path, target: Path, half: bool = False) -> str:
 
     _copy_weights(source, target, half)
     write_bytes_atomic(target / CONFIG_FILE, json.dumps(_shipped_config(source), indent=1).encode())
+    if (source / VOCAB_FILE).is_file():  # a navigator's own vocabulary
+        shutil.copy2(source / VOCAB_FILE, target / VOCAB_FILE)
     return file_digest(source / WEIGHTS_FILE)
 
 
@@ -133,49 +187,94 @@ def ship_reproduction(
             in float16 the full agent's SR on the 48 benchmark episodes moved from 41.7 % to 29.2 %.
 
     Raises:
-        TrajwpError: ``run`` is not a finished reproduction (the first missing stage named).
+        TrajwpError: ``target`` is not a folder ship may write (:func:`check_ship_target`), or ``run`` is
+            not a finished reproduction (the first stage not finished, or whose outputs are missing or
+            changed since, named). Nothing is left behind: no staging folder, no temporary file.
     """
-    from trajwp.pipeline.reproduce import read_record
     from trajwp.sim.episodes import read_split
 
-    run, target = Path(run), Path(target)
-    record = read_record(run)
-    if record is None:
-        raise TrajwpError(f"--run {run}: not a reproduction (no reproduce.json)")
-    for stage in ("ten_cwp", "nav_benchmark"):
-        if stage not in record["stages"]:
-            raise TrajwpError(f"--run {run}: the reproduction has not finished stage {stage!r}")
-    staging = _staging_folder(target)
-    sources = {name: _ship_model(run / "models" / name, staging / name, half) for name in MODELS}
-    for table in SHIPPED_TABLES:
-        _copy_tables(run / "tables" / table, staging / "tables" / table)
-    vocab = read_split(run / "data" / "train" / "train.json.gz").vocab
-    write_bytes_atomic(staging / VOCAB_FILE, json.dumps({"word_list": vocab.word_list}).encode())
-    provenance = {
-        "preset": record["preset"],
-        "seed": record["seed"],
-        "commit": record.get("commit"),
-        "shipped": datetime.now(timezone.utc).isoformat(timespec="seconds"),
-        "precision": "float16 (trained in float32)" if half else "float32",
-        "float32_sha256": sources,
-        "stages": {
-            name: {k: v for k, v in entry.items() if k != "outputs"} for name, entry in record["stages"].items()
-        },
-    }
-    write_bytes_atomic(staging / PROVENANCE_FILE, json.dumps(provenance, indent=1).encode())
-    _replace_folder(staging, target, keep=lambda entry: entry.is_dir() and entry.name not in (*MODELS, "tables"))
+    run, target = Path(run), check_ship_target(target)
+    record = _finished_reproduction(run)
+    with _staged(target) as staging:
+        sources = {name: _ship_model(run / "models" / name, staging / name, half) for name in MODELS}
+        for table in SHIPPED_TABLES:
+            _copy_tables(run / "tables" / table, staging / "tables" / table)
+        vocab = read_split(run / "data" / "train" / "train.json.gz").vocab
+        write_bytes_atomic(staging / VOCAB_FILE, json.dumps({"word_list": vocab.word_list}).encode())
+        provenance = {
+            "preset": record.get("preset"),
+            "seed": record.get("seed"),
+            "commit": record.get("commit"),
+            "shipped": datetime.now(timezone.utc).isoformat(timespec="seconds"),
+            "precision": "float16 (trained in float32)" if half else "float32",
+            "float32_sha256": sources,
+            "stages": {
+                name: {k: v for k, v in entry.items() if k != "outputs"} for name, entry in record["stages"].items()
+            },
+        }
+        write_bytes_atomic(staging / PROVENANCE_FILE, json.dumps(provenance, indent=1).encode())
+        # what ship writes is replaced; anything else there (another set of shipped predictors) stays
+        _replace_folder(
+            staging, target, keep=lambda entry: entry.name not in (*MODELS, "tables", VOCAB_FILE, PROVENANCE_FILE)
+        )
     return provenance
 
 
+SHIPPED_STAGES = ("dataset", *MODELS, "predictor_benchmark", "nav_benchmark")  # what ship_reproduction reads
+
+
+def _finished_reproduction(run: Path) -> dict[str, Any]:
+    """The record of a reproduction whose stages that ship reads are finished, their outputs there and
+    unchanged since.
+
+    Raises:
+        TrajwpError: no record, a stage not finished (the first named), or an output missing or changed.
+    """
+    from trajwp.pipeline.reproduce import STAGES, output_checksums, read_record
+
+    record = read_record(run)
+    if record is None:
+        raise TrajwpError(f"--run {run}: not a reproduction (no reproduce.json)")
+    for stage in STAGES:
+        if stage.name not in SHIPPED_STAGES:
+            continue
+        entry = record["stages"].get(stage.name)
+        if not isinstance(entry, dict):
+            raise TrajwpError(
+                f"--run {run}: the reproduction has not finished stage {stage.name!r} (ship needs "
+                f"{', '.join(SHIPPED_STAGES)}); 'trajwp reproduce --out {run}' with its preset finishes it"
+            )
+        found = output_checksums(run, stage)
+        for name, digest in found.items():
+            if digest is None:
+                raise TrajwpError(f"--run {run}: stage {stage.name!r}'s output {name} is missing")
+            if digest != (entry.get("outputs") or {}).get(name):
+                raise TrajwpError(
+                    f"--run {run}: stage {stage.name!r}'s output {name} changed since the stage ran (its sha256 in "
+                    "reproduce.json differs); rerun the reproduction to ship what it made"
+                )
+    return record
+
+
 def _replace_folder(staging: Path, target: Path, keep: Callable[[Path], bool] = lambda _: False) -> None:
-    """Swap ``staging`` in for ``target``, carrying over the entries of ``target`` that ``keep`` names
-    (another set of shipped predictors under the reproduction's)."""
-    if target.exists():
-        for entry in sorted(target.iterdir()):
-            if keep(entry):
-                os.replace(entry, staging / entry.name)
-        shutil.rmtree(target)
-    os.replace(staging, target)
+    """Swap ``staging`` in for ``target`` (one that :func:`check_ship_target` allowed), carrying over the
+    entries of ``target`` that ``keep`` names (another set of shipped predictors under the
+    reproduction's). The old folder is moved aside first and removed last: an error on the way leaves
+    the old entries in ``.NAME.<pid>.ship-old`` beside it, never deleted."""
+    if not target.exists():
+        os.replace(staging, target)
+        return
+    old = target.with_name(f".{target.name}.{os.getpid()}.ship-old")
+    os.replace(target, old)
+    try:
+        os.replace(staging, target)
+    except BaseException:
+        os.replace(old, target)
+        raise
+    for entry in sorted(old.iterdir()):
+        if keep(entry):
+            os.replace(entry, target / entry.name)
+    shutil.rmtree(old)
 
 
 def ship_predictors(
@@ -194,22 +293,29 @@ def ship_predictors(
     from trajwp.models.checkpoint import read_checkpoint_config
     from trajwp.train.run_files import LOG_FILE
 
-    target = Path(target)
-    staging = _staging_folder(target)
+    target = check_ship_target(target, "ship_predictors target")
     record: dict[str, Any] = {}
-    for name, run in runs.items():
-        run = Path(run)
-        config = read_checkpoint_config(run)
-        if config["model"] not in ("twp", "cwp") or "step" in config or "train" not in config:
-            raise TrajwpError(f"{run}: not a finished 'trajwp train twp' run (its config.json: {run / CONFIG_FILE})")
-        log = (run / LOG_FILE).read_text() if (run / LOG_FILE).is_file() else ""
-        record[name] = {"float32_sha256": _ship_model(run, staging / name), "train": config["train"], "log": log}
-    for name, folder in tables.items():
-        _copy_tables(Path(folder), staging / "tables" / name)
-    shipped = datetime.now(timezone.utc).isoformat(timespec="seconds")
-    provenance = provenance | {"shipped": shipped, "precision": "float32", "models": record}
-    write_bytes_atomic(staging / PROVENANCE_FILE, json.dumps(provenance, indent=1).encode())
-    _replace_folder(staging, target)
+    with _staged(target) as staging:
+        for name, run in runs.items():
+            run = Path(run)
+            config = read_checkpoint_config(run)
+            if config["model"] not in ("twp", "cwp") or "step" in config or "train" not in config:
+                raise TrajwpError(
+                    f"{run}: not a finished 'trajwp train twp' run (its config.json: {run / CONFIG_FILE})"
+                )
+            log = (run / LOG_FILE).read_text() if (run / LOG_FILE).is_file() else ""
+            record[name] = {"float32_sha256": _ship_model(run, staging / name), "train": config["train"], "log": log}
+        for name, folder in tables.items():
+            _copy_tables(Path(folder), staging / "tables" / name)
+        shipped = datetime.now(timezone.utc).isoformat(timespec="seconds")
+        provenance = provenance | {"shipped": shipped, "precision": "float32", "models": record}
+        write_bytes_atomic(staging / PROVENANCE_FILE, json.dumps(provenance, indent=1).encode())
+        # the set is replaced as a whole (its old checkpoints too); other things there stay
+        _replace_folder(
+            staging,
+            target,
+            keep=lambda entry: entry.name not in ("tables", PROVENANCE_FILE) and not (entry / WEIGHTS_FILE).is_file(),
+        )
     return provenance
 
 

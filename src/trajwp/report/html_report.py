@@ -221,7 +221,7 @@ def _episodes_html(data: Path, split: str, runs: list[EpisodeRun], limit: int) -
         file = run.folder / "episodes.jsonl"
         if not file.is_file():
             raise TrajwpError(f"{run.folder}: not a run folder of 'trajwp eval nav' (no episodes.jsonl)")
-        results[run.label] = read_results(file)
+        results[run.label] = read_results(file, repair=False)  # a report changes nothing in the runs it shows
     episodes = {e.episode_id: e for e in read_split(data / split / f"{split}.json.gz").episodes}
     first = runs[0].label
     chosen = sorted(i for i in results[first] if i in episodes)[:limit]
@@ -371,7 +371,10 @@ def write_report(root: str | os.PathLike[str], out: str | os.PathLike[str] | Non
     root = Path(root)
     out = Path(out) if out else root / "report.html"
     if (root / "reproduce.json").is_file():
-        record = json.loads((root / "reproduce.json").read_text())
+        from trajwp.pipeline.reproduce import read_record
+
+        record = read_record(root)
+        assert record is not None
         runs = [
             EpisodeRun("TWP + TEN (twp)", root / "tables" / "nav" / "runs" / "twp_val_unseen"),
             EpisodeRun("CWP + TEN (cwp)", root / "tables" / "nav" / "runs" / "cwp_val_unseen"),

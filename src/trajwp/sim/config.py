@@ -9,6 +9,7 @@ import math
 from dataclasses import dataclass
 
 from trajwp.errors import require as _require
+from trajwp.errors import require_finite_fields as _require_finite_fields
 
 
 @dataclass(frozen=True)
@@ -34,6 +35,7 @@ class AgentConfig:
     max_steps: int = 500
 
     def __post_init__(self) -> None:
+        _require_finite_fields(self)
         name = type(self).__name__
         _require(self.radius > 0, name, "radius", self.radius, "> 0 metres")
         _require(self.height > self.max_climb, name, "height", self.height, "> max_climb")
@@ -76,6 +78,7 @@ class CameraConfig:
     threads: int = 2
 
     def __post_init__(self) -> None:
+        _require_finite_fields(self)
         name = type(self).__name__
         _require(
             isinstance(self.resolution, int) and 0 < self.resolution <= MAX_RESOLUTION,
@@ -107,6 +110,7 @@ class NavGridConfig:
     sample_spacing: float = 0.025
 
     def __post_init__(self) -> None:
+        _require_finite_fields(self)
         name = type(self).__name__
         _require(self.cell_size > 0, name, "cell_size", self.cell_size, "> 0 metres")
         _require(self.floor_tolerance > 0, name, "floor_tolerance", self.floor_tolerance, "> 0 metres")

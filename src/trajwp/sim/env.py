@@ -6,8 +6,8 @@ Observation (a ``Dict`` space):
   view 0 along the heading, then clockwise;
 - ``instruction``: the instruction's text, folded to printable ASCII (typographic quotes and dashes
   become ASCII ones, anything else outside ``string.printable`` is dropped), at most 2000 characters;
-- ``instruction_tokens`` (200,) int64: R2R-CE's ``instruction_tokens``, zero-padded (the agents'
-  vocabulary; exact, unlike the folded text);
+- ``instruction_tokens`` (200,) int64: the episode file's ``instruction_tokens``, zero-padded (ids in
+  that file's ``instruction_vocab``, not any model's; exact, unlike the folded text);
 - ``pose`` [x, y, z, heading] float32: metres in the world frame (y up), heading in radians.
 
 Actions: ``Discrete(4)`` with R2R-CE's ids (0 STOP, 1 MOVE_FORWARD 0.25 m, 2 TURN_LEFT 15°,
@@ -25,13 +25,19 @@ where a measure is undefined, as in ``episodes.jsonl``).
 Seeding follows Gymnasium's contract: ``reset(seed=s)`` starts the episode sequence again, in an order
 that ``s`` fixes (the list's own order, or a permutation drawn from ``s`` with ``shuffle=True``); a
 ``reset()`` without a seed goes on to the next episode. ``reset(options={"episode": e})`` runs ``e``.
+
+An episode runs only in its own scene (its ``scene_id``): an env over one simulator refuses the episodes
+of any other scene, naming both; :meth:`VLNCEEnv.from_split` loads each episode's scene as the
+evaluation harness does. A reset that fails leaves no episode current.
 """
 
 from __future__ import annotations
 
 import math
+import os
 import string
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
+from pathlib import Path
 from typing import Any, ClassVar
 
 import gymnasium as gym
@@ -40,7 +46,8 @@ import numpy as np
 from trajwp.errors import NavigationError
 from trajwp.eval.nav_metrics import run_metrics
 from trajwp.sim.agent import Action
-from trajwp.sim.episodes import Episode, GroundTruth
+from trajwp.sim.config import AgentConfig, CameraConfig
+from trajwp.sim.episodes import Episode, EpisodeError, GroundTruth, read_split, resolve_scene
 from trajwp.sim.observation import observe
 from trajwp.sim.protocol import Simulator
 
@@ -74,6 +81,10 @@ class VLNCEEnv(gym.Env):
         success_reward: added on a successful STOP.
         ground_truth: the episodes' dense ground-truth paths by id (a split's ``_gt`` file), for nDTW.
         shuffle: a seeded reset draws the episode order from the seed (else the list's order).
+        scene_id: the scene the simulator holds, as episodes name it (default: the first reset
+            episode's); episodes of another scene are refused unless ``scene_loader`` is given.
+        scene_loader: ``(scene_id, episode_id) -> Simulator`` for the scene an episode names, called when
+            an episode of another scene is reset (with the same camera, so the spaces hold).
     """
 
     metadata: ClassVar[dict[str, Any]] = {"render_modes": []}
@@ -85,8 +96,12 @@ class VLNCEEnv(gym.Env):
         success_reward: float = 2.5,
         ground_truth: Mapping[int, GroundTruth] | None = None,
         shuffle: bool = False,
+        scene_id: str | None = None,
+        scene_loader: Callable[[str, int], Simulator] | None = None,
     ) -> None:
         self.sim = simulator
+        self.scene_id = scene_id
+        self._scene_loader = scene_loader
         self.episodes = list(episodes or [])
         self.success_reward = success_reward
         self.ground_truth = dict(ground_truth or {})
@@ -108,6 +123,47 @@ class VLNCEEnv(gym.Env):
         )
         self._distance = math.inf
         self._collided: list[bool] = []
+
+    @classmethod
+    def from_split(
+        cls,
+        data_dir: str | os.PathLike[str],
+        split: str,
+        scenes_dir: str | os.PathLike[str] | None = None,
+        camera: CameraConfig | None = None,
+        agent: AgentConfig | None = None,
+        **kwargs: Any,
+    ) -> VLNCEEnv:
+        """An env over every episode of ``data_dir/split/split.json.gz`` (its ``_gt`` file for nDTW) on the
+        embedded backend, each run in the scene it names (resolved against ``scenes_dir``, default
+        ``data_dir``; one scene loaded at a time). ``kwargs``: ``success_reward``, ``shuffle``.
+
+        Raises:
+            EpisodeError: a bad split file, an empty split, or a scene that does not resolve.
+        """
+        from trajwp.sim.embedded import EmbeddedSimulator
+        from trajwp.sim.scene_io import load_episode_scene
+
+        split_file = Path(data_dir) / split / f"{split}.json.gz"
+        loaded = read_split(split_file)
+        if not loaded.episodes:
+            raise EpisodeError(f"{split_file}: the split has no episodes")
+        scenes = Path(scenes_dir) if scenes_dir is not None else Path(data_dir)
+
+        def load(scene_id: str, episode_id: int) -> Simulator:
+            scene = load_episode_scene(resolve_scene(scene_id, scenes, episode_id))
+            return EmbeddedSimulator(scene, agent=agent, camera=camera)
+
+        first = loaded.episodes[0]
+        simulator = load(first.scene_id, first.episode_id)
+        return cls(
+            simulator,
+            loaded.episodes,
+            ground_truth=loaded.ground_truth,
+            scene_id=first.scene_id,
+            scene_loader=load,
+            **kwargs,
+        )
 
     def _observe(self) -> dict[str, Any]:
         assert self.episode is not None
@@ -141,13 +197,29 @@ class VLNCEEnv(gym.Env):
                 raise NavigationError("reset needs options={'episode': Episode} or a list of episodes")
             episode = self.episodes[int(self._order[self._next % len(self.episodes)])]
             self._next += 1
+        self.episode = None  # until this one is in place: a failed reset leaves no episode current
         if not episode.goals:
             raise NavigationError(f"episode {episode.episode_id} has no goal (a test split cannot be run)")
-        self.episode = episode
+        self._enter_scene(episode)
         self.sim.reset(np.asarray(episode.start_position), episode.start_heading)
+        self.episode = episode
         self._distance = self.sim.pathfinder.geodesic_distance(self.sim.get_state().position, episode.goal_position)
         self._collided = []
         return self._observe(), self._info()
+
+    def _enter_scene(self, episode: Episode) -> None:
+        """Make the simulator hold the scene ``episode`` names (load it, or refuse another scene)."""
+        if self.scene_id is None:
+            self.scene_id = episode.scene_id
+        if episode.scene_id == self.scene_id:
+            return
+        if self._scene_loader is None:
+            raise NavigationError(
+                f"episode {episode.episode_id} is in scene {episode.scene_id!r}, but this env's simulator holds "
+                f"{self.scene_id!r}: make one env per scene, or use VLNCEEnv.from_split (it loads each episode's scene)"
+            )
+        self.sim = self._scene_loader(episode.scene_id, episode.episode_id)
+        self.scene_id = episode.scene_id
 
     def step(self, action: int):
         if self.episode is None:

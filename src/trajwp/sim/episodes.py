@@ -73,6 +73,43 @@ class InstructionVocab:
         ids = [stoi.get(t, UNK_INDEX) for t in tokenize(text)][:length]
         return ids + [PAD_INDEX] * (length - len(ids))
 
+    def unknown_share(self, texts: list[str]) -> float:
+        """The share of the words of ``texts`` (as :func:`tokenize` splits them) that this vocabulary
+        does not hold, in [0, 1]; 0 for no words."""
+        stoi = self.stoi
+        words = [t for text in texts for t in tokenize(text)]
+        return sum(t not in stoi for t in words) / len(words) if words else 0.0
+
+    @classmethod
+    def read(cls, path: str | os.PathLike[str]) -> InstructionVocab:
+        """A vocabulary file: JSON with ``word_list`` (a navigator's ``vocab.json``, or R2R-CE's
+        ``instruction_vocab``), PAD and UNK first.
+
+        Raises:
+            EpisodeError: the file is missing or unreadable, or its ``word_list`` is not a list of distinct
+                strings that starts with PAD and UNK (named).
+        """
+        path = Path(path)
+        try:
+            data = json.loads(path.read_bytes())
+        except FileNotFoundError as exc:
+            raise EpisodeError(f"{path}: no vocabulary file") from exc
+        except (OSError, ValueError) as exc:
+            raise EpisodeError(f"{path}: not a readable vocabulary file ({type(exc).__name__}: {exc})") from exc
+        words = data.get("word_list") if isinstance(data, dict) else None
+        if not isinstance(words, list) or not all(isinstance(w, str) for w in words):
+            raise EpisodeError(f"{path}: field 'word_list' must be a list of words")
+        if words[:2] != [PAD_TOKEN, UNK_TOKEN] or len(set(words)) != len(words):
+            raise EpisodeError(
+                f"{path}: field 'word_list' must start with {PAD_TOKEN!r}, {UNK_TOKEN!r} and hold each word once "
+                f"(starts {words[:2]}, {len(words) - len(set(words))} repeated)"
+            )
+        return cls(tuple(words))
+
+    def write(self, path: str | os.PathLike[str]) -> Path:
+        """Write ``{"word_list": [...]}`` atomically (what :meth:`read` reads)."""
+        return write_bytes_atomic(Path(path), json.dumps({"word_list": list(self.word_list)}).encode())
+
     def to_json(self) -> dict[str, Any]:
         stoi = self.stoi
         return {
@@ -181,6 +218,14 @@ class _Checker:
             raise self.fail(where, f"field '{key}' must be {names}, got {type(value).__name__} {value!r:.60}")
         return value
 
+    def distance(self, obj: Any, key: str, where: str, positive: bool = False) -> float:
+        """A finite length in metres, >= 0 (> 0 with ``positive``)."""
+        value = self.get(obj, key, where, (int, float))
+        if not math.isfinite(value) or value < 0 or (positive and value == 0):
+            rule = "a finite number " + ("> 0" if positive else ">= 0")
+            raise self.fail(where, f"field '{key}' must be {rule} metres, got {value!r}")
+        return float(value)
+
     def vector(self, obj: Any, key: str, where: str, size: int) -> tuple[float, ...]:
         value = self.get(obj, key, where, list)
         if len(value) != size or not all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in value):
@@ -230,18 +275,18 @@ def _parse_episode(check: _Checker, raw: Any, index: int) -> Episode:
         for k, goal in enumerate(raw_goals):
             position = check.vector(goal, "position", f"{where}: goals[{k}]", 3)
             radius = (
-                check.get(goal, "radius", f"{where}: goals[{k}]", (int, float))
+                check.distance(goal, "radius", f"{where}: goals[{k}]", positive=True)
                 if isinstance(goal, dict) and "radius" in goal
                 else 3.0
             )
-            parsed.append(Goal(position, float(radius)))  # type: ignore[arg-type]
+            parsed.append(Goal(position, radius))  # type: ignore[arg-type]
         goals = tuple(parsed)
         raw_reference = check.get(raw, "reference_path", where, list)
         reference = tuple(
             check.vector({"p": p}, "p", f"{where}: reference_path[{k}]", 3) for k, p in enumerate(raw_reference)
         )  # type: ignore[misc]
         info = check.get(raw, "info", where, dict)
-        geodesic = float(check.get(info, "geodesic_distance", f"{where}: info", (int, float)))
+        geodesic = check.distance(info, "geodesic_distance", f"{where}: info")
     return Episode(episode_id, int(trajectory_id), scene_id, start, rotation, text, tokens, goals, reference, geodesic)  # type: ignore[arg-type]
 
 
@@ -250,7 +295,8 @@ def read_split(path: str | os.PathLike[str], gt_path: str | os.PathLike[str] | N
     when present (or from ``gt_path``).
 
     Raises:
-        EpisodeError: a missing file, or a missing or mistyped field (named with its episode).
+        EpisodeError: a missing file, a missing or mistyped field, a goal radius or geodesic distance that
+            is not a finite length (named with its episode), or a ``_gt`` file without an episode's entry.
     """
     path = Path(path)
     check = _Checker(path)
@@ -268,6 +314,12 @@ def read_split(path: str | os.PathLike[str], gt_path: str | os.PathLike[str] | N
     gt_file = Path(gt_path) if gt_path else path.with_name(path.name.replace(".json.gz", "_gt.json.gz"))
     if gt_file.is_file():
         split.ground_truth = read_ground_truth(gt_file)
+        for episode in episodes:  # an episode without its dense path would drop out of nDTW's mean
+            if episode.goals and episode.episode_id not in split.ground_truth:
+                raise EpisodeError(
+                    f"{gt_file}: no entry for episode {episode.episode_id} of {path.name} (every episode with a "
+                    "goal needs its ground-truth path, or its nDTW would be left out of the mean)"
+                )
     return split
 
 

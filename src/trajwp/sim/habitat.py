@@ -1,19 +1,29 @@
 """The Habitat backend: the :class:`~trajwp.sim.protocol.Simulator` interface over habitat-sim.
 
-Imported lazily (``import trajwp.sim.habitat`` needs ``habitat_sim`` >= 0.2.5: ``CameraSensorSpec``
-from 0.2.0, ``island_index`` in random navigable points from 0.2.5; VLN-CE's own pin, 0.1.7, is too
-old). Install habitat-sim from conda, then the ``habitat`` extra. The sensor rig matches the embedded
-one: 12 RGB, depth and semantic cameras at 30°, view 0 forward then clockwise (a sensor orientation of
--30°·i about y), HFOV 90°, 1.25 m high, depth in metres clipped to [min_depth, max_depth]; VLN-CE's
-actions (0.25 m, 15°) with sliding as configured. ``move_along`` filters each step through the navmesh's
+Imported lazily (``import trajwp.sim.habitat`` needs ``habitat_sim`` >= 0.2.3: ``CameraSensorSpec`` from
+0.2.0, ``island_index`` in random navigable points and ``num_islands`` / ``island_area`` from 0.2.3;
+VLN-CE's own pin, 0.1.7, is too old). habitat-sim is not on PyPI at these versions: install it with conda
+(``conda install habitat-sim -c conda-forge -c aihabitat``). The sensor rig matches the embedded one: 12
+RGB, depth and semantic cameras at 30°, view 0 forward then clockwise (a sensor orientation of -30°·i
+about y), HFOV 90°, 1.25 m high, depth in metres clipped to [min_depth, max_depth]; VLN-CE's actions
+(0.25 m, 15°) with sliding as configured. ``move_along`` filters each step through the navmesh's
 ``try_step`` from the agent's own 3-D position, as habitat-sim's own body actions do.
 
+Where the protocol says both backends agree, they do: islands are numbered by area, largest first (1 is
+the largest, the default), as the embedded navigable spaces number theirs; a ``.navmesh`` beside a scan
+is used only where it was baked for this agent's radius, height and max climb (else the navmesh is
+recomputed for the agent, with a warning); stage configs go to trajwp's cache folder, never beside the
+scan (:func:`~trajwp.sim.habitat_stage.ensure_y_up_stage`).
+
 Written against habitat-sim's source (``src_python/habitat_sim``, ``src/esp``); it cannot be run where
-habitat-sim does not install, so ``tests/test_habitat.py`` checks it wherever habitat-sim imports.
+habitat-sim does not install, so ``tests/test_habitat.py`` checks it wherever habitat-sim imports, and
+``tests/test_habitat_stage.py`` / ``tests/test_camera_conventions.py`` check what it hands habitat-sim
+against a stand-in module everywhere.
 """
 
 from __future__ import annotations
 
+import logging
 import math
 import os
 from pathlib import Path
@@ -32,8 +42,35 @@ try:
     import habitat_sim
 except ImportError as exc:  # pragma: no cover - exercised only where habitat-sim is missing
     raise ImportError(
-        "trajwp.sim.habitat needs habitat-sim (pip install 'trajwp[habitat]' or conda install habitat-sim)"
+        "trajwp.sim.habitat needs habitat-sim >= 0.2.3, which is not on PyPI: "
+        "conda install habitat-sim -c conda-forge -c aihabitat"
     ) from exc
+
+logger = logging.getLogger(__name__)
+
+# The NavMeshSettings fields an AgentConfig decides, compared to a loaded navmesh's (float32 there).
+NAVMESH_AGENT_FIELDS = (("agent_radius", "radius"), ("agent_height", "height"), ("agent_max_climb", "max_climb"))
+NAVMESH_TOLERANCE = 1e-4
+
+
+def navmesh_mismatch(settings, agent: AgentConfig) -> dict[str, tuple[float, float]]:
+    """{field: (baked, wanted)} of the navmesh settings that differ from the agent's body."""
+    out = {}
+    for field, name in NAVMESH_AGENT_FIELDS:
+        baked, wanted = float(getattr(settings, field)), float(getattr(agent, name))
+        if not abs(baked - wanted) <= NAVMESH_TOLERANCE:
+            out[field] = (baked, wanted)
+    return out
+
+
+def effective_max_climb(max_climb: float, cell_height: float) -> float:
+    """The step height a navmesh of ``cell_height`` lets the agent climb: Recast truncates
+    ``agent_max_climb`` to a whole number of cells (``walkableClimb = floor(max_climb / cell_height)``,
+    ``PathFinder.cpp``)."""
+    if not cell_height > 0:
+        return max_climb
+    return math.floor(max_climb / cell_height + NAVMESH_TOLERANCE) * cell_height
+
 
 _ACTION_NAMES = {
     Action.MOVE_FORWARD: "move_forward",
@@ -48,11 +85,55 @@ class HabitatPathFinder:
 
     ``floor_height`` is the navmesh's lowest height, used only for floor points (x, z) given without a
     height; every query with a 3-D point uses that point's own height.
+
+    Islands are numbered as the embedded backend's: 1.. by area, largest first (habitat-sim's own
+    ``island_index`` is 0-based, in its own order, and -1 means the whole navmesh).
     """
 
     def __init__(self, pathfinder: habitat_sim.nav.PathFinder, floor_height: float) -> None:
         self._pf = pathfinder
         self.floor_height = floor_height
+        self._islands: list[int] | None = None
+
+    @property
+    def island_indices(self) -> list[int]:
+        """habitat-sim's ``island_index`` of islands 1, 2, ...: by ``island_area``, largest first (ties in
+        habitat-sim's order)."""
+        if self._islands is None:
+            areas = [float(self._pf.island_area(i)) for i in range(int(self._pf.num_islands))]
+            self._islands = sorted(range(len(areas)), key=lambda i: -areas[i])
+        return self._islands
+
+    def habitat_island_index(self, island: int | None) -> int:
+        """habitat-sim's ``island_index`` of trajwp's ``island`` (None: the largest).
+
+        Raises:
+            NavigationError: the navmesh has no such island (habitat-sim would abort the process on a
+                ``CORRADE_ASSERT``).
+        """
+        indices = self.island_indices
+        number = 1 if island is None else island
+        if isinstance(number, bool) or not isinstance(number, (int, np.integer)) or not 1 <= number <= len(indices):
+            raise NavigationError(
+                f"no island {island!r}: the navmesh's {len(indices)} islands are numbered 1 (the largest) "
+                f"to {len(indices)}"
+            )
+        return indices[int(number) - 1]
+
+    @property
+    def largest_island(self) -> int:
+        return 1
+
+    def island_of(self, point: np.ndarray | list[float]) -> int:
+        """Island number (1.., largest first) of a point, 0 where it is not navigable."""
+        if not self.is_navigable(point):
+            return 0
+        index = int(self._pf.get_island(np.asarray(point, dtype=np.float32)))
+        return self.island_indices.index(index) + 1 if index in self.island_indices else 0
+
+    def island_area(self, island: int) -> float:
+        """Area of an island in m² (habitat-sim's ``island_area``)."""
+        return float(self._pf.island_area(self.habitat_island_index(island)))
 
     def is_navigable(self, point: np.ndarray | list[float]) -> bool:
         p = np.asarray(point, dtype=np.float64)
@@ -74,15 +155,20 @@ class HabitatPathFinder:
         return snapped
 
     def random_navigable_point(self, rng: np.random.Generator, island: int | None = None) -> np.ndarray:
-        """A random navmesh point, on ``island`` where given (1-based, as the embedded backend's islands;
-        habitat-sim's ``island_index`` is 0-based).
+        """A random navmesh point on ``island`` (1 = the largest, the default; see :attr:`island_indices`),
+        as the embedded backend's.
 
         Raises:
-            NavigationError: habitat-sim found none (it returns NaN after its tries).
+            NavigationError: no such island, or habitat-sim found no point (it returns NaN after its
+                tries, and raises where the island has no area).
         """
+        index = self.habitat_island_index(island)
         self._pf.seed(int(rng.integers(2**31 - 1)))
-        index = -1 if island is None else int(island) - 1
-        point = np.asarray(self._pf.get_random_navigable_point(max_tries=100, island_index=index), np.float64)
+        try:
+            point = self._pf.get_random_navigable_point(max_tries=100, island_index=index)
+        except RuntimeError as exc:  # "NavMesh has no navigable area" (PathFinder.cpp)
+            raise NavigationError(f"no random navigable point on island {island} of the navmesh: {exc}") from exc
+        point = np.asarray(point, np.float64)
         if not np.all(np.isfinite(point)):
             raise NavigationError(f"no random navigable point found on island {island} of the navmesh")
         return point
@@ -161,6 +247,16 @@ class HabitatSimulator:
         up = up or scene_up_axis(scene_path)
         if up not in ("y", "z"):
             raise SceneError(f"up axis must be 'y' or 'z', got {up!r}")
+        if up == "z":
+            beside = scene_path.with_name(f"{scene_path.stem}.stage_config.json")
+            if beside.is_file():  # habitat-sim reads it in place of its own frame for a .glb
+                logger.warning(
+                    "%s: habitat-sim loads %s through %s beside it (its frame, its assets); an earlier trajwp "
+                    "wrote such files beside scans: delete it if you did not write it yourself",
+                    scene_path,
+                    scene_path.name,
+                    beside.name,
+                )
         backend = habitat_sim.SimulatorConfiguration()
         backend.scene_id = str(ensure_y_up_stage(scene_path) if up == "y" else scene_path)
         backend.gpu_device_id = gpu_device_id
@@ -201,16 +297,7 @@ class HabitatSimulator:
             },
         )
         self._sim = habitat_sim.Simulator(habitat_sim.Configuration(backend, [agent_cfg]))
-        if not self._sim.pathfinder.is_loaded:
-            # No .navmesh beside the scene (a generated apartment, say): build one for this agent, with
-            # the body VLN-CE uses (NavMeshSettings: agent_radius, agent_height, agent_max_climb).
-            settings = habitat_sim.NavMeshSettings()
-            settings.set_defaults()
-            settings.agent_radius = self.agent_config.radius
-            settings.agent_height = self.agent_config.height
-            settings.agent_max_climb = self.agent_config.max_climb
-            if not self._sim.recompute_navmesh(self._sim.pathfinder, settings):
-                raise TrajwpError(f"{scene_path}: habitat-sim could not build a navmesh for this scene")
+        self._ensure_navmesh(scene_path)
         floor = float(self._sim.pathfinder.get_bounds()[0][1])
         self._pathfinder = HabitatPathFinder(self._sim.pathfinder, floor)
         self._agent = self._sim.get_agent(0)
@@ -219,6 +306,60 @@ class HabitatSimulator:
         self._collided = False
         self.called_stop = False
         self._path: list[np.ndarray] = []
+
+    def _navmesh_settings(self, like=None) -> habitat_sim.NavMeshSettings:
+        """habitat-sim's navmesh settings for this agent's body (radius, height, max climb), with the
+        voxel sizes of ``like`` (a loaded navmesh's settings) where given, else habitat-sim's defaults."""
+        settings = habitat_sim.NavMeshSettings()
+        settings.set_defaults()
+        if like is not None:
+            settings.cell_size = float(like.cell_size)
+            settings.cell_height = float(like.cell_height)
+        settings.agent_radius = self.agent_config.radius
+        settings.agent_height = self.agent_config.height
+        settings.agent_max_climb = self.agent_config.max_climb
+        return settings
+
+    def _ensure_navmesh(self, scene_path: Path) -> None:
+        """A navmesh for this agent: the one habitat-sim loaded (a ``.navmesh`` beside the scan) where it
+        was baked for this body, else one recomputed for it; warns where the max climb is truncated.
+
+        Raises:
+            TrajwpError: habitat-sim could not build a navmesh.
+        """
+        pf = self._sim.pathfinder
+        settings = None
+        if not pf.is_loaded:
+            # No .navmesh beside the scene (a generated apartment, say): build one for this agent, with
+            # the body VLN-CE uses (NavMeshSettings: agent_radius, agent_height, agent_max_climb).
+            settings = self._navmesh_settings()
+        else:
+            baked = pf.nav_mesh_settings
+            differ = navmesh_mismatch(baked, self.agent_config)
+            if differ:
+                beside = scene_path.with_suffix(".navmesh")
+                logger.warning(
+                    "%s was baked for %s, not this agent's: recomputing the navmesh for the agent (in memory; "
+                    "no file is changed)",
+                    beside if beside.is_file() else f"{scene_path}: the navmesh habitat-sim loaded",
+                    ", ".join(f"{field} {b:g} m (the agent's {w:g} m)" for field, (b, w) in differ.items()),
+                )
+                settings = self._navmesh_settings(like=baked)
+        if settings is not None and not self._sim.recompute_navmesh(pf, settings):
+            raise TrajwpError(f"{scene_path}: habitat-sim could not build a navmesh for this scene")
+        cell_height = float(pf.nav_mesh_settings.cell_height if settings is None else settings.cell_height)
+        climb = self.agent_config.max_climb
+        effective = effective_max_climb(climb, cell_height)
+        if effective < climb - NAVMESH_TOLERANCE:
+            logger.warning(
+                "%s: max_climb %g m is %s the navmesh's cell height %g m; habitat-sim truncates the climb to "
+                "whole cells, so the agent climbs %s",
+                scene_path,
+                climb,
+                "below" if effective == 0 else "not a multiple of",
+                cell_height,
+                "no step at all (0 m climb)" if effective == 0 else f"steps of at most {effective:g} m",
+            )
 
     @property
     def pathfinder(self) -> HabitatPathFinder:

@@ -34,6 +34,9 @@ _SEED_RADIUS_CELLS = 2  # nodes around a goal seeded with their exact 3-D distan
 _HEIGHT_TOLERANCE = 1e-3  # metres: a height change smaller than this is not a path vertex
 
 
+FAR_M = 1e9  # metres: farther query points are brought this close before a nearest-node search
+
+
 class LayeredPathFinder:
     """The layered navigable space of a scene and the queries on it.
 
@@ -218,7 +221,9 @@ class LayeredPathFinder:
         node = self.node_at(p)
         if node >= 0:
             return self._point_on(node, p[[0, 2]])
-        _, k = self._tree.query(p)
+        # (a point 1e308 away would overflow the tree's distances and find no node: it is brought to
+        # within 1e9 m, which keeps the side it is on)
+        _, k = self._tree.query(np.clip(p, -FAR_M, FAR_M))
         return self.layers.centres(self._navigable_nodes[int(k)])
 
     def island_of(self, point: np.ndarray | list[float]) -> int:
@@ -235,8 +240,12 @@ class LayeredPathFinder:
         return float(self.island_sizes[island - 1]) * self.cell_size**2
 
     def random_navigable_point(self, rng: np.random.Generator, island: int | None = None) -> np.ndarray:
-        """A uniformly random navigable point on ``island`` (default: the largest), at its walking height."""
-        nodes = np.flatnonzero(self.node_islands == (island or self.largest_island))
+        """A uniformly random navigable point on ``island`` (1 = the largest, the default), at its walking height."""
+        island = self.largest_island if island is None else island
+        if not 1 <= island <= len(self.island_sizes):
+            count = len(self.island_sizes)
+            raise NavigationError(f"no island {island}: the islands are numbered 1 (the largest) to {count}")
+        nodes = np.flatnonzero(self.node_islands == island)
         if len(nodes) == 0:
             raise NavigationError(f"island {island} has no navigable cells")
         node = int(nodes[rng.integers(len(nodes))])

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 
@@ -76,9 +77,19 @@ class GridFrame:
         ``BOUNDARY_TIE`` cells outweighs rounding, so stepping half a cell from a cell centre (as the
         rollouts and ``try_step`` do, by different sums) lands in the same cell.
         """
-        scaled = (np.asarray(xz, dtype=np.float64) - self.origin) / self.cell_size
-        cells = np.floor(scaled + BOUNDARY_TIE).astype(np.int64)
+        offset = np.asarray(xz, dtype=np.float64) - self.origin
+        # a point far off the grid (1e308) keeps its side, two cells beyond the edge, rather than
+        # overflowing the division and the cast; a point on or near the grid is not touched
+        low, high = self._reach
+        offset = np.minimum(np.maximum(offset, low), high)
+        cells = np.floor(offset / self.cell_size + BOUNDARY_TIE).astype(np.int64)
         return cells[..., 1], cells[..., 0]
+
+    @cached_property
+    def _reach(self) -> tuple[np.ndarray, np.ndarray]:
+        """The (x, z) offsets from the origin that :meth:`cells` brings farther points to."""
+        cells = np.array([self.shape[1], self.shape[0]], dtype=np.float64)
+        return np.full(2, -2.0 * self.cell_size), (cells + 2.0) * self.cell_size
 
     @property
     def extent(self) -> tuple[float, float, float, float]:

@@ -91,8 +91,32 @@ def read_cache(path: Path) -> LayeredGrid | None:
             origin_x, origin_z, cell, rows, cols = data["frame"].tolist()
             frame = GridFrame((origin_x, origin_z), cell, (int(rows), int(cols)))
             arrays = {name: data[name] for name in LayeredGrid.ARRAYS}
-    except (OSError, KeyError, ValueError, EOFError) as exc:
-        logger.warning("rebuilding the navigable space: the cache %s is unreadable (%s)", path, exc)
+        _check_layers(frame, arrays)
+    except Exception as exc:  # numpy, zipfile and zlib raise many types for a damaged file
+        logger.warning(
+            "rebuilding the navigable space: the cache %s is unreadable (%s: %s)", path, type(exc).__name__, exc
+        )
         return None
     logger.info("navigable space read from %s", path)
     return LayeredGrid(frame, **arrays)
+
+
+_NODE_SHAPES = {"cell": (2,), "surface_y": (), "walk_y": (), "neighbours": (8,), "blocked": (), "clearance": ()}
+
+
+def _check_layers(frame: GridFrame, arrays: dict[str, np.ndarray]) -> None:
+    """A cached layered space's arrays fit together (a file damaged in a way the zip's CRCs let through).
+
+    Raises:
+        ValueError: a frame or an array of the wrong shape.
+    """
+    rows, cols = frame.shape
+    if not (np.isfinite(frame.cell_size) and frame.cell_size > 0 and rows > 0 and cols > 0):
+        raise ValueError(f"a grid frame of cell {frame.cell_size} and shape {frame.shape}")
+    node_of = arrays["node_of"]
+    if node_of.ndim != 3 or node_of.shape[1:] != (rows, cols):
+        raise ValueError(f"node_of of shape {node_of.shape} on a grid of {rows} x {cols}")
+    nodes = len(arrays["cell"])
+    for name, shape in (*_NODE_SHAPES.items(), ("navigable", ())):
+        if arrays[name].shape != (nodes, *shape):
+            raise ValueError(f"{name} of shape {arrays[name].shape} for {nodes} nodes")

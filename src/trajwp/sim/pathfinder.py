@@ -77,7 +77,12 @@ class PathFinder:
                 f"no navigable space at floor height y={self.floor_height:.2f} m "
                 f"(floor cells: {int(self.floor.sum())}, occupied: {int(self.occupied.sum())})"
             )
-        self.islands, count = ndimage.label(self.navigable)
+        labels, count = ndimage.label(self.navigable)
+        # Islands numbered by size, largest first (1..), as the layered space's and the Habitat backend's.
+        ranked = np.argsort(-np.bincount(labels.ravel(), minlength=count + 1)[1:], kind="stable")
+        rank = np.zeros(count + 1, labels.dtype)
+        rank[ranked + 1] = np.arange(1, count + 1)
+        self.islands = rank[labels]
         self.island_sizes = np.bincount(self.islands.ravel(), minlength=count + 1)[1:]
         self._island_slices = ndimage.find_objects(self.islands)
         inside = ndimage.distance_transform_edt(self.navigable)
@@ -181,7 +186,7 @@ class PathFinder:
         return self.cell_centre(int(self._nearest_r[r, c]), int(self._nearest_c[r, c]))
 
     def island_of(self, point: np.ndarray | list[float]) -> int:
-        """Island label (1..) of a point, 0 if it is not navigable."""
+        """Island label (1.., largest first) of a point, 0 if it is not navigable."""
         r, c = self.cell_of(point)
         if not (0 <= r < self.shape[0] and 0 <= c < self.shape[1]):
             return 0
@@ -196,8 +201,12 @@ class PathFinder:
         return float(self.island_sizes[island - 1]) * self.cell_size**2
 
     def random_navigable_point(self, rng: np.random.Generator, island: int | None = None) -> np.ndarray:
-        """A uniformly random navigable point [x, floor, z] on ``island`` (default: the largest)."""
-        cells = np.flatnonzero(self.islands.ravel() == (island or self.largest_island))
+        """A uniformly random navigable point [x, floor, z] on ``island`` (1 = the largest, the default)."""
+        island = self.largest_island if island is None else island
+        if not 1 <= island <= len(self.island_sizes):
+            count = len(self.island_sizes)
+            raise NavigationError(f"no island {island}: the islands are numbered 1 (the largest) to {count}")
+        cells = np.flatnonzero(self.islands.ravel() == island)
         if len(cells) == 0:
             raise NavigationError(f"island {island} has no navigable cells")
         r, c = np.unravel_index(cells[rng.integers(len(cells))], self.shape)

@@ -21,7 +21,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from trajwp.errors import require
+from trajwp.errors import require, require_finite_fields
 from trajwp.sim.builder import SceneBuilder
 from trajwp.sim.clutter import ClutteredFurnisher, Footprint, RoomPlan, room_walls_off_axis, threshold_mesh
 from trajwp.sim.furnishing import furnish_room, low_wall_boxes
@@ -98,6 +98,7 @@ class ApartmentConfig:
         return cls(style=style, clutter_density=clutter_density)
 
     def __post_init__(self) -> None:
+        require_finite_fields(self)
         name = type(self).__name__
         require(self.style in STYLES, name, "style", self.style, f"one of {', '.join(STYLES)}")
         require(0.0 <= self.clutter_density <= 1.0, name, "clutter_density", self.clutter_density, "in [0, 1]")

@@ -21,7 +21,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from trajwp.errors import SceneError, require
+from trajwp.errors import SceneError, require, require_finite_fields
 from trajwp.sim.builder import SceneBuilder
 from trajwp.sim.furniture import box_mesh, quad_mesh
 from trajwp.sim.procedural import ApartmentConfig, generate_apartment, room_layout, snap_to_grid
@@ -53,6 +53,7 @@ class StairConfig:
     opening: float = 1.0
 
     def __post_init__(self) -> None:
+        require_finite_fields(self)
         name = type(self).__name__
         require(0 < self.rise[0] <= self.rise[1] < 0.2, name, "rise", self.rise, "an increasing range in (0, 0.2) m")
         require(0 < self.tread[0] <= self.tread[1], name, "tread", self.tread, "an increasing positive range")

@@ -12,9 +12,14 @@ choice with probability 0.75^(⌊iteration / decay⌋ + 1) and the navigator's o
 labelled by the teacher and aggregated (``OUT/cache/dagger_<round>/``), and the navigator is trained on
 everything aggregated so far.
 
-Every epoch writes ``model.safetensors`` + ``config.json`` + ``trainer.pt`` (optimiser, schedule,
-random state, where the run is) and a row of ``log.csv`` (loss, accuracy, val SR / SPL); ``resume``
-continues a killed run at the last finished epoch, and the caches resume episode by episode.
+Every epoch writes ``model.safetensors`` + ``config.json`` + ``trainer.pt`` (the weights again, with the
+optimiser, schedule, random state and where the run is) and a row of ``log.csv`` (loss, accuracy, val
+SR / SPL); ``resume`` continues a killed run at the last finished epoch, and the caches resume episode
+by episode. A resumed run ends with the weights an unbroken one ends with, wherever it was killed: every
+rollout episode computes on the same torch thread count in a worker as in this process
+(:func:`trajwp.eval.harness.episode_threads`) and from its own random state, the weights are those saved
+with the optimiser, and ``log.csv`` is cut back to the epochs ``trainer.pt`` holds. A resume takes the
+run's settings: see :class:`NavigatorTrainConfig` for what it may change.
 Under ``torchrun`` (``WORLD_SIZE`` > 1) each process takes its share of every global batch and of the
 rollouts, gradients are averaged by DistributedDataParallel (gloo on CPU, nccl on CUDA), and rank 0
 alone writes.
@@ -25,7 +30,6 @@ from __future__ import annotations
 import json
 import logging
 import math
-import os
 import random
 from collections.abc import Callable
 from dataclasses import asdict, dataclass
@@ -35,8 +39,10 @@ from typing import Any
 import numpy as np
 import torch
 
-from trajwp.errors import TrajwpError, require, require_seed
-from trajwp.models.checkpoint import CONFIG_FILE, checkpoint_identity
+from trajwp.atomic import save_torch_atomic
+from trajwp.errors import TrajwpError, require, require_finite_fields, require_seed
+from trajwp.models.checkpoint import CONFIG_FILE, checkpoint_identity, read_checkpoint_config
+from trajwp.models.config import config_to_json
 from trajwp.models.navigator_config import TENConfig
 from trajwp.models.ten import navigation_loss
 from trajwp.nav.nav_state import collate_states
@@ -49,8 +55,17 @@ from trajwp.nav.navigator_checkpoint import (
 )
 from trajwp.nav.teacher import teacher_forcing_probability
 from trajwp.processes import worker_pool
-from trajwp.run_folder import file_digest
-from trajwp.train.run_files import LOG_FILE, TRAINER_STATE, append_log_row, read_torch_file, training_run
+from trajwp.run_folder import file_digest, resume_changes, trim_log
+from trajwp.train.run_files import (
+    LOG_FILE,
+    TRAINER_STATE,
+    append_log_row,
+    check_optimiser_state,
+    environment_count,
+    read_torch_file,
+    restoring_state,
+    training_run,
+)
 
 logger = logging.getLogger(__name__)
 
@@ -72,10 +87,19 @@ class NavigatorTrainConfig:
         val_episodes: val_unseen episodes navigated for SR / SPL (0: none).
         val_every: validate after every this many epochs of a stage, and after each stage's last.
         resolution: the panorama's side in pixels.
-        workers: processes building the caches.
+        workers: processes building the caches (and validating).
         seed: initialisation, shuffling, rollouts.
-        threads: torch CPU threads per process.
+        threads: torch CPU threads of the training (each rollout and validation episode runs on one,
+            wherever it runs: :func:`trajwp.eval.harness.episode_threads`).
         device: "cpu" or "cuda".
+
+    A resume (``--resume``) takes the run's settings, from its ``config.json``: a resume whose model,
+    train or agent settings differ is refused, naming the first field that differs with its saved and its
+    new value; except ``workers``, ``threads`` and ``device`` (where the run works, not what it trains;
+    the weights are exact for the same threads and device), ``dagger_rounds`` when it grows (the rounds
+    done are the first rounds of the longer run), and ``epochs`` when it grows before DAgger has begun.
+    Those are accepted, written to ``config.json`` and recorded there under ``resumed`` (the run's
+    progress at the resume and each field's saved and new value).
     """
 
     episodes: int | None = None
@@ -97,8 +121,11 @@ class NavigatorTrainConfig:
     device: str = "cpu"
 
     def __post_init__(self) -> None:
+        require_finite_fields(self)
         owner = type(self).__name__
         require_seed(owner, self.seed)
+        require(self.teacher_radius > 0, owner, "teacher_radius", self.teacher_radius, "> 0 metres")
+        require(self.weight_decay >= 0, owner, "weight_decay", self.weight_decay, ">= 0")
         for name in ("epochs", "batch_size", "threads", "workers", "val_every"):
             require(getattr(self, name) > 0, owner, name, getattr(self, name), "> 0")
         for name in ("dagger_rounds", "dagger_episodes", "dagger_epochs", "val_episodes"):
@@ -119,13 +146,13 @@ class _Distributed:
 
 
 def _init_distributed(device: str) -> _Distributed:
-    world = int(os.environ.get("WORLD_SIZE", "1"))
+    world = environment_count("WORLD_SIZE", 1, minimum=1)
     if world <= 1:
         return _Distributed()
     import torch.distributed as dist
 
     if device == "cuda":  # one GPU per process on a node: "cuda" is then this process's own
-        torch.cuda.set_device(int(os.environ.get("LOCAL_RANK", "0")))
+        torch.cuda.set_device(environment_count("LOCAL_RANK", 0))
     if not dist.is_initialized():
         dist.init_process_group("nccl" if device == "cuda" else "gloo")
     return _Distributed(dist.get_rank(), dist.get_world_size())
@@ -149,9 +176,7 @@ def _barrier(ctx: _Distributed) -> None:
 
 
 def _save_states(path: Path, states: list[dict[str, Any]], text: str, tokens: np.ndarray) -> None:
-    tmp = path.with_name(f".{path.name}.tmp")
-    torch.save({"states": states, "text": text, "tokens": tokens}, tmp)
-    os.replace(tmp, path)
+    save_torch_atomic({"states": states, "text": text, "tokens": tokens}, path)
 
 
 def load_cache(folders: list[Path]) -> list[tuple[dict[str, Any], str, np.ndarray]]:
@@ -186,7 +211,7 @@ def _rollout_episodes(
 ) -> int:
     """Roll out episodes (teacher-forced, or DAgger with teacher probability ``beta``) and cache their
     labelled states; returns the decisions cached. Runs in a worker or in the calling process."""
-    from trajwp.eval.harness import EvalConfig, make_simulator, run_episode
+    from trajwp.eval.harness import EvalConfig, episode_threads, make_simulator, run_episode
     from trajwp.sim.episodes import read_split, resolve_scene
 
     bundle: NavigatorBundle = _WORKER["bundle"]
@@ -214,7 +239,8 @@ def _rollout_episodes(
             return student(state, agent)
 
         agent = bundle.agent(policy, record=True, teacher_radius=teacher_radius, seed=seed + episode_id)
-        with torch.random.fork_rng(devices=[]):  # the episode's own draws, whatever ran in this process before
+        # the episode's own draws, whatever ran in this process before, on the thread count of any process
+        with episode_threads(), torch.random.fork_rng(devices=[]):
             torch.manual_seed(seed * 1_000_003 + episode_id)
             run_episode(sims[scene], agent, episode, None)
         _save_states(target, agent.records, agent.instruction, agent.tokens)
@@ -320,6 +346,54 @@ class _Progress:
     iterations: int = 0
 
 
+RUNTIME_SETTINGS = ("train.workers", "train.threads", "train.device")  # where the run works, not what it trains
+# Fields build_navigator derives from the TWP and the train split (which the run's identity already pins).
+DERIVED_MODEL_FIELDS = ("node_feature_dim", "map_feature_dim", "max_trajectory_points")
+
+
+def _resumed_settings(
+    out: Path, run: _Progress, ten_config: TENConfig, cfg: NavigatorTrainConfig, agent_cfg: NavigatorAgentConfig
+) -> list[dict[str, Any]]:
+    """Check a resume's settings against the run's ``config.json`` (see :class:`NavigatorTrainConfig`);
+    returns the run's record of accepted changes, this resume's appended.
+
+    Raises:
+        RunFolderError: a setting differs that decides the weights (named, with both values).
+    """
+    saved_run = read_checkpoint_config(out)
+    model = config_to_json(ten_config)
+    for name in DERIVED_MODEL_FIELDS:
+        model[name] = saved_run["config"].get(name, model[name])
+    if isinstance(model.get("text"), dict) and isinstance(saved_run["config"].get("text"), dict):
+        model["text"]["vocab_size"] = saved_run["config"]["text"].get("vocab_size", model["text"]["vocab_size"])
+    saved = {"model": saved_run["config"], "train": saved_run.get("train"), "agent": saved_run.get("agent")}
+    saved = {section: fields for section, fields in saved.items() if isinstance(fields, dict)}
+    dagger_begun = run.dagger_round > 0 or run.dagger_epoch > 0 or any((out / "cache" / "dagger_0").glob("*.pt"))
+    extensible = {
+        "train.epochs": "DAgger has begun, on the navigator of the stage-1 epochs done" if dagger_begun else None,
+        "train.dagger_rounds": None,
+    }
+    wanted = {"model": model, "train": asdict(cfg), "agent": asdict(agent_cfg)}
+    changed = resume_changes(out, saved, wanted, RUNTIME_SETTINGS, extensible)
+    history = saved_run.get("resumed")
+    history = list(history) if isinstance(history, list) else []
+    if changed:
+        logger.info("%s: resuming with %s", out, ", ".join(f"{k} {a!r} -> {b!r}" for k, (a, b) in changed.items()))
+        history.append({"after": asdict(run), "changed": changed})
+    return history
+
+
+def _logged_epoch_done(row: dict[str, str], run: _Progress) -> bool:
+    """Whether a ``log.csv`` row is of an epoch the trainer state ``run`` holds."""
+    stage, epoch = str(row.get("stage")), int(row.get("epoch") or "")
+    if stage == "stage1":
+        return epoch <= run.stage1_epochs
+    if stage.startswith("dagger"):
+        round_index = int(stage.removeprefix("dagger"))
+        return round_index < run.dagger_round or (round_index == run.dagger_round and epoch <= run.dagger_epoch)
+    return False
+
+
 def _validate(out: Path, data: str, cfg: NavigatorTrainConfig, agent: str) -> dict[str, float]:
     """SR and SPL of the run's current checkpoint on the first val_unseen episodes, as ``agent``."""
     if cfg.val_episodes <= 0:
@@ -366,7 +440,7 @@ def train_navigator(
         "twp": str(twp_checkpoint),
         "cwp": cwp_checkpoint and str(cwp_checkpoint),
     }
-    with training_run(Path(out), "train ten", identity, recorded, int(os.environ.get("RANK", "0")) == 0):
+    with training_run(Path(out), "train ten", identity, recorded, environment_count("RANK", 0) == 0):
         return _train_navigator(
             data, out, twp_checkpoint, ten_config, train_config, agent_config, cwp_checkpoint, resume, progress
         )
@@ -396,22 +470,35 @@ def _train_navigator(
     train_split = read_split(Path(data) / "train" / "train.json.gz")
     state_file = out / TRAINER_STATE
     resuming = resume and state_file.is_file()
-    if resuming:  # the run's own navigator and config, whatever the command line says now
-        ten = load_bundle(out).ten.train()
+    saved = read_torch_file(state_file, "trainer state") if resuming else {}
+    with restoring_state(state_file):  # another run's state (another model, a list) named, not a traceback
+        run = _Progress(**saved["progress"]) if resuming else _Progress()
+    history: list[dict[str, Any]] = []
+    if resume and (out / CONFIG_FILE).is_file():  # the run's own settings (a resume may change a few)
+        history = _resumed_settings(out, run, ten_config or TENConfig(), cfg, agent_cfg)
+    extra = {"train": asdict(cfg)} | ({"resumed": history} if history else {})
+    if ctx.main:  # the rows of the epochs the state holds (a kill between a row and the state repeats none)
+        trim_log(out / LOG_FILE, lambda row: _logged_epoch_done(row, run), ("stage", "epoch"))
+    if resuming:  # the run's own navigator, with the weights saved with its optimiser
+        saved_bundle = load_bundle(out)
+        ten, vocab = saved_bundle.ten.train(), saved_bundle.vocab
+        if "model" in saved:  # (a kill between model.safetensors and trainer.pt leaves the older weights here)
+            with restoring_state(state_file):
+                ten.load_state_dict(saved["model"])
         ten.requires_grad_(True)
         if ten.config.text.kind != "word":
             ten.text.backbone.requires_grad_(False)
         ten_cfg = ten.config
     else:
-        ten, ten_cfg = build_navigator(twp_checkpoint, ten_config, len(train_split.vocab.word_list), cwp_checkpoint)
-    run = _Progress()
+        vocab = train_split.vocab  # the navigator's own from now on: it tokenises every instruction's text
+        ten, ten_cfg = build_navigator(twp_checkpoint, ten_config, len(vocab.word_list), cwp_checkpoint)
     params = [p for p in ten.parameters() if p.requires_grad]
     optimiser = torch.optim.AdamW(params, lr=cfg.lr, weight_decay=cfg.weight_decay)
     if resuming:
-        saved = read_torch_file(state_file, "trainer state")
-        optimiser.load_state_dict(saved["optimiser"])
-        run = _Progress(**saved["progress"])
-        torch.set_rng_state(saved["rng"])
+        with restoring_state(state_file):
+            optimiser.load_state_dict(saved["optimiser"])
+            check_optimiser_state(optimiser)
+            torch.set_rng_state(saved["rng"])
         logger.info("%s: resuming after %s", out, saved["progress"])
     ten.to(cfg.device)
     model: torch.nn.Module = ten
@@ -422,9 +509,10 @@ def _train_navigator(
         "cwp": str(cwp_checkpoint) if cwp_checkpoint else None,
         "ten_config": ten_cfg,
         "agent_config": agent_cfg,
+        "vocab": vocab,
     }
     if ctx.main:
-        save_navigator(out, ten, twp_checkpoint, cwp_checkpoint, agent_cfg, {"train": asdict(cfg)})
+        save_navigator(out, ten, twp_checkpoint, cwp_checkpoint, agent_cfg, vocab, extra)
     _barrier(ctx)
     ids = [e.episode_id for e in train_split.episodes][: cfg.episodes]
     if agent_cfg.candidates == "cwp":
@@ -451,7 +539,8 @@ def _train_navigator(
     logger.info("stage 1: %d decisions cached (%d new)", len(pool), decisions)
     schedule = torch.optim.lr_scheduler.LambdaLR(optimiser, _lr_factor)
     if resuming:  # (a new scheduler sets its first step's rate: the saved one's is put back)
-        schedule.load_state_dict(saved["schedule"])
+        with restoring_state(state_file):
+            schedule.load_state_dict(saved["schedule"])
         for group, lr in zip(optimiser.param_groups, schedule.get_last_lr(), strict=True):
             group["lr"] = lr
     row: dict[str, Any] = {}
@@ -460,21 +549,20 @@ def _train_navigator(
         row = {"stage": stage, "epoch": epoch, "decisions": len(pool), "lr": schedule.get_last_lr()[0]}
         row |= {f"train_{k}": v for k, v in losses.items()}
         if ctx.main:
-            save_navigator(out, ten, twp_checkpoint, cwp_checkpoint, agent_cfg, {"train": asdict(cfg)})
+            save_navigator(out, ten, twp_checkpoint, cwp_checkpoint, agent_cfg, vocab, extra)
             validated = _validate(out, data, cfg, val_agent) if last or epoch % cfg.val_every == 0 else {}
             row |= {"val_sr": validated.get("val_sr", ""), "val_spl": validated.get("val_spl", "")}
             append_log_row(out / LOG_FILE, row)
-            tmp = state_file.with_suffix(".tmp")
-            torch.save(
+            save_torch_atomic(  # a full disk: named, no .tmp left
                 {
+                    "model": {k: v.detach().cpu() for k, v in ten.state_dict().items()},
                     "optimiser": optimiser.state_dict(),
                     "schedule": schedule.state_dict(),
                     "rng": torch.get_rng_state(),
                     "progress": asdict(run),
                 },
-                tmp,
+                state_file,
             )
-            os.replace(tmp, state_file)
             logger.info("%s epoch %d: %s", stage, epoch, json.dumps(row))
         _barrier(ctx)
         return row

@@ -5,9 +5,11 @@ AdamW with a linear warm-up and a cosine decay over all steps; validation on a s
 inside one (``model.safetensors`` + ``config.json`` with the model config, and ``trainer.pt`` with the
 optimiser, the schedule, the random states and the epoch's step and running losses), so a killed run
 resumes at its last checkpoint and ends with the weights an unbroken run ends with; ``log.csv`` gets one
-row per epoch. After the last epoch the NMS threshold is calibrated on training samples so that the
-mean number of predicted waypoints matches the ground truth's (the same rule for every model, never on
-the evaluation split).
+row per epoch (cut back on a resume to the epochs ``trainer.pt`` holds, so that a run killed between a
+row and its state does not repeat the row). A resume takes the run's settings: see :class:`TrainConfig`.
+After the last epoch the NMS threshold is calibrated on training samples so that the mean number of
+predicted waypoints matches the ground truth's (the same rule for every model, never on the evaluation
+split).
 """
 
 from __future__ import annotations
@@ -15,7 +17,6 @@ from __future__ import annotations
 import json
 import logging
 import math
-import os
 import time
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, replace
@@ -26,17 +27,26 @@ import numpy as np
 import torch
 from torch.utils.data import DataLoader, Dataset, Subset
 
+from trajwp.atomic import save_torch_atomic
 from trajwp.data.shard_dataset import TWPShardDataset, collate_samples
 from trajwp.data.shards import INDEX_FILE, ShardIndex, ShardReader
 from trajwp.data.subsets import evenly_spaced
 from trajwp.data.training_cache import TrainingCacheDataset, build_training_cache
 from trajwp.data.twp_samples import GRAPH_SOURCE
-from trajwp.errors import TrajwpError, require, require_seed
+from trajwp.errors import TrajwpError, require, require_finite_fields, require_seed
 from trajwp.models.checkpoint import CONFIG_FILE, build_model, load_checkpoint, read_checkpoint_config, save_checkpoint
 from trajwp.models.config import config_to_json
 from trajwp.models.location_prior import box_nms
-from trajwp.run_folder import file_digest, first_difference
-from trajwp.train.run_files import LOG_FILE, TRAINER_STATE, append_log_row, read_torch_file, training_run
+from trajwp.run_folder import file_digest, resume_changes, trim_log
+from trajwp.train.run_files import (
+    LOG_FILE,
+    TRAINER_STATE,
+    append_log_row,
+    check_optimiser_state,
+    read_torch_file,
+    restoring_state,
+    training_run,
+)
 
 logger = logging.getLogger(__name__)
 
@@ -70,6 +80,14 @@ class TrainConfig:
         checkpoint_every: also save the run every this many optimiser steps inside an epoch (0: at the
             ends of epochs only); an epoch of the large preset is ~2,800 steps and 20-40 minutes on 2
             cores, which a killed run would otherwise lose.
+
+    A resume (``--resume``) takes the run's settings, from its ``config.json``: a resume whose model or
+    train settings differ is refused, naming the first field that differs with its saved and its new
+    value; except ``threads`` and ``checkpoint_every`` (how the run works, not what it trains; the weights
+    are exact for the same threads), and ``epochs`` when it grows: the run goes on for the added epochs,
+    under the cosine schedule over the new total from the step it resumes at (so not to the weights of a
+    run started with that many). Those are accepted, written to ``config.json`` and recorded there under
+    ``resumed`` (where the run was and each field's saved and new value).
     """
 
     epochs: int = 6
@@ -87,11 +105,13 @@ class TrainConfig:
     checkpoint_every: int = 500
 
     def __post_init__(self) -> None:
+        require_finite_fields(self)
         owner = type(self).__name__
         require_seed(owner, self.seed)
         for name in ("epochs", "batch_size", "threads"):
             require(getattr(self, name) > 0, owner, name, getattr(self, name), "> 0")
         require(self.lr > 0, owner, "lr", self.lr, "> 0")
+        require(self.weight_decay >= 0, owner, "weight_decay", self.weight_decay, ">= 0")
         require(self.checkpoint_every >= 0, owner, "checkpoint_every", self.checkpoint_every, ">= 0 (0: per epoch)")
         require(self.stages in TRAINING_STAGES, owner, "stages", self.stages, f"one of {TRAINING_STAGES}")
         require(
@@ -250,16 +270,55 @@ def calibrate_threshold(model, kind: str, dataset, cfg: TrainConfig) -> float:
     return float(best if math.isfinite(best) else min(candidates, default=0.0) - 1.0)
 
 
-def _save_run(out: Path, kind: str, model, cfg: TrainConfig, shards, optimiser, schedule, epoch: int, within) -> None:
+def _history_field(history: list[dict[str, Any]]) -> dict[str, Any]:
+    """``config.json``'s record of the settings resumes changed (none: no field)."""
+    return {"resumed": history} if history else {}
+
+
+RUNTIME_SETTINGS = ("train.threads", "train.checkpoint_every")  # how the run works, not what it trains
+
+
+def _resumed_settings(out: Path, kind: str, model_config, cfg: TrainConfig) -> list[dict[str, Any]]:
+    """Check a resume's settings against the run's ``config.json`` (see :class:`TrainConfig`); returns the
+    run's record of accepted changes, this resume's appended.
+
+    Raises:
+        TrajwpError: the run trained another model kind. RunFolderError: a setting differs that decides
+            the weights (named, with both values).
+    """
+    saved_run = read_checkpoint_config(out)
+    if saved_run["model"] != kind:
+        raise TrajwpError(
+            f"{out}: the run being resumed trained {saved_run['model']!r}, not {kind!r}; "
+            "resume with its settings, or use a new --out"
+        )
+    calibrated = {"nms_threshold": None}  # set by the run's end, not by the user
+    saved = {"model": saved_run["config"] | calibrated, "train": saved_run.get("train")}
+    saved = {section: fields for section, fields in saved.items() if isinstance(fields, dict)}
+    wanted = {"model": config_to_json(model_config) | calibrated, "train": asdict(cfg)}
+    changed = resume_changes(out, saved, wanted, RUNTIME_SETTINGS, {"train.epochs": None})
+    history = saved_run.get("resumed")
+    history = list(history) if isinstance(history, list) else []
+    if changed:
+        logger.info("%s: resuming with %s", out, ", ".join(f"{k} {a!r} -> {b!r}" for k, (a, b) in changed.items()))
+        history.append(
+            {"after_epoch": saved_run.get("epoch"), "after_step": saved_run.get("step", 0)} | {"changed": changed}
+        )
+    return history
+
+
+def _save_run(
+    out: Path, kind: str, model, cfg: TrainConfig, shards, optimiser, schedule, epoch: int, within, history=()
+) -> None:
     """Checkpoint a run after ``epoch`` finished epochs and, inside the next one, ``within``'s ``step``
-    steps (with its running loss sums, sample count and noise generator state; empty at an epoch's end)."""
+    steps (with its running loss sums, sample count and noise generator state; empty at an epoch's end);
+    ``history``: the settings resumes changed (:func:`_resumed_settings`)."""
     extra = {"train": asdict(cfg), "epoch": epoch, "shards": str(shards)} | ({"step": within["step"]} if within else {})
+    extra |= _history_field(list(history))
     save_checkpoint(out, kind, model, extra)
     state = {"model": model.state_dict(), "optimiser": optimiser.state_dict(), "schedule": schedule.state_dict()}
     state["rng"] = torch.get_rng_state()
-    tmp = out / f"{TRAINER_STATE}.tmp"
-    torch.save(state | {"epoch": epoch} | within, tmp)
-    os.replace(tmp, out / TRAINER_STATE)
+    save_torch_atomic(state | {"epoch": epoch} | within, out / TRAINER_STATE)  # a full disk: named, no .tmp left
 
 
 def train_predictor(
@@ -305,6 +364,7 @@ def _train_predictor(
     horizon = getattr(model_config, "horizon", None)
     if (out / CONFIG_FILE).exists() and not resume:
         raise TrajwpError(f"{out}: already holds a run (use --resume to continue it, or a new --out)")
+    history = _resumed_settings(out, kind, model_config, cfg) if resume and (out / CONFIG_FILE).is_file() else []
     model = build_model(kind, model_config)  # pretrained weights checked before the cache is built
     size = encoder_input_size(model_config)
     train_set = training_samples(shards, horizon, cfg.cache, size)
@@ -320,25 +380,21 @@ def _train_predictor(
     total = steps_per_epoch * cfg.epochs
     schedule = torch.optim.lr_scheduler.LambdaLR(optimiser, lambda s: _lr_factor(s, total, cfg.warmup_steps))
     if resume and state_file.is_file():
-        saved = read_checkpoint_config(out)
-        calibrated = {"nms_threshold": None}  # set by the run's end, not by the user
-        difference = first_difference(config_to_json(model_config) | calibrated, saved["config"] | calibrated, "model.")
-        if saved["model"] != kind or difference:
-            raise TrajwpError(
-                f"{out}: the run being resumed trained {saved['model']!r} with another config "
-                f"({difference or 'model kind'}); resume with its settings, or use a new --out"
-            )
         _, loaded = load_checkpoint(out, expect=(kind,))  # checked tensor by tensor against the config
         state = read_torch_file(state_file, "trainer state")
-        # the weights saved with the optimiser (after a kill between the two files, these match it)
-        model.load_state_dict(state.get("model", loaded.state_dict()))
-        optimiser.load_state_dict(state["optimiser"])
-        schedule.load_state_dict(state["schedule"])
-        torch.set_rng_state(state["rng"])
-        start_epoch = state["epoch"]
+        with restoring_state(state_file):  # another run's state (another model, a list) named, not a traceback
+            # the weights saved with the optimiser (after a kill between the two files, these match it)
+            model.load_state_dict(state.get("model", loaded.state_dict()))
+            optimiser.load_state_dict(state["optimiser"])
+            check_optimiser_state(optimiser)
+            schedule.load_state_dict(state["schedule"])
+            torch.set_rng_state(state["rng"])
+            start_epoch = int(state["epoch"])
         logger.info("%s: resuming after epoch %d, step %d", out, start_epoch, state.get("step", 0))
     else:
         state = {}
+    # the rows of the epochs the state holds: a run killed between a row and its state repeats none
+    trim_log(out / LOG_FILE, lambda row: int(row["epoch"]) <= start_epoch)
     generator = torch.Generator()
     row: dict[str, Any] = {}
     model.train()
@@ -377,16 +433,17 @@ def _train_predictor(
                 sums[name] = sums.get(name, 0.0) + float(value.detach()) * n
             if cfg.checkpoint_every and (step + 1) % cfg.checkpoint_every == 0 and step + 1 < steps_per_epoch:
                 within = {"step": step + 1, "sums": sums, "seen": seen, "noise": generator.get_state()}
-                _save_run(out, kind, model, cfg, shards, optimiser, schedule, epoch, within)
+                _save_run(out, kind, model, cfg, shards, optimiser, schedule, epoch, within, history)
             if progress:
                 progress(epoch * steps_per_epoch + step + 1, total, {k: v / seen for k, v in sums.items()})
         seconds = time.perf_counter() - started
         row = {"epoch": epoch + 1, "lr": schedule.get_last_lr()[0], "samples_per_s": (seen - seen_before) / seconds}
         row |= {f"train_{k}": v / seen for k, v in sums.items()} | validate(model, kind, val_set, cfg)
         append_log_row(out / LOG_FILE, row)
-        _save_run(out, kind, model, cfg, shards, optimiser, schedule, epoch + 1, {})
+        _save_run(out, kind, model, cfg, shards, optimiser, schedule, epoch + 1, {}, history)
         logger.info("epoch %d: %s", epoch + 1, json.dumps(row))
     threshold = calibrate_threshold(model, kind, train_set, cfg)
     model.config = replace(model.config, nms_threshold=threshold)
-    save_checkpoint(out, kind, model, {"train": asdict(cfg), "epoch": cfg.epochs, "shards": str(shards)})
+    extra = {"train": asdict(cfg), "epoch": cfg.epochs, "shards": str(shards)} | _history_field(history)
+    save_checkpoint(out, kind, model, extra)
     return row | {"nms_threshold": threshold}
