@@ -812,3 +812,20 @@ def test_the_navigation_benchmark_takes_the_shipped_navigator():
     assert all(
         torch.equal(a, b) for a, b in zip(ten.state_dict().values(), shipped.ten.state_dict().values(), strict=True)
     )
+
+
+# -- a truncated training cache -----------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("size", [10, 100_000])  # inside the .npy header, inside the data
+def test_a_truncated_training_cache_is_a_user_error(corpus, trained_cwp, tmp_path, capsys, size):
+    shards = tmp_path / "shards"
+    shutil.copytree(corpus["shards"], shards, ignore=shutil.ignore_patterns(".lock"))
+    (cache,) = shards.glob("train_cache*")  # built by the trained_cwp run
+    array = cache / "tsdf.npy"
+    with open(array, "r+b") as handle:
+        handle.truncate(min(size, array.stat().st_size - 1))
+    argv = ["train", "twp", "--model", "cwp", "--shards", str(shards), "--out", str(tmp_path / "run")]
+    code, _, err = run_cli(capsys, [*argv, "--config", str(trained_cwp[1])])
+    assert_user_error(code, err, str(array))
+    assert not (tmp_path / "run").exists()

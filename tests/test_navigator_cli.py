@@ -285,6 +285,10 @@ def test_the_navigator_reads_the_words_whatever_vocabulary_the_file_holds(naviga
     for original, rewritten in zip(split.episodes[:3], episodes[:3], strict=True):
         agent.reset(rewritten, sim)
         assert agent.tokens.tolist() == bundle.vocab.encode(original.instruction_text)
+    share = bundle.vocab.unknown_share([e.instruction_text for e in split.episodes[:2]])
+    assert 0.0 < share < 1.0  # val_unseen's words that the two train scenes never used
+    for name in ("original", "permuted"):
+        assert json.loads((tmp_path / name / "summary.json").read_text())["unknown_words"] == round(share, 4)
 
 
 def test_a_navigator_refuses_a_vocabulary_of_another_size(navigator_run, tmp_path):

@@ -394,7 +394,7 @@ def evaluate(
     if any(not e.goals for e in chosen):
         raise EpisodeError(f"{split_file}: the split has no goals (a test split cannot be scored)")
     agent = make_agent(cfg.agent, cfg.seed, cfg.checkpoint, cfg.guidance_steps, cfg.guidance_end)  # fails first
-    unknown_word_share(agent, chosen)
+    unknown = unknown_word_share(agent, chosen)
     scenes = Path(scenes_dir) if scenes_dir else data
     paths = resolve_scenes(chosen, scenes)
     agent_kwargs: dict[str, Any] = {}
@@ -403,7 +403,7 @@ def evaluate(
     with locked_run(out_dir, "eval nav") as out:
         recorded = {"data": str(data.resolve()), "scenes": str(scenes.resolve()), "checkpoint": cfg.checkpoint}
         claim_run(out, "eval nav", run_identity(cfg, split_file), overwrite, RESULT_FILES, recorded=recorded)
-        return _evaluate_into(out, cfg, loaded, chosen, paths, agent_kwargs, workers, split, progress, use_ray)
+        return _evaluate_into(out, cfg, loaded, chosen, paths, agent_kwargs, workers, split, progress, use_ray, unknown)
 
 
 UNKNOWN_WORDS_WARNING = 0.05  # the share of an instruction's words a navigator may not know before a warning
@@ -457,6 +457,7 @@ def _evaluate_into(
     split: str,
     progress: Callable[[int, int], None] | None,
     use_ray: bool = False,
+    unknown_words: float | None = None,
 ) -> dict[str, Any]:
     results_file = out / "episodes.jsonl"
     done = read_results(results_file)
@@ -490,6 +491,8 @@ def _evaluate_into(
     record = {"split": split, "agent": cfg.agent, "config": asdict(cfg), "metrics": summary}
     if skipped:
         record["skipped"] = {str(k): v for k, v in sorted(skipped.items())}
+    if unknown_words is not None:  # the share of the instructions' words the navigator reads as <UNK>
+        record["unknown_words"] = round(unknown_words, 4)
     write_bytes_atomic(out / "summary.json", json.dumps(record, indent=1).encode())
     return summary
 
