@@ -27,8 +27,8 @@ from trajwp.data.rollouts import free_travel_distances
 from trajwp.geometry.tsdf import build_tsdf
 from trajwp.sim.config import CameraConfig
 from trajwp.sim.pathfinder import PathFinder
-from trajwp.sim.procedural import generate_apartment
 from trajwp.sim.render import PanoramaRenderer
+from trajwp.world.procedural import generate_apartment
 
 
 def main() -> None:

@@ -24,7 +24,7 @@ from trajwp.sim.config import AgentConfig
 from trajwp.sim.navigable_space import build_pathfinder, cache_path
 from trajwp.sim.pathfinder import PathFinder
 from trajwp.sim.scene_io import load_mesh
-from trajwp.sim.two_storey import generate_two_storey
+from trajwp.world.two_storey import generate_two_storey
 
 
 def scan_like_mesh(seed: int, triangles: int, side: float = 30.0) -> trimesh.Trimesh:

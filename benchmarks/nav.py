@@ -27,17 +27,18 @@ import torch
 
 from timing import median_seconds
 from trajwp.geometry.tsdf import build_tsdf
-from trajwp.models.config import TWPConfig
 from trajwp.models.navigator_config import TENConfig, TextConfig
+from trajwp.models.predictor_config import TWPConfig
 from trajwp.models.ten import TEN
 from trajwp.models.twp import TWP
+from trajwp.nav.actions import DiscreteAction, TrajectoryAction
 from trajwp.nav.nav_state import STOP_SLOT, build_state, collate_states
-from trajwp.nav.navigator_agent import NavigatorAgent, NavigatorAgentConfig
+from trajwp.nav.navigator import Navigator, NavigatorActingConfig
 from trajwp.sim.config import CameraConfig
 from trajwp.sim.embedded import EmbeddedSimulator
 from trajwp.sim.episodes import Episode, Goal, InstructionVocab
 from trajwp.sim.observation import observe
-from trajwp.sim.procedural import generate_apartment
+from trajwp.world.procedural import generate_apartment
 
 
 def exploring_policy(ten):
@@ -45,8 +46,8 @@ def exploring_policy(ten):
     (the untrained one at its first) may stop at once on the benchmark's episode. The cost is the same
     (TEN's forward, then an argmax)."""
 
-    def choose(state, agent) -> int:
-        batch = collate_states([state], [agent.instruction], [agent.tokens])
+    def choose(state, instruction, tokens) -> int:
+        batch = collate_states([state], [instruction], [tokens])
         with torch.no_grad():
             logits = ten(batch)["logits"][0].clone()
         if bool(torch.isfinite(logits[1:]).any()):
@@ -60,8 +61,8 @@ def navigator_models(ckpt: str | None):
     """(TWP, TEN, vocabulary) of a navigator run, of ``shipped`` / ``shipped:NAME`` (resolved as ``eval
     nav --ckpt`` resolves them), or untrained ones (None)."""
     if ckpt:
+        from trajwp.models.shipped import resolve_checkpoint
         from trajwp.nav.navigator_checkpoint import load_bundle
-        from trajwp.pipeline.shipped import resolve_checkpoint
 
         bundle = load_bundle(resolve_checkpoint(ckpt, "twp"))  # "shipped": the navigator eval nav runs
         return bundle.twp, bundle.ten, bundle.vocab
@@ -91,10 +92,11 @@ def time_decisions(agent, sim, episode, rng, text: str, decisions: int, warmup: 
                 decided += 1
                 if decided > warmup:
                     times.append(seconds)
-            if isinstance(output, np.ndarray):
-                sim.move_along(output)
-            else:
-                sim.step(int(output))
+            match output:
+                case TrajectoryAction(points=points):
+                    sim.move_along(points)
+                case DiscreteAction(action=action):
+                    sim.step(action)
     return times, episodes
 
 
@@ -131,13 +133,13 @@ def main() -> None:
     )
     sim.reset(start, 0.0)
     grid, cell = ten.config.metric_grid, ten.config.metric_cell
-    agent = NavigatorAgent(twp, exploring_policy(ten), NavigatorAgentConfig(), vocab, map_grid=grid, map_grid_cell=cell)
+    agent = Navigator(twp, exploring_policy(ten), NavigatorActingConfig(), vocab, map_grid=grid, map_grid_cell=cell)
     agent.reset(episode, sim)
     text = "walk out of the bedroom and stop at the sofa"
     for _ in range(3):  # a map of a few decisions
         output = agent.act(observe(sim, text))
-        if isinstance(output, np.ndarray):
-            sim.move_along(output)
+        if isinstance(output, TrajectoryAction):
+            sim.move_along(output.points)
     obs = observe(sim, text)
     state = sim.get_state()
     xz, heading = state.position[[0, 2]], state.heading

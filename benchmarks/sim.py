@@ -20,8 +20,8 @@ from trajwp.sim.agent import Action
 from trajwp.sim.config import CameraConfig
 from trajwp.sim.embedded import EmbeddedSimulator
 from trajwp.sim.pathfinder import PathFinder
-from trajwp.sim.procedural import ApartmentConfig, generate_apartment
 from trajwp.sim.render import PanoramaRenderer
+from trajwp.world.procedural import ApartmentConfig, generate_apartment
 
 
 def main() -> None:

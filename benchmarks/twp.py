@@ -24,29 +24,15 @@ import torch
 from timing import median_seconds
 from trajwp.data.collect import collect
 from trajwp.data.dataset import DatasetConfig, generate_dataset
-from trajwp.models.config import TWPConfig
+from trajwp.data.shard_dataset import synthetic_batch
 from trajwp.models.cwp import CWP
+from trajwp.models.predictor_config import TWPConfig
 from trajwp.models.twp import TWP
 from trajwp.train.predictor_training import TrainConfig, train_predictor
 
 
 def median_ms(fn: Callable[[], object], repeats: int, warmup: int = 3) -> float:
     return 1000 * median_seconds(fn, repeats, warmup)
-
-
-def fake_batch(batch: int, resolution: int, waypoints: int = 4) -> dict[str, torch.Tensor]:
-    g = torch.Generator().manual_seed(0)
-    return {
-        "rgb": torch.randint(0, 255, (batch, 12, resolution, resolution, 3), dtype=torch.uint8, generator=g),
-        "depth": torch.rand((batch, 12, resolution, resolution), generator=g) * 5,
-        "tsdf": torch.rand((batch, 128, 128), generator=g) - 0.2,
-        "heatmap": torch.rand((batch, 120, 12), generator=g),
-        "waypoint_mask": torch.ones((batch, waypoints), dtype=torch.bool),
-        "filled": torch.full((batch, waypoints), 12, dtype=torch.int16),
-        "adjusted": torch.randn((batch, waypoints, 12, 2), generator=g) * 0.1,
-        "direction_bin": torch.randint(0, 120, (batch, waypoints), generator=g).to(torch.int16),
-        "steps": torch.randint(1, 13, (batch, waypoints), generator=g).to(torch.int16),
-    }
 
 
 def small_shards(root: Path) -> Path:
@@ -66,7 +52,7 @@ def main() -> None:
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
     results: dict[str, float] = {}
-    one = fake_batch(1, 128)
+    one = synthetic_batch(1, waypoints=4, resolution=128)
     for denoiser in ("transformer", "unet"):
         model = TWP(TWPConfig(denoiser=denoiser, nms_threshold=-1.0)).eval()
         with torch.no_grad():
@@ -90,7 +76,7 @@ def main() -> None:
     model = TWP().train()
     model.fit_normaliser(torch.randn(100, 12, 2).numpy() * 0.1)
     optimiser = torch.optim.AdamW(model.parameters(), lr=1e-4)
-    batch = fake_batch(16, 128)
+    batch = synthetic_batch(16, waypoints=4, resolution=128)
 
     def train_step() -> None:
         loss = model.losses(batch)["loss"]

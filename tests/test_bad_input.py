@@ -4,7 +4,6 @@ written is touched, and no traceback reaches the user (issue 14's classes, one t
 from __future__ import annotations
 
 import argparse
-import hashlib
 import importlib.util
 import json
 import shutil
@@ -12,117 +11,11 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-import yaml
 
-from test_navigator_model import TINY_TWP
-from trajwp.cli.main import build_parser, main
-from trajwp.models.checkpoint import WEIGHTS_FILE, save_checkpoint
-from trajwp.models.config import CWPConfig, EncoderConfig
-from trajwp.models.cwp import CWP
-from trajwp.models.twp import TWP
+from conftest import assert_user_error, digest, run_cli
+from trajwp.cli.main import build_parser
+from trajwp.models.weights import WEIGHTS_FILE
 from trajwp.run_folder import locked_run
-
-
-def run_cli(capsys, argv: list[str]) -> tuple[int, str, str]:
-    try:
-        code = main(argv)
-    except SystemExit as exit_info:  # argparse's refusals go through CommandParser.error
-        code = exit_info.code
-    captured = capsys.readouterr()
-    return int(code or 0), captured.out, captured.err
-
-
-def assert_user_error(code: int, err: str, expected: str = "") -> None:
-    """Exit 2, one line, "trajwp: error:", the expected words, no traceback or internal error."""
-    lines = err.strip().splitlines()
-    assert code == 2, err
-    assert "Traceback" not in err and "internal error" not in err, err
-    assert len(lines) == 1 and lines[0].startswith("trajwp: error:"), err
-    assert expected.lower() in lines[0].lower(), err
-
-
-def digest(path: Path) -> str:
-    if path.is_dir():
-        return hashlib.sha256(
-            b"".join(p.name.encode() + p.read_bytes() for p in sorted(path.rglob("*")) if p.is_file())
-        ).hexdigest()
-    return hashlib.sha256(path.read_bytes()).hexdigest()
-
-
-@pytest.fixture(scope="module")
-def corpus(small_dataset, small_shards, tmp_path_factory):
-    """The bad-input corpus: good inputs to spoil, and spoiled ones (a garbage file, a corrupt checkpoint,
-    swapped and damaged shards, configs of the wrong types)."""
-    root = tmp_path_factory.mktemp("bad_input")
-    data = small_dataset[0]
-    shards = root / "shards"
-    shutil.copytree(small_shards[0], shards)
-    scene = next((data / "scenes").iterdir())
-    twp = root / "twp"
-    save_checkpoint(twp, "twp", TWP(TINY_TWP))
-    save_checkpoint(root / "cwp", "cwp", CWP(CWPConfig(encoder=EncoderConfig(rgb="none", image_size=16, hidden=32))))
-    corrupt = root / "twp_corrupt"
-    shutil.copytree(twp, corrupt)
-    blob = bytearray((corrupt / WEIGHTS_FILE).read_bytes())
-    middle = len(blob) // 2
-    blob[middle : middle + 64] = b"\xff" * 64  # 0xffffffff is a float32 NaN
-    (corrupt / WEIGHTS_FILE).write_bytes(bytes(blob))
-    for name, change in {
-        "twp_horizon_text": {"horizon": "twelve"},
-        "twp_horizon_half": {"horizon": 12.5},
-    }.items():
-        shutil.copytree(twp, root / name)
-        config = json.loads((twp / "config.json").read_text())
-        config["config"] |= change
-        (root / name / "config.json").write_text(json.dumps(config))
-    shutil.copytree(twp, root / "twp_truncated")
-    (root / "twp_truncated" / WEIGHTS_FILE).write_bytes((twp / WEIGHTS_FILE).read_bytes()[:100])
-    shutil.copytree(twp, root / "twp_kind")
-    config = json.loads((twp / "config.json").read_text())
-    (root / "twp_kind" / "config.json").write_text(json.dumps(config | {"model": "transformer"}))
-    files = sorted(shards.glob("*.zarr.zip"))
-    swapped = root / "shards_swapped"
-    shutil.copytree(shards, swapped)
-    shutil.copyfile(files[1], swapped / files[0].name)  # a valid shard, but another scene's
-    flipped = root / "shards_flipped"
-    shutil.copytree(shards, flipped)
-    target = flipped / files[0].name
-    blob = bytearray(target.read_bytes())
-    blob[len(blob) // 3] ^= 0xFF
-    target.write_bytes(bytes(blob))
-    garbage = root / "garbage.txt"
-    garbage.write_text("not what you think\n")
-    configs = {
-        "iterations_text": {"refinement": {"iterations": "thirty"}},
-        "horizon_half": {"horizon": 12.5},
-        "epochs_text": {"train": {"epochs": "two"}},
-        "lr_list": {"train": {"lr": [1, 2]}},
-        "unknown_section": {"optimiser": {"lr": 0.1}},
-        "unknown_kind": {"model": {"encoder": {"rgb": "vit"}}},
-        "seed_negative": {"seed": -4},
-        "lr_nan": {"train": {"lr": float("nan")}},
-    }
-    for name, content in configs.items():
-        (root / f"{name}.yaml").write_text(yaml.safe_dump(content))
-    return {
-        "root": root,
-        "data": data,
-        "scene": scene,
-        "shards": shards,
-        "twp": twp,
-        "garbage": garbage,
-        "point": _navigable_point(scene),
-        "shard_scene": files[0].name.removesuffix(".zarr.zip"),
-    }
-
-
-def _navigable_point(scene: Path) -> list[str]:
-    from trajwp.sim.pathfinder import PathFinder
-    from trajwp.sim.scene_io import load_scene
-
-    pf = PathFinder(load_scene(scene))
-    return [f"{v:.3f}" for v in pf.random_navigable_point(np.random.default_rng(0))]
-
 
 # (id, argv with {placeholders}, words the one-line error must hold)
 CASES = [

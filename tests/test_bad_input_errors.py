@@ -24,10 +24,7 @@ import numpy as np
 import pytest
 import torch
 
-import test_bad_input
-from test_bad_input import assert_user_error, digest, run_cli
-
-corpus = test_bad_input.corpus  # the bad-input corpus (a module fixture): good inputs to spoil
+from conftest import assert_user_error, digest, run_cli
 
 TINY_CWP_YAML = (
     "model:\n  encoder: {rgb: none, image_size: 16, hidden: 32, layers: 1, heads: 2}\n"
@@ -65,7 +62,7 @@ def _edited_manifest(root: Path, data: Path, name: str, manifest) -> Path:
 def spoiled(corpus, oracle_run, tmp_path_factory):
     """Spoiled copies of the corpus's inputs: manifests, shard indexes, reproduction records, configs and
     checkpoints of the wrong types or sizes."""
-    from trajwp.models.checkpoint import WEIGHTS_FILE
+    from trajwp.models.weights import WEIGHTS_FILE
 
     root = tmp_path_factory.mktemp("spoiled")
     data, shards, twp = corpus["data"], corpus["shards"], corpus["twp"]
@@ -312,7 +309,7 @@ def test_snapping_a_far_point_keeps_its_side(corpus, layered_mesh):
 def layered_mesh(tmp_path_factory):
     """A two-storey home as a bare mesh file (so that its layered space is cached beside it)."""
     from trajwp.sim.scene_io import save_scene
-    from trajwp.sim.two_storey import generate_two_storey
+    from trajwp.world.two_storey import generate_two_storey
 
     root = tmp_path_factory.mktemp("layered")
     folder = save_scene(generate_two_storey(1, kind="straight"), root / "scene")
@@ -375,8 +372,8 @@ def trained_cwp(corpus, tmp_path_factory):
 
 
 def _other_state(run: Path, how: str) -> None:
-    from trajwp.models.config import CWPConfig, EncoderConfig
     from trajwp.models.cwp import CWP
+    from trajwp.models.predictor_config import CWPConfig, EncoderConfig
 
     file = run / "trainer.pt"
     state = torch.load(file, weights_only=False)
@@ -491,7 +488,7 @@ def test_viz_episode_leaves_a_torn_last_line_where_it_is(corpus, oracle_run, tmp
 
 
 def test_an_unreadable_weights_file_is_not_reported_missing(corpus, monkeypatch, tmp_path, capsys):
-    from trajwp.models.checkpoint import WEIGHTS_FILE
+    from trajwp.models.weights import WEIGHTS_FILE
 
     ckpt = tmp_path / "twp"
     shutil.copytree(corpus["twp"], ckpt)
@@ -654,8 +651,8 @@ def test_save_torch_atomic_names_the_file_and_leaves_no_temporary_file(tmp_path,
 
 def test_a_refused_command_removes_the_run_folder_it_made(corpus, tmp_path, capsys):
     from trajwp.models.checkpoint import save_checkpoint
-    from trajwp.models.config import CWPConfig, EncoderConfig
     from trajwp.models.cwp import CWP
+    from trajwp.models.predictor_config import CWPConfig, EncoderConfig
 
     cwp = tmp_path / "cwp"
     save_checkpoint(cwp, "cwp", CWP(CWPConfig(encoder=EncoderConfig(rgb="none", image_size=16, hidden=32))))
@@ -775,14 +772,16 @@ class _FakeAgent:
         self.decisions = self.calls = 0
 
     def act(self, observation):
+        from trajwp.nav.actions import STOP, TrajectoryAction
+
         self.calls += 1
         if self.calls % 2 == 0:
-            return np.zeros((2, 2))  # a plan made before: no decision
+            return TrajectoryAction(np.zeros((2, 2)))  # a plan made before: no decision
         self.decisions += 1
         self.total += 1
         if self.total == 1:
             time.sleep(0.3)
-        return 0 if self.decisions == 3 else np.zeros((2, 2))
+        return STOP if self.decisions == 3 else TrajectoryAction(np.zeros((2, 2)))
 
 
 def test_the_navigation_benchmark_times_decisions_after_a_warm_up(monkeypatch):
@@ -802,8 +801,8 @@ def test_the_navigation_benchmark_times_decisions_after_a_warm_up(monkeypatch):
     reason="no shipped navigator",
 )
 def test_the_navigation_benchmark_takes_the_shipped_navigator():
+    from trajwp.models.shipped import resolve_checkpoint
     from trajwp.nav.navigator_checkpoint import load_bundle
-    from trajwp.pipeline.shipped import resolve_checkpoint
 
     nav = _benchmark_module()
     _, ten, vocab = nav.navigator_models("shipped")

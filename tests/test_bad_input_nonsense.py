@@ -22,11 +22,8 @@ import numpy as np
 import pytest
 import yaml
 
-import test_bad_input
-from test_bad_input import assert_user_error, digest, run_cli
+from conftest import assert_user_error, digest, run_cli
 from trajwp.errors import TrajwpError
-
-corpus = test_bad_input.corpus  # the bad-input corpus (a module fixture): good inputs to spoil
 
 # -- data loss: ship writes only where it may, and leaves no temporary file ---------------------------
 
@@ -36,8 +33,8 @@ def finished_reproduction(tmp_path):
     """A reproduction folder that passes for finished: every stage ship reads recorded, with the
     checksums of its outputs (placeholder weights and tables, a readable train split)."""
     from trajwp.data.dataset import SPLITS
+    from trajwp.models.shipped import MODELS
     from trajwp.pipeline.reproduce import RECORD_FILE, STAGES, output_checksums
-    from trajwp.pipeline.shipped import MODELS
     from trajwp.sim.episodes import InstructionVocab, write_ground_truth, write_split
 
     run = tmp_path / "reproduction"
@@ -78,7 +75,7 @@ def test_ship_refuses_a_folder_it_did_not_write_and_deletes_nothing(finished_rep
 def test_ship_writes_a_new_or_empty_folder_and_its_own_again_keeping_other_things(
     finished_reproduction, tmp_path, capsys
 ):
-    from trajwp.pipeline.shipped import MODELS, PROVENANCE_FILE
+    from trajwp.models.shipped import MODELS, PROVENANCE_FILE
 
     empty = tmp_path / "empty"
     empty.mkdir()
@@ -101,7 +98,7 @@ def test_ship_writes_a_new_or_empty_folder_and_its_own_again_keeping_other_thing
 def test_ship_to_a_file_or_failing_midway_leaves_no_temporary_file(
     finished_reproduction, tmp_path, capsys, monkeypatch
 ):
-    import trajwp.pipeline.shipped as shipped
+    import trajwp.pipeline.ship as ship
 
     file = tmp_path / "shipped.txt"
     file.write_text("precious\n")
@@ -117,9 +114,9 @@ def test_ship_to_a_file_or_failing_midway_leaves_no_temporary_file(
     def disk_full(*_args, **_kwargs):
         raise OSError(28, "No space left on device")
 
-    monkeypatch.setattr(shipped, "_copy_tables", disk_full)
+    monkeypatch.setattr(ship, "_copy_tables", disk_full)
     with pytest.raises(OSError, match="No space"):
-        shipped.ship_reproduction(finished_reproduction, target)
+        ship.ship_reproduction(finished_reproduction, target)
     assert digest(target) == before and _temporary_leftovers(tmp_path) == []
 
 
@@ -244,11 +241,11 @@ def _config_classes():
     from trajwp.data.twp_samples import CollectConfig
     from trajwp.eval.harness import EvalConfig
     from trajwp.geometry.tsdf import TSDFConfig
-    from trajwp.models.config import CWPConfig, EncoderConfig, GuidanceConfig, TWPConfig
     from trajwp.models.navigator_config import TENConfig, TextConfig
+    from trajwp.models.predictor_config import CWPConfig, EncoderConfig, GuidanceConfig, TWPConfig
     from trajwp.sim.config import AgentConfig, CameraConfig, NavGridConfig
-    from trajwp.sim.procedural import ApartmentConfig
-    from trajwp.sim.two_storey import StairConfig
+    from trajwp.world.procedural import ApartmentConfig
+    from trajwp.world.two_storey import StairConfig
 
     return [
         RefinementConfig,
@@ -297,11 +294,11 @@ def test_every_config_refuses_non_finite_floats_at_construction_and_from_files()
 
 def test_configs_of_other_modules_refuse_non_finite_floats_from_files():
     from trajwp.config_fields import config_from_json
-    from trajwp.nav.navigator_agent import NavigatorAgentConfig
+    from trajwp.nav.navigator import NavigatorActingConfig
     from trajwp.train.navigator_training import NavigatorTrainConfig
     from trajwp.train.predictor_training import TrainConfig
 
-    for cls in (TrainConfig, NavigatorTrainConfig, NavigatorAgentConfig):
+    for cls in (TrainConfig, NavigatorTrainConfig, NavigatorActingConfig):
         for name in _float_fields(cls):
             with pytest.raises(TrajwpError, match=rf"train\.{name} must be a finite number, got inf"):
                 config_from_json(cls, {name: math.inf}, "train")
@@ -371,7 +368,7 @@ def test_a_checkpoint_with_a_nan_nms_threshold_is_refused_naming_file_and_field(
 
 
 def _episode():
-    from test_episodes import REAL_EPISODE
+    from conftest import REAL_EPISODE
 
     return json.loads(json.dumps(REAL_EPISODE))
 
@@ -510,7 +507,7 @@ def test_train_ten_refuses_a_negative_teacher_radius(corpus, tmp_path, capsys):
 
 
 def test_a_shipped_folder_with_a_bad_vocabulary_is_refused_naming_the_file(corpus, tmp_path, capsys, monkeypatch):
-    from trajwp.pipeline.shipped import SHIPPED_DIR, SHIPPED_DIR_VARIABLE
+    from trajwp.models.shipped import SHIPPED_DIR, SHIPPED_DIR_VARIABLE
 
     if not (SHIPPED_DIR / "ten" / "model.safetensors").is_file():
         pytest.skip("no shipped checkpoints")

@@ -6,7 +6,7 @@ of each view (along the optical axis, which a centre pixel's ray is) says which 
 embedded renderer is checked against those hand-computed numbers; the Habitat backend's sensor rig (the
 orientations, positions and HFOV it hands habitat-sim, the agent rotation it sets, the order it stacks
 the views in) is checked against them too, rendered by the stand-in habitat-sim of
-``tests/test_habitat_stage.py``, whose pinhole cameras follow habitat-sim's frames (``Sensor.cpp``
+``tests/fake_habitat_sim.py``, whose pinhole cameras follow habitat-sim's frames (``Sensor.cpp``
 ``rotateX/Y/Z`` of the sensor node under the agent's). Where habitat-sim is installed,
 ``tests/test_habitat.py`` compares the two backends' panoramas of the same room rendered for real.
 """
@@ -18,35 +18,8 @@ import math
 import numpy as np
 import pytest
 
-import test_habitat_stage as stage
-from trajwp.sim.config import CameraConfig
-
-POSITION = (0.5, 0.0, -1.5)
-R3 = math.sqrt(3.0)
-# Heading 0, view i facing yaw -30°·i: (wall, depth at the view's centre).
-AT_HEADING_0 = [
-    ("-z", 1.0),
-    ("-z", 2 / R3),
-    ("+x", R3),
-    ("+x", 1.5),
-    ("+x", R3),
-    ("+x", 3.0),
-    ("+z", 4.0),
-    ("+z", 8 / R3),
-    ("-x", 5 / R3),
-    ("-x", 2.5),
-    ("-z", 2.0),
-    ("-z", 2 / R3),
-]
-CAMERA = CameraConfig(resolution=9, threads=1)  # odd: a pixel on the optical axis
-fake_habitat = stage.fake_habitat  # the stand-in habitat-sim, as a fixture here too
-FakeQuat, sensor_rotation = stage.FakeQuat, stage.sensor_rotation
-
-
-def expected_depths(heading_deg: float) -> np.ndarray:
-    """A heading of +90° (facing -x) turns view i into what view i - 3 sees at heading 0."""
-    shift = round(heading_deg / 30.0)
-    return np.array([AT_HEADING_0[(i - shift) % 12][1] for i in range(12)])
+from conftest import AT_HEADING_0, CAMERA, POSITION, expected_depths
+from fake_habitat_sim import FakeQuat, sensor_rotation
 
 
 def test_the_hand_numbers_are_the_rooms_walls():

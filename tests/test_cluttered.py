@@ -14,24 +14,20 @@ from conftest import SMALL_COLLECT, build_scene
 from trajwp.data.benchmark_stats import describe, graph_statistics, mattersim_words
 from trajwp.data.clearance_refinement import SegmentOutcome
 from trajwp.data.connectivity import ConnectivityGraph, GraphConfig, build_connectivity_graph, connectivity_edges
-from trajwp.data.instructions import (
-    CATEGORY_WORDS,
-    LANDMARK_DISTANCE,
-    STOP_DISTANCE,
-    InstructionGenerator,
-    segment_distance,
-)
+from trajwp.data.instructions.generator import InstructionGenerator
+from trajwp.data.instructions.landmarks import LANDMARK_DISTANCE, STOP_DISTANCE, segment_distance
+from trajwp.data.instructions.phrases import CATEGORY_WORDS
 from trajwp.data.rollouts import forward_rollout
 from trajwp.data.twp_samples import collect_scene_samples
 from trajwp.errors import TrajwpError
 from trajwp.eval.predictor_metrics import PredictorMetrics, chamfer_and_hausdorff, reference_decoded
-from trajwp.sim.clutter import Footprint
-from trajwp.sim.furniture import Placement, furniture_parts, place_parts
 from trajwp.sim.pathfinder import PathFinder
-from trajwp.sim.procedural import ApartmentConfig, generate_apartment
 from trajwp.sim.raycast import RayCaster
 from trajwp.sim.scene_io import save_scene
 from trajwp.sim.semantics import CATEGORY_ID
+from trajwp.world.clutter import Footprint
+from trajwp.world.furniture import Placement, furniture_parts, place_parts
+from trajwp.world.procedural import ApartmentConfig, generate_apartment
 
 # sha256 of the clean apartments as the generator wrote them before the cluttered style existed.
 CLEAN_HASHES = {

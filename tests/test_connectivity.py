@@ -10,7 +10,7 @@ from scipy import ndimage
 
 from trajwp.data.connectivity import ConnectivityGraph, GraphConfig, build_connectivity_graph
 from trajwp.sim.pathfinder import PathFinder
-from trajwp.sim.procedural import ApartmentConfig, generate_apartment
+from trajwp.world.procedural import ApartmentConfig, generate_apartment
 
 CLEAN = GraphConfig.for_style("clean")
 

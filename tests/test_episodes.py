@@ -6,6 +6,7 @@ import math
 
 import pytest
 
+from conftest import REAL_EPISODE
 from trajwp.sim.episodes import (
     MAX_INSTRUCTION_TOKENS,
     PAD_INDEX,
@@ -20,26 +21,6 @@ from trajwp.sim.episodes import (
     write_ground_truth,
     write_split,
 )
-
-REAL_EPISODE = {  # the real val-unseen episode quoted in REFERENCE.md
-    "episode_id": 1,
-    "trajectory_id": 4,
-    "scene_id": "mp3d/zsNo4HB9uLZ/zsNo4HB9uLZ.glb",
-    "start_position": [15.0686, 0.1716, -4.4848],
-    "start_rotation": [0, 0.6199, 0, -0.7847],
-    "info": {"geodesic_distance": 7.96},
-    "goals": [{"position": [13.0464, 0.1716, 1.8740], "radius": 3.0}],
-    "reference_path": [
-        [15.0686, 0.1716, -4.4848],
-        [14.0, 0.1716, -2.0],
-        [13.5, 0.1716, 0.0],
-        [13.0464, 0.1716, 1.8740],
-    ],
-    "instruction": {
-        "instruction_text": "Exit the bedroom and turn left. Walk straight passing the gray couch and stop near the rug.",
-        "instruction_tokens": [5, 6, 7],
-    },
-}
 
 
 def write_raw(path, episodes, vocab=None):

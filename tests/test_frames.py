@@ -30,9 +30,17 @@ def test_heading_quaternion_and_direction_round_trips(heading):
 
 
 def test_r2r_example_rotation():
-    # REFERENCE.md: φ = 2·atan2(q_y, q_w) for the real val-unseen start rotation [0, 0.6199, 0, -0.7847].
-    expected = wrap_angle(2 * math.atan2(0.6199, -0.7847))
-    assert heading_from_quaternion([0, 0.6199, 0, -0.7847]) == pytest.approx(expected)
+    # REFERENCE.md's real val-unseen start rotation [x, y, z, w] = [0, 0.6199, 0, -0.7847], by hand:
+    # (q_w, q_y) = (-0.7847, 0.6199) lies in the second quadrant, atan(0.6199 / 0.7847) = 38.3082°, so
+    # atan2(q_y, q_w) = 180° - 38.3082° = 141.6918°; doubled, 283.3837°; wrapped to [-180°, 180°), -76.6163°
+    # = -1.337207 rad: a turn of 76.6° to the right (clockwise seen from above) of the identity's -z.
+    assert heading_from_quaternion([0, 0.6199, 0, -0.7847]) == pytest.approx(-1.337207, abs=1e-6)
+    # -q is the same rotation: 2·atan2(-0.6199, 0.7847) = 2 · (-38.3082°) = -76.6163° directly.
+    assert heading_from_quaternion([0, -0.6199, 0, 0.7847]) == pytest.approx(-1.337207, abs=1e-6)
+    # Facing (-sin φ, -cos φ) = (sin 76.6163°, -cos 76.6163°) = (0.97284, -0.23147): mostly +x, the right of -z.
+    np.testing.assert_allclose(heading_direction(-1.337207), [0.97284, -0.23147], atol=1e-5)
+    # And back: the quaternion of that yaw is (0, sin(φ/2), 0, cos(φ/2)) = (0, -0.6199, 0, 0.7847), i.e. -q.
+    np.testing.assert_allclose(quaternion_from_heading(-1.337207), [0, -0.6199, 0, 0.7847], atol=1e-4)
 
 
 def test_yaw_rotation_maps_camera_forward_to_the_heading_direction():

@@ -21,8 +21,8 @@ def both(tmp_path_factory):
     from trajwp.sim.config import CameraConfig
     from trajwp.sim.embedded import EmbeddedSimulator
     from trajwp.sim.habitat import HabitatSimulator
-    from trajwp.sim.procedural import generate_apartment
     from trajwp.sim.scene_io import save_scene
+    from trajwp.world.procedural import generate_apartment
 
     folder = save_scene(generate_apartment(0), tmp_path_factory.mktemp("scene"))
     camera = CameraConfig(resolution=32)
@@ -130,9 +130,9 @@ def test_actions_and_panorama_match(both):
 
 
 def test_both_backends_render_the_same_panorama_of_a_known_room(box_room, tmp_path):
-    """The box room from (0.5, 0, -1.5): every view's centre depth names its wall (the table of
-    ``tests/test_camera_conventions.py``), and the two renderers agree pixel by pixel but for edges."""
-    from test_camera_conventions import CAMERA, POSITION, expected_depths
+    """The box room from (0.5, 0, -1.5): every view's centre depth names its wall (the table in
+    ``tests/conftest.py``, checked in ``tests/test_camera_conventions.py``), and the two renderers agree pixel by pixel but for edges."""
+    from conftest import CAMERA, POSITION, expected_depths
     from trajwp.sim.embedded import EmbeddedSimulator
     from trajwp.sim.habitat import HabitatSimulator
     from trajwp.sim.scene_io import save_scene

@@ -5,7 +5,8 @@ import math
 
 import numpy as np
 
-from trajwp.data.instructions import _STOP_AT, _STOP_BARE, _STOP_IN, ROOM_WORDS, InstructionGenerator, _turn_word
+from trajwp.data.instructions.generator import InstructionGenerator, _turn_word
+from trajwp.data.instructions.phrases import _STOP_AT, _STOP_BARE, _STOP_IN, ROOM_WORDS
 
 
 def test_turn_words_follow_the_heading_convention():

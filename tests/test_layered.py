@@ -22,7 +22,7 @@ from trajwp.sim.oracle import ShortestPathFollower
 from trajwp.sim.pathfinder import PathFinder
 from trajwp.sim.scene import Scene
 from trajwp.sim.scene_io import load_mesh
-from trajwp.sim.two_storey import generate_two_storey
+from trajwp.world.two_storey import generate_two_storey
 
 RISE, TREAD, STEPS, WIDTH = 0.17, 0.28, 16, 1.2
 
@@ -358,7 +358,7 @@ def test_instructions_of_a_path_between_floors_say_the_stairs_and_name_rooms_of_
     episodes = _episodes(two_storey_dataset, "val_unseen")
     up = [e for e in episodes if e.goal_position[1] - e.start_position[1] > 1.0]
     down = [e for e in episodes if e.start_position[1] - e.goal_position[1] > 1.0]
-    from trajwp.data.instructions import _DOWN_STAIRS, _UP_STAIRS
+    from trajwp.data.instructions.phrases import _DOWN_STAIRS, _UP_STAIRS
 
     def says(episode, phrases):
         return any(p in episode.instruction_text.lower() for p in phrases)

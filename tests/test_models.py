@@ -8,34 +8,17 @@ import numpy as np
 import pytest
 import torch
 
+from tiny_configs import TINY
 from trajwp.atomic import umask
+from trajwp.data.shard_dataset import synthetic_batch
 from trajwp.errors import TrajwpError
 from trajwp.models.checkpoint import load_checkpoint, save_checkpoint
-from trajwp.models.config import EncoderConfig, GuidanceConfig, TWPConfig
 from trajwp.models.denoiser import ConditionalUnet1D, TransformerDenoiser
 from trajwp.models.encoders import DDPPO_PREFIX, DDPPODepthEncoder, DDPPOResNet50, PretrainedRGBEncoder
 from trajwp.models.guidance import guidance_steps, safety_cost, tsdf_guidance
 from trajwp.models.location_prior import box_nms
+from trajwp.models.predictor_config import GuidanceConfig, TWPConfig
 from trajwp.models.twp import TWP, view_of_direction
-
-TINY = TWPConfig(
-    encoder=EncoderConfig(image_size=16, hidden=32, layers=1, heads=2), denoiser_width=32, denoiser_layers=1
-)
-
-
-def tiny_batch(batch: int = 2, waypoints: int = 3, resolution: int = 16, seed: int = 0) -> dict[str, torch.Tensor]:
-    g = torch.Generator().manual_seed(seed)
-    return {
-        "rgb": torch.randint(0, 255, (batch, 12, resolution, resolution, 3), dtype=torch.uint8, generator=g),
-        "depth": torch.rand((batch, 12, resolution, resolution), generator=g) * 5,
-        "tsdf": torch.rand((batch, 128, 128), generator=g) - 0.2,
-        "heatmap": torch.rand((batch, 120, 12), generator=g),
-        "waypoint_mask": torch.ones((batch, waypoints), dtype=torch.bool),
-        "filled": torch.full((batch, waypoints), 12, dtype=torch.int16),
-        "adjusted": torch.randn((batch, waypoints, 12, 2), generator=g) * 0.1,
-        "direction_bin": torch.randint(0, 120, (batch, waypoints), generator=g).to(torch.int16),
-        "steps": torch.randint(1, 13, (batch, waypoints), generator=g).to(torch.int16),
-    }
 
 
 def test_box_nms_picks_peaks_suppresses_a_wrapping_window_and_stops_at_the_threshold():
@@ -107,7 +90,7 @@ def test_normaliser_round_trip_and_truncation():
     x = torch.as_tensor(deltas, dtype=torch.float32)
     assert model.normalise(x).abs().max() <= 1.0 + 1e-6
     torch.testing.assert_close(model.unnormalise(model.normalise(x)), x)
-    batch = tiny_batch()
+    batch = synthetic_batch()
     candidates = model.predict(batch["rgb"], batch["depth"], batch["tsdf"], generator=torch.Generator().manual_seed(0))
     assert len(candidates) == 2
     for per_step in candidates:
@@ -123,7 +106,7 @@ def test_normaliser_round_trip_and_truncation():
 def test_losses_are_finite_and_the_denoiser_learns_a_batch():
     torch.manual_seed(0)
     model = TWP(TINY)
-    batch = tiny_batch(4)
+    batch = synthetic_batch(4)
     model.fit_normaliser(batch["adjusted"].numpy())
     optimiser = torch.optim.AdamW(model.parameters(), lr=3e-3)
     g = torch.Generator().manual_seed(0)
@@ -144,14 +127,22 @@ def test_a_batch_without_a_valid_trajectory_adds_nothing_to_training():
     mean would be NaN, as stage 2 of two-stage training logged on a small last batch)."""
     torch.manual_seed(0)
     model = TWP(TINY)
-    batch = tiny_batch(2)
+    batch = synthetic_batch(2)
     model.fit_normaliser(batch["adjusted"].numpy())
     batch["filled"] = torch.zeros_like(batch["filled"])
     losses = model.losses(batch, torch.Generator().manual_seed(0))
     assert float(losses["diffusion"]) == 0.0 and np.isfinite(float(losses["loss"]))
     losses["loss"].backward()
-    grads = [p.grad for p in model.denoiser.parameters() if p.grad is not None]
-    assert all(torch.count_nonzero(g) == 0 for g in grads)
+    denoiser = list(model.denoiser.parameters())
+    assert denoiser and all(p.grad is None or torch.count_nonzero(p.grad) == 0 for p in denoiser)
+    # The rest of the model learns from the prior alone: the same gradients as the prior loss by itself.
+    total = {name: p.grad.clone() for name, p in model.named_parameters() if p.grad is not None}
+    model.zero_grad(set_to_none=True)
+    model.losses(batch, torch.Generator().manual_seed(0))["prior"].backward()
+    prior = {name: p.grad for name, p in model.named_parameters() if p.grad is not None}
+    assert total and total.keys() == prior.keys()
+    for name, grad in total.items():
+        torch.testing.assert_close(grad, prior[name], rtol=0, atol=0, msg=name)
 
 
 def test_checkpoint_round_trip_and_shape_errors(tmp_path):
@@ -249,7 +240,7 @@ def test_nan_depth_is_named():
     from trajwp.errors import ObservationError
 
     model = TWP(TINY).eval()
-    batch = tiny_batch()
+    batch = synthetic_batch()
     batch["depth"][1, 4, 2, 3] = float("nan")
     with pytest.raises(ObservationError, match=r"observation 1, view 4, pixel \(row 2, col 3\)"):
         model.predict(batch["rgb"], batch["depth"])

@@ -5,7 +5,7 @@ import math
 import numpy as np
 import pytest
 
-from trajwp.eval.nav_metrics import (
+from trajwp.sim.measures import (
     collision_rate,
     dtw_distance,
     episode_metrics,

@@ -12,18 +12,12 @@ import numpy as np
 import pytest
 import yaml
 
-from test_navigator_model import TINY_TWP
+from tiny_configs import TINY_RUN, TINY_TWP
 from trajwp.cli.main import main
 from trajwp.models.checkpoint import save_checkpoint
-from trajwp.models.config import CWPConfig, EncoderConfig
 from trajwp.models.cwp import CWP
+from trajwp.models.predictor_config import CWPConfig, EncoderConfig
 from trajwp.models.twp import TWP
-
-TINY_RUN = {
-    "model": {"hidden": 32, "layers": 1, "metric_grid": 5, "text": {"layers": 1}},
-    "train": {"resolution": 32, "batch_size": 8, "workers": 1, "dagger_epochs": 1},
-    "agent": {"max_decisions": 3},
-}
 
 
 def _lines(path: Path) -> list[dict]:
@@ -157,18 +151,20 @@ def test_navigator_bad_inputs_get_one_line_and_exit_2(navigator_run, tmp_path, c
 def test_an_empty_instruction_is_an_error_naming_the_episode(small_dataset):
     from dataclasses import replace
 
-    from trajwp.nav.navigator_agent import NavigatorAgent
+    from trajwp.nav.navigator import Navigator
     from trajwp.sim.embedded import EmbeddedSimulator
     from trajwp.sim.episodes import EpisodeError, read_split, resolve_scene
 
     data, _ = small_dataset
     episode = read_split(Path(data) / "val_unseen" / "val_unseen.json.gz").episodes[0]
     sim = EmbeddedSimulator.from_path(resolve_scene(episode.scene_id, Path(data), episode.episode_id))
-    agent = NavigatorAgent(
-        TWP(TINY_TWP), lambda state, agent: 0, vocab=read_split(Path(data) / "train" / "train.json.gz").vocab
+    navigator = Navigator(
+        TWP(TINY_TWP),
+        lambda state, instruction, tokens: 0,
+        vocab=read_split(Path(data) / "train" / "train.json.gz").vocab,
     )
     with pytest.raises(EpisodeError, match=f"episode {episode.episode_id}: the instruction is empty"):
-        agent.reset(replace(episode, instruction_text="   "), sim)
+        navigator.reset(replace(episode, instruction_text="   "), sim)
 
 
 @pytest.mark.slow
@@ -226,19 +222,20 @@ def test_the_navigator_runs_episodes_that_change_floor(navigator_run, tmp_path):
     # Whether a barely trained navigator climbs is up to its floating point; the execution of a
     # trajectory that climbs is not: the episode's own reference path, executed as one trajectory the way
     # the navigator's chosen ones are, ends upstairs, every point on the surfaces at their height.
-    from trajwp.eval.harness import EvalConfig, make_simulator, run_episode
+    from trajwp.nav.actions import STOP, TrajectoryAction
+    from trajwp.nav.episode_runner import make_simulator, run_episode
     from trajwp.sim.episodes import read_ground_truth
 
     truth = read_ground_truth(data / "val_unseen" / "val_unseen_gt.json.gz")[upstairs[0].episode_id]
 
     class ReferencePath:
         def reset(self, episode, simulator):
-            self.plan = [np.asarray(truth.locations, np.float64)[1:], 0]
+            self.plan = [TrajectoryAction(np.asarray(truth.locations, np.float64)[1:]), STOP]
 
         def act(self, observation):
             return self.plan.pop(0)
 
-    sim = make_simulator(data / upstairs[0].scene_id, EvalConfig(resolution=16))
+    sim = make_simulator(data / upstairs[0].scene_id, resolution=16)
     row = run_episode(sim, ReferencePath(), upstairs[0], truth)
     climbed = [p for p in row["path"] if abs(p[1] - upstairs[0].start_position[1]) > 1.0]
     assert row["sr"] == 1.0 and row["called_stop"]
@@ -280,11 +277,11 @@ def test_the_navigator_reads_the_words_whatever_vocabulary_the_file_holds(naviga
     from trajwp.sim.episodes import resolve_scene
 
     bundle = load_bundle(run)
-    agent = bundle.agent()
+    navigator = bundle.navigator()
     sim = EmbeddedSimulator.from_path(resolve_scene(episodes[0].scene_id, copy, episodes[0].episode_id))
     for original, rewritten in zip(split.episodes[:3], episodes[:3], strict=True):
-        agent.reset(rewritten, sim)
-        assert agent.tokens.tolist() == bundle.vocab.encode(original.instruction_text)
+        navigator.reset(rewritten, sim)
+        assert navigator.tokens.tolist() == bundle.vocab.encode(original.instruction_text)
     share = bundle.vocab.unknown_share([e.instruction_text for e in split.episodes[:2]])
     assert 0.0 < share < 1.0  # val_unseen's words that the two train scenes never used
     for name in ("original", "permuted"):
@@ -311,17 +308,17 @@ def test_words_the_navigator_does_not_know_are_counted_and_warned_of(navigator_r
     from dataclasses import replace
 
     from trajwp.eval.harness import unknown_word_share
-    from trajwp.nav.agents import make_agent
+    from trajwp.nav.policies import make_policy
     from trajwp.sim.episodes import read_split
 
     data, root, _ = navigator_run
-    agent = make_agent("twp", checkpoint=str(root / "run"))
+    navigator = make_policy("twp", checkpoint=str(root / "run"))
     episodes = read_split(data / "train" / "train.json.gz").episodes[:2]
     with caplog.at_level("WARNING"):
-        assert unknown_word_share(agent, episodes) == 0.0  # the words of its own train split
+        assert unknown_word_share(navigator, episodes) == 0.0  # the words of its own train split
         assert not caplog.records
         known = episodes[0].instruction_text.split()[:3]  # three known words and one unknown: 25 %
         odd = [replace(e, instruction_text=" ".join([*known, "zorblax"])) for e in episodes]
-        assert unknown_word_share(agent, odd) == pytest.approx(0.25)
+        assert unknown_word_share(navigator, odd) == pytest.approx(0.25)
     assert "25.0 % of the instructions' words are not in the navigator's vocabulary" in caplog.text
-    assert unknown_word_share(make_agent("oracle"), odd) is None
+    assert unknown_word_share(make_policy("oracle"), odd) is None

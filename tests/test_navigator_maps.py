@@ -10,8 +10,9 @@ import pytest
 
 from conftest import BOX_ROOM, build_scene
 from trajwp.geometry.polar import egocentric_to_world
-from trajwp.nav.controllers import RotateThenForward
-from trajwp.nav.metric_map import WorldFeatureMap, egocentric_grid, grid_crossings
+from trajwp.nav.actions import DiscreteAction, TrajectoryAction
+from trajwp.nav.controllers import DriveTo, FollowPoints, PlanExecutor, RotateThenForward
+from trajwp.nav.metric_map import MetricMap, egocentric_grid, grid_crossings
 from trajwp.nav.nav_state import KIND_CURRENT, KIND_GHOST, build_state
 from trajwp.nav.teacher import Teacher, teacher_forcing_probability
 from trajwp.nav.topo_map import TopologicalMap
@@ -93,7 +94,7 @@ def test_graph_distances_routes_and_edge_paths():
 
 def test_metric_map_projects_a_wall_where_the_depth_puts_it_and_averages_features():
     origin = np.zeros(2)
-    metric = WorldFeatureMap(origin, channels=2, extent=10.0, cell=0.25, samples=8)
+    metric = MetricMap(origin, channels=2, extent=10.0, cell=0.25, samples=8)
     views, size = 12, 16
     depth = np.zeros((views, size, size), np.float32)
     depth[0] = 2.0  # view 0 (straight ahead) sees a wall 2 m away along its optical axis
@@ -123,7 +124,7 @@ def test_grid_layout_and_crossings():
 def test_build_state_slots_and_masks():
     topo = TopologicalMap()
     topo.add_visited(np.zeros(2), np.ones(4))
-    metric = WorldFeatureMap(np.zeros(2), channels=3, extent=10.0)
+    metric = MetricMap(np.zeros(2), channels=3, extent=10.0)
     topo.add_candidate(_line(np.array([0.0, -2.0])), np.zeros(4), np.ones((4, 3)))
     state = build_state(topo, metric, np.zeros(2), 0.0, 9, 0.5, 12)
     assert state["node_kind"].tolist() == [0, KIND_CURRENT, KIND_GHOST]
@@ -162,6 +163,26 @@ def test_rotate_then_forward_gives_up_after_its_tryouts(box_room):
     assert controller.finished and agent.collisions >= 1
 
 
+def test_a_plan_follows_its_points_then_drives_to_its_waypoint_then_ends(box_room):
+    agent = Agent(PathFinder(box_room))
+    agent.reset([0.0, 0.0, 0.0], heading=0.0)
+    plan = PlanExecutor()
+    back = np.array([[0.0, -0.25], [0.0, -0.5]])
+    plan.extend([FollowPoints(back), DriveTo(np.array([0.5, -0.5])), DriveTo(np.array([0.5, -0.5]))])
+    first = plan.next_action(agent.state.position[[0, 2]], agent.state.heading, False)
+    assert isinstance(first, TrajectoryAction)
+    np.testing.assert_array_equal(first.points, back)
+    assert first.execute(agent) == [False, False]
+    actions = []
+    while (action := plan.next_action(agent.state.position[[0, 2]], agent.state.heading, False)) is not None:
+        assert isinstance(action, DiscreteAction)
+        actions.append(action.to_json())
+        action.execute(agent)
+    # the first waypoint: six 15° turns right and two steps; the second, already reached, adds nothing
+    assert actions == [int(Action.TURN_RIGHT)] * 6 + [int(Action.MOVE_FORWARD)] * 2
+    np.testing.assert_allclose(agent.state.position[[0, 2]], [0.5, -0.5], atol=1e-6)
+
+
 def test_teacher_stops_near_the_goal_and_otherwise_picks_the_geodesically_closest_ghost():
     x0, z0, x1, z1 = BOX_ROOM
     partition = ("wall", (x0, 0.0, -0.05, 1.0, 3.0, 0.05))  # from the west wall to x = 1: pass it at the east
@@ -174,7 +195,7 @@ def test_teacher_stops_near_the_goal_and_otherwise_picks_the_geodesically_closes
     topo.add_visited(start, np.zeros(2))
     _, across_the_wall = topo.add_candidate(_line(np.array([-1.5, -0.6]), start), np.zeros(2))  # 1.6 m, not by foot
     _, round_the_end = topo.add_candidate(_line(np.array([1.5, 1.5]), start), np.zeros(2))
-    state = build_state(topo, WorldFeatureMap(np.zeros(2), 1), start, 0.0, 3, 0.5, 12)
+    state = build_state(topo, MetricMap(np.zeros(2), 1), start, 0.0, 3, 0.5, 12)
     slot = teacher.choose(state, topo, np.array([1.5, 0.0, -2.0]))
     ghosts = {int(n): teacher.distance_to_goal(topo.ghosts[int(n)].position, 0.0) for n in state["slot_ids"][2:]}
     assert state["slot_ids"][slot] == min(ghosts, key=ghosts.get) == round_the_end

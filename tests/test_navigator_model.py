@@ -13,27 +13,20 @@ import numpy as np
 import pytest
 import torch
 
+from tiny_configs import TINY_TWP
 from trajwp.errors import TrajwpError
 from trajwp.geometry.polar import polar_bin_of, world_to_egocentric
 from trajwp.geometry.polyline import resample_polyline
 from trajwp.models.checkpoint import load_checkpoint, save_checkpoint
-from trajwp.models.config import EncoderConfig, TWPConfig
 from trajwp.models.instruction_encoder import PretrainedTextEncoder, WordTransformerEncoder
 from trajwp.models.navigator_config import TENConfig, TextConfig
 from trajwp.models.ten import TEN, GraphAwareSelfAttention
 from trajwp.models.trajectory_encoding import TrajectoryEncoder
 from trajwp.models.twp import TWP
-from trajwp.nav.metric_map import WorldFeatureMap
+from trajwp.nav.metric_map import MetricMap
 from trajwp.nav.nav_state import build_state, collate_states
-from trajwp.nav.navigator_agent import NavigatorAgent, navigator_policy
+from trajwp.nav.navigator import Navigator, navigator_policy
 from trajwp.nav.topo_map import TopologicalMap
-
-TINY_TWP = TWPConfig(
-    encoder=EncoderConfig(image_size=16, hidden=32, layers=1),
-    denoiser_width=32,
-    denoiser_layers=1,
-    location_embedding=16,
-)
 
 
 def tiny_ten(**fields) -> TENConfig:
@@ -55,7 +48,7 @@ def random_states(count: int, seed: int = 0) -> list[tuple[dict, str, np.ndarray
     out = []
     for i in range(count):
         topo = TopologicalMap()
-        metric = WorldFeatureMap(np.zeros(2), channels=6, extent=12.0)
+        metric = MetricMap(np.zeros(2), channels=6, extent=12.0)
         metric.sums[:] = rng.normal(size=metric.sums.shape).astype(np.float32)
         metric.counts[:] = 1.0
         position = np.zeros(2)
@@ -80,21 +73,33 @@ def batch_of(states) -> dict:
 
 
 def test_gasa_bias_is_the_affine_map_of_graph_distances_added_to_every_head():
-    torch.manual_seed(0)
-    attention = GraphAwareSelfAttention(hidden=8, heads=2, scale=30.0)
+    # Two 1-d heads (hidden 2), q = k = v = x and an identity output layer, so that head h attends over
+    # column h of x with logits x_ih·x_jh / sqrt(1) + bias_ij, bias = 2·d / 10 + 0.5.
+    attention = GraphAwareSelfAttention(hidden=2, heads=2, scale=10.0)
     with torch.no_grad():
+        attention.qkv.weight.copy_(torch.cat([torch.eye(2)] * 3))  # rows: q (heads 0, 1), k, v
+        attention.qkv.bias.zero_()
+        attention.out.weight.copy_(torch.eye(2))
+        attention.out.bias.zero_()
         attention.distance_affine.weight.fill_(2.0)
         attention.distance_affine.bias.fill_(0.5)
-    distance = torch.rand(1, 4, 4) * 20
-    torch.testing.assert_close(attention.distance_bias(distance), 2.0 * distance / 30.0 + 0.5)
-    x = torch.randn(1, 4, 8)
-    mask = torch.tensor([[True, True, True, False]])
-    out = attention(x, distance, mask)
-    q, k, v = attention.qkv(x).view(1, 4, 3, 2, 4).permute(2, 0, 3, 1, 4)
-    logits = q @ k.transpose(-1, -2) / 2.0 + (2.0 * distance / 30.0 + 0.5)[:, None]
-    logits = logits.masked_fill(~mask[:, None, None, :], -math.inf)
-    expected = attention.out((logits.softmax(-1) @ v).transpose(1, 2).reshape(1, 4, 8))
-    torch.testing.assert_close(out, expected, rtol=1e-5, atol=1e-5)
+    distance = torch.tensor([[[0.0, 5.0, 10.0], [5.0, 0.0, 10.0], [10.0, 10.0, 0.0]]])
+    # 2·0/10 + 0.5 = 0.5, 2·5/10 + 0.5 = 1.5, 2·10/10 + 0.5 = 2.5.
+    bias = torch.tensor([[[0.5, 1.5, 2.5], [1.5, 0.5, 2.5], [2.5, 2.5, 0.5]]])
+    torch.testing.assert_close(attention.distance_bias(distance), bias)
+    # Token 2 is padding: were it attended, its value 100 would swamp every output.
+    x = torch.tensor([[[1.0, 0.0], [0.0, 1.0], [100.0, 100.0]]])
+    mask = torch.tensor([[True, True, False]])
+    # Over the keys 0 and 1 the weights are sigmoid(logit_i0 - logit_i1), 1 - that; σ(1) = 0.7310586:
+    #   query 0, head 0: 1·1 + 0.5 = 1.5 vs 1·0 + 1.5 = 1.5  -> 1/2, 1/2 of values (1, 0) -> 0.5
+    #   query 0, head 1: 0 + 0.5 vs 0 + 1.5                  -> σ(-1), σ(1) of (0, 1)    -> σ(1)
+    #   query 1, head 0: 0 + 1.5 vs 0 + 0.5                  -> σ(1), σ(-1) of (1, 0)    -> σ(1)
+    #   query 1, head 1: 0 + 1.5 vs 1·1 + 0.5 = 1.5          -> 1/2, 1/2 of (0, 1)       -> 0.5
+    #   query 2 (its own row is computed too): 100 + 2.5 vs 0 + 2.5 in head 0, the mirror in head 1 -> 1, 1
+    sigmoid_1 = 1.0 / (1.0 + math.exp(-1.0))
+    expected = torch.tensor([[[0.5, sigmoid_1], [sigmoid_1, 0.5], [1.0, 1.0]]])
+    assert sigmoid_1 == pytest.approx(0.7310586)
+    torch.testing.assert_close(attention(x, distance, mask), expected, rtol=0, atol=1e-6)
 
 
 def test_attention_pooling_is_invariant_to_the_batch_order_and_to_padding():
@@ -200,12 +205,13 @@ def _free_port() -> int:
 
 def _one_step(rank: int, world: int, port: int, out: str) -> None:
     """One training step of a tiny TEN on 8 fixed states, as rank ``rank`` of ``world`` processes."""
-    from trajwp.train.navigator_training import NavigatorTrainConfig, _init_distributed, distributed_model, train_epoch
+    from trajwp.train.distributed import distributed_model, init_distributed
+    from trajwp.train.navigator_training import NavigatorTrainConfig, train_epoch
 
     if world > 1:
         os.environ.update(MASTER_ADDR="127.0.0.1", MASTER_PORT=str(port), WORLD_SIZE=str(world), RANK=str(rank))
     torch.set_num_threads(1)
-    ctx = _init_distributed("cpu")
+    ctx = init_distributed("cpu")
     torch.manual_seed(0)
     ten = TEN(tiny_ten())
     model = distributed_model(ten) if world > 1 else ten
@@ -236,7 +242,7 @@ def test_ddp_with_two_processes_takes_the_same_step_as_one_process_on_the_global
 # -- overfitting: the whole agent on a handful of episodes ----------------------------------------
 
 
-class ShortestPathProposals(NavigatorAgent):
+class ShortestPathProposals(Navigator):
     """Candidates: the next 2 m of the shortest path to the goal, and straight distractors left, right
     and behind (privileged: for the overfit test only)."""
 
@@ -261,7 +267,7 @@ class ShortestPathProposals(NavigatorAgent):
 
 @pytest.mark.slow
 def test_the_navigator_overfits_a_handful_of_episodes_to_success_rate_one(small_dataset):
-    from trajwp.eval.harness import EvalConfig, make_simulator, run_episode
+    from trajwp.nav.episode_runner import make_simulator, run_episode
     from trajwp.sim.episodes import read_split, resolve_scene
     from trajwp.train.navigator_training import NavigatorTrainConfig, train_epoch
 
@@ -269,7 +275,7 @@ def test_the_navigator_overfits_a_handful_of_episodes_to_success_rate_one(small_
     data, _ = small_dataset
     split = read_split(Path(data) / "train" / "train.json.gz")
     episodes = split.episodes[:3]
-    sim = make_simulator(resolve_scene(episodes[0].scene_id, Path(data), 0), EvalConfig(resolution=32))
+    sim = make_simulator(resolve_scene(episodes[0].scene_id, Path(data), 0), resolution=32)
     twp = TWP(TINY_TWP).eval()
     ten = TEN(
         tiny_ten(
@@ -282,7 +288,7 @@ def test_the_navigator_overfits_a_handful_of_episodes_to_success_rate_one(small_
     for episode in episodes:
         expert = ShortestPathProposals(
             twp,
-            lambda state, agent: int(state["target"]),
+            lambda state, instruction, tokens: int(state["target"]),
             vocab=split.vocab,
             map_grid=5,
             record=True,

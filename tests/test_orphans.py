@@ -14,8 +14,7 @@ from pathlib import Path
 import pytest
 import yaml
 
-from test_navigator_cli import TINY_RUN
-from test_navigator_model import TINY_TWP
+from tiny_configs import TINY_RUN, TINY_TWP
 from trajwp.models.checkpoint import save_checkpoint
 from trajwp.models.twp import TWP
 from trajwp.processes import descendant_pids

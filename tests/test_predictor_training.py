@@ -10,18 +10,17 @@ import numpy as np
 import pytest
 import torch
 
+from tiny_configs import CWP_TINY, QUICK
 from trajwp.errors import TrajwpError
 from trajwp.eval.predictor_eval import evaluate_predictor
 from trajwp.eval.predictor_metrics import PredictorMetrics, chamfer_and_hausdorff
 from trajwp.geometry.polyline import straight_line_path
 from trajwp.models.checkpoint import load_checkpoint
-from trajwp.models.config import CWPConfig, EncoderConfig, TWPConfig
+from trajwp.models.predictor_config import EncoderConfig, TWPConfig
 from trajwp.train.predictor_training import TrainConfig, train_predictor
 
 ENCODER = EncoderConfig(image_size=16, hidden=32, layers=1, heads=2)
 TWP_TINY = TWPConfig(encoder=ENCODER, denoiser_width=32, denoiser_layers=1)
-CWP_TINY = CWPConfig(encoder=EncoderConfig(rgb="none", image_size=16, hidden=32, layers=1, heads=2))
-QUICK = TrainConfig(epochs=2, batch_size=8, val_samples=8, calibration_samples=16, warmup_steps=2)
 
 
 def test_chamfer_and_hausdorff_known_answer_and_symmetry():
@@ -262,11 +261,12 @@ def test_path_shape_known_answers_and_the_reach_of_a_waypoint():
 
 
 def test_stage_two_on_cached_features_is_the_joint_loss_with_a_frozen_encoder():
-    from test_models import TINY, tiny_batch
+    from tiny_configs import TINY
+    from trajwp.data.shard_dataset import synthetic_batch
     from trajwp.models.twp import TWP
 
     model = TWP(TINY).train()
-    batch = tiny_batch(batch=3)
+    batch = synthetic_batch(batch=3)
     joint = model.losses(batch, torch.Generator().manual_seed(5))["diffusion"]
     with torch.no_grad():
         cached = model.encoder(batch["rgb"], batch["depth"])

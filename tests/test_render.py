@@ -71,8 +71,8 @@ def test_depth_is_clipped_and_misses_read_zero():
 
 
 def test_rays_that_hit_nothing_read_zero_depth():
-    from trajwp.sim.builder import SceneBuilder
-    from trajwp.sim.furniture import quad_mesh
+    from trajwp.world.builder import SceneBuilder
+    from trajwp.world.furniture import quad_mesh
 
     builder = SceneBuilder()
     builder.add("floor", None, [quad_mesh(-3.0, -3.0, 3.0, 3.0, 0.0, up=True)])

@@ -16,9 +16,7 @@ import torch
 import yaml
 from safetensors.torch import load_file
 
-from test_navigator_cli import TINY_RUN
-from test_navigator_model import TINY_TWP
-from test_predictor_training import CWP_TINY, QUICK
+from tiny_configs import CWP_TINY, QUICK, TINY_RUN, TINY_TWP
 from trajwp.cli.main import main
 from trajwp.models.checkpoint import save_checkpoint
 from trajwp.models.twp import TWP

@@ -8,9 +8,9 @@ import trimesh
 
 from trajwp.errors import SceneError
 from trajwp.sim.pathfinder import PathFinder
-from trajwp.sim.procedural import ApartmentConfig, generate_apartment
 from trajwp.sim.scene_io import load_mesh, load_scene, save_scene
 from trajwp.sim.semantics import FURNITURE_CATEGORIES, ROOM_TYPES
+from trajwp.world.procedural import ApartmentConfig, generate_apartment
 
 GENERATOR_SEEDS = range(12)
 

@@ -14,7 +14,8 @@ from safetensors.torch import load_file
 from trajwp.cli.main import main
 from trajwp.eval.harness import EvalConfig, evaluate
 from trajwp.models.checkpoint import load_checkpoint
-from trajwp.pipeline.shipped import MODELS, SHIPPED_DIR, SHIPPED_DIR_VARIABLE, ship_reproduction
+from trajwp.models.shipped import MODELS, SHIPPED_DIR, SHIPPED_DIR_VARIABLE
+from trajwp.pipeline.ship import ship_reproduction
 from trajwp.run_folder import file_digest
 
 pytestmark = pytest.mark.slow
@@ -108,7 +109,7 @@ def test_the_repositorys_checkpoints_and_the_demo(tmp_path, capsys):
 
 def test_shipped_name_references_resolve_inside_the_shipped_folder_only(monkeypatch, tmp_path):
     from trajwp.errors import TrajwpError
-    from trajwp.pipeline.shipped import resolve_checkpoint, shipped_names
+    from trajwp.models.shipped import resolve_checkpoint, shipped_names
 
     for name in ("twp", "cwp_depth", "large/twp"):
         (tmp_path / name).mkdir(parents=True)
@@ -127,7 +128,8 @@ def test_shipped_name_references_resolve_inside_the_shipped_folder_only(monkeypa
 
 def test_ship_predictors_writes_a_named_set_that_a_new_ship_keeps(shipped_tiny, monkeypatch, tmp_path):
     from trajwp.errors import TrajwpError
-    from trajwp.pipeline.shipped import resolve_checkpoint, ship_predictors
+    from trajwp.models.shipped import resolve_checkpoint
+    from trajwp.pipeline.ship import ship_predictors
 
     run, _, _ = shipped_tiny
     target = tmp_path / "shipped"

@@ -74,7 +74,7 @@ def test_the_cache_is_built_atomically_and_anew_when_the_shards_change(shards, m
 
 
 def test_training_on_the_cache_is_training_on_the_shards(shards, tmp_path):
-    from trajwp.models.config import CWPConfig, EncoderConfig
+    from trajwp.models.predictor_config import CWPConfig, EncoderConfig
     from trajwp.train.predictor_training import TrainConfig, train_predictor
 
     model = CWPConfig(encoder=EncoderConfig(rgb="none", image_size=32, hidden=32, layers=1, heads=2))  # no resize
@@ -88,7 +88,7 @@ def test_training_on_the_cache_is_training_on_the_shards(shards, tmp_path):
 def test_a_cache_at_the_encoders_size_holds_the_views_as_the_encoders_resize_them(shards):
     import torch
 
-    from test_models import TINY
+    from tiny_configs import TINY
     from trajwp.models.encoders import area_resize
     from trajwp.models.twp import TWP
 

@@ -1,8 +1,9 @@
-"""Writing files so that a crash never leaves a half-written one (write beside it, then rename), and the
-checks that an output path can be written before any work is done."""
+"""File helpers: writing files so that a crash never leaves a half-written one (write beside it, then
+rename), the checks that an output path can be written before any work is done, and a file's sha256."""
 
 from __future__ import annotations
 
+import hashlib
 import os
 import re
 import shutil
@@ -175,3 +176,12 @@ def ensure_output_file(path: str | os.PathLike[str], what: str = "--out", suffix
         raise TrajwpError(f"{what} must end in {' or '.join(suffixes)}, got {file}")
     ensure_folder(file.parent, f"{what} {file}: its folder")
     return file
+
+
+def sha256_of(path: str | os.PathLike[str]) -> str:
+    """The sha256 of a file's bytes, read 1 MiB at a time (hex)."""
+    digest = hashlib.sha256()
+    with open(path, "rb") as handle:
+        for block in iter(lambda: handle.read(1 << 20), b""):
+            digest.update(block)
+    return digest.hexdigest()

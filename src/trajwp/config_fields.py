@@ -10,6 +10,7 @@ Where a file is involved, :func:`config_in_file` prefixes its path to the messag
 from __future__ import annotations
 
 import dataclasses
+import json
 import math
 import types
 import typing
@@ -132,3 +133,8 @@ def config_in_file(path: str | Path | None) -> Iterator[None]:
         if path is None or str(exc).startswith(str(path)):
             raise
         raise TrajwpError(f"{path}: {exc}") from exc
+
+
+def config_to_json(config: Any) -> dict[str, Any]:
+    """A config as its JSON reads back (tuples as lists), so a saved one compares equal to it."""
+    return json.loads(json.dumps(dataclasses.asdict(config)))

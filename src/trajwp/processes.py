@@ -58,13 +58,40 @@ def _start_worker(parent_pid: int, initializer_payload: bytes) -> None:
     """A worker's first act: tie it to its parent, then unpickle and run the pool's initializer.
 
     The initializer and its arguments travel as pickled bytes so that the spawned interpreter imports
-    nothing heavy (torch, the rollout modules) before :func:`die_with_parent`: unpickling a function
+    nothing heavy (torch, the navigator's modules) before :func:`die_with_parent`: unpickling a function
     imports its module, which takes seconds on a busy machine, and a parent killed meanwhile would leave
     the worker running until that import ends."""
     die_with_parent(parent_pid)
     initializer, initargs = pickle.loads(initializer_payload)
     if initializer is not None:
         initializer(*initargs)
+
+
+def _terminate_workers(pool: ProcessPoolExecutor) -> None:
+    """Terminate a pool's workers and wait for the pool to wind down, abandoning the tasks they run: the
+    pool's own exit would wait for each of them to end (minutes, for a navigator on CPU)."""
+    for _ in range(3):  # the pool may be replacing a worker while its table is copied
+        try:
+            processes = list((getattr(pool, "_processes", None) or {}).values())
+            break
+        except RuntimeError:
+            processes = []
+    for process in processes:
+        if process.is_alive():
+            process.terminate()
+    pool.shutdown(wait=True, cancel_futures=True)
+
+
+class _WorkerPool(ProcessPoolExecutor):
+    """A process pool whose ``with`` block, left by an exception (an error, an interrupt, a SIGTERM
+    raised by :func:`ends_on_sigterm`, a reader that stopped), terminates its workers at once instead of
+    waiting for their tasks."""
+
+    def __exit__(self, kind, value, traceback):
+        if kind is not None:
+            _terminate_workers(self)
+            return False
+        return super().__exit__(kind, value, traceback)
 
 
 def worker_pool(
@@ -80,12 +107,47 @@ def worker_pool(
         start_method: "spawn" (the default: a parent that already ran torch deadlocks forked workers) or
             "fork" (faster to start, for pure-numpy work).
     """
-    return ProcessPoolExecutor(
+    return _WorkerPool(
         max_workers=workers,
         mp_context=multiprocessing.get_context(start_method),
         initializer=_start_worker,
         initargs=(os.getpid(), pickle.dumps((initializer, initargs))),
     )
+
+
+class _Terminated(BaseException):
+    """SIGTERM, raised in the main thread by :func:`ends_on_sigterm`'s handler."""
+
+
+@contextmanager
+def ends_on_sigterm() -> Iterator[None]:
+    """A SIGTERM in the block (where it has its default action) is raised as :class:`_Terminated` in the
+    main thread, so that a :func:`worker_pool` block takes its pool down in order (the workers terminated, the
+    queues' semaphores released) before the process ends as SIGTERM ends one. Without this, the workers
+    died by ``SIGKILL`` with their parent and the resource tracker warned of leaked semaphores."""
+    main = threading.current_thread() is threading.main_thread()
+    if not main or signal.getsignal(signal.SIGTERM) not in (signal.SIG_DFL, None):
+        yield
+        return
+    owner = os.getpid()
+
+    def on_sigterm(signum: int, frame: Any) -> None:
+        if os.getpid() != owner:  # a forked child, which inherited the handler: end as SIGTERM ends one
+            signal.signal(signum, signal.SIG_DFL)
+            os.kill(os.getpid(), signum)
+            return
+        signal.signal(signum, signal.SIG_IGN)  # one is enough: the shutdown is not interrupted again
+        raise _Terminated
+
+    signal.signal(signal.SIGTERM, on_sigterm)
+    try:
+        yield
+    except _Terminated:
+        signal.signal(signal.SIGTERM, signal.SIG_DFL)
+        os.kill(os.getpid(), signal.SIGTERM)
+        raise
+    finally:
+        signal.signal(signal.SIGTERM, signal.SIG_DFL)
 
 
 def descendant_pids(pid: int | None = None) -> list[int]:

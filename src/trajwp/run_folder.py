@@ -32,7 +32,7 @@ from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
-from trajwp.atomic import ensure_folder, write_bytes_atomic
+from trajwp.atomic import ensure_folder, sha256_of, write_bytes_atomic
 from trajwp.errors import TrajwpError
 
 logger = logging.getLogger(__name__)
@@ -122,8 +122,6 @@ def _remove_unused(folder: Path, made: list[Path], scaffolding: Collection[str])
 
 def file_digest(path: str | os.PathLike[str]) -> str:
     """The sha256 of a file, or "missing"."""
-    from trajwp.data.shards import sha256_of
-
     path = Path(path)
     return sha256_of(path) if path.is_file() else "missing"
 

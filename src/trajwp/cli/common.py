@@ -90,7 +90,7 @@ def add_scene_arguments(parser: argparse.ArgumentParser) -> None:
 
 def add_style_arguments(parser: argparse.ArgumentParser) -> None:
     """The procedural apartments' style and clutter."""
-    from trajwp.sim.procedural import STYLES
+    from trajwp.world.procedural import STYLES
 
     parser.add_argument(
         "--style",
@@ -109,7 +109,7 @@ def add_style_arguments(parser: argparse.ArgumentParser) -> None:
 
 def apartment_config(args: argparse.Namespace):
     """The :class:`ApartmentConfig` of ``--style`` / ``--clutter-density``."""
-    from trajwp.sim.procedural import ApartmentConfig
+    from trajwp.world.procedural import ApartmentConfig
 
     return ApartmentConfig.preset(args.style, args.clutter_density)
 

@@ -75,7 +75,7 @@ def _agent_demo(args: argparse.Namespace) -> int:
 
     from trajwp.data.dataset import DatasetConfig, generate_dataset, generated_with
     from trajwp.eval.harness import EvalConfig, evaluate
-    from trajwp.pipeline.shipped import PROVENANCE_FILE, shipped_dir, shipped_folder
+    from trajwp.models.shipped import PROVENANCE_FILE, shipped_dir, shipped_folder
     from trajwp.report.html_report import write_report
 
     out = ensure_folder(args.out)
@@ -146,9 +146,9 @@ def _oracle_demo(args: argparse.Namespace) -> int:
     from trajwp.sim.config import CameraConfig
     from trajwp.sim.embedded import EmbeddedSimulator
     from trajwp.sim.oracle import ShortestPathFollower
-    from trajwp.sim.procedural import generate_apartment
     from trajwp.sim.scene_io import save_scene
     from trajwp.viz.topdown import draw_topdown, panorama_strip, save_figure
+    from trajwp.world.procedural import generate_apartment
 
     scene = generate_apartment(seed)
     sim = EmbeddedSimulator(scene, camera=CameraConfig(resolution=args.resolution))

@@ -144,7 +144,7 @@ def cmd_eval_predictor(args: argparse.Namespace) -> int:
 def cmd_benchmark(args: argparse.Namespace) -> int:
     from trajwp.errors import TrajwpError
     from trajwp.eval.predictor_benchmark import predictor_benchmark
-    from trajwp.pipeline.shipped import resolve_checkpoint
+    from trajwp.models.shipped import resolve_checkpoint
 
     ensure_folder(args.out)
     baselines = {}
@@ -185,14 +185,14 @@ def cmd_benchmark(args: argparse.Namespace) -> int:
 def cmd_benchmark_nav(args: argparse.Namespace) -> int:
     from trajwp.errors import TrajwpError
     from trajwp.eval.nav_benchmark import nav_benchmark
-    from trajwp.nav.agents import NAVIGATOR_AGENTS
+    from trajwp.nav.policies import NAVIGATOR_POLICIES
 
     ensure_folder(args.out)
     agents = {}
     for item in args.agent:
         name, sep, run = item.partition("=")
-        if not sep or name not in NAVIGATOR_AGENTS:
-            raise TrajwpError(f"--agent {item!r}: expected NAME=RUN with NAME one of {', '.join(NAVIGATOR_AGENTS)}")
+        if not sep or name not in NAVIGATOR_POLICIES:
+            raise TrajwpError(f"--agent {item!r}: expected NAME=RUN with NAME one of {', '.join(NAVIGATOR_POLICIES)}")
         agents[name] = run
     bar = progress(total=None, desc="benchmark nav", unit="run")
 

@@ -106,7 +106,8 @@ def cmd_report(args: argparse.Namespace) -> int:
 
 
 def cmd_ship(args: argparse.Namespace) -> int:
-    from trajwp.pipeline.shipped import SHIPPED_DIR, ship_reproduction
+    from trajwp.models.shipped import SHIPPED_DIR
+    from trajwp.pipeline.ship import ship_reproduction
 
     target = args.to or SHIPPED_DIR
     provenance = ship_reproduction(args.run, target, args.half)

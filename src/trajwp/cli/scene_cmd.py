@@ -139,13 +139,13 @@ def _place(pathfinder, point: list[float], snap: bool, what: str) -> np.ndarray:
 
 
 def cmd_generate(args: argparse.Namespace) -> int:
-    from trajwp.sim.procedural import generate_apartment
     from trajwp.sim.scene_io import save_scene
+    from trajwp.world.procedural import generate_apartment
 
     ensure_folder(args.out)
     start = time.perf_counter()
     if args.stairs:
-        from trajwp.sim.two_storey import generate_two_storey
+        from trajwp.world.two_storey import generate_two_storey
 
         kind = None if args.stairs == "any" else args.stairs
         scene = generate_two_storey(args.seed, apartment_config(args), kind=kind)

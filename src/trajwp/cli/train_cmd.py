@@ -45,7 +45,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 def cmd_train(args: argparse.Namespace) -> int:
     from trajwp.config_fields import config_from_json, config_in_file
-    from trajwp.models.checkpoint import config_class
+    from trajwp.models.factory import config_class
     from trajwp.train.predictor_training import TrainConfig, train_predictor
 
     sections = read_config_file(args.config, ("model", "train")) if args.config else {}
@@ -93,7 +93,7 @@ def register_ten(commands: argparse._SubParsersAction) -> None:
             "Stage 1 caches the teacher's decisions on the train episodes (OUT/cache/expert) and trains on them; "
             "stage 2 runs DAgger rounds. OUT/model.safetensors + OUT/config.json + OUT/trainer.pt after every epoch, "
             "OUT/log.csv; --resume continues a killed run. --config takes YAML or JSON with 'model:' (TENConfig "
-            "fields), 'train:' (NavigatorTrainConfig) and 'agent:' (NavigatorAgentConfig). Several processes: "
+            "fields), 'train:' (NavigatorTrainConfig) and 'agent:' (NavigatorActingConfig). Several processes: "
             "torchrun --nproc_per_node 2 -m trajwp.cli.main train ten ..."
         ),
     )
@@ -114,7 +114,9 @@ def register_ten(commands: argparse._SubParsersAction) -> None:
     ten.add_argument(
         "--val-episodes", type=int_at_least(0), default=None, help="val_unseen episodes navigated per epoch"
     )
-    ten.add_argument("--workers", type=int_at_least(1), default=None, help="rollout processes")
+    ten.add_argument(
+        "--workers", type=int_at_least(1), default=None, help="processes running the decision cache's episodes"
+    )
     ten.add_argument("--device", choices=("cpu", "cuda"), default=None)
     ten.add_argument("--seed", type=seed_value, default=None)
     ten.add_argument(
@@ -130,7 +132,7 @@ def register_ten(commands: argparse._SubParsersAction) -> None:
 def cmd_train_ten(args: argparse.Namespace) -> int:
     from trajwp.config_fields import config_from_json, config_in_file
     from trajwp.models.navigator_config import TENConfig
-    from trajwp.nav.navigator_agent import NavigatorAgentConfig
+    from trajwp.nav.navigator import NavigatorActingConfig
     from trajwp.train.navigator_training import NavigatorTrainConfig, train_navigator
     from trajwp.train.run_files import environment_count
 
@@ -167,7 +169,7 @@ def cmd_train_ten(args: argparse.Namespace) -> int:
         configs = (
             config_from_json(TENConfig, model_fields, "model"),
             config_from_json(NavigatorTrainConfig, train_fields, "train"),
-            config_from_json(NavigatorAgentConfig, agent_fields, "agent"),
+            config_from_json(NavigatorActingConfig, agent_fields, "agent"),
         )
     row = train_navigator(
         args.data,

@@ -147,7 +147,7 @@ def cmd_tsdf(args: argparse.Namespace) -> int:
     from trajwp.data.shard_dataset import TWPShardDataset
     from trajwp.errors import TrajwpError
     from trajwp.viz.topdown import save_figure
-    from trajwp.viz.tsdf import draw_tsdf
+    from trajwp.viz.tsdf_figure import draw_tsdf
 
     ensure_output_file(args.out, suffixes=(".png",))
     dataset = TWPShardDataset(args.shards)
@@ -164,7 +164,7 @@ def cmd_tsdf(args: argparse.Namespace) -> int:
 
 
 def cmd_candidates(args: argparse.Namespace) -> int:
-    from trajwp.pipeline.shipped import resolve_checkpoint
+    from trajwp.models.shipped import resolve_checkpoint
     from trajwp.viz.candidates import candidates_figure
     from trajwp.viz.topdown import save_figure
 

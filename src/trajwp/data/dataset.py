@@ -29,16 +29,16 @@ import numpy as np
 from trajwp.atomic import write_bytes_atomic
 from trajwp.data.connectivity import GraphConfig, build_connectivity_graph
 from trajwp.data.episode_generation import GeneratedPath, generate_paths
-from trajwp.data.instructions import INSTRUCTIONS_VERSION
+from trajwp.data.instructions.phrases import INSTRUCTIONS_VERSION
 from trajwp.errors import SceneError, require, require_finite_fields, require_seed
 from trajwp.processes import worker_pool
 from trajwp.sim.config import AgentConfig
 from trajwp.sim.episodes import Episode, GroundTruth, InstructionVocab, write_ground_truth, write_split
 from trajwp.sim.navigable_space import build_pathfinder
-from trajwp.sim.procedural import CLUTTERED_VERSION, GENERATOR_VERSION, ApartmentConfig, generate_apartment
 from trajwp.sim.scene import Scene
 from trajwp.sim.scene_io import save_scene
-from trajwp.sim.two_storey import generate_two_storey
+from trajwp.world.procedural import CLUTTERED_VERSION, GENERATOR_VERSION, ApartmentConfig, generate_apartment
+from trajwp.world.two_storey import generate_two_storey
 
 logger = logging.getLogger(__name__)
 
@@ -67,7 +67,7 @@ class DatasetConfig:
         episodes_per_scene: train episodes per train scene and val_unseen episodes per held-out scene.
         val_seen_per_scene: val_seen episodes per train scene.
         seed: the seed every scene and episode derives from.
-        two_storey_share: the share of scenes that are two-storey homes (:mod:`trajwp.sim.two_storey`),
+        two_storey_share: the share of scenes that are two-storey homes (:mod:`trajwp.world.two_storey`),
             drawn per scene from the seed (the other scenes are the same as without them); None takes
             the style's: 0.6 for ``cluttered`` (MP3D: 63 of its 90 scans span floors; 10 % of the
             episodes then change floor, R2R-CE's train 8.5 % and val_unseen 14.2 %), 0 for ``clean``

@@ -18,7 +18,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from trajwp.data.connectivity import ConnectivityGraph
-from trajwp.data.instructions import InstructionGenerator
+from trajwp.data.instructions.generator import InstructionGenerator
 from trajwp.errors import require, require_finite_fields
 from trajwp.geometry import quaternion_from_heading
 from trajwp.sim.agent import Action, Agent

@@ -115,3 +115,22 @@ def collate_samples(batch: list[dict[str, torch.Tensor]]) -> dict[str, Any]:
         out[name] = padded
     out["waypoint_mask"] = torch.arange(longest)[None, :] < torch.tensor(counts)[:, None]
     return out
+
+
+def synthetic_batch(batch: int = 2, waypoints: int = 3, resolution: int = 16, seed: int = 0) -> dict[str, torch.Tensor]:
+    """A random batch in the layout :func:`collate_samples` gives, with the fields TWP's losses read:
+    ``batch`` panoramas of 12 views at ``resolution``², a 128² TSDF, the 120 × 12 prior heatmap and
+    ``waypoints`` full trajectories (all valid, all 12 points filled) per sample; seeded, for tests and
+    benchmarks that need no shards."""
+    g = torch.Generator().manual_seed(seed)
+    return {
+        "rgb": torch.randint(0, 255, (batch, 12, resolution, resolution, 3), dtype=torch.uint8, generator=g),
+        "depth": torch.rand((batch, 12, resolution, resolution), generator=g) * 5,
+        "tsdf": torch.rand((batch, 128, 128), generator=g) - 0.2,
+        "heatmap": torch.rand((batch, 120, 12), generator=g),
+        "waypoint_mask": torch.ones((batch, waypoints), dtype=torch.bool),
+        "filled": torch.full((batch, waypoints), 12, dtype=torch.int16),
+        "adjusted": torch.randn((batch, waypoints, 12, 2), generator=g) * 0.1,
+        "direction_bin": torch.randint(0, 120, (batch, waypoints), generator=g).to(torch.int16),
+        "steps": torch.randint(1, 13, (batch, waypoints), generator=g).to(torch.int16),
+    }

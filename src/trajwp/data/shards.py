@@ -14,7 +14,6 @@ owning rows ``waypoint_offsets[i] : waypoint_offsets[i + 1]``.
 
 from __future__ import annotations
 
-import hashlib
 import json
 import os
 import signal
@@ -28,7 +27,7 @@ from typing import Any
 
 import numpy as np
 
-from trajwp.atomic import naming, remove_orphaned_temp_files, write_bytes_atomic
+from trajwp.atomic import naming, remove_orphaned_temp_files, sha256_of, write_bytes_atomic
 from trajwp.data.twp_samples import TRAJECTORY_FIELDS, SourceSample
 from trajwp.errors import TrajwpError
 
@@ -56,14 +55,6 @@ class ShardError(TrajwpError):
 
 def shard_file_name(scene_name: str) -> str:
     return f"{scene_name}.zarr.zip"
-
-
-def sha256_of(path: Path) -> str:
-    digest = hashlib.sha256()
-    with open(path, "rb") as handle:
-        for block in iter(lambda: handle.read(1 << 20), b""):
-            digest.update(block)
-    return digest.hexdigest()
 
 
 TEMP_PATTERN = r"\..+\.zarr\.zip\.(?P<pid>\d+)\.tmp"  # a shard being written: .NAME.zarr.zip.<pid>.tmp

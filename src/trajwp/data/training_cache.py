@@ -39,9 +39,9 @@ import numpy as np
 import torch
 from torch.utils.data import Dataset
 
-from trajwp.atomic import umask
+from trajwp.atomic import sha256_of, umask
 from trajwp.data.shard_dataset import TWPShardDataset, require_collect_config
-from trajwp.data.shards import INDEX_FILE, SAMPLE_FIELDS, ShardError, ShardIndex, sha256_of
+from trajwp.data.shards import INDEX_FILE, SAMPLE_FIELDS, ShardError, ShardIndex
 from trajwp.data.twp_samples import TRAJECTORY_FIELDS
 from trajwp.models.encoders import area_resize
 

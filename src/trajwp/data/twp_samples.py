@@ -38,7 +38,7 @@ from trajwp.geometry.polar import (
 )
 from trajwp.geometry.polyline import polyline_length
 from trajwp.geometry.tsdf import LocalTSDF, TSDFConfig, build_tsdf
-from trajwp.models.config import MAX_HORIZON
+from trajwp.models.predictor_config import MAX_HORIZON
 from trajwp.sim.config import CameraConfig
 from trajwp.sim.navigable_space import is_layered
 from trajwp.sim.pathfinder import PathFinder

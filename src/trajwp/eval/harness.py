@@ -6,7 +6,7 @@ episodes in flight, and a rerun skips the episodes the file already has (a torn 
 ``RUN/summary.json`` holds the means. Episodes of one scene share a simulator in each worker process.
 
 An episode's result does not depend on where it runs (this process, which worker, how many workers, Ray):
-a navigator agent's torch work runs on :data:`EPISODE_THREADS` CPU threads (:func:`episode_threads`;
+a navigator agent's torch work runs on one CPU thread (:func:`trajwp.nav.episode_runner.episode_threads`;
 torch's CPU reductions and matrix products split their sums by the thread count, so two counts give
 results that differ in the last bits, and then in the actions) and from the episode's own random state,
 so ``--workers 1`` and ``--workers 2`` write the same rows, and a run extended with another count is
@@ -19,11 +19,8 @@ import json
 import logging
 import math
 import os
-import signal
-import threading
 from collections.abc import Callable, Iterator
 from concurrent.futures import as_completed
-from contextlib import contextmanager
 from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 from typing import Any
@@ -32,19 +29,25 @@ import numpy as np
 
 from trajwp.atomic import write_bytes_atomic
 from trajwp.data.subsets import evenly_spaced
-from trajwp.errors import NavigationError, require, require_finite_fields, require_seed
-from trajwp.eval.nav_metrics import mean_metrics, run_metrics
-from trajwp.nav.agents import NAVIGATOR_AGENTS, make_agent
-from trajwp.processes import ray_tasks, worker_pool
+from trajwp.errors import require, require_finite_fields, require_seed
+from trajwp.nav.episode_runner import (
+    BACKENDS,
+    EPISODE_THREADS,
+    UnrunnableEpisode,
+    make_simulator,
+    run_episode,
+    seeded_episode,
+)
+from trajwp.nav.policies import NAVIGATOR_POLICIES, make_policy
+from trajwp.processes import ends_on_sigterm, ray_tasks, worker_pool
 from trajwp.run_folder import claim_run, file_digest, locked_run
 from trajwp.sim.config import CameraConfig
 from trajwp.sim.episodes import Episode, EpisodeError, EpisodeSplit, GroundTruth, read_split, resolve_scenes
-from trajwp.sim.observation import observe_lazily
+from trajwp.sim.measures import mean_metrics
 from trajwp.sim.protocol import Simulator
 
 logger = logging.getLogger(__name__)
 
-BACKENDS = ("embedded", "habitat")
 RESULT_FILES = ("episodes.jsonl", "summary.json")
 
 
@@ -53,7 +56,7 @@ class EvalConfig:
     """How to run an evaluation.
 
     Attributes:
-        agent: the agent's name (see ``trajwp.nav.agents.AGENTS``).
+        agent: the ``--agent`` name of the navigation policy (see ``trajwp.nav.policies.POLICY_NAMES``).
         resolution: panorama image side, pixels.
         success_inclusive: count a stop at exactly 3.0 m as a success (ETPNav's <=) instead of VLN-CE's <.
         backend: "embedded" or "habitat".
@@ -79,108 +82,7 @@ class EvalConfig:
             raise EpisodeError(f"unknown backend {self.backend!r} (choose from: {', '.join(BACKENDS)})")
 
 
-def make_simulator(scene_path: Path, cfg: EvalConfig) -> Simulator:
-    """The simulator of a scene for an evaluation's backend and resolution (also what training rolls out in)."""
-    camera = CameraConfig(resolution=cfg.resolution)
-    if cfg.backend == "habitat":
-        try:
-            from trajwp.sim.habitat import HabitatSimulator
-        except ImportError as exc:
-            raise EpisodeError(f"--backend habitat: {exc}") from exc
-
-        return HabitatSimulator(scene_path, camera=camera)
-    from trajwp.sim.embedded import EmbeddedSimulator
-    from trajwp.sim.scene_io import load_episode_scene
-
-    return EmbeddedSimulator(load_episode_scene(scene_path), camera=camera)
-
-
-def observe(sim: Simulator, episode: Episode) -> dict[str, Any]:
-    """The observation dict an agent acts on: the simulator's (the panorama rendered when first read),
-    plus ``instruction_tokens`` (200,) int."""
-    observation = observe_lazily(sim, episode.instruction_text)
-    observation["instruction_tokens"] = np.asarray(episode.instruction_tokens, dtype=np.int64)
-    return observation
-
-
-class UnrunnableEpisode(EpisodeError):
-    """One episode that cannot be run on this backend's navigable space (its start or goal is off it):
-    that episode's error, which an evaluation skips (named in a warning and in ``summary.json``)."""
-
-
-def run_episode(
-    sim: Simulator, agent, episode: Episode, truth: GroundTruth | None, inclusive: bool = False
-) -> dict[str, Any]:
-    """One episode: the agent acts until STOP or the step limit; returns its result row.
-
-    Raises:
-        UnrunnableEpisode: the goal or the start is off the navigable space, or the simulator refuses
-            the start (either backend's ``reset`` raises NavigationError).
-    """
-    pf = sim.pathfinder
-    goal = episode.goal_position
-    if not pf.is_navigable(goal):
-        raise UnrunnableEpisode(
-            f"episode {episode.episode_id}: goal {np.round(goal, 3).tolist()} is off the navigable space"
-        )
-    start = np.asarray(episode.start_position)
-    if not pf.is_navigable(start):
-        raise UnrunnableEpisode(
-            f"episode {episode.episode_id}: start_position {np.round(start, 3).tolist()} is off the navigable space"
-        )
-    try:
-        sim.reset(start, episode.start_heading)
-    except NavigationError as exc:
-        raise UnrunnableEpisode(f"episode {episode.episode_id}: {exc}") from exc
-    agent.reset(episode, sim)
-    actions: list[Any] = []
-    collided: list[bool] = []
-    while not sim.done:
-        output = agent.act(observe(sim, episode))
-        if isinstance(output, (int, np.integer)):
-            collided.append(sim.step(int(output)))
-            actions.append(int(output))
-        else:
-            points = np.asarray(output, dtype=np.float64)
-            result = sim.move_along(points)
-            collided.extend([True] * result.collisions + [False] * (result.steps - result.collisions))
-            actions.append({"trajectory": points.round(4).tolist()})
-    called_stop = bool(actions) and actions[-1] == 0
-    metrics = run_metrics(sim, episode, called_stop, collided, truth.locations if truth else None, inclusive)
-    return {
-        "episode_id": episode.episode_id,
-        "scene_id": episode.scene_id,
-        **metrics.to_json(),
-        "called_stop": called_stop,
-        "collisions": int(sum(collided)),
-        "path": np.asarray(sim.path).round(4).tolist(),
-        "actions": actions,
-    } | ({"decisions": agent.decision_log} if hasattr(agent, "decision_log") else {})
-
-
 _WORKER_SIMS: dict[tuple[str, str, int], Simulator] = {}  # (scene, backend, resolution)
-
-EPISODE_THREADS = 1  # torch CPU threads of an episode's model work, wherever it runs
-
-
-@contextmanager
-def episode_threads(threads: int = EPISODE_THREADS) -> Iterator[None]:
-    """Run the block's torch work on ``threads`` CPU threads, and restore the process's count after.
-
-    Every episode of a torch agent runs under it, in the calling process as in a worker (evaluation, and
-    the training's rollouts): the same count wherever an episode runs is what makes its floats the same.
-    One thread, since a worker pool already spreads the episodes over the cores; it also makes the result
-    independent of the machine's core count."""
-    import torch
-
-    before = torch.get_num_threads()
-    if before != threads:
-        torch.set_num_threads(threads)
-    try:
-        yield
-    finally:
-        if torch.get_num_threads() != before:
-            torch.set_num_threads(before)
 
 
 def _init_worker(uses_torch: bool, threads: int) -> None:
@@ -198,8 +100,8 @@ def _run_in_worker(
     sim = _WORKER_SIMS.get(key)
     if sim is None:
         _WORKER_SIMS.clear()  # one scene at a time per worker
-        sim = _WORKER_SIMS[key] = make_simulator(Path(scene_path), cfg)
-    agent = make_agent(
+        sim = _WORKER_SIMS[key] = make_simulator(Path(scene_path), cfg.backend, cfg.resolution)
+    policy = make_policy(
         cfg.agent,
         seed=cfg.seed + episode.episode_id,
         checkpoint=cfg.checkpoint,
@@ -207,13 +109,10 @@ def _run_in_worker(
         guidance_end=cfg.guidance_end,
         **agent_kwargs,
     )
-    if cfg.agent not in NAVIGATOR_AGENTS:
-        return run_episode(sim, agent, episode, truth, cfg.success_inclusive)
-    import torch
-
-    with episode_threads(), torch.random.fork_rng(devices=[]):  # the episode's own draws, whatever ran before
-        torch.manual_seed(cfg.seed + episode.episode_id)
-        return run_episode(sim, agent, episode, truth, cfg.success_inclusive)
+    if cfg.agent not in NAVIGATOR_POLICIES:
+        return run_episode(sim, policy, episode, truth, cfg.success_inclusive)
+    with seeded_episode(cfg.seed + episode.episode_id):  # the episode's own draws, whatever ran before
+        return run_episode(sim, policy, episode, truth, cfg.success_inclusive)
 
 
 def _run_or_skip(*job: Any) -> dict[str, Any]:
@@ -269,63 +168,9 @@ def _run_jobs(jobs: list[tuple[Any, ...]], workers: int, use_ray: bool, uses_tor
             yield _run_or_skip(*job)
     else:
         with worker_pool(workers, _init_worker, (uses_torch, EPISODE_THREADS)) as pool:
-            try:
-                futures = [pool.submit(_run_or_skip, *job) for job in jobs]
-                for future in as_completed(futures):
-                    yield future.result()
-            except BaseException:  # an error, an interrupt, a SIGTERM (_ends_on_sigterm), or the reader stopped
-                _stop_workers(pool)
-                raise
-
-
-def _stop_workers(pool: Any) -> None:
-    """Terminate a pool's workers and wait for the pool to wind down, abandoning the episodes they run: the
-    pool's own exit would wait for each of them to end (minutes, for a navigator on CPU)."""
-    for _ in range(3):  # the pool may be replacing a worker while its table is copied
-        try:
-            processes = list((getattr(pool, "_processes", None) or {}).values())
-            break
-        except RuntimeError:
-            processes = []
-    for process in processes:
-        if process.is_alive():
-            process.terminate()
-    pool.shutdown(wait=True, cancel_futures=True)
-
-
-class _Terminated(BaseException):
-    """SIGTERM, raised in the main thread by :func:`_ends_on_sigterm`'s handler."""
-
-
-@contextmanager
-def _ends_on_sigterm() -> Iterator[None]:
-    """A SIGTERM in the block (where it has its default action) is raised as :class:`_Terminated` in the
-    main thread, so that :func:`_run_jobs` takes its pool down in order (the workers terminated, the
-    queues' semaphores released) before the process ends as SIGTERM ends one. Without this, the workers
-    died by ``SIGKILL`` with their parent and the resource tracker warned of leaked semaphores."""
-    main = threading.current_thread() is threading.main_thread()
-    if not main or signal.getsignal(signal.SIGTERM) not in (signal.SIG_DFL, None):
-        yield
-        return
-    owner = os.getpid()
-
-    def on_sigterm(signum: int, frame: Any) -> None:
-        if os.getpid() != owner:  # a forked child, which inherited the handler: end as SIGTERM ends one
-            signal.signal(signum, signal.SIG_DFL)
-            os.kill(os.getpid(), signum)
-            return
-        signal.signal(signum, signal.SIG_IGN)  # one is enough: the shutdown is not interrupted again
-        raise _Terminated
-
-    signal.signal(signal.SIGTERM, on_sigterm)
-    try:
-        yield
-    except _Terminated:
-        signal.signal(signal.SIGTERM, signal.SIG_DFL)
-        os.kill(os.getpid(), signal.SIGTERM)
-        raise
-    finally:
-        signal.signal(signal.SIGTERM, signal.SIG_DFL)
+            futures = [pool.submit(_run_or_skip, *job) for job in jobs]
+            for future in as_completed(futures):
+                yield future.result()
 
 
 def _append(handle, row: dict[str, Any]) -> None:
@@ -370,7 +215,7 @@ def evaluate(
         EpisodeError: a bad split, episode or scene. RunFolderError: ``out_dir`` is in use, or holds a
             different run (another agent, checkpoint, split, dataset or setting) and ``overwrite`` is not set.
     """
-    from trajwp.pipeline.shipped import resolve_checkpoint
+    from trajwp.models.shipped import resolve_checkpoint
 
     cfg = config or EvalConfig()
     cfg = replace(cfg, checkpoint=resolve_checkpoint(cfg.checkpoint, cfg.agent))
@@ -393,8 +238,8 @@ def evaluate(
         raise EpisodeError(f"{split_file}: the split has no episodes to evaluate")
     if any(not e.goals for e in chosen):
         raise EpisodeError(f"{split_file}: the split has no goals (a test split cannot be scored)")
-    agent = make_agent(cfg.agent, cfg.seed, cfg.checkpoint, cfg.guidance_steps, cfg.guidance_end)  # fails first
-    unknown = unknown_word_share(agent, chosen)
+    policy = make_policy(cfg.agent, cfg.seed, cfg.checkpoint, cfg.guidance_steps, cfg.guidance_end)  # fails first
+    unknown = unknown_word_share(policy, chosen)
     scenes = Path(scenes_dir) if scenes_dir else data
     paths = resolve_scenes(chosen, scenes)
     agent_kwargs: dict[str, Any] = {}
@@ -409,11 +254,11 @@ def evaluate(
 UNKNOWN_WORDS_WARNING = 0.05  # the share of an instruction's words a navigator may not know before a warning
 
 
-def unknown_word_share(agent: Any, episodes: list[Episode]) -> float | None:
-    """The share of the episodes' instruction words that a navigator agent's vocabulary does not hold
-    (they reach its word encoder as UNK), logged as a warning above :data:`UNKNOWN_WORDS_WARNING`; None
-    for an agent that reads no words."""
-    vocab = getattr(agent, "vocab", None)
+def unknown_word_share(policy: Any, episodes: list[Episode]) -> float | None:
+    """The share of the episodes' instruction words that a navigator's vocabulary does not hold (they
+    reach its word encoder as UNK), logged as a warning above :data:`UNKNOWN_WORDS_WARNING`; None for a
+    policy that reads no words."""
+    vocab = getattr(policy, "vocab", None)
     if vocab is None:
         return None
     share = vocab.unknown_share([e.instruction_text for e in episodes])
@@ -467,8 +312,8 @@ def _evaluate_into(
         progress(finished, total)
     jobs = [(str(paths[e.episode_id]), e, loaded.ground_truth.get(e.episode_id), cfg, agent_kwargs) for e in todo]
     skipped: dict[int, str] = {}
-    results = _run_jobs(jobs, workers, use_ray, cfg.agent in NAVIGATOR_AGENTS)
-    with _ends_on_sigterm(), results_file.open("a", encoding="utf-8") as handle:
+    results = _run_jobs(jobs, workers, use_ray, cfg.agent in NAVIGATOR_POLICIES)
+    with ends_on_sigterm(), results_file.open("a", encoding="utf-8") as handle:
         try:
             for row in results:
                 if "skipped" in row:  # that episode's error, not the run's: the run goes on without it
@@ -497,4 +342,4 @@ def _evaluate_into(
     return summary
 
 
-__all__ = ["EvalConfig", "episode_threads", "evaluate", "make_simulator", "observe", "read_results", "run_episode"]
+__all__ = ["EvalConfig", "evaluate", "read_results", "select_episodes", "unknown_word_share"]

@@ -17,7 +17,7 @@ from trajwp.errors import require
 from trajwp.eval.predictor_metrics import PredictorMetrics
 from trajwp.geometry.polyline import straight_line_path
 from trajwp.models.checkpoint import load_checkpoint
-from trajwp.pipeline.shipped import resolve_checkpoint
+from trajwp.models.shipped import resolve_checkpoint
 
 
 def evaluate_predictor(

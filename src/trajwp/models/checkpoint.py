@@ -9,43 +9,18 @@ text model) are neither saved nor expected.
 from __future__ import annotations
 
 import json
-import logging
-import os
-from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
-import torch
 from torch import nn
 
 from trajwp.atomic import write_bytes_atomic
-from trajwp.config_fields import config_from_json, config_in_file
+from trajwp.config_fields import config_from_json, config_in_file, config_to_json
 from trajwp.errors import TrajwpError
-from trajwp.models.config import CWPConfig, TWPConfig, config_to_json
+from trajwp.models.factory import MODEL_KINDS, build_model, config_class
+from trajwp.models.weights import WEIGHTS_FILE, read_weights, require_finite
 
-logger = logging.getLogger(__name__)
-
-WEIGHTS_FILE = "model.safetensors"
 CONFIG_FILE = "config.json"
-MODEL_KINDS = ("twp", "cwp", "ten")
-
-
-def build_model(kind: str, config: Any) -> nn.Module:
-    from trajwp.models.cwp import CWP
-    from trajwp.models.ten import TEN
-    from trajwp.models.twp import TWP
-
-    if kind not in MODEL_KINDS:
-        raise TrajwpError(f"unknown model {kind!r} (choose from: {', '.join(MODEL_KINDS)})")
-    return {"twp": TWP, "cwp": CWP, "ten": TEN}[kind](config)
-
-
-def config_class(kind: str) -> type:
-    from trajwp.models.navigator_config import TENConfig
-
-    if kind not in MODEL_KINDS:
-        raise TrajwpError(f"unknown model {kind!r} (choose from: {', '.join(MODEL_KINDS)})")
-    return {"twp": TWPConfig, "cwp": CWPConfig, "ten": TENConfig}[kind]
 
 
 def _saved_state(model: nn.Module) -> dict[str, Any]:
@@ -109,9 +84,6 @@ def load_checkpoint(
         TrajwpError: a missing file, a model of another kind, or a tensor missing, unexpected, of the
             wrong shape or holding NaN / inf (named).
     """
-    from safetensors import SafetensorError
-    from safetensors.torch import load_file
-
     folder = Path(folder)
     data = read_checkpoint_config(folder)
     kind = data["model"]
@@ -122,19 +94,7 @@ def load_checkpoint(
         config = config_from_json(config_class(kind), merged, "config")
     model = build_model(kind, config)
     weights = folder / WEIGHTS_FILE
-    problem = unreadable(weights)  # safetensors says "No such file" of a file it may not read
-    if problem:
-        raise TrajwpError(f"{weights}: {problem}")
-    try:
-        state = load_file(weights)
-    except FileNotFoundError as exc:
-        raise TrajwpError(f"{weights}: the checkpoint has no weights file") from exc
-    except (OSError, SafetensorError) as exc:
-        logger.debug("%s: safetensors could not read it", weights, exc_info=True)
-        raise TrajwpError(
-            f"{weights}: cannot read the weights: the file is damaged, truncated or not a safetensors file "
-            "(-vv shows the reader's detail)"
-        ) from exc
+    state = read_weights(weights)
     own = _saved_state(model)
     for name, tensor in state.items():
         if name not in own:
@@ -149,39 +109,6 @@ def load_checkpoint(
     require_finite(state, str(weights))
     model.load_state_dict(state, strict=False)
     return kind, model.eval()
-
-
-def unreadable(path: Path) -> str | None:
-    """What keeps a weights file from being read, in words (None: nothing): missing, a folder, or a file
-    this process may not read (its permissions)."""
-    if not path.exists():
-        return "the checkpoint has no weights file" + (" (a broken link)" if path.is_symlink() else "")
-    if path.is_dir():
-        return "is a folder, not a weights file"
-    if not os.access(path, os.R_OK):
-        return "the weights file cannot be read (permission denied: see its permissions)"
-    try:
-        with open(path, "rb"):
-            pass
-    except OSError as exc:
-        return f"the weights file cannot be read ({exc.strerror or exc})"
-    return None
-
-
-def require_finite(tensors: Mapping[str, torch.Tensor], source: str) -> None:
-    """Refuse weights holding NaN or inf, naming the first such tensor: nothing downstream may compute
-    with a damaged file's values (in the guidance's autograd they crash the process).
-
-    Raises:
-        TrajwpError: a floating-point tensor with a non-finite value.
-    """
-    for name, tensor in tensors.items():
-        if tensor.is_floating_point() and not bool(torch.isfinite(tensor).all()):
-            bad = int((~torch.isfinite(tensor)).sum())
-            raise TrajwpError(
-                f"{source}: tensor {name!r} holds {bad} non-finite values (NaN or inf): the file is damaged "
-                "or the run diverged"
-            )
 
 
 def checkpoint_identity(folder: str | Path) -> dict[str, str]:

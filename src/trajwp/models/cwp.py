@@ -13,9 +13,9 @@ import torch.nn.functional as F
 from torch import nn
 
 from trajwp.geometry.polar import polar_bin_centre
-from trajwp.models.config import CWPConfig
 from trajwp.models.location_prior import LocationPrior, Seed, box_nms
 from trajwp.models.panorama import PanoramaEncoder
+from trajwp.models.predictor_config import CWPConfig
 
 
 class CWP(nn.Module):

@@ -22,7 +22,7 @@ import torch.nn.functional as F
 from torch import nn
 
 from trajwp.errors import TrajwpError
-from trajwp.models.checkpoint import require_finite
+from trajwp.models.weights import require_finite
 
 IMAGENET_MEAN = (0.485, 0.456, 0.406)
 IMAGENET_STD = (0.229, 0.224, 0.225)

@@ -13,7 +13,7 @@ from collections.abc import Callable
 import torch
 
 from trajwp.geometry.tsdf import sample_tsdf
-from trajwp.models.config import GuidanceConfig
+from trajwp.models.predictor_config import GuidanceConfig
 
 
 def guidance_steps(config: GuidanceConfig, total: int) -> set[int]:

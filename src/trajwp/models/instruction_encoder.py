@@ -23,8 +23,8 @@ import torch
 from torch import nn
 
 from trajwp.errors import TrajwpError
-from trajwp.models.checkpoint import require_finite
 from trajwp.models.navigator_config import TextConfig
+from trajwp.models.weights import require_finite
 
 logger = logging.getLogger(__name__)
 

@@ -13,8 +13,8 @@ import torch
 from torch import nn
 
 from trajwp.errors import ObservationError
-from trajwp.models.config import EncoderConfig
 from trajwp.models.encoders import build_depth_encoder, build_rgb_encoder
+from trajwp.models.predictor_config import EncoderConfig
 
 
 class FeatureFusion(nn.Module):

@@ -19,11 +19,11 @@ import torch.nn.functional as F
 from torch import nn
 
 from trajwp.geometry.polar import DIRECTION_BIN_SIZE, NUM_DIRECTION_BINS, NUM_DISTANCE_BINS
-from trajwp.models.config import TWPConfig
 from trajwp.models.denoiser import ConditionalUnet1D, TransformerDenoiser
 from trajwp.models.guidance import guidance_steps, tsdf_guidance
 from trajwp.models.location_prior import LocationPrior, box_nms
 from trajwp.models.panorama import PanoramaEncoder
+from trajwp.models.predictor_config import GuidanceConfig, TWPConfig
 
 VIEWS = 12
 
@@ -217,10 +217,17 @@ class TWP(nn.Module):
         tsdf_size: float = 6.4,
         guidance: bool = True,
         generator: torch.Generator | None = None,
+        guidance_config: GuidanceConfig | None = None,
     ) -> list[list[TrajectoryCandidate]]:
         """The TWP head on F_env (B, 12, H): prior, NMS seeds, guided denoising of all seeds as one
-        batch, truncation."""
+        batch, truncation.
+
+        Args:
+            guidance_config: this call's guidance settings (which steps, how strong); None: the
+                config's. The model is never changed, so one TWP serves callers with other settings.
+        """
         cfg = self.config
+        guiding = cfg.guidance if guidance_config is None else guidance_config
         with torch.no_grad():
             probabilities = self.prior_probabilities(f_env)
         seeds = [box_nms(p, cfg.max_candidates, cfg.nms_window, cfg.nms_threshold) for p in probabilities]
@@ -231,9 +238,9 @@ class TWP(nn.Module):
         steps = torch.tensor([k.steps for s in seeds for k in s], dtype=torch.long)
         with torch.no_grad():
             cond = self.condition(f_env, owner, bins, steps)
-        guided = guidance_steps(cfg.guidance, cfg.reverse_steps) if guidance and tsdf is not None else set()
+        guided = guidance_steps(guiding, cfg.reverse_steps) if guidance and tsdf is not None else set()
         maps = tsdf[owner] if tsdf is not None else None
-        x = self.sample(cond, guided, maps, tsdf_size, generator)
+        x = self.sample(cond, guided, maps, tsdf_size, generator, guidance_config=guiding)
         with torch.no_grad():
             points = torch.cumsum(self.unnormalise(x), dim=1).numpy().astype(np.float64)
         out: list[list[TrajectoryCandidate]] = [[] for _ in seeds]
@@ -260,14 +267,17 @@ class TWP(nn.Module):
         tsdf_size: float,
         generator: torch.Generator | None = None,
         initial: torch.Tensor | None = None,
+        guidance_config: GuidanceConfig | None = None,
     ) -> torch.Tensor:
         """The reverse process for M conditions at once: normalised trajectories (M, T, 2), with the
         configured sampler and steps (``guided``: indices into them).
 
         Args:
             initial: x_T (M, T, 2); drawn from ``generator`` when not given.
+            guidance_config: the guidance's settings (None: the config's).
         """
         cfg = self.config
+        guiding = cfg.guidance if guidance_config is None else guidance_config
         scheduler = self.sampler
         scheduler.set_timesteps(cfg.reverse_steps)
         x = initial.clone() if initial is not None else torch.randn((len(cond), cfg.horizon, 2), generator=generator)
@@ -277,5 +287,5 @@ class TWP(nn.Module):
                 eps = self.denoiser(x, t, cond)
                 x = scheduler.step(eps, t, x, generator=generator, **options).prev_sample
             if i in guided and tsdf is not None:
-                x = tsdf_guidance(x, self.unnormalise, tsdf, tsdf_size, cfg.guidance)
+                x = tsdf_guidance(x, self.unnormalise, tsdf, tsdf_size, guiding)
         return x

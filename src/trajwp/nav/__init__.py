@@ -1,1 +1,2 @@
-"""The agent loop: the interface every navigating agent fills, and the baseline agents."""
+"""Navigation: the policies that drive the agent (the baselines and the navigator, each returning a typed
+action), their maps, controllers and teacher, and the episode runner."""

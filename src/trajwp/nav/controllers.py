@@ -5,15 +5,23 @@ The TWP's candidates are executed as they are (planning = control): each traject
 controller: turn in 15° steps to face the waypoint, then ⌊d / 0.25⌋ forward steps; when a forward step
 is blocked it tries out a detour (ETPNav's tryout: turn 30° to one side, step, turn back; then the other
 side) before going on, and gives up after ``max_tryouts`` blocked steps.
+
+A decision's plan is a queue of typed steps, :class:`FollowPoints` (one trajectory, executed as it is)
+and :class:`DriveTo` (a waypoint, reached with :class:`RotateThenForward`), that :class:`PlanExecutor`
+turns into the next :data:`trajwp.nav.actions.NavAction`, one per call.
 """
 
 from __future__ import annotations
 
 import math
+from collections import deque
+from collections.abc import Iterable
+from dataclasses import dataclass
 
 import numpy as np
 
 from trajwp.geometry import heading_towards, wrap_angle
+from trajwp.nav.actions import DiscreteAction, NavAction, TrajectoryAction
 from trajwp.sim.agent import Action
 
 
@@ -71,3 +79,49 @@ class RotateThenForward:
         self._forward_left -= 1
         self._last_forward = True
         return int(Action.MOVE_FORWARD)
+
+
+@dataclass(frozen=True, eq=False)
+class FollowPoints:
+    """A plan step: execute ``points`` (K, 2) world floor points as one trajectory."""
+
+    points: np.ndarray
+
+
+@dataclass(frozen=True, eq=False)
+class DriveTo:
+    """A plan step: drive to the world floor ``waypoint`` (2,) [x, z] with :class:`RotateThenForward`."""
+
+    waypoint: np.ndarray
+
+
+PlanStep = FollowPoints | DriveTo
+
+
+class PlanExecutor:
+    """A queue of plan steps, executed in order: the next action of the plan from the agent's pose."""
+
+    def __init__(self) -> None:
+        self._steps: deque[PlanStep] = deque()
+        self._controller: RotateThenForward | None = None
+
+    def extend(self, steps: Iterable[PlanStep]) -> None:
+        """Queue ``steps`` after those left."""
+        self._steps.extend(steps)
+
+    def next_action(self, position_xz: np.ndarray, heading: float, collided: bool) -> NavAction | None:
+        """The plan's next action from the agent's pose and whether its last action collided; None when
+        the plan is done (a waypoint already reached yields nothing)."""
+        while True:
+            if self._controller is not None:
+                action = self._controller.next_action(position_xz, heading, collided)
+                if action is not None:
+                    return DiscreteAction(action)
+                self._controller = None
+            if not self._steps:
+                return None
+            match self._steps.popleft():
+                case FollowPoints(points=points):
+                    return TrajectoryAction(points)
+                case DriveTo(waypoint=waypoint):
+                    self._controller = RotateThenForward(waypoint)

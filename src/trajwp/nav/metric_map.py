@@ -41,7 +41,7 @@ def grid_crossings(trajectories: list[np.ndarray | None], cells: int, cell: floa
     return out
 
 
-class WorldFeatureMap:
+class MetricMap:
     """Mean features per world floor cell over one episode.
 
     Args:

@@ -14,7 +14,7 @@ import numpy as np
 import torch
 
 from trajwp.geometry.polar import world_to_egocentric
-from trajwp.nav.metric_map import WorldFeatureMap, grid_crossings
+from trajwp.nav.metric_map import MetricMap, grid_crossings
 from trajwp.nav.topo_map import TopologicalMap
 
 STOP_SLOT = 0
@@ -31,7 +31,7 @@ def ghost_trajectory(topo: TopologicalMap, ghost_id: int) -> tuple[np.ndarray, n
 
 def build_state(
     topo: TopologicalMap,
-    metric: WorldFeatureMap,
+    metric: MetricMap,
     agent_xz: np.ndarray,
     heading: float,
     grid: int,

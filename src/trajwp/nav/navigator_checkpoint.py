@@ -2,10 +2,10 @@
 
 A navigator run holds ``model.safetensors`` + ``config.json`` (model "ten", its :class:`TENConfig`) and,
 in ``config.json``, ``twp`` (the TWP run whose encoder and candidates it uses), ``cwp`` (the node-centric
-predictor of the ``cwp`` agent, or null) and ``agent`` (the :class:`NavigatorAgentConfig` it was trained
-with). Relative predictor paths resolve against the current folder first, then the run folder.
+predictor of the ``cwp`` navigator, or null) and ``agent`` (the :class:`NavigatorActingConfig` it was
+trained with). Relative predictor paths resolve against the current folder first, then the run folder.
 
-``vocab.json`` beside them is the navigator's own word vocabulary (its train split's): the agent
+``vocab.json`` beside them is the navigator's own word vocabulary (its train split's): the navigator
 tokenises each instruction's text with it, so an episode file's ``instruction_tokens``, which mean
 something only in that file's ``instruction_vocab``, are never read.
 """
@@ -20,14 +20,14 @@ from trajwp.config_fields import config_from_json, config_in_file
 from trajwp.errors import TrajwpError
 from trajwp.models.checkpoint import (
     CONFIG_FILE,
-    build_model,
     checkpoint_identity,
     load_checkpoint,
     read_checkpoint_config,
     save_checkpoint,
 )
+from trajwp.models.factory import build_model
 from trajwp.models.navigator_config import TENConfig
-from trajwp.nav.navigator_agent import NavigatorAgent, NavigatorAgentConfig, Policy, navigator_policy
+from trajwp.nav.navigator import Navigator, NavigatorActingConfig, SlotPolicy, navigator_policy
 from trajwp.sim.episodes import InstructionVocab
 
 VOCAB_FILE = "vocab.json"
@@ -39,18 +39,20 @@ class NavigatorBundle:
 
     twp: Any
     ten: Any
-    agent_config: NavigatorAgentConfig
+    agent_config: NavigatorActingConfig
     vocab: InstructionVocab
     cwp: Any = None
 
-    def policy(self) -> Policy:
+    def policy(self) -> SlotPolicy:
+        """The slot policy of the run's TEN."""
         return navigator_policy(self.ten)
 
-    def agent(
-        self, policy: Policy | None = None, record: bool = False, teacher_radius: float | None = None, seed: int = 0
-    ) -> NavigatorAgent:
+    def navigator(
+        self, policy: SlotPolicy | None = None, record: bool = False, teacher_radius: float | None = None, seed: int = 0
+    ) -> Navigator:
+        """A navigator over the bundle's predictors (the slot policy: TEN's unless given)."""
         cfg = self.ten.config
-        return NavigatorAgent(
+        return Navigator(
             self.twp,
             policy or self.policy(),
             self.agent_config,
@@ -99,7 +101,7 @@ def save_navigator(
     ten: Any,
     twp_checkpoint: str | Path,
     cwp_checkpoint: str | Path | None,
-    agent_config: NavigatorAgentConfig,
+    agent_config: NavigatorActingConfig,
     vocab: InstructionVocab,
     extra: dict[str, Any] | None = None,
 ) -> Path:
@@ -126,11 +128,11 @@ def load_bundle(
     twp: str | Path | None = None,
     cwp: str | Path | None = None,
     ten_config: TENConfig | None = None,
-    agent_config: NavigatorAgentConfig | None = None,
+    agent_config: NavigatorActingConfig | None = None,
     vocab: InstructionVocab | None = None,
 ) -> NavigatorBundle:
     """A navigator run folder as a bundle, or (without ``folder``) a fresh TEN of ``ten_config`` and
-    ``vocab`` over the given predictors (what the training's rollout workers use before loading the
+    ``vocab`` over the given predictors (what the decision cache's workers use before loading the
     current weights).
 
     Raises:
@@ -145,7 +147,7 @@ def load_bundle(
         return NavigatorBundle(
             _predictor(twp, "twp", "--twp"),
             build_model("ten", ten_config).eval(),
-            agent_config or NavigatorAgentConfig(),
+            agent_config or NavigatorActingConfig(),
             vocab,
             _predictor(cwp, "cwp", "--cwp") if cwp else None,
         )
@@ -181,8 +183,8 @@ def load_bundle(
     saved_agent = None
     if data.get("agent"):
         with config_in_file(config_path):
-            saved_agent = config_from_json(NavigatorAgentConfig, data["agent"], "agent")
-    return NavigatorBundle(twp_model, ten, agent_config or saved_agent or NavigatorAgentConfig(), vocab, cwp_model)
+            saved_agent = config_from_json(NavigatorActingConfig, data["agent"], "agent")
+    return NavigatorBundle(twp_model, ten, agent_config or saved_agent or NavigatorActingConfig(), vocab, cwp_model)
 
 
 def read_navigator_vocab(folder: Path, config: TENConfig) -> InstructionVocab:

@@ -9,8 +9,8 @@ trajectory (world floor points, metres) that reaches it from there. Edges carry 
 paths come from networkx.
 
 Positions are floor points; every node also keeps the height of the floor it was seen on, and nodes
-merge only on the same storey (heights within ``STOREY_GAP``), so that a two-storey house's rooms one
-above the other stay apart.
+merge only on the same storey (heights within :data:`trajwp.sim.config.NODE_SAME_STOREY`), so that a
+two-storey house's rooms one above the other stay apart.
 """
 
 from __future__ import annotations
@@ -21,8 +21,7 @@ import networkx as nx
 import numpy as np
 
 from trajwp.geometry.polyline import densify_polyline, polyline_length
-
-STOREY_GAP = 1.0  # metres: nodes whose floor heights differ by more are on different storeys
+from trajwp.sim.config import NODE_SAME_STOREY
 
 
 @dataclass
@@ -167,7 +166,7 @@ class TopologicalMap:
     @staticmethod
     def _nearest(nodes: dict, point: np.ndarray, height: float) -> tuple[int, float] | None:
         """The node nearest a floor point among those on the storey at ``height``, and its distance."""
-        ids = [i for i in nodes if abs(nodes[i].height - height) <= STOREY_GAP]
+        ids = [i for i in nodes if abs(nodes[i].height - height) <= NODE_SAME_STOREY]
         if not ids:
             return None
         distances = np.linalg.norm(np.stack([nodes[i].position for i in ids]) - point, axis=1)

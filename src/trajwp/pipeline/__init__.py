@@ -1,5 +1,5 @@
 """The reproduction: its recipes (:mod:`~trajwp.pipeline.presets`), its stages
-(:mod:`~trajwp.pipeline.reproduce`) and the shipped checkpoints (:mod:`~trajwp.pipeline.shipped`).
+(:mod:`~trajwp.pipeline.reproduce`) and writing the shipped checkpoints (:mod:`~trajwp.pipeline.ship`).
 
 The names live here, without the heavy imports, for the command line's parser
 (``tests/test_reproduce.py`` checks them against the presets and the stages)."""

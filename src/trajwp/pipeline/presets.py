@@ -4,7 +4,7 @@
   exercises every stage and every artefact, and its numbers mean nothing.
 - ``small``: the default benchmark (70 scenes, seed 0), the predictors at the paper's settings (6
   epochs on the default collection) and a navigator trained on 300 teacher episodes plus one DAgger
-  round; the shipped checkpoints (:mod:`trajwp.pipeline.shipped`) came from it.
+  round; the shipped checkpoints (:mod:`trajwp.models.shipped`) came from it.
 - ``paper``: the full-size recipe: the large dataset and collection (~124,000 waypoint-trajectory pairs),
   the predictors for 20 epochs, the navigator on every train episode with three DAgger rounds, and the
   benchmarks on every episode.
@@ -19,9 +19,9 @@ from trajwp.data.dataset import DatasetConfig
 from trajwp.data.demonstrations import DemonstrationConfig
 from trajwp.data.twp_samples import CollectConfig
 from trajwp.errors import require, require_finite_fields, require_seed
-from trajwp.models.config import CWPConfig, EncoderConfig, TWPConfig
 from trajwp.models.navigator_config import TENConfig, TextConfig
-from trajwp.nav.navigator_agent import NavigatorAgentConfig
+from trajwp.models.predictor_config import CWPConfig, EncoderConfig, TWPConfig
+from trajwp.nav.navigator import NavigatorActingConfig
 from trajwp.train.navigator_training import NavigatorTrainConfig
 from trajwp.train.predictor_training import TrainConfig
 
@@ -58,7 +58,7 @@ class ReproducePreset:
     cwp_train: TrainConfig
     ten: TENConfig
     ten_train: NavigatorTrainConfig
-    agent: NavigatorAgentConfig = field(default_factory=NavigatorAgentConfig)
+    agent: NavigatorActingConfig = field(default_factory=NavigatorActingConfig)
     predictor_samples: int | None = None
     nav_episodes: int | None = None
     nav_resolution: int = 128
@@ -123,7 +123,7 @@ def _tiny() -> ReproducePreset:
             resolution=32,
             workers=1,
         ),
-        agent=NavigatorAgentConfig(max_decisions=3),
+        agent=NavigatorActingConfig(max_decisions=3),
         predictor_samples=16,
         nav_episodes=2,
         nav_resolution=32,

@@ -44,11 +44,11 @@ from trajwp.data.dataset import SPLITS
 from trajwp.errors import TrajwpError
 from trajwp.pipeline import STAGE_NAMES
 from trajwp.pipeline.presets import ReproducePreset
+from trajwp.report.reproduction_record import RECORD_FILE, read_record
 from trajwp.run_folder import file_digest, locked_run
 
 logger = logging.getLogger(__name__)
 
-RECORD_FILE = "reproduce.json"
 RECORD_VERSION = 1
 
 StageProgress = Callable[[int, int | None], None]
@@ -294,46 +294,6 @@ def source_commit() -> str | None:
     if not commit:
         return None
     return commit + ("+dirty" if _git("status", "--porcelain", "--untracked-files=no", "--", ".") else "")
-
-
-def read_record(root: Path) -> dict[str, Any] | None:
-    """``DIR/reproduce.json`` (None when there is none).
-
-    Raises:
-        TrajwpError: a file that is not a reproduction record.
-    """
-    path = root / RECORD_FILE
-    if not path.is_file():
-        return None
-    try:
-        record = json.loads(path.read_text())
-    except ValueError as exc:
-        raise TrajwpError(f"{path}: not a reproduction record ({exc}); remove it to start again") from exc
-    if not isinstance(record, dict):
-        raise TrajwpError(
-            f"{path}: not a reproduction record (a {type(record).__name__}, not a mapping of fields); "
-            "remove it to start again"
-        )
-    if not isinstance(record.get("stages"), dict):
-        raise TrajwpError(f"{path}: not a reproduction record (no 'stages' mapping); remove it to start again")
-    for field, kinds, words in _RECORD_FIELDS:
-        value = record.get(field)
-        if not isinstance(value, kinds) or isinstance(value, bool):
-            raise TrajwpError(f"{path}: field {field!r} must be {words}, got {value!r:.80}; remove it to start again")
-    for name, entry in record["stages"].items():
-        if not isinstance(entry, dict):
-            raise TrajwpError(
-                f"{path}: field 'stages.{name}' must be a mapping of the stage's record, got {entry!r:.80}; "
-                "remove it to start again"
-            )
-    return record
-
-
-_RECORD_FIELDS = (  # (field, types, in words) of a reproduction record besides its stages
-    ("preset", (str,), "a preset name"),
-    ("seed", (int,), "an integer"),
-    ("commit", (str, type(None)), "a string or null"),
-)
 
 
 def _write_record(root: Path, record: dict[str, Any]) -> None:

@@ -29,6 +29,7 @@ import numpy as np
 
 from trajwp.atomic import write_bytes_atomic
 from trajwp.errors import TrajwpError
+from trajwp.report.reproduction_record import RECORD_FILE, read_record
 
 logger = logging.getLogger(__name__)
 
@@ -370,9 +371,7 @@ def write_report(root: str | os.PathLike[str], out: str | os.PathLike[str] | Non
     """
     root = Path(root)
     out = Path(out) if out else root / "report.html"
-    if (root / "reproduce.json").is_file():
-        from trajwp.pipeline.reproduce import read_record
-
+    if (root / RECORD_FILE).is_file():
         record = read_record(root)
         assert record is not None
         runs = [

@@ -8,7 +8,6 @@ from trajwp.sim.config import AgentConfig, CameraConfig, NavGridConfig
 from trajwp.sim.embedded import EmbeddedSimulator
 from trajwp.sim.oracle import ShortestPathFollower
 from trajwp.sim.pathfinder import PathFinder
-from trajwp.sim.procedural import ApartmentConfig, generate_apartment
 from trajwp.sim.protocol import NavigableSpace, Simulator
 from trajwp.sim.render import Panorama, PanoramaRenderer
 from trajwp.sim.scene import Room, Scene, SceneObject
@@ -19,7 +18,6 @@ __all__ = [
     "Agent",
     "AgentConfig",
     "AgentState",
-    "ApartmentConfig",
     "CameraConfig",
     "EmbeddedSimulator",
     "MoveResult",
@@ -33,7 +31,6 @@ __all__ = [
     "SceneObject",
     "ShortestPathFollower",
     "Simulator",
-    "generate_apartment",
     "load_mesh",
     "load_scene",
     "save_scene",

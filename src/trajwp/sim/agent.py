@@ -10,6 +10,7 @@ sliding, as habitat-lab's ``collided`` flag is. Every low-level action, STOP inc
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from enum import IntEnum
 
@@ -84,6 +85,38 @@ class MoveResult:
     collisions: int
     steps: int
     reached: bool
+
+
+def follow_points(
+    points: np.ndarray | list[list[float]],
+    get_state: Callable[[], AgentState],
+    done: Callable[[], bool],
+    advance: Callable[[np.ndarray, float], bool],
+) -> MoveResult:
+    """The point follower of both backends' ``move_along``: each point one segment and one low-level step.
+
+    For every point, until ``done()``: the body turns to face the point from where it really is (its
+    heading kept when it already stands there) and ``advance(target_xz, heading)`` moves it (the
+    backend's collision rules and bookkeeping: one step counted) and says whether it collided. Later
+    points are aimed at from wherever a collision left the body.
+
+    Args:
+        points: (K, 3) world points [x, y, z] or (K, 2) floor points (x, z), already checked by
+            :func:`trajectory_floor_points`.
+    """
+    xz = trajectory_floor_points(points)
+    collisions = steps = 0
+    for target in xz:
+        if done():
+            break
+        state = get_state()
+        delta = target - state.position[[0, 2]]
+        heading = heading_towards(delta[0], delta[1]) if np.hypot(*delta) > 1e-9 else state.heading
+        collided = advance(target, heading)
+        steps += 1
+        collisions += int(collided)
+    final = get_state()
+    return MoveResult(final.position, final.heading, collisions > 0, collisions, steps, steps == len(xz))
 
 
 @dataclass
@@ -197,28 +230,17 @@ class Agent:
         """
         xz = trajectory_floor_points(points)
         self._check_not_done()
-        collisions = steps = 0
-        for target in xz:
-            if self.done:
-                break
-            delta = target - self.state.position[[0, 2]]
-            if np.hypot(*delta) > 1e-9:
-                self.state.heading = heading_towards(delta[0], delta[1])
+
+        def advance(target: np.ndarray, heading: float) -> bool:
+            self.state.heading = heading
             collided = self._advance(target)
-            steps += 1
-            collisions += int(collided)
             self.steps_taken += 1
             self.collisions += int(collided)
             self.previous_step_collided = collided
             self.path.append(self.state.position.copy())
-        return MoveResult(
-            position=self.state.position.copy(),
-            heading=self.state.heading,
-            collided=collisions > 0,
-            collisions=collisions,
-            steps=steps,
-            reached=steps == len(xz),
-        )
+            return collided
+
+        return follow_points(xz, self.get_state, lambda: self.done, advance)
 
     @property
     def path_length(self) -> float:
@@ -231,4 +253,13 @@ def heading_error(current: float, desired: float) -> float:
     return float(wrap_angle(desired - current))
 
 
-__all__ = ["Action", "Agent", "AgentState", "MoveResult", "heading_error", "parse_action", "trajectory_floor_points"]
+__all__ = [
+    "Action",
+    "Agent",
+    "AgentState",
+    "MoveResult",
+    "follow_points",
+    "heading_error",
+    "parse_action",
+    "trajectory_floor_points",
+]

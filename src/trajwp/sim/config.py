@@ -50,6 +50,18 @@ class AgentConfig:
         return math.radians(self.turn_angle_deg)
 
 
+# Storeys. Two different questions about heights, each with its own constant (metres):
+# - how far apart storeys' floors are: the navigator keeps one metric map per storey and counts the
+#   storey it is on as round(height above the episode's start / STOREY_SPACING) (MP3D's storeys and the
+#   two-storey homes' are about 3 m apart);
+# - how large a height difference still counts as the same storey when comparing two points: nodes of
+#   the navigator's topological map are on the same storey while their floor heights differ by at most
+#   NODE_SAME_STOREY (a ramp or a few stairs stay one storey), a landmark is on the instruction point's
+#   storey while its floor is less than LANDMARK_SAME_STOREY above or below the point.
+STOREY_SPACING = 3.0
+NODE_SAME_STOREY = 1.0
+LANDMARK_SAME_STOREY = 1.5
+
 MAX_RESOLUTION = 1024
 
 

@@ -18,7 +18,7 @@ limit (500 actions, STOP included).
 ``info`` every step: ``episode_id``, ``distance_to_goal``, ``collided``, ``steps_taken``, ``collisions``;
 at the end of an episode (terminated or truncated) also ``metrics``: the VLN-CE measures of the episode
 (``ne``, ``osr``, ``sr``, ``spl``, ``ndtw``, ``sdtw``, ``path_length``, ``steps``, ``cr``, as
-:func:`trajwp.eval.nav_metrics.episode_metrics` computes them for ``trajwp eval nav``; nDTW against the
+:func:`trajwp.sim.measures.episode_metrics` computes them for ``trajwp eval nav``; nDTW against the
 dense ground-truth path when ``ground_truth`` is given, else the episode's ``reference_path``; None
 where a measure is undefined, as in ``episodes.jsonl``).
 
@@ -44,10 +44,10 @@ import gymnasium as gym
 import numpy as np
 
 from trajwp.errors import NavigationError
-from trajwp.eval.nav_metrics import run_metrics
 from trajwp.sim.agent import Action
 from trajwp.sim.config import AgentConfig, CameraConfig
 from trajwp.sim.episodes import Episode, EpisodeError, GroundTruth, read_split, resolve_scene
+from trajwp.sim.measures import run_metrics
 from trajwp.sim.observation import observe
 from trajwp.sim.protocol import Simulator
 

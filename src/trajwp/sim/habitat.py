@@ -31,8 +31,8 @@ from pathlib import Path
 import numpy as np
 
 from trajwp.errors import NavigationError, SceneError, TrajwpError
-from trajwp.geometry import heading_from_quaternion, heading_towards, panorama_view_headings, wrap_angle
-from trajwp.sim.agent import Action, AgentState, MoveResult, parse_action, trajectory_floor_points
+from trajwp.geometry import heading_from_quaternion, panorama_view_headings, wrap_angle
+from trajwp.sim.agent import Action, AgentState, MoveResult, follow_points, parse_action, trajectory_floor_points
 from trajwp.sim.config import AgentConfig, CameraConfig
 from trajwp.sim.habitat_stage import ensure_y_up_stage, habitat_collided
 from trajwp.sim.render import Panorama
@@ -445,21 +445,16 @@ class HabitatSimulator:
     def move_along(self, points: np.ndarray | list[list[float]]) -> MoveResult:
         xz = trajectory_floor_points(points)
         self._check_not_done()
-        collisions = steps = 0
-        for target in xz:
-            if self.done:
-                break
-            state = self.get_state()
-            delta = target - state.position[[0, 2]]
-            heading = heading_towards(delta[0], delta[1]) if np.hypot(*delta) > 1e-9 else state.heading
-            requested = np.array([target[0], state.position[1], target[1]])
-            end, collided = self._pathfinder.filter_step(state.position, requested, self.agent_config.allow_sliding)
+
+        def advance(target: np.ndarray, heading: float) -> bool:
+            position = self.get_state().position
+            requested = np.array([target[0], position[1], target[1]])
+            end, collided = self._pathfinder.filter_step(position, requested, self.agent_config.allow_sliding)
             self.set_state(AgentState(end, heading), snap=True)  # the navmesh's height at the end
-            steps += 1
-            collisions += int(collided)
             self._record(collided)
-        final = self.get_state()
-        return MoveResult(final.position, final.heading, collisions > 0, collisions, steps, steps == len(xz))
+            return collided
+
+        return follow_points(xz, self.get_state, lambda: self.done, advance)
 
     def render(self) -> Panorama:
         """The 12 views; habitat-sim's depth sensor gives z-depth (along the optical axis) in metres, 0

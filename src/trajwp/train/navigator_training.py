@@ -7,7 +7,7 @@ TWP is frozen, the cached states hold everything it contributes (its candidates,
 map's features), so the epochs that follow read the cache and never render, encode or denoise again.
 The navigator is trained on single-step action prediction (cross-entropy to the teacher's slot).
 
-Stage 2, DAgger: rounds of rollouts in the simulator in which each decision executes the teacher's
+Stage 2, DAgger: rounds of episodes in the simulator in which each decision executes the teacher's
 choice with probability 0.75^(⌊iteration / decay⌋ + 1) and the navigator's otherwise; every state is
 labelled by the teacher and aggregated (``OUT/cache/dagger_<round>/``), and the navigator is trained on
 everything aggregated so far.
@@ -16,12 +16,12 @@ Every epoch writes ``model.safetensors`` + ``config.json`` + ``trainer.pt`` (the
 optimiser, schedule, random state and where the run is) and a row of ``log.csv`` (loss, accuracy, val
 SR / SPL); ``resume`` continues a killed run at the last finished epoch, and the caches resume episode
 by episode. A resumed run ends with the weights an unbroken one ends with, wherever it was killed: every
-rollout episode computes on the same torch thread count in a worker as in this process
-(:func:`trajwp.eval.harness.episode_threads`) and from its own random state, the weights are those saved
+episode of the decision cache computes on the same torch thread count in a worker as in this process
+(:func:`trajwp.nav.episode_runner.episode_threads`) and from its own random state, the weights are those saved
 with the optimiser, and ``log.csv`` is cut back to the epochs ``trainer.pt`` holds. A resume takes the
 run's settings: see :class:`NavigatorTrainConfig` for what it may change.
 Under ``torchrun`` (``WORLD_SIZE`` > 1) each process takes its share of every global batch and of the
-rollouts, gradients are averaged by DistributedDataParallel (gloo on CPU, nccl on CUDA), and rank 0
+cached episodes, gradients are averaged by DistributedDataParallel (gloo on CPU, nccl on CUDA), and rank 0
 alone writes.
 """
 
@@ -40,22 +40,22 @@ import numpy as np
 import torch
 
 from trajwp.atomic import save_torch_atomic
+from trajwp.config_fields import config_to_json
 from trajwp.errors import TrajwpError, require, require_finite_fields, require_seed
 from trajwp.models.checkpoint import CONFIG_FILE, checkpoint_identity, read_checkpoint_config
-from trajwp.models.config import config_to_json
 from trajwp.models.navigator_config import TENConfig
 from trajwp.models.ten import navigation_loss
 from trajwp.nav.nav_state import collate_states
-from trajwp.nav.navigator_agent import NavigatorAgentConfig
+from trajwp.nav.navigator import NavigatorActingConfig
 from trajwp.nav.navigator_checkpoint import (
-    NavigatorBundle,
     build_navigator,
     load_bundle,
     save_navigator,
 )
 from trajwp.nav.teacher import teacher_forcing_probability
-from trajwp.processes import worker_pool
 from trajwp.run_folder import file_digest, resume_changes, trim_log
+from trajwp.train.decision_cache import CacheSettings, build_cache, load_cache
+from trajwp.train.distributed import DistributedContext, barrier, distributed_model, init_distributed
 from trajwp.train.run_files import (
     LOG_FILE,
     TRAINER_STATE,
@@ -88,9 +88,9 @@ class NavigatorTrainConfig:
         val_every: validate after every this many epochs of a stage, and after each stage's last.
         resolution: the panorama's side in pixels.
         workers: processes building the caches (and validating).
-        seed: initialisation, shuffling, rollouts.
-        threads: torch CPU threads of the training (each rollout and validation episode runs on one,
-            wherever it runs: :func:`trajwp.eval.harness.episode_threads`).
+        seed: initialisation, shuffling, the cached episodes' draws.
+        threads: torch CPU threads of the training (each cached and validation episode runs on one,
+            wherever it runs: :func:`trajwp.nav.episode_runner.episode_threads`).
         device: "cpu" or "cuda".
 
     A resume (``--resume``) takes the run's settings, from its ``config.json``: a resume whose model,
@@ -135,154 +135,6 @@ class NavigatorTrainConfig:
         require(self.device in ("cpu", "cuda"), owner, "device", self.device, "'cpu' or 'cuda'")
 
 
-@dataclass
-class _Distributed:
-    rank: int = 0
-    world: int = 1
-
-    @property
-    def main(self) -> bool:
-        return self.rank == 0
-
-
-def _init_distributed(device: str) -> _Distributed:
-    world = environment_count("WORLD_SIZE", 1, minimum=1)
-    if world <= 1:
-        return _Distributed()
-    import torch.distributed as dist
-
-    if device == "cuda":  # one GPU per process on a node: "cuda" is then this process's own
-        torch.cuda.set_device(environment_count("LOCAL_RANK", 0))
-    if not dist.is_initialized():
-        dist.init_process_group("nccl" if device == "cuda" else "gloo")
-    return _Distributed(dist.get_rank(), dist.get_world_size())
-
-
-def distributed_model(ten: torch.nn.Module) -> torch.nn.Module:
-    """TEN wrapped for DistributedDataParallel. A decision with no ghost trajectory leaves the trajectory
-    encoder out of the forward, so unused parameters must be expected: otherwise the process whose
-    batch used them waits for the other's gradient forever."""
-    return torch.nn.parallel.DistributedDataParallel(ten, find_unused_parameters=True)
-
-
-def _barrier(ctx: _Distributed) -> None:
-    if ctx.world > 1:
-        import torch.distributed as dist
-
-        dist.barrier()
-
-
-# -- caches ---------------------------------------------------------------------------------------
-
-
-def _save_states(path: Path, states: list[dict[str, Any]], text: str, tokens: np.ndarray) -> None:
-    save_torch_atomic({"states": states, "text": text, "tokens": tokens}, path)
-
-
-def load_cache(folders: list[Path]) -> list[tuple[dict[str, Any], str, np.ndarray]]:
-    """Every cached decision (state, instruction, tokens) of the folders, in a fixed order."""
-    out = []
-    for folder in folders:
-        for file in sorted(folder.glob("*.pt"), key=lambda p: int(p.stem)):
-            data = read_torch_file(file, "decision cache")
-            out.extend((s, data["text"], data["tokens"]) for s in data["states"])
-    return out
-
-
-_WORKER: dict[str, Any] = {}
-
-
-def _rollout_worker_init(bundle_args: dict[str, Any], threads: int) -> None:
-    torch.set_num_threads(threads)
-    _WORKER["bundle"] = load_bundle(**bundle_args)
-
-
-def _rollout_episodes(
-    data: str,
-    split: str,
-    episode_ids: list[int],
-    out: str,
-    mode: str,
-    beta: float,
-    seed: int,
-    teacher_radius: float,
-    resolution: int,
-    ten_state: dict[str, torch.Tensor] | None,
-) -> int:
-    """Roll out episodes (teacher-forced, or DAgger with teacher probability ``beta``) and cache their
-    labelled states; returns the decisions cached. Runs in a worker or in the calling process."""
-    from trajwp.eval.harness import EvalConfig, episode_threads, make_simulator, run_episode
-    from trajwp.sim.episodes import read_split, resolve_scene
-
-    bundle: NavigatorBundle = _WORKER["bundle"]
-    if ten_state is not None:
-        bundle.ten.load_state_dict(ten_state)
-    loaded = read_split(Path(data) / split / f"{split}.json.gz")
-    episodes = {e.episode_id: e for e in loaded.episodes}
-    decisions = 0
-    sims: dict[str, Any] = {}
-    for episode_id in episode_ids:
-        target = Path(out) / f"{episode_id}.pt"
-        if target.exists():
-            continue
-        episode = episodes[episode_id]
-        scene = str(resolve_scene(episode.scene_id, Path(data), episode.episode_id))
-        if scene not in sims:
-            sims.clear()
-            sims[scene] = make_simulator(Path(scene), EvalConfig(resolution=resolution))
-        student = bundle.policy()
-        rng = random.Random(seed * 1_000_003 + episode_id)  # the episode's own: a resumed cache draws the same
-
-        def policy(state, agent, student=student, rng=rng):
-            if mode == "expert" or rng.random() < beta:
-                return int(state["target"])
-            return student(state, agent)
-
-        agent = bundle.agent(policy, record=True, teacher_radius=teacher_radius, seed=seed + episode_id)
-        # the episode's own draws, whatever ran in this process before, on the thread count of any process
-        with episode_threads(), torch.random.fork_rng(devices=[]):
-            torch.manual_seed(seed * 1_000_003 + episode_id)
-            run_episode(sims[scene], agent, episode, None)
-        _save_states(target, agent.records, agent.instruction, agent.tokens)
-        decisions += len(agent.records)
-    return decisions
-
-
-def build_cache(
-    bundle_args: dict[str, Any],
-    data: str,
-    split: str,
-    episode_ids: list[int],
-    out: Path,
-    cfg: NavigatorTrainConfig,
-    mode: str = "expert",
-    beta: float = 1.0,
-    seed: int = 0,
-    ten_state: dict[str, torch.Tensor] | None = None,
-    ctx: _Distributed | None = None,
-) -> int:
-    """Cache the labelled decisions of ``episode_ids`` into ``out`` (episodes already there are kept)."""
-    ctx = ctx or _Distributed()
-    out.mkdir(parents=True, exist_ok=True)
-    mine = episode_ids[ctx.rank :: ctx.world]
-    todo = [e for e in mine if not (out / f"{e}.pt").exists()]
-    args = (data, split)
-    common = (str(out), mode, beta, seed, cfg.teacher_radius, cfg.resolution, ten_state)
-    decisions = 0
-    if todo and (cfg.workers <= 1 or len(todo) < 2):
-        if _WORKER.get("args") != bundle_args:  # this process's bundle, for these predictors
-            with torch.random.fork_rng(devices=[]):  # building it leaves the training's draws as they were
-                _WORKER.update(bundle=load_bundle(**bundle_args), args=bundle_args)
-        decisions = _rollout_episodes(*args, todo, *common)
-    elif todo:
-        chunks = [todo[i :: cfg.workers] for i in range(cfg.workers)]
-        with worker_pool(cfg.workers, _rollout_worker_init, (bundle_args, max(1, cfg.threads // cfg.workers))) as pool:
-            futures = [pool.submit(_rollout_episodes, *args, chunk, *common) for chunk in chunks if chunk]
-            decisions = sum(f.result() for f in futures)
-    _barrier(ctx)
-    return decisions
-
-
 # -- training -------------------------------------------------------------------------------------
 
 
@@ -302,12 +154,12 @@ def train_epoch(
     pool: list[tuple[dict[str, Any], str, np.ndarray]],
     cfg: NavigatorTrainConfig,
     epoch_seed: int,
-    ctx: _Distributed | None = None,
+    ctx: DistributedContext | None = None,
     progress: Callable[[int, int, dict[str, float]], None] | None = None,
 ) -> dict[str, float]:
     """One epoch over ``pool`` in global batches of ``batch_size`` (each process takes its slice);
     returns the mean loss and accuracy (of this process's slices)."""
-    ctx = ctx or _Distributed()
+    ctx = ctx or DistributedContext()
     order = list(range(len(pool)))
     random.Random(epoch_seed).shuffle(order)
     model.train()
@@ -352,7 +204,7 @@ DERIVED_MODEL_FIELDS = ("node_feature_dim", "map_feature_dim", "max_trajectory_p
 
 
 def _resumed_settings(
-    out: Path, run: _Progress, ten_config: TENConfig, cfg: NavigatorTrainConfig, agent_cfg: NavigatorAgentConfig
+    out: Path, run: _Progress, ten_config: TENConfig, cfg: NavigatorTrainConfig, agent_cfg: NavigatorActingConfig
 ) -> list[dict[str, Any]]:
     """Check a resume's settings against the run's ``config.json`` (see :class:`NavigatorTrainConfig`);
     returns the run's record of accepted changes, this resume's appended.
@@ -418,7 +270,7 @@ def train_navigator(
     twp_checkpoint: str | Path,
     ten_config: TENConfig | None = None,
     train_config: NavigatorTrainConfig | None = None,
-    agent_config: NavigatorAgentConfig | None = None,
+    agent_config: NavigatorActingConfig | None = None,
     cwp_checkpoint: str | Path | None = None,
     resume: bool = False,
     progress: Callable[[str, int, int, dict[str, float]], None] | None = None,
@@ -452,15 +304,15 @@ def _train_navigator(
     twp_checkpoint: str | Path,
     ten_config: TENConfig | None,
     train_config: NavigatorTrainConfig | None,
-    agent_config: NavigatorAgentConfig | None,
+    agent_config: NavigatorActingConfig | None,
     cwp_checkpoint: str | Path | None,
     resume: bool,
     progress: Callable[[str, int, int, dict[str, float]], None] | None,
 ) -> dict[str, Any]:
     cfg = train_config or NavigatorTrainConfig()
-    agent_cfg = agent_config or NavigatorAgentConfig()
+    agent_cfg = agent_config or NavigatorActingConfig()
     data, out = str(data), Path(out)
-    ctx = _init_distributed(cfg.device)
+    ctx = init_distributed(cfg.device)
     torch.set_num_threads(cfg.threads)
     torch.manual_seed(cfg.seed)
     if (out / CONFIG_FILE).exists() and not resume:
@@ -513,7 +365,7 @@ def _train_navigator(
     }
     if ctx.main:
         save_navigator(out, ten, twp_checkpoint, cwp_checkpoint, agent_cfg, vocab, extra)
-    _barrier(ctx)
+    barrier(ctx)
     ids = [e.episode_id for e in train_split.episodes][: cfg.episodes]
     if agent_cfg.candidates == "cwp":
         val_agent = "cwp"
@@ -522,7 +374,8 @@ def _train_navigator(
     else:
         val_agent = "twp" if agent_cfg.guidance else "twp-no-guidance"
     expert = out / "cache" / "expert"
-    decisions = build_cache(bundle_args, data, "train", ids, expert, cfg, "expert", 1.0, cfg.seed, None, ctx)
+    caching = CacheSettings(cfg.workers, cfg.threads, cfg.teacher_radius, cfg.resolution)
+    decisions = build_cache(bundle_args, data, "train", ids, expert, caching, "expert", 1.0, cfg.seed, None, ctx)
     folders = [expert]
     loaded: dict[Path, list[tuple[dict[str, Any], str, np.ndarray]]] = {}
 
@@ -564,7 +417,7 @@ def _train_navigator(
                 state_file,
             )
             logger.info("%s epoch %d: %s", stage, epoch, json.dumps(row))
-        _barrier(ctx)
+        barrier(ctx)
         return row
 
     def report(stage: str) -> Callable[[int, int, dict[str, float]], None] | None:
@@ -587,7 +440,7 @@ def _train_navigator(
             chosen = sorted(rng.choice(ids, size=min(cfg.dagger_episodes, len(ids)), replace=False).tolist())
             state = {k: v.cpu() for k, v in ten.state_dict().items()}
             build_cache(
-                bundle_args, data, "train", chosen, folder, cfg, "dagger", beta, cfg.seed + round_index, state, ctx
+                bundle_args, data, "train", chosen, folder, caching, "dagger", beta, cfg.seed + round_index, state, ctx
             )
             new = len(pooled([folder]))  # the whole round's, those cached before a kill included
             run.iterations += new

@@ -28,14 +28,15 @@ import torch
 from torch.utils.data import DataLoader, Dataset, Subset
 
 from trajwp.atomic import save_torch_atomic
+from trajwp.config_fields import config_to_json
 from trajwp.data.shard_dataset import TWPShardDataset, collate_samples
 from trajwp.data.shards import INDEX_FILE, ShardIndex, ShardReader
 from trajwp.data.subsets import evenly_spaced
 from trajwp.data.training_cache import TrainingCacheDataset, build_training_cache
 from trajwp.data.twp_samples import GRAPH_SOURCE
 from trajwp.errors import TrajwpError, require, require_finite_fields, require_seed
-from trajwp.models.checkpoint import CONFIG_FILE, build_model, load_checkpoint, read_checkpoint_config, save_checkpoint
-from trajwp.models.config import config_to_json
+from trajwp.models.checkpoint import CONFIG_FILE, load_checkpoint, read_checkpoint_config, save_checkpoint
+from trajwp.models.factory import build_model
 from trajwp.models.location_prior import box_nms
 from trajwp.run_folder import file_digest, resume_changes, trim_log
 from trajwp.train.run_files import (

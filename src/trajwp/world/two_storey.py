@@ -1,6 +1,6 @@
 """Procedural two-storey homes: two apartments on one plan, joined by a stair tower.
 
-The ground storey is an apartment (:func:`~trajwp.sim.procedural.generate_apartment`); the upper one
+The ground storey is an apartment (:func:`~trajwp.world.procedural.generate_apartment`); the upper one
 shares its room rectangles (its rooms, doors and furniture are drawn afresh) and stands on the ground
 storey's ceiling. A stair tower outside the +x wall joins them through an opening in each storey's
 outer wall. Two kinds of staircase:
@@ -22,10 +22,10 @@ from dataclasses import dataclass
 import numpy as np
 
 from trajwp.errors import SceneError, require, require_finite_fields
-from trajwp.sim.builder import SceneBuilder
-from trajwp.sim.furniture import box_mesh, quad_mesh
-from trajwp.sim.procedural import ApartmentConfig, generate_apartment, room_layout, snap_to_grid
 from trajwp.sim.scene import Room, Scene, SceneObject
+from trajwp.world.builder import SceneBuilder
+from trajwp.world.furniture import box_mesh, quad_mesh
+from trajwp.world.procedural import ApartmentConfig, generate_apartment, room_layout, snap_to_grid
 
 STAIR_KINDS = ("straight", "landing")
 TWO_STOREY_VERSION = "house-1"

@@ -1,9 +1,9 @@
-"""The navigating agent: observe -> propose (TWP or CWP) -> map -> choose (TEN or the teacher) -> execute.
+"""The navigator: observe -> propose (TWP or CWP) -> map -> choose (TEN or the teacher) -> execute.
 
-At every decision the agent encodes the panorama once with the TWP's panorama encoder (F_env for the
+At every decision the navigator encodes the panorama once with the TWP's panorama encoder (F_env for the
 node embeddings, the spatial feature maps for the metric map), proposes candidates, adds the current
 node and the candidates to the topological map and the panorama to the metric map, builds the
-navigator state and lets its policy pick a slot:
+navigator state and lets its slot policy pick a slot:
 
 - STOP ends the episode;
 - a ghost proposed at the current node: its own truncated trajectory is executed with ``move_along``
@@ -14,10 +14,16 @@ navigator state and lets its policy pick a slot:
 With node-centric candidates (``candidates = "cwp"``) the straight line to the waypoint is the
 candidate's trajectory for the map and the navigator, and ETPNav's rotate-then-forward controller
 (:class:`trajwp.nav.controllers.RotateThenForward`) drives there. After ``max_decisions`` decisions the
-agent stops (ETPNav's 15).
+navigator stops (ETPNav's 15).
 
-The policy is a callable ``(state, agent) -> slot``; the default reads TEN's fused logits. Training
-passes the teacher or a DAgger mixture and sets ``record`` to keep every state with its teacher label.
+A decision's moves are queued as a plan (:class:`trajwp.nav.controllers.PlanExecutor`); each call of
+``act`` returns the plan's next :data:`trajwp.nav.actions.NavAction`, and decides anew when the plan is
+done.
+
+The slot policy is a callable ``(state, instruction, tokens) -> slot`` (the navigator state, the
+instruction's text and its tokens in the navigator's vocabulary); the default reads TEN's fused logits.
+Training passes the teacher or a DAgger mixture and sets ``record`` to keep every state with its teacher
+label.
 """
 
 from __future__ import annotations
@@ -35,30 +41,30 @@ from trajwp.geometry.polar import egocentric_to_world, polar_bin_of
 from trajwp.geometry.polyline import straight_line_path
 from trajwp.geometry.tsdf import TSDFConfig, build_tsdf
 from trajwp.models.twp import TWP, view_of_direction
-from trajwp.nav.controllers import RotateThenForward
-from trajwp.nav.metric_map import WorldFeatureMap
+from trajwp.nav.actions import STOP, NavAction
+from trajwp.nav.controllers import DriveTo, FollowPoints, PlanExecutor
+from trajwp.nav.metric_map import MetricMap
 from trajwp.nav.nav_state import STOP_SLOT, build_state, collate_states
 from trajwp.nav.teacher import Teacher
 from trajwp.nav.topo_map import TopologicalMap
-from trajwp.sim.agent import Action
+from trajwp.sim.config import STOREY_SPACING
 from trajwp.sim.episodes import Episode, EpisodeError, InstructionVocab
 from trajwp.sim.protocol import Simulator
 
 CANDIDATE_SOURCES = ("twp", "cwp")
-STOREY_SPACING = 3.0  # metres between storeys: the metric map is kept per storey
-Policy = Callable[[dict[str, Any], "NavigatorAgent"], int]
+SlotPolicy = Callable[[dict[str, Any], str, np.ndarray], int]  # (state, instruction, tokens) -> slot
 
 
 @dataclass(frozen=True)
-class NavigatorAgentConfig:
-    """How the agent proposes, maps and acts.
+class NavigatorActingConfig:
+    """How the navigator proposes, maps and acts (a navigator run's ``config.json`` ``"agent"`` section).
 
     Attributes:
         candidates: "twp" (trajectory candidates, executed as they are) or "cwp" (node-centric waypoints,
             rotate-then-forward).
         guidance: the TWP's TSDF guidance at inference.
         guidance_steps, guidance_end: override the TWP's guided steps (None: its config's).
-        max_decisions: decisions before the agent stops (ETPNav's 15).
+        max_decisions: decisions before the navigator stops (ETPNav's 15).
         merge_radius: the topological map's merge radius, metres (ETPNav's 0.5).
         map_extent, map_cell: the world feature map's side and cell, metres.
         tsdf: the local TSDF for the guidance.
@@ -84,24 +90,24 @@ class NavigatorAgentConfig:
         require(self.merge_radius > 0, owner, "merge_radius", self.merge_radius, "> 0 metres")
 
 
-def navigator_policy(ten) -> Policy:
-    """The policy that picks the slot of TEN's largest fused logit."""
+def navigator_policy(ten) -> SlotPolicy:
+    """The slot policy that picks the slot of TEN's largest fused logit."""
 
-    def choose(state: dict[str, Any], agent: NavigatorAgent) -> int:
-        batch = collate_states([state], [agent.instruction], [agent.tokens])
+    def choose(state: dict[str, Any], instruction: str, tokens: np.ndarray) -> int:
+        batch = collate_states([state], [instruction], [tokens])
         with torch.no_grad():
             return int(ten(batch)["logits"][0].argmax())
 
     return choose
 
 
-class NavigatorAgent:
-    """A :class:`trajwp.nav.agents.NavAgent` over a TWP (features and candidates), a policy and, for
-    node-centric candidates, a CWP.
+class Navigator:
+    """A :class:`trajwp.nav.policies.NavPolicy` over a TWP (features and candidates), a slot policy and,
+    for node-centric candidates, a CWP.
 
     Args:
         twp: the predictor whose panorama encoder gives the navigator's features.
-        policy: picks a slot of a state; see :func:`navigator_policy`.
+        policy: the slot policy, which picks a slot of a state; see :func:`navigator_policy`.
         config: acting settings.
         vocab: the navigator's own vocabulary: each instruction's text is tokenised with it (an episode
             file's ``instruction_tokens`` index that file's vocabulary, not the navigator's).
@@ -115,8 +121,8 @@ class NavigatorAgent:
     def __init__(
         self,
         twp: TWP,
-        policy: Policy,
-        config: NavigatorAgentConfig | None = None,
+        policy: SlotPolicy,
+        config: NavigatorActingConfig | None = None,
         vocab: InstructionVocab | None = None,
         cwp=None,
         map_grid: int = 11,
@@ -126,25 +132,25 @@ class NavigatorAgent:
         teacher_radius: float | None = None,
         seed: int = 0,
     ) -> None:
-        self.config = cfg = config or NavigatorAgentConfig()
+        self.config = cfg = config or NavigatorActingConfig()
         if cfg.candidates == "cwp" and cwp is None:
             raise TrajwpError("the cwp agent needs a CWP checkpoint (the node-centric waypoints)")
         self.twp, self.cwp, self.policy = twp, cwp, policy
         if vocab is None:
-            raise TrajwpError("the navigator agent needs its vocabulary (a navigator run's vocab.json)")
+            raise TrajwpError("the navigator needs its vocabulary (a navigator run's vocab.json)")
         self.vocab = vocab
         self.map_grid, self.map_grid_cell, self.max_points = map_grid, map_grid_cell, max_points
         self.record, self.teacher_radius = record, teacher_radius
         self.generator = torch.Generator().manual_seed(seed)
         self.records: list[dict[str, Any]] = []
         self.teacher: Teacher | None = None
-        if cfg.guidance_steps is not None or cfg.guidance_end is not None:
-            guidance = replace(
-                twp.config.guidance,
-                steps=twp.config.guidance.steps if cfg.guidance_steps is None else cfg.guidance_steps,
-                end=twp.config.guidance.end if cfg.guidance_end is None else cfg.guidance_end,
-            )
-            twp.config = replace(twp.config, guidance=guidance)
+        # the TWP's guidance with this navigator's overrides, passed per call: a shared TWP stays as it is
+        guidance = twp.config.guidance
+        self.guidance = replace(
+            guidance,
+            steps=guidance.steps if cfg.guidance_steps is None else cfg.guidance_steps,
+            end=guidance.end if cfg.guidance_end is None else cfg.guidance_end,
+        )
 
     # -- episode --------------------------------------------------------------------------------
 
@@ -158,10 +164,9 @@ class NavigatorAgent:
         state = simulator.get_state()
         self.topo = TopologicalMap(self.config.merge_radius)
         self._start_height = float(state.position[1])
-        self._maps: dict[int, WorldFeatureMap] = {}
+        self._maps: dict[int, MetricMap] = {}
         self.decisions = 0
-        self._plan: list[tuple[str, np.ndarray]] = []
-        self._controller: RotateThenForward | None = None
+        self._plan = PlanExecutor()
         self._last_path: np.ndarray | None = None
         self._position = state.position.copy()
         self.records = []
@@ -170,32 +175,29 @@ class NavigatorAgent:
             self.teacher = Teacher(simulator.pathfinder, episode.goal_position, self.teacher_radius)
 
     @property
-    def metric(self) -> WorldFeatureMap:
+    def metric(self) -> MetricMap:
         """The metric map of the storey the agent is on (one per storey, each centred where the agent
         first reached it; storeys are about 3 m apart, as MP3D's and the two-storey homes')."""
         storey = round((float(self._position[1]) - self._start_height) / STOREY_SPACING)
         if storey not in self._maps:
-            self._maps[storey] = WorldFeatureMap(
+            self._maps[storey] = MetricMap(
                 self._position[[0, 2]], self.twp.encoder.map_channels, self.config.map_extent, self.config.map_cell
             )
         return self._maps[storey]
 
-    def act(self, observation: dict[str, Any]):
+    def act(self, observation: dict[str, Any]) -> NavAction:
+        """The plan's next action; a new decision when the plan is done (again while a decision's plan
+        yields nothing: its waypoint already reached)."""
         pose = np.asarray(observation["pose"], np.float64)
         self._position = pose[:3]
         xz, heading = pose[[0, 2]], float(pose[3])
+        collided = bool(observation.get("collided", False))
         while True:
-            if self._controller is not None:
-                action = self._controller.next_action(xz, heading, bool(observation.get("collided", False)))
-                if action is not None:
-                    return action
-                self._controller = None
-            if not self._plan:
-                return self._decide(observation, xz, heading)
-            kind, value = self._plan.pop(0)
-            if kind == "points":
-                return value
-            self._controller = RotateThenForward(value)
+            action = self._plan.next_action(xz, heading, collided)
+            if action is not None:
+                return action
+            if self._decide(observation, xz, heading):
+                return STOP
 
     # -- one decision ---------------------------------------------------------------------------
 
@@ -223,13 +225,16 @@ class NavigatorAgent:
         if cfg.guidance:
             local = build_tsdf(depth, self.camera.hfov_deg, self.camera.height, cfg.tsdf)
             tsdf = torch.from_numpy(local.values)[None]
-        candidates = self.twp.candidates(f_env, tsdf, cfg.tsdf.size, cfg.guidance, self.generator)[0]
+        candidates = self.twp.candidates(
+            f_env, tsdf, cfg.tsdf.size, cfg.guidance, self.generator, guidance_config=self.guidance
+        )[0]
         return [(c.points, c.direction_bin) for c in candidates if len(c.points)]
 
-    def _decide(self, observation: dict[str, Any], xz: np.ndarray, heading: float):
+    def _decide(self, observation: dict[str, Any], xz: np.ndarray, heading: float) -> bool:
+        """One decision: True for STOP, else the chosen ghost's moves are queued on the plan."""
         self.decisions += 1
         if self.decisions > self.config.max_decisions:
-            return int(Action.STOP)
+            return True
         f_env, spatial, depth, rgb = self._encode(observation)
         self.metric.add_panorama(spatial[0].numpy(), depth, xz, heading, self.camera.hfov_deg)
         self.topo.add_visited(xz, f_env[0].mean(dim=0).numpy(), self._last_path, height=float(self._position[1]))
@@ -242,7 +247,7 @@ class NavigatorAgent:
         state = build_state(self.topo, self.metric, xz, heading, self.map_grid, self.map_grid_cell, self.max_points)
         if self.teacher is not None:
             state["target"] = self.teacher.choose(state, self.topo, self._position)
-        slot = int(self.policy(state, self))
+        slot = int(self.policy(state, self.instruction, self.tokens))
         if self.record:
             self.records.append(state)
         self.decision_log.append(
@@ -254,7 +259,7 @@ class NavigatorAgent:
             }
         )
         if slot == STOP_SLOT:
-            return int(Action.STOP)
+            return True
         ghost_id = int(state["slot_ids"][slot])
         route, front = self.topo.route_to_ghost(ghost_id)
         back = [self.topo.edge_path(a, b) for a, b in itertools.pairwise(route)]
@@ -264,8 +269,8 @@ class NavigatorAgent:
         self._last_path = np.vstack([xz[None], back_points, trajectory])
         self.decision_log[-1]["trajectory"] = self._last_path[1:].round(3).tolist()
         if self.config.candidates == "cwp":
-            if len(back_points):
-                self._plan.append(("points", back_points))
-            self._plan.append(("waypoint", trajectory[-1]))
-            return self.act(observation)
-        return np.vstack([back_points, trajectory])
+            self._plan.extend([FollowPoints(back_points)] if len(back_points) else [])
+            self._plan.extend([DriveTo(trajectory[-1])])
+        else:
+            self._plan.extend([FollowPoints(np.vstack([back_points, trajectory]))])
+        return False

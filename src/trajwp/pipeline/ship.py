@@ -1,13 +1,5 @@
-"""The checkpoints that ship with trajwp (``--ckpt shipped``), and how a reproduction becomes them.
-
-``src/trajwp/shipped/`` holds the ``small`` reproduction's models (float32), each a
-``model.safetensors`` + ``config.json`` as training wrote it (the navigators name their predictors
-relative to themselves, ``../twp``), its tables and figures (``tables/``), the train split's
-vocabulary (``vocab.json``, which the navigator's word encoder was sized to and ``make demo``
-tokenises its episodes with) and ``PROVENANCE.json``: the preset, the seed, the commit, each stage's
-record and the sha256 of the full-precision weights they came from. ``TRAJWP_SHIPPED_DIR`` points
-``shipped`` at another folder of that layout (e.g. one ``trajwp ship`` wrote from your own run).
-"""
+"""Writing a set of shipped checkpoints: a finished reproduction (``trajwp ship``) or trained predictors
+(``benchmarks/large.sh``) become a folder of the layout :mod:`trajwp.models.shipped` reads."""
 
 from __future__ import annotations
 
@@ -23,56 +15,12 @@ from typing import Any
 
 from trajwp.atomic import remove_orphaned_temp_files, write_bytes_atomic
 from trajwp.errors import TrajwpError
-from trajwp.models.checkpoint import CONFIG_FILE, WEIGHTS_FILE
+from trajwp.models.checkpoint import CONFIG_FILE
+from trajwp.models.shipped import MODELS, PROVENANCE_FILE, SHIPPED_DIR
+from trajwp.models.weights import WEIGHTS_FILE
+from trajwp.nav.navigator_checkpoint import VOCAB_FILE
 
-SHIPPED_DIR = Path(__file__).resolve().parent.parent / "shipped"
-SHIPPED_DIR_VARIABLE = "TRAJWP_SHIPPED_DIR"
-SHIPPED = "shipped"
-PROVENANCE_FILE = "PROVENANCE.json"
-VOCAB_FILE = "vocab.json"
-MODELS = ("twp", "cwp_depth", "cwp_rgbd", "ten", "ten_no_trajectory", "ten_cwp")
-AGENT_MODELS = {"twp": "ten", "twp-no-guidance": "ten", "twp-no-ten": "ten_no_trajectory", "cwp": "ten_cwp"}
 SHIPPED_TABLES = ("predictor", "nav")
-
-
-def shipped_dir() -> Path:
-    """Where ``shipped`` points: ``$TRAJWP_SHIPPED_DIR``, or the checkpoints inside the package."""
-    return Path(os.environ.get(SHIPPED_DIR_VARIABLE) or SHIPPED_DIR)
-
-
-def shipped_names(root: Path | None = None) -> list[str]:
-    """The shipped checkpoints' names (their folders under the shipped folder: ``twp``, ``large/twp``)."""
-    root = root or shipped_dir()
-    return sorted(str(weights.parent.relative_to(root)) for weights in root.glob(f"**/{WEIGHTS_FILE}"))
-
-
-def shipped_folder(name: str) -> Path:
-    """The shipped model ``name`` (one of ``MODELS``, or another of :func:`shipped_names`).
-
-    Raises:
-        TrajwpError: this installation has no shipped checkpoint of that name (the ones it has listed).
-    """
-    root = shipped_dir()
-    folder = root / name
-    if Path(name).is_absolute() or ".." in Path(name).parts or not (folder / WEIGHTS_FILE).is_file():
-        names = shipped_names(root)
-        have = f"it has {', '.join(names)}" if names else "this installation has none"
-        raise TrajwpError(
-            f"--ckpt shipped: no shipped {name!r} checkpoint in {root} ({have}; "
-            "'trajwp reproduce --preset small' trains them and 'trajwp ship --run DIR' writes them there)"
-        )
-    return folder
-
-
-def resolve_checkpoint(reference: str | None, agent: str | None = None) -> str | None:
-    """``reference`` as a checkpoint folder: ``shipped`` gives the shipped navigator of ``agent`` (the
-    TWP for a predictor, ``agent=None``), ``shipped:NAME`` the shipped checkpoint ``NAME`` (``cwp_depth``,
-    ``large/twp``); anything else is returned as it is."""
-    if reference == SHIPPED:
-        return str(shipped_folder(AGENT_MODELS.get(agent, "ten") if agent else "twp"))
-    if reference and reference.startswith(f"{SHIPPED}:"):
-        return str(shipped_folder(reference.removeprefix(f"{SHIPPED}:")))
-    return reference
 
 
 def _copy_weights(source: Path, target: Path, half: bool) -> None:
@@ -319,15 +267,4 @@ def ship_predictors(
     return provenance
 
 
-__all__ = [
-    "AGENT_MODELS",
-    "MODELS",
-    "SHIPPED",
-    "SHIPPED_DIR",
-    "resolve_checkpoint",
-    "ship_predictors",
-    "ship_reproduction",
-    "shipped_dir",
-    "shipped_folder",
-    "shipped_names",
-]
+__all__ = ["check_ship_target", "ship_predictors", "ship_reproduction"]

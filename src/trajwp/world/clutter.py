@@ -25,10 +25,10 @@ from dataclasses import dataclass
 import numpy as np
 from scipy import ndimage
 
-from trajwp.sim.builder import SceneBuilder
-from trajwp.sim.furniture import ROUND_CATEGORIES, Placement, box_mesh, furniture_parts, place_parts
 from trajwp.sim.scene import Room
 from trajwp.sim.semantics import FURNITURE_COLOURS, FURNITURE_STYLE, TEXTURE_MATERIALS, SurfaceStyle, surface_style
+from trajwp.world.builder import SceneBuilder
+from trajwp.world.furniture import ROUND_CATEGORIES, Placement, box_mesh, furniture_parts, place_parts
 
 _CELL = 0.05  # metres: the occupancy raster of a room
 _DOOR_CLEAR = 1.0  # metres kept free in front of a door, each side

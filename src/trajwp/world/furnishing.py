@@ -9,9 +9,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from trajwp.sim.builder import SceneBuilder
-from trajwp.sim.furniture import Box, Placement, box_mesh, furniture_parts, place_parts
 from trajwp.sim.scene import Room
+from trajwp.world.builder import SceneBuilder
+from trajwp.world.furniture import Box, Placement, box_mesh, furniture_parts, place_parts
 
 Rect = tuple[float, float, float, float]  # x0, z0, x1, z1
 

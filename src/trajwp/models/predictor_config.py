@@ -2,9 +2,7 @@
 
 from __future__ import annotations
 
-import json
-from dataclasses import asdict, dataclass, field
-from typing import Any
+from dataclasses import dataclass, field
 
 from trajwp.errors import require, require_finite_fields
 
@@ -180,8 +178,3 @@ class CWPConfig:
     def __post_init__(self) -> None:
         require_finite_fields(self)
         require(1 <= self.max_candidates <= 5, type(self).__name__, "max_candidates", self.max_candidates, "in [1, 5]")
-
-
-def config_to_json(config: Any) -> dict[str, Any]:
-    """A config as its JSON reads back (tuples as lists), so a saved one compares equal to it."""
-    return json.loads(json.dumps(asdict(config)))

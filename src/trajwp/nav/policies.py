@@ -1,9 +1,14 @@
-"""The navigation agent interface and the baselines that calibrate the metrics.
+"""The navigation policy interface and the baselines that calibrate the metrics.
 
-An agent is reset with the episode (and the simulator, which only privileged agents such as the
-oracle may query) and then acts on observations, returning either a low-level action id
-(0 STOP, 1 MOVE_FORWARD, 2 TURN_LEFT, 3 TURN_RIGHT) or a trajectory to execute: (K, 3) world points or
-(K, 2) floor points (x, z), each point one low-level step (see ``Simulator.move_along``).
+A navigation policy drives the agent (the simulated body) through an episode: it is reset with the
+episode (and the simulator, which only privileged policies such as the oracle may query) and then acts
+on observations, returning a :data:`trajwp.nav.actions.NavAction`: a low-level action
+(:class:`~trajwp.nav.actions.DiscreteAction`: 0 STOP, 1 MOVE_FORWARD, 2 TURN_LEFT, 3 TURN_RIGHT) or a
+trajectory to execute (:class:`~trajwp.nav.actions.TrajectoryAction`: (K, 3) world points or (K, 2)
+floor points (x, z), each point one low-level step; see ``Simulator.move_along``).
+
+The command line names them with ``--agent`` (``oracle``, ``random``, ``forward`` and the navigators of
+:data:`NAVIGATOR_POLICIES`); ``summary.json`` keeps that name as its ``"agent"``.
 
 Observation dict: ``rgb`` (12, N, N, 3) uint8, ``depth`` (12, N, N) float32 metres, ``instruction``
 (text), ``instruction_tokens`` (200,) int, ``pose`` [x, y, z, heading] (metres, radians).
@@ -17,24 +22,23 @@ from typing import Any, Protocol, runtime_checkable
 import numpy as np
 
 from trajwp.errors import TrajwpError
+from trajwp.nav.actions import STOP, DiscreteAction, NavAction
 from trajwp.sim.agent import Action
 from trajwp.sim.episodes import Episode
 from trajwp.sim.oracle import ShortestPathFollower
 from trajwp.sim.protocol import Simulator
 
-AgentOutput = int | np.ndarray
-
 
 @runtime_checkable
-class NavAgent(Protocol):
-    """What the evaluation harness runs."""
+class NavPolicy(Protocol):
+    """What the episode runner runs."""
 
     def reset(self, episode: Episode, simulator: Simulator) -> None: ...
 
-    def act(self, observation: dict[str, Any]) -> AgentOutput: ...
+    def act(self, observation: dict[str, Any]) -> NavAction: ...
 
 
-class OracleAgent:
+class OraclePolicy:
     """Follows the shortest path to the goal (privileged: it reads the goal and the navigable space)."""
 
     def __init__(self, seed: int = 0) -> None:
@@ -45,12 +49,12 @@ class OracleAgent:
         self._sim = simulator
         self._follower = ShortestPathFollower(simulator.pathfinder, episode.goal_position, simulator.agent_config)  # type: ignore[arg-type]
 
-    def act(self, observation: dict[str, Any]) -> AgentOutput:
+    def act(self, observation: dict[str, Any]) -> NavAction:
         assert self._follower is not None and self._sim is not None
-        return int(self._follower.next_action(self._sim.get_state()))
+        return DiscreteAction(self._follower.next_action(self._sim.get_state()))
 
 
-class RandomAgent:
+class RandomPolicy:
     """Samples actions with VLN-CE's random-agent probabilities (STOP 0.02, FORWARD 0.68, LEFT 0.15,
     RIGHT 0.15)."""
 
@@ -62,11 +66,11 @@ class RandomAgent:
     def reset(self, episode: Episode, simulator: Simulator) -> None:
         self._rng = np.random.default_rng([int(self._rng.integers(2**31)), episode.episode_id])
 
-    def act(self, observation: dict[str, Any]) -> AgentOutput:
-        return int(self._rng.choice(4, p=self.PROBABILITIES))
+    def act(self, observation: dict[str, Any]) -> NavAction:
+        return DiscreteAction(self._rng.choice(4, p=self.PROBABILITIES))
 
 
-class ForwardAgent:
+class ForwardPolicy:
     """VLN-CE's hand-crafted baseline: turn to a random heading, walk ``forward_steps`` forward, STOP.
 
     Args:
@@ -76,41 +80,43 @@ class ForwardAgent:
     def __init__(self, seed: int = 0, forward_steps: int = 37) -> None:
         self._rng = np.random.default_rng(seed)
         self.forward_steps = forward_steps
-        self._plan: list[int] = []
+        self._plan: list[DiscreteAction] = []
 
     def reset(self, episode: Episode, simulator: Simulator) -> None:
         turns = int(self._rng.integers(24))
         self._plan = (
-            [int(Action.TURN_LEFT)] * turns + [int(Action.MOVE_FORWARD)] * self.forward_steps + [int(Action.STOP)]
+            [DiscreteAction(Action.TURN_LEFT)] * turns
+            + [DiscreteAction(Action.MOVE_FORWARD)] * self.forward_steps
+            + [STOP]
         )
 
-    def act(self, observation: dict[str, Any]) -> AgentOutput:
-        return self._plan.pop(0) if self._plan else int(Action.STOP)
+    def act(self, observation: dict[str, Any]) -> NavAction:
+        return self._plan.pop(0) if self._plan else STOP
 
 
-AGENTS: dict[str, type] = {"oracle": OracleAgent, "random": RandomAgent, "forward": ForwardAgent}
+POLICIES: dict[str, type] = {"oracle": OraclePolicy, "random": RandomPolicy, "forward": ForwardPolicy}
 
-# The navigator agents (§5.3, Table 4), each from a navigator run (``--ckpt``): how it proposes and acts.
-NAVIGATOR_AGENTS: dict[str, dict[str, Any]] = {
+# The navigators (§5.3, Table 4), each from a navigator run (``--ckpt``): how it proposes and acts.
+NAVIGATOR_POLICIES: dict[str, dict[str, Any]] = {
     "twp": {"candidates": "twp", "guidance": True},
     "twp-no-ten": {"candidates": "twp", "guidance": True},
     "twp-no-guidance": {"candidates": "twp", "guidance": False},
     "cwp": {"candidates": "cwp", "guidance": False},
 }
-AGENT_NAMES = (*AGENTS, *NAVIGATOR_AGENTS)
+POLICY_NAMES = (*POLICIES, *NAVIGATOR_POLICIES)
 
 _BUNDLES: dict[tuple, Any] = {}
 
 
 def _navigator_bundle(name: str, checkpoint: str, guidance_steps: int | None, guidance_end: str | None):
-    """The bundle of a navigator agent, loaded once per process and kept."""
+    """The bundle of a navigator, loaded once per process and kept."""
     from trajwp.nav.navigator_checkpoint import load_bundle
 
     key = (name, str(checkpoint), guidance_steps, guidance_end)
     if key not in _BUNDLES:
         bundle = load_bundle(checkpoint)
         acting = replace(
-            bundle.agent_config, guidance_steps=guidance_steps, guidance_end=guidance_end, **NAVIGATOR_AGENTS[name]
+            bundle.agent_config, guidance_steps=guidance_steps, guidance_end=guidance_end, **NAVIGATOR_POLICIES[name]
         )
         ten = bundle.ten.config
         if name == "twp-no-ten" and (ten.trajectory_embedding or ten.trajectory_to_cell):
@@ -125,20 +131,21 @@ def _navigator_bundle(name: str, checkpoint: str, guidance_steps: int | None, gu
     return _BUNDLES[key]
 
 
-def make_agent(
+def make_policy(
     name: str,
     seed: int = 0,
     checkpoint: str | None = None,
     guidance_steps: int | None = None,
     guidance_end: str | None = None,
     **kwargs: Any,
-) -> NavAgent:
-    """An agent by name: one of :data:`AGENTS`, or a navigator agent of :data:`NAVIGATOR_AGENTS` loaded
-    from the navigator run ``checkpoint`` (with the TWP's guided steps overridden when given)."""
-    if name in NAVIGATOR_AGENTS:
+) -> NavPolicy:
+    """A navigation policy by its ``--agent`` name: one of :data:`POLICIES`, or a navigator of
+    :data:`NAVIGATOR_POLICIES` loaded from the navigator run ``checkpoint`` (with the TWP's guided steps
+    overridden when given)."""
+    if name in NAVIGATOR_POLICIES:
         if checkpoint is None:
             raise TrajwpError(f"agent {name!r} needs --ckpt: a navigator run folder of 'trajwp train ten'")
-        return _navigator_bundle(name, checkpoint, guidance_steps, guidance_end).agent(seed=seed)
-    if name not in AGENTS:
-        raise TrajwpError(f"unknown agent {name!r} (choose from: {', '.join(AGENT_NAMES)})")
-    return AGENTS[name](seed=seed, **kwargs)
+        return _navigator_bundle(name, checkpoint, guidance_steps, guidance_end).navigator(seed=seed)
+    if name not in POLICIES:
+        raise TrajwpError(f"unknown agent {name!r} (choose from: {', '.join(POLICY_NAMES)})")
+    return POLICIES[name](seed=seed, **kwargs)

@@ -10,7 +10,7 @@ unreachable, as in the paper's Figure 4.
 Two styles share the layout: ``clean`` (axis-aligned boxes, quarter turns: the first benchmark, kept
 byte-identical for a seed) and ``cluttered``, the default (yawed and round furniture, floor clutter,
 partitions and islands below camera height, open-plan openings, L-shaped rooms, walls off the axes,
-door thresholds; :mod:`trajwp.sim.clutter`).
+door thresholds; :mod:`trajwp.world.clutter`).
 """
 
 from __future__ import annotations
@@ -22,11 +22,11 @@ from dataclasses import dataclass
 import numpy as np
 
 from trajwp.errors import require, require_finite_fields
-from trajwp.sim.builder import SceneBuilder
-from trajwp.sim.clutter import ClutteredFurnisher, Footprint, RoomPlan, room_walls_off_axis, threshold_mesh
-from trajwp.sim.furnishing import furnish_room, low_wall_boxes
-from trajwp.sim.furniture import box_mesh, quad_mesh
 from trajwp.sim.scene import Room, Scene
+from trajwp.world.builder import SceneBuilder
+from trajwp.world.clutter import ClutteredFurnisher, Footprint, RoomPlan, room_walls_off_axis, threshold_mesh
+from trajwp.world.furnishing import furnish_room, low_wall_boxes
+from trajwp.world.furniture import box_mesh, quad_mesh
 
 logger = logging.getLogger(__name__)
 
@@ -358,7 +358,7 @@ def _furnish_cluttered(
     cfg: ApartmentConfig,
     rng: np.random.Generator,
 ) -> None:
-    """Thresholds, walls off the axes, low walls and cluttered furniture (:mod:`trajwp.sim.clutter`)."""
+    """Thresholds, walls off the axes, low walls and cluttered furniture (:mod:`trajwp.world.clutter`)."""
     for door in doors:
         if not door.get("open_plan"):
             mesh = threshold_mesh(door, cfg.wall_thickness, rng.uniform(*cfg.threshold_height))

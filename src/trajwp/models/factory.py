@@ -1,0 +1,36 @@
+"""The model factory: a TWP, CWP or TEN built by kind from its config (LeRobot's ``policies/factory``);
+loading and saving them is :mod:`trajwp.models.checkpoint`'s."""
+
+from __future__ import annotations
+
+from typing import Any
+
+from torch import nn
+
+from trajwp.errors import TrajwpError
+from trajwp.models.predictor_config import CWPConfig, TWPConfig
+
+MODEL_KINDS = ("twp", "cwp", "ten")
+
+
+def _check_kind(kind: str) -> None:
+    if kind not in MODEL_KINDS:
+        raise TrajwpError(f"unknown model {kind!r} (choose from: {', '.join(MODEL_KINDS)})")
+
+
+def build_model(kind: str, config: Any) -> nn.Module:
+    """A new model of ``kind`` ("twp", "cwp" or "ten") from its config."""
+    from trajwp.models.cwp import CWP
+    from trajwp.models.ten import TEN
+    from trajwp.models.twp import TWP
+
+    _check_kind(kind)
+    return {"twp": TWP, "cwp": CWP, "ten": TEN}[kind](config)
+
+
+def config_class(kind: str) -> type:
+    """The config dataclass of a model kind."""
+    from trajwp.models.navigator_config import TENConfig
+
+    _check_kind(kind)
+    return {"twp": TWPConfig, "cwp": CWPConfig, "ten": TENConfig}[kind]
