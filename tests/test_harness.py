@@ -179,7 +179,11 @@ def test_cli_eval_json_and_viz_episode(small_dataset, tmp_path, capsys):
     )
     assert code == 0
     result = json.loads(capsys.readouterr().out)
-    assert set(result) == {"ne", "osr", "sr", "spl", "ndtw", "sdtw", "path_length", "steps", "cr", "episodes"}
+    assert set(result) == {"ne", "osr", "sr", "spl", "ndtw", "sdtw", "path_length", "steps", "cr", "episodes"} | {
+        "moves",
+        "collisions_per_move",
+        "collisions_per_metre",
+    }
     first = json.loads((run / "episodes.jsonl").read_text().splitlines()[0])["episode_id"]
     picture = tmp_path / "ep.png"
     assert (

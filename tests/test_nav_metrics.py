@@ -111,3 +111,78 @@ def test_means_are_plain_means_over_episodes():
     means = mean_metrics(rows)
     assert means["ne"] == 2 and means["sr"] == 0.5 and means["spl"] == 0.25 and means["steps"] == 30
     assert means["ndtw"] == pytest.approx(0.8) and means["episodes"] == 2
+
+
+class _Script:
+    """A policy that plays a fixed list of actions."""
+
+    def __init__(self, actions):
+        self.actions = list(actions)
+
+    def reset(self, episode, simulator):
+        self.queue = list(self.actions)
+
+    def act(self, observation):
+        return self.queue.pop(0)
+
+
+def test_collisions_are_counted_per_action_per_move_and_per_metre_against_a_wall(box_room):
+    """From z = 1.5 facing the wall at z = -2.5 (the box room's), 20 moves of 0.25 m: the agent's 0.1 m
+    radius, kept on the 0.05 m navigability grid, stops it 0.1-0.15 m short of the wall, so 3.75-3.9 m
+    are free: 15 moves go through and the other 5 collide. Two turns and a STOP never collide: they
+    lower CR (5 / 23) but not the collisions per move (5 / 20); the same walk as one trajectory of 20
+    points has the same collisions per move and per metre, and CR 5 / 21 (its STOP only)."""
+    import numpy as np
+
+    from trajwp.geometry import quaternion_from_heading
+    from trajwp.nav.actions import MOVE_FORWARD, STOP, TURN_LEFT, TURN_RIGHT, TrajectoryAction
+    from trajwp.nav.episode_runner import run_episode
+    from trajwp.sim.config import CameraConfig
+    from trajwp.sim.embedded import EmbeddedSimulator
+    from trajwp.sim.episodes import Episode, Goal
+
+    sim = EmbeddedSimulator(box_room, camera=CameraConfig(resolution=8))
+    start = (0.0, 0.0, 1.5)
+    episode = Episode(1, 1, "box", start, tuple(quaternion_from_heading(0.0)), "walk to the wall",
+                      goals=(Goal((0.0, 0.0, -1.5), 3.0),), geodesic_distance=3.0)  # fmt: skip
+    points = np.array([[0.0, 0.0, 1.5 - 0.25 * i] for i in range(1, 21)])
+    for actions, steps in (
+        ([TURN_LEFT, TURN_RIGHT, *[MOVE_FORWARD] * 20, STOP], 23),
+        ([TrajectoryAction(points), STOP], 21),
+    ):
+        row = run_episode(sim, _Script(actions), episode, None)
+        stopped = row["path"][-1][2]
+        assert -2.4 <= stopped <= -2.35  # the wall's face at -2.5, less the radius and the grid's margin
+        assert row["path_length"] == pytest.approx(start[2] - stopped)
+        assert row["collisions"] == 5 and row["moves"] == 20 and row["steps"] == steps
+        assert row["cr"] == pytest.approx(5 / steps)
+        assert row["collisions_per_move"] == pytest.approx(5 / 20)
+        assert row["collisions_per_metre"] == pytest.approx(5 / row["path_length"])
+
+
+def test_collisions_per_move_and_metre_of_a_quiet_episode_are_zero():
+    from trajwp.sim.measures import collisions_per_metre, collisions_per_move
+
+    assert collisions_per_move([False, False], [False, False]) == 0.0  # two turns: no move to divide by
+    assert collisions_per_move([True, False, False], [True, True, False]) == 0.5
+    assert collisions_per_metre([], 0.0) == 0.0
+    with pytest.raises(ValueError, match="2 collision flags for 1 move flags"):
+        collisions_per_move([True, False], [True])
+
+
+def test_a_splits_collisions_per_move_and_metre_are_pooled_over_its_moves_and_metres():
+    """One collision in 2 moves (0.5 m) and none in 8 moves (2 m): 1 / 10 per move and 1 / 2.5 m, not
+    the means of the episodes' ratios (0.25, 1.0); a row from before the measures existed is left out."""
+    rows = [
+        {"collisions_per_move": 0.5, "moves": 2, "collisions_per_metre": 2.0, "path_length": 0.5},
+        {"collisions_per_move": 0.0, "moves": 8, "collisions_per_metre": 0.0, "path_length": 2.0},
+    ]
+    rows = [
+        r | {"ne": 1.0, "osr": 1.0, "sr": 1.0, "spl": 1.0, "ndtw": 1.0, "sdtw": 1.0, "steps": 5, "cr": 0.1}
+        for r in rows
+    ]
+    old = {k: v for k, v in rows[1].items() if k not in ("collisions_per_move", "moves", "collisions_per_metre")}
+    means = mean_metrics([*rows, old])
+    assert means["collisions_per_move"] == pytest.approx(0.1)
+    assert means["collisions_per_metre"] == pytest.approx(0.4)
+    assert means["moves"] == pytest.approx(5.0) and means["episodes"] == 3

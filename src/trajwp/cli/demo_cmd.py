@@ -34,6 +34,8 @@ DEMO_METRICS = (  # (key, shown as, scale)
     ("ndtw", "nDTW", 100),
     ("path_length", "path (m)", 1),
     ("cr", "CR", 1),
+    ("collisions_per_move", "coll./move", 1),
+    ("collisions_per_metre", "coll./m", 1),
 )
 
 

@@ -7,7 +7,21 @@ import argparse
 from trajwp.cli import predictor_cmd
 from trajwp.cli.common import add_output_arguments, emit, int_at_least, progress, resolution_value, seed_value
 
-_ORDER = ("ne", "osr", "sr", "spl", "ndtw", "sdtw", "path_length", "steps", "cr", "episodes")
+_ORDER = (
+    "ne",
+    "osr",
+    "sr",
+    "spl",
+    "ndtw",
+    "sdtw",
+    "path_length",
+    "steps",
+    "cr",
+    "moves",
+    "collisions_per_move",
+    "collisions_per_metre",
+    "episodes",
+)
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -77,8 +91,11 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 
 def format_table(metrics: dict[str, float]) -> list[str]:
-    header = "  ".join(f"{k:>11}" for k in _ORDER)
-    values = "  ".join(f"{metrics[k]:>11.3f}" if k != "episodes" else f"{int(metrics[k]):>11d}" for k in _ORDER)
+    widths = {k: max(11, len(k)) for k in _ORDER}
+    header = "  ".join(f"{k:>{widths[k]}}" for k in _ORDER)
+    values = "  ".join(
+        f"{int(metrics[k]):>{widths[k]}d}" if k == "episodes" else f"{metrics[k]:>{widths[k]}.3f}" for k in _ORDER
+    )
     return [header, values]
 
 

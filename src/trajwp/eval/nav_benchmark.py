@@ -3,7 +3,9 @@
 - ``table3.md``: the full agent (and every other agent given) on val_seen and val_unseen: NE, OSR, SR,
   SPL, plus nDTW and CR, with the paper's R2R-CE rows (ETPNav, BEVBert, ours) for reference;
 - ``table4.md``: the ablation on val_unseen: full, w/o TEN (``twp-no-ten``), w/o TSDF
-  (``twp-no-guidance``), w/o TWP (``cwp``), with CR;
+  (``twp-no-guidance``), w/o TWP (``cwp``), with CR and, beside it, the collisions per move and per
+  metre (CR divides by actions, turns included, so it does not compare a rotate-then-forward agent
+  with one that moves along trajectories);
 - ``figure5.png``: the full agent's SR and CR against the number of guided denoising steps (0, 1, 3, 5,
   10), counted from either end of the reverse process;
 - ``nav_benchmark.json``: every figure of every run.
@@ -37,11 +39,13 @@ PAPER_TABLE4 = {
 }
 FIGURE5_STEPS = (0, 1, 3, 5, 10)
 PERCENT = ("osr", "sr", "spl", "ndtw")
+RATES = ("cr", "collisions_per_move", "collisions_per_metre")  # printed with three decimals
+HEADERS = {"collisions_per_move": "coll. / move", "collisions_per_metre": "coll. / m"}
 
 
 def _cell(metrics: dict[str, float], key: str) -> str:
-    value = metrics[key]
-    return f"{100 * value:.1f}" if key in PERCENT else f"{value:.3f}" if key == "cr" else f"{value:.2f}"
+    value = metrics.get(key, float("nan"))
+    return f"{100 * value:.1f}" if key in PERCENT else f"{value:.3f}" if key in RATES else f"{value:.2f}"
 
 
 def table3_markdown(results: dict[str, dict[str, dict[str, float]]]) -> str:
@@ -64,8 +68,8 @@ def table3_markdown(results: dict[str, dict[str, dict[str, float]]]) -> str:
 
 def table4_markdown(results: dict[str, dict[str, float]]) -> str:
     """The ablation rows on val_unseen with the paper's figures beside them."""
-    keys = ("ne", "osr", "sr", "spl", "cr")
-    header = ["method", *[k.upper() for k in keys], "paper NE / OSR / SR / SPL / CR"]
+    keys = ("ne", "osr", "sr", "spl", "cr", "collisions_per_move", "collisions_per_metre")
+    header = ["method", *[HEADERS.get(k, k.upper()) for k in keys], "paper NE / OSR / SR / SPL / CR"]
     lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
     for agent, metrics in results.items():
         title, paper = PAPER_TABLE4.get(agent, (agent, None))

@@ -33,6 +33,11 @@ class DiscreteAction:
     def is_stop(self) -> bool:
         return self.action == int(Action.STOP)
 
+    @property
+    def is_move(self) -> bool:
+        """Whether it moves the body (MOVE_FORWARD; a turn or STOP never collides)."""
+        return self.action == int(Action.MOVE_FORWARD)
+
     def execute(self, sim: Simulator) -> list[bool]:
         """Step the simulator; the collision flag of the one low-level step."""
         return [sim.step(self.action)]
@@ -53,6 +58,11 @@ class TrajectoryAction:
     @property
     def is_stop(self) -> bool:
         return False
+
+    @property
+    def is_move(self) -> bool:
+        """Every point of a trajectory is a move."""
+        return True
 
     def execute(self, sim: Simulator) -> list[bool]:
         """Follow the points; one collision flag per low-level step (the collided ones first)."""

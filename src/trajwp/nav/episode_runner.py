@@ -86,13 +86,17 @@ def run_episode(
     policy.reset(episode, sim)
     actions: list[Any] = []
     collided: list[bool] = []
+    moved: list[bool] = []
     last: NavAction | None = None
     while not sim.done:
         last = policy.act(policy_observation(sim, episode))
-        collided.extend(last.execute(sim))
+        flags = last.execute(sim)
+        collided.extend(flags)
+        moved.extend([last.is_move] * len(flags))
         actions.append(last.to_json())
     called_stop = last is not None and last.is_stop
-    metrics = run_metrics(sim, episode, called_stop, collided, truth.locations if truth else None, inclusive)
+    reference = truth.locations if truth else None
+    metrics = run_metrics(sim, episode, called_stop, collided, reference, inclusive, moved)
     return {
         "episode_id": episode.episode_id,
         "scene_id": episode.scene_id,

@@ -17,7 +17,8 @@ limit (500 actions, STOP included).
 
 ``info`` every step: ``episode_id``, ``distance_to_goal``, ``collided``, ``steps_taken``, ``collisions``;
 at the end of an episode (terminated or truncated) also ``metrics``: the VLN-CE measures of the episode
-(``ne``, ``osr``, ``sr``, ``spl``, ``ndtw``, ``sdtw``, ``path_length``, ``steps``, ``cr``, as
+(``ne``, ``osr``, ``sr``, ``spl``, ``ndtw``, ``sdtw``, ``path_length``, ``steps``, ``cr``, ``moves``,
+``collisions_per_move``, ``collisions_per_metre``, as
 :func:`trajwp.sim.measures.episode_metrics` computes them for ``trajwp eval nav``; nDTW against the
 dense ground-truth path when ``ground_truth`` is given, else the episode's ``reference_path``; None
 where a measure is undefined, as in ``episodes.jsonl``).
@@ -123,6 +124,7 @@ class VLNCEEnv(gym.Env):
         )
         self._distance = math.inf
         self._collided: list[bool] = []
+        self._moved: list[bool] = []  # per action, whether it was a MOVE_FORWARD
 
     @classmethod
     def from_split(
@@ -184,7 +186,7 @@ class VLNCEEnv(gym.Env):
         assert self.episode is not None
         truth = self.ground_truth.get(self.episode.episode_id)
         reference = truth.locations if truth else self.episode.reference_path or None
-        return run_metrics(self.sim, self.episode, called_stop, self._collided, reference).to_json()
+        return run_metrics(self.sim, self.episode, called_stop, self._collided, reference, moved=self._moved).to_json()
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
         super().reset(seed=seed)
@@ -204,7 +206,7 @@ class VLNCEEnv(gym.Env):
         self.sim.reset(np.asarray(episode.start_position), episode.start_heading)
         self.episode = episode
         self._distance = self.sim.pathfinder.geodesic_distance(self.sim.get_state().position, episode.goal_position)
-        self._collided = []
+        self._collided, self._moved = [], []
         return self._observe(), self._info()
 
     def _enter_scene(self, episode: Episode) -> None:
@@ -232,6 +234,7 @@ class VLNCEEnv(gym.Env):
             self.sim.get_state().position, self.episode.goal_position
         )
         self._collided.append(bool(collided))
+        self._moved.append(int(action) == Action.MOVE_FORWARD)
         reward = previous - self._distance if math.isfinite(previous - self._distance) else 0.0
         terminated = int(action) == Action.STOP
         if terminated and self._distance < self.episode.goals[0].radius:

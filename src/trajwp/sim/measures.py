@@ -88,8 +88,26 @@ def ndtw(
 
 
 def collision_rate(collided: Sequence[bool]) -> float:
-    """CR: collided low-level actions / all low-level actions (0 for an episode without actions)."""
+    """CR: collided low-level actions / all low-level actions (0 for an episode without actions), as
+    VLN-CE counts it. Turns and STOP never collide but sit in the denominator, so an agent that turns in
+    place before each move (rotate-then-forward) has a lower CR than one that moves along trajectories
+    at the same collisions per move: compare agents with :func:`collisions_per_move`."""
     return float(np.mean(np.asarray(collided, dtype=float))) if len(collided) else 0.0
+
+
+def collisions_per_move(collided: Sequence[bool], moved: Sequence[bool]) -> float:
+    """Collided moves / moves: the low-level actions that move the body (MOVE_FORWARD, or a trajectory
+    point executed), 0 for an episode without moves. The same count for every agent, whatever it turns."""
+    hits = np.asarray(collided, dtype=bool)
+    moves = np.asarray(moved, dtype=bool)
+    if hits.shape != moves.shape:
+        raise ValueError(f"{len(hits)} collision flags for {len(moves)} move flags")
+    return float(hits[moves].mean()) if moves.any() else 0.0
+
+
+def collisions_per_metre(collided: Sequence[bool], length: float) -> float:
+    """Collisions per metre of the executed path (0 for an episode that never moved)."""
+    return float(np.sum(np.asarray(collided, dtype=bool))) / length if length > 0 else 0.0
 
 
 @dataclass(frozen=True)
@@ -105,6 +123,9 @@ class EpisodeMetrics:
     path_length: float
     steps: int
     cr: float
+    moves: int
+    collisions_per_move: float
+    collisions_per_metre: float
 
     def to_json(self) -> dict[str, float | int | None]:
         """The metrics with undefined ones (NaN, inf) as None, as ``episodes.jsonl`` stores them."""
@@ -118,12 +139,14 @@ def run_metrics(
     collided: Sequence[bool],
     reference: np.ndarray | Sequence[Sequence[float]] | None,
     inclusive: bool = False,
+    moved: Sequence[bool] | None = None,
 ) -> EpisodeMetrics:
     """:func:`episode_metrics` of the episode a simulator has just run: its path, the geodesic distance
     to the goal at every point of it, and ``reference`` (the dense ground truth, or None) for nDTW.
 
     Args:
         collided: per low-level action, whether it collided.
+        moved: per low-level action, whether it moved the body (default: every action did).
     """
     positions = np.asarray(sim.path)
     goal = episode.goal_position
@@ -139,6 +162,7 @@ def run_metrics(
         reference,
         radius=episode.goals[0].radius,
         inclusive=inclusive,
+        moved=moved,
     )
 
 
@@ -152,6 +176,7 @@ def episode_metrics(
     gt_locations: np.ndarray | Sequence[Sequence[float]] | None,
     radius: float = SUCCESS_DISTANCE,
     inclusive: bool = False,
+    moved: Sequence[bool] | None = None,
 ) -> EpisodeMetrics:
     """All metrics of one episode.
 
@@ -163,7 +188,10 @@ def episode_metrics(
         steps_taken: low-level actions taken, STOP included.
         shortest_distance: the episode's geodesic start-goal distance d0, metres.
         gt_locations: the dense ground-truth locations for nDTW (None: nDTW and SDTW are NaN).
+        moved: per low-level action, whether it moved the body (MOVE_FORWARD or a trajectory point;
+            default: every action did).
     """
+    moved = [True] * len(collided) if moved is None else moved
     ne = float(distances_to_goal[-1])
     sr = success(called_stop, ne, radius, inclusive)
     n = ndtw(positions, gt_locations, radius) if gt_locations is not None and len(gt_locations) else math.nan
@@ -178,18 +206,52 @@ def episode_metrics(
         path_length=length,
         steps=int(steps_taken),
         cr=collision_rate(collided),
+        moves=int(sum(bool(m) for m in moved)),
+        collisions_per_move=collisions_per_move(collided, moved),
+        collisions_per_metre=collisions_per_metre(collided, length),
     )
 
 
-METRIC_KEYS = ("ne", "osr", "sr", "spl", "ndtw", "sdtw", "path_length", "steps", "cr")
+METRIC_KEYS = (
+    "ne",
+    "osr",
+    "sr",
+    "spl",
+    "ndtw",
+    "sdtw",
+    "path_length",
+    "steps",
+    "cr",
+    "moves",
+    "collisions_per_move",
+    "collisions_per_metre",
+)
+
+
+POOLED = {"collisions_per_move": "moves", "collisions_per_metre": "path_length"}  # rate -> what it divides by
 
 
 def mean_metrics(rows: Iterable[dict[str, float]]) -> dict[str, float]:
-    """Plain means over episodes of every metric (NaN-aware for nDTW / SDTW), plus ``episodes``."""
+    """Plain means over episodes of every metric (NaN-aware for nDTW / SDTW), plus ``episodes``; the
+    collisions per move and per metre pooled over the split (its collisions over all its moves, or
+    metres), so that an episode that pushes against a wall for 0.1 m does not outweigh a long walk."""
     rows = list(rows)
+
+    def column(key: str) -> np.ndarray:  # (rows written before a measure existed lack it: NaN, left out)
+        return np.array([math.nan if r.get(key) is None else float(r[key]) for r in rows], dtype=float)
+
     means: dict[str, float] = {}
     for key in METRIC_KEYS:
-        values = np.array([float(r[key]) for r in rows], dtype=float) if rows else np.zeros(0)
+        values = column(key)
+        if key in POOLED:
+            weights = column(POOLED[key])
+            kept = np.isfinite(values) & np.isfinite(weights)
+            total = float(weights[kept].sum())
+            if not kept.any():
+                means[key] = math.nan
+            else:  # the pooled rate; 0 for a split that never moved
+                means[key] = float((values[kept] * weights[kept]).sum()) / total if total > 0 else 0.0
+            continue
         finite = values[np.isfinite(values)]
         means[key] = float(finite.mean()) if len(finite) else math.nan
     means["episodes"] = len(rows)
