@@ -7,22 +7,6 @@ import argparse
 from trajwp.cli import predictor_cmd
 from trajwp.cli.common import add_output_arguments, emit, int_at_least, progress, resolution_value, seed_value
 
-_ORDER = (
-    "ne",
-    "osr",
-    "sr",
-    "spl",
-    "ndtw",
-    "sdtw",
-    "path_length",
-    "steps",
-    "cr",
-    "moves",
-    "collisions_per_move",
-    "collisions_per_metre",
-    "episodes",
-)
-
 
 def register(subparsers: argparse._SubParsersAction) -> None:
     evaluate = subparsers.add_parser(
@@ -91,10 +75,13 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 
 def format_table(metrics: dict[str, float]) -> list[str]:
-    widths = {k: max(11, len(k)) for k in _ORDER}
-    header = "  ".join(f"{k:>{widths[k]}}" for k in _ORDER)
+    from trajwp.sim.measures import METRIC_KEYS  # (here: the measures import numpy, --help need not)
+
+    order = (*METRIC_KEYS, "episodes")
+    widths = {k: max(11, len(k)) for k in order}
+    header = "  ".join(f"{k:>{widths[k]}}" for k in order)
     values = "  ".join(
-        f"{int(metrics[k]):>{widths[k]}d}" if k == "episodes" else f"{metrics[k]:>{widths[k]}.3f}" for k in _ORDER
+        f"{int(metrics[k]):>{widths[k]}d}" if k == "episodes" else f"{metrics[k]:>{widths[k]}.3f}" for k in order
     )
     return [header, values]
 
