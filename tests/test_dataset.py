@@ -115,3 +115,34 @@ def test_a_killed_generation_resumes_scene_by_scene_to_the_same_files(tmp_path, 
     assert not (tmp_path / "killed" / SCENES_DONE).exists()
     for name in ("train/train.json.gz", "val_unseen/val_unseen_gt.json.gz", "dataset.json"):
         assert (tmp_path / "killed" / name).read_bytes() == (tmp_path / "whole" / name).read_bytes(), name
+
+
+def test_swapped_instructions_keep_starts_goals_and_paths_and_come_from_another_path_of_the_scene(
+    small_dataset, tmp_path, capsys
+):
+    """The words ablation: every episode keeps what it is (start, goal, reference, geodesic, ground
+    truth) and reads an instruction written for another path of its own scene."""
+    from trajwp.cli.main import main
+    from trajwp.sim.episodes import read_split
+
+    data, _ = small_dataset
+    argv = ["dataset", "swap-instructions", "--data", str(data), "--split", "train", "--out", str(tmp_path)]
+    assert main([*argv, "--json"]) == 0
+    shown = json.loads(capsys.readouterr().out)
+    original = read_split(data / "train" / "train.json.gz")
+    swapped = read_split(tmp_path / "train" / "train.json.gz")
+    assert shown["episodes"] == len(original.episodes) and shown["kept_their_own"] == 0
+    assert len({e.scene_id for e in original.episodes}) == 2  # swapped within each of two scenes
+    assert [e.episode_id for e in swapped.episodes] == [e.episode_id for e in original.episodes]
+    texts = {(e.scene_id, e.instruction_text): e.trajectory_id for e in original.episodes}
+    for before, after in zip(original.episodes, swapped.episodes, strict=True):
+        assert (after.start_position, after.start_rotation, after.goals) == (
+            before.start_position,
+            before.start_rotation,
+            before.goals,
+        )
+        assert (after.reference_path, after.geodesic_distance) == (before.reference_path, before.geodesic_distance)
+        assert after.instruction_text != before.instruction_text
+        assert texts[(after.scene_id, after.instruction_text)] != before.trajectory_id  # another path's, same scene
+    assert swapped.ground_truth == original.ground_truth
+    assert main([*argv[:-2], "--out", str(data)]) == 2  # never over the dataset's own split

@@ -69,6 +69,19 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     stats.add_argument("--split", default="val_unseen", help="split (default val_unseen)")
     add_output_arguments(stats)
     stats.set_defaults(func=cmd_stats)
+    swap = commands.add_parser(
+        "swap-instructions",
+        help="a split whose episodes carry the instructions of other paths of their scene (the words ablation)",
+        description="Writes OUT/{split}/{split}.json.gz and its _gt file: every episode keeps its start, goal "
+        "and path and takes the instruction of an episode of another path in its scene. Evaluate it with "
+        "'trajwp eval nav --data OUT --scenes DATA ...' (the scenes stay in DATA).",
+    )
+    swap.add_argument("--data", required=True, help="dataset folder")
+    swap.add_argument("--split", default="val_unseen", help="split (default val_unseen)")
+    swap.add_argument("--out", required=True, help="output folder (not --data)")
+    swap.add_argument("--seed", type=seed_value, default=0, help="the order paths give their instructions in")
+    add_output_arguments(swap)
+    swap.set_defaults(func=cmd_swap_instructions)
     check = commands.add_parser(
         "check",
         help="compare the episodes' recorded geodesics (Habitat's, for R2R-CE) with the embedded backend's",
@@ -131,6 +144,31 @@ def cmd_stats(args: argparse.Namespace) -> int:
         f"{'ok' if language['words_within'] else 'MISSED'}), vocabulary {language['vocabulary']} "
         f"(target >= 500: {'ok' if language['vocabulary_within'] else 'MISSED'})"
     )
+    emit(result, args.json, lines)
+    return 0
+
+
+def cmd_swap_instructions(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    from trajwp.data.instruction_swap import swap_instructions
+    from trajwp.errors import TrajwpError
+    from trajwp.sim.episodes import read_split, write_ground_truth, write_split
+
+    source = Path(args.data) / args.split / f"{args.split}.json.gz"
+    out = Path(args.out)
+    if out.resolve() == Path(args.data).resolve():
+        raise TrajwpError(f"--out {out}: the swapped split would overwrite --data's own; give another folder")
+    loaded = read_split(source)
+    swapped, kept = swap_instructions(loaded.episodes, args.seed)
+    target = ensure_folder(out / args.split)
+    write_split(target / f"{args.split}.json.gz", swapped, loaded.vocab)
+    write_ground_truth(target / f"{args.split}_gt.json.gz", loaded.ground_truth)
+    result = {"episodes": len(swapped), "kept_their_own": kept, "out": str(target)}
+    lines = [
+        f"wrote {target}: {len(swapped)} episodes, {len(swapped) - kept} with another path's instruction "
+        f"({kept} in scenes of one path kept theirs); evaluate with --data {out} --scenes {args.data}"
+    ]
     emit(result, args.json, lines)
     return 0
 
