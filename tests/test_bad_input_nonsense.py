@@ -34,7 +34,8 @@ def finished_reproduction(tmp_path):
     checksums of its outputs (placeholder weights and tables, a readable train split)."""
     from trajwp.data.dataset import SPLITS
     from trajwp.models.shipped import MODELS
-    from trajwp.pipeline.reproduce import RECORD_FILE, STAGES, output_checksums
+    from trajwp.pipeline.reproduce import STAGES, output_checksums
+    from trajwp.report.reproduction_record import RECORD_FILE
     from trajwp.sim.episodes import InstructionVocab, write_ground_truth, write_split
 
     run = tmp_path / "reproduction"
@@ -122,7 +123,7 @@ def test_ship_to_a_file_or_failing_midway_leaves_no_temporary_file(
 
 @pytest.mark.parametrize("damage", ["unrecorded", "tables-missing", "tables-changed"])
 def test_ship_refuses_a_reproduction_without_its_predictor_benchmark(finished_reproduction, tmp_path, capsys, damage):
-    from trajwp.pipeline.reproduce import RECORD_FILE
+    from trajwp.report.reproduction_record import RECORD_FILE
 
     run = finished_reproduction
     if damage == "unrecorded":

@@ -18,7 +18,8 @@ from trajwp.cli.main import main
 from trajwp.errors import TrajwpError
 from trajwp.pipeline import PRESET_NAMES, STAGE_NAMES
 from trajwp.pipeline.presets import PRESETS
-from trajwp.pipeline.reproduce import RECORD_FILE, STAGES, dependents, output_checksums, reproduce
+from trajwp.pipeline.reproduce import STAGES, dependents, output_checksums, reproduce
+from trajwp.report.reproduction_record import RECORD_FILE
 from trajwp.run_folder import file_digest
 
 pytestmark = pytest.mark.slow

@@ -28,11 +28,10 @@ def write_bytes_atomic(path: str | os.PathLike[str], data: bytes) -> Path:
         with os.fdopen(fd, "wb") as handle:
             handle.write(data)
         os.replace(tmp, path)
-    except OSError as exc:
+    except BaseException as exc:
         Path(tmp).unlink(missing_ok=True)
-        raise naming(exc, path) from exc
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
+        if isinstance(exc, OSError):
+            raise naming(exc, path) from exc
         raise
     return path
 
@@ -42,8 +41,7 @@ def naming(exc: OSError, path: str | os.PathLike[str]) -> OSError:
     that fails (``ENOSPC``, ``EIO``) names none, and the user would not know which file was refused."""
     if exc.filename is not None:
         return exc
-    named = OSError(exc.errno, exc.strerror or str(exc), str(path)) if exc.errno else OSError(f"{path}: {exc}")
-    return named
+    return OSError(exc.errno, exc.strerror or str(exc), str(path)) if exc.errno else OSError(f"{path}: {exc}")
 
 
 class _Writes:
@@ -86,11 +84,10 @@ def save_torch_atomic(obj: object, path: str | os.PathLike[str]) -> Path:
                     raise writes.error from None
                 raise
         os.replace(tmp, path)
-    except OSError as exc:
+    except BaseException as exc:
         tmp.unlink(missing_ok=True)
-        raise naming(exc, path) from exc
-    except BaseException:
-        tmp.unlink(missing_ok=True)
+        if isinstance(exc, OSError):
+            raise naming(exc, path) from exc
         raise
     return path
 

@@ -32,7 +32,6 @@ from trajwp.data.subsets import evenly_spaced
 from trajwp.errors import require, require_finite_fields, require_seed
 from trajwp.nav.episode_runner import (
     BACKENDS,
-    EPISODE_THREADS,
     UnrunnableEpisode,
     make_simulator,
     run_episode,
@@ -83,14 +82,6 @@ class EvalConfig:
 
 
 _WORKER_SIMS: dict[tuple[str, str, int], Simulator] = {}  # (scene, backend, resolution)
-
-
-def _init_worker(uses_torch: bool, threads: int) -> None:
-    """A worker's torch threads (each episode runs under :func:`episode_threads` anyway)."""
-    if uses_torch:
-        import torch
-
-        torch.set_num_threads(threads)
 
 
 def _run_in_worker(
@@ -158,16 +149,17 @@ def read_results(path: Path, repair: bool = True) -> dict[int, dict[str, Any]]:
     return rows
 
 
-def _run_jobs(jobs: list[tuple[Any, ...]], workers: int, use_ray: bool, uses_torch: bool) -> Iterator[dict[str, Any]]:
+def _run_jobs(jobs: list[tuple[Any, ...]], workers: int, use_ray: bool) -> Iterator[dict[str, Any]]:
     """The rows of ``_run_in_worker(*job)`` for every job, in the order they finish: in this process, a
-    pool of ``workers`` processes, or Ray tasks."""
+    pool of ``workers`` processes, or Ray tasks (a navigator's episodes set their own torch threads:
+    :func:`trajwp.nav.episode_runner.seeded_episode`)."""
     if use_ray:
         yield from ray_tasks(_run_or_skip, jobs, workers, "eval nav --ray")
     elif workers <= 1:
         for job in jobs:
             yield _run_or_skip(*job)
     else:
-        with worker_pool(workers, _init_worker, (uses_torch, EPISODE_THREADS)) as pool:
+        with worker_pool(workers) as pool:
             futures = [pool.submit(_run_or_skip, *job) for job in jobs]
             for future in as_completed(futures):
                 yield future.result()
@@ -312,7 +304,7 @@ def _evaluate_into(
         progress(finished, total)
     jobs = [(str(paths[e.episode_id]), e, loaded.ground_truth.get(e.episode_id), cfg, agent_kwargs) for e in todo]
     skipped: dict[int, str] = {}
-    results = _run_jobs(jobs, workers, use_ray, cfg.agent in NAVIGATOR_POLICIES)
+    results = _run_jobs(jobs, workers, use_ray)
     with ends_on_sigterm(), results_file.open("a", encoding="utf-8") as handle:
         try:
             for row in results:

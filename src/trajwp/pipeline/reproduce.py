@@ -408,12 +408,10 @@ def reproduce(
 
 
 __all__ = [
-    "RECORD_FILE",
     "STAGES",
     "STAGE_NAMES",
     "Stage",
     "dependents",
     "output_checksums",
-    "read_record",
     "reproduce",
 ]

@@ -178,7 +178,8 @@ def _finished_reproduction(run: Path) -> dict[str, Any]:
     Raises:
         TrajwpError: no record, a stage not finished (the first named), or an output missing or changed.
     """
-    from trajwp.pipeline.reproduce import STAGES, output_checksums, read_record
+    from trajwp.pipeline.reproduce import STAGES, output_checksums
+    from trajwp.report.reproduction_record import read_record
 
     record = read_record(run)
     if record is None:

@@ -23,11 +23,10 @@ from trajwp.train.run_files import read_torch_file
 
 @dataclass(frozen=True)
 class CacheSettings:
-    """How episodes are run for the cache: ``workers`` processes sharing ``threads`` torch threads, the
-    teacher's STOP radius (metres) and the panoramas' ``resolution`` (pixels)."""
+    """How episodes are run for the cache: in ``workers`` processes (each episode on one torch thread),
+    with the teacher's STOP radius (metres) and panoramas of ``resolution`` pixels."""
 
     workers: int
-    threads: int
     teacher_radius: float
     resolution: int
 
@@ -49,8 +48,8 @@ def load_cache(folders: list[Path]) -> list[tuple[dict[str, Any], str, np.ndarra
 _WORKER: dict[str, Any] = {}
 
 
-def _recording_worker_init(bundle_args: dict[str, Any], threads: int) -> None:
-    torch.set_num_threads(threads)
+def _recording_worker_init(bundle_args: dict[str, Any]) -> None:
+    """A worker's bundle (its episodes set their own torch threads: :func:`seeded_episode`)."""
     _WORKER["bundle"] = load_bundle(**bundle_args)
 
 
@@ -131,9 +130,7 @@ def build_cache(
         decisions = _record_episodes(*args, todo, *common)
     elif todo:
         chunks = [todo[i :: settings.workers] for i in range(settings.workers)]
-        with worker_pool(
-            settings.workers, _recording_worker_init, (bundle_args, max(1, settings.threads // settings.workers))
-        ) as pool:
+        with worker_pool(settings.workers, _recording_worker_init, (bundle_args,)) as pool:
             futures = [pool.submit(_record_episodes, *args, chunk, *common) for chunk in chunks if chunk]
             decisions = sum(f.result() for f in futures)
     barrier(ctx)

@@ -374,7 +374,7 @@ def _train_navigator(
     else:
         val_agent = "twp" if agent_cfg.guidance else "twp-no-guidance"
     expert = out / "cache" / "expert"
-    caching = CacheSettings(cfg.workers, cfg.threads, cfg.teacher_radius, cfg.resolution)
+    caching = CacheSettings(cfg.workers, cfg.teacher_radius, cfg.resolution)
     decisions = build_cache(bundle_args, data, "train", ids, expert, caching, "expert", 1.0, cfg.seed, None, ctx)
     folders = [expert]
     loaded: dict[Path, list[tuple[dict[str, Any], str, np.ndarray]]] = {}
