@@ -114,6 +114,8 @@ def test_move_along_executes_a_trajectory_and_reports_collisions(box_pathfinder)
     through_wall = [[0.5 * k, -1.0] for k in range(1, 7)]
     result = agent.move_along(through_wall)
     assert result.collided and result.collisions >= 1
+    # each segment's flag in order: the first three points lie inside, the ones at and past the wall collide
+    assert result.flags == (False, False, False, True, True, True) and sum(result.flags) == result.collisions
     assert result.position[0] < 2.0 - AgentConfig().radius
     assert agent.steps_taken == 10
 

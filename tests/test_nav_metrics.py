@@ -158,6 +158,7 @@ def test_collisions_are_counted_per_action_per_move_and_per_metre_against_a_wall
         assert row["cr"] == pytest.approx(5 / steps)
         assert row["collisions_per_move"] == pytest.approx(5 / 20)
         assert row["collisions_per_metre"] == pytest.approx(5 / row["path_length"])
+    assert row["actions"][0]["collided"] == [15, 16, 17, 18, 19]  # the trajectory's last five points
 
 
 def test_collisions_per_move_and_metre_of_a_quiet_episode_are_zero():
@@ -186,3 +187,34 @@ def test_a_splits_collisions_per_move_and_metre_are_pooled_over_its_moves_and_me
     assert means["collisions_per_move"] == pytest.approx(0.1)
     assert means["collisions_per_metre"] == pytest.approx(0.4)
     assert means["moves"] == pytest.approx(5.0) and means["episodes"] == 3
+
+
+def test_bootstrap_intervals_of_the_episode_means():
+    from trajwp.sim.measures import bootstrap_intervals
+
+    assert bootstrap_intervals([{"sr": 1.0, "spl": 0.5}] * 10, ("sr", "spl")) == {"sr": [1.0, 1.0], "spl": [0.5, 0.5]}
+    rows = [{"sr": float(i % 2)} for i in range(400)]  # SR 0.5 over 400 episodes: ±1.96·sqrt(0.25 / 400) = ±0.049
+    (lo, hi) = bootstrap_intervals(rows, ("sr",))["sr"]
+    assert lo < 0.5 < hi
+    assert 0.04 < 0.5 - lo < 0.06 and 0.04 < hi - 0.5 < 0.06
+    assert bootstrap_intervals(rows, ("sr",)) == bootstrap_intervals(rows, ("sr",))  # a fixed seed
+    assert all(math.isnan(v) for v in bootstrap_intervals([{"sr": None}], ("sr",))["sr"])  # no finite value
+
+
+def test_collision_sites_split_a_trajectory_agents_collisions():
+    from trajwp.eval.collision_sites import collision_sites
+
+    traj = [[0.0, 0.0]] * 5
+    paired = {  # decision 1: 2 points back then 3 fresh; its points 1 (back) and 4 (last) collided
+        "collisions": 3,
+        "actions": [{"trajectory": traj, "collided": [1, 4]}, {"trajectory": traj[:3], "collided": [1]}, 0],
+        "decisions": [{"trajectory": traj, "walk_back": 2}, {"trajectory": traj[:3], "walk_back": 0}, {"chosen": 0}],
+    }
+    unpaired = {"collisions": 4, "actions": [{"trajectory": traj, "collided": [0]}, 1, 1], "decisions": []}
+    assert collision_sites([paired, unpaired]) == {
+        "walk_back": 1,
+        "trajectory": 1,
+        "last_point": 1,
+        "unpaired": 1,
+        "discrete": 3,
+    }

@@ -92,6 +92,26 @@ def test_eval_nav_with_the_navigator_resumes_and_records_decisions(navigator_run
 
 
 @pytest.mark.slow
+def test_eval_nav_teacher_acts_on_the_teachers_choices_under_a_cap(navigator_run, tmp_path, capsys):
+    """``--teacher``: the navigator takes its teacher's choice, which STOPs only within 1.5 m (geodesic) of
+    the goal; ``--max-decisions`` caps the decisions; both are recorded in summary.json."""
+    data, root, _ = navigator_run
+    out = tmp_path / "teacher"
+    args = ["eval", "nav", "--data", str(data), "--split", "val_unseen", "--agent", "twp", "--ckpt", str(root / "run")]
+    args += ["--episodes", "3", "--resolution", "32", "--teacher", "--max-decisions", "2", "--out", str(out)]
+    assert main(args) == 0
+    for row in _lines(out / "episodes.jsonl"):
+        assert 1 <= len(row["decisions"]) <= 2
+        if row["decisions"][-1]["chosen"] == 0:  # the teacher's STOP
+            assert row["distance_to_goal"] <= 1.5 + 1e-6
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["config"]["teacher"] is True and summary["config"]["max_decisions"] == 2
+    refused = ["eval", "nav", "--data", str(data), "--split", "val_unseen", "--agent", "oracle", "--teacher"]
+    assert main([*refused, "--out", str(tmp_path / "oracle")]) == 2
+    assert "teacher" in capsys.readouterr().err
+
+
+@pytest.mark.slow
 def test_benchmark_nav_writes_the_tables_and_figure_5(navigator_run, tmp_path):
     data, root, _ = navigator_run
     out = tmp_path / "bench"

@@ -30,10 +30,10 @@ def shipped_tiny(tiny_reproduction, tmp_path_factory):
 
 def test_ship_writes_models_that_name_their_predictors_in_half_precision_if_asked(shipped_tiny, tmp_path):
     run, target, provenance = shipped_tiny
-    assert (
-        provenance["preset"] == "tiny" and provenance["seed"] == 0 and set(provenance["float32_sha256"]) == set(MODELS)
-    )
-    for name in MODELS:
+    shipped = (*MODELS, "encoder")  # the tiny preset's navigators read the view encoder: it ships with them
+    assert provenance["preset"] == "tiny" and provenance["seed"] == 0
+    assert set(provenance["float32_sha256"]) == set(shipped)
+    for name in shipped:
         tensors = load_file(str(target / name / "model.safetensors"))
         full = load_file(str(run / "models" / name / "model.safetensors"))
         assert tensors.keys() == full.keys()
@@ -46,6 +46,7 @@ def test_ship_writes_models_that_name_their_predictors_in_half_precision_if_aske
         run / "models/twp/model.safetensors"
     ).read_bytes()
     assert json.loads((target / "ten" / "config.json").read_text())["twp"] == "../twp"
+    assert json.loads((target / "ten" / "config.json").read_text())["view_encoder"] == "../encoder"
     assert json.loads((target / "ten_cwp" / "config.json").read_text())["cwp"] == "../cwp_depth"
     assert (target / "tables" / "nav" / "table3.md").read_text() == (run / "tables" / "nav" / "table3.md").read_text()
     vocab = json.loads((target / "vocab.json").read_text())["word_list"]

@@ -39,6 +39,14 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         help="TWP guided denoising steps (default: the checkpoint's)",
     )
     nav.add_argument("--guidance-end", choices=("first", "last"), default=None, help="which end they are counted from")
+    nav.add_argument(
+        "--teacher",
+        action="store_true",
+        help="the navigator agent acts on its teacher's choices (privileged: the ceiling of its candidates)",
+    )
+    nav.add_argument(
+        "--max-decisions", type=int_at_least(1), default=None, help="the navigator's decision cap (default its run's)"
+    )
     nav.add_argument("--episodes", type=int_at_least(1), default=None, help="only the first N episodes")
     nav.add_argument(
         "--spread",
@@ -98,6 +106,8 @@ def cmd_nav(args: argparse.Namespace) -> int:
         checkpoint=args.ckpt,
         guidance_steps=args.guidance_steps,
         guidance_end=args.guidance_end,
+        teacher=args.teacher,
+        max_decisions=args.max_decisions,
     )
     bar = progress(desc=f"{args.agent} on {args.split}", unit="episode")
 

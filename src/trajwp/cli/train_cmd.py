@@ -1,5 +1,6 @@
 """``trajwp train twp``: train the TWP (or, with ``--model cwp``, the node-centric baseline);
-``trajwp train ten``: train the navigator on a frozen TWP."""
+``trajwp train ten``: train the navigator on a frozen TWP; ``trajwp train encoder``: the navigator's
+view encoder, on labelled views of the train scenes."""
 
 from __future__ import annotations
 
@@ -41,6 +42,21 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     add_output_arguments(twp)
     twp.set_defaults(func=cmd_train)
     register_ten(commands)
+    register_encoder(commands)
+
+
+def _staged_progress(command: str):
+    """A progress bar and its ``(stage, step, total, losses)`` callback, which restarts the bar per stage."""
+    bar = progress(total=None, desc=command, unit="step")
+
+    def advance(stage: str, step: int, total: int, losses: dict[str, float]) -> None:
+        if bar.total != total or bar.n > step:
+            bar.reset(total=total)
+        bar.set_description(f"{command} {stage}")
+        bar.update(step - bar.n)
+        bar.set_postfix({k: f"{v:.3f}" for k, v in losses.items()})
+
+    return bar, advance
 
 
 def cmd_train(args: argparse.Namespace) -> int:
@@ -106,6 +122,16 @@ def register_ten(commands: argparse._SubParsersAction) -> None:
     ten.add_argument("--text-weights", default=None, help="local folder of a BERT-family model (--text bert)")
     ten.add_argument("--no-trajectory", action="store_true", help="without the trajectory embedding (twp-no-ten)")
     ten.add_argument(
+        "--view-features",
+        choices=("none", "encoder", "labels"),
+        default=None,
+        help="what each view holds, beside F_env in the node features: the view encoder's concepts (encoder), "
+        "or the scene's own labels (labels: privileged, the diagnosis's upper bound)",
+    )
+    ten.add_argument(
+        "--view-encoder", default=None, help="run folder of 'trajwp train encoder' (--view-features encoder)"
+    )
+    ten.add_argument(
         "--episodes", type=int_at_least(1), default=None, help="train episodes the teacher walks (default all)"
     )
     ten.add_argument("--epochs", type=int_at_least(1), default=None, help="stage-1 epochs")
@@ -156,14 +182,11 @@ def cmd_train_ten(args: argparse.Namespace) -> int:
     agent_fields = dict(sections.get("agent", {}))
     if args.cwp:
         agent_fields |= {"candidates": "cwp", "guidance": False}
-    bar = progress(total=None, desc="train ten", unit="step")
-
-    def advance(stage: str, step: int, total: int, losses: dict[str, float]) -> None:
-        if bar.total != total or bar.n > step:
-            bar.reset(total=total)
-        bar.set_description(f"train ten {stage}")
-        bar.update(step - bar.n)
-        bar.set_postfix({k: f"{v:.3f}" for k, v in losses.items()})
+    if args.view_features:
+        agent_fields["view_features"] = args.view_features
+    elif args.view_encoder:
+        agent_fields.setdefault("view_features", "encoder")
+    bar, advance = _staged_progress("train ten")
 
     with config_in_file(args.config):
         configs = (
@@ -179,8 +202,63 @@ def cmd_train_ten(args: argparse.Namespace) -> int:
         args.cwp,
         args.resume,
         advance,
+        args.view_encoder,
     )
     bar.close()
     if environment_count("RANK", 0) == 0:  # under torchrun, one process reports
         emit(row, args.json, [f"wrote {args.out}: " + ", ".join(f"{k} {v}" for k, v in row.items())])
+    return 0
+
+
+def register_encoder(commands: argparse._SubParsersAction) -> None:
+    encoder = commands.add_parser(
+        "encoder",
+        help="train the navigator's view encoder on labelled views of the train scenes",
+        description=(
+            "Renders panoramas where the train episodes' agents stand (OUT/views/train, and held out "
+            "OUT/views/val_unseen), labels every view from its semantic render (the categories, colours and "
+            "materials of what it sees, the room type, wall colour and floor) and trains the encoder to predict "
+            "them. OUT/model.safetensors + OUT/config.json + OUT/trainer.pt + a row of OUT/log.csv every epoch; "
+            "OUT/accuracy.json: the held-out precision, recall and F1 per label group. --resume continues a "
+            "killed run. --kind dinov3 / clip with --weights DIR puts a frozen local model under a trained head."
+        ),
+    )
+    encoder.add_argument("--data", required=True, help="dataset folder (train and val_unseen splits)")
+    encoder.add_argument("--out", required=True, help="run folder")
+    encoder.add_argument("--config", default=None, help="YAML or JSON with 'model:' and 'train:' sections")
+    encoder.add_argument("--kind", choices=("cnn", "dinov3", "clip", "resnet50"), default=None, help="backbone")
+    encoder.add_argument("--weights", default=None, help="local folder of the dinov3 / clip / resnet50 model")
+    encoder.add_argument("--epochs", type=int_at_least(1), default=None)
+    encoder.add_argument("--panoramas-per-scene", type=int_at_least(1), default=None)
+    encoder.add_argument("--workers", type=int_at_least(1), default=None, help="processes rendering the views")
+    encoder.add_argument("--seed", type=seed_value, default=None)
+    encoder.add_argument("--resume", action="store_true", help="continue the run in --out with its settings")
+    add_output_arguments(encoder)
+    encoder.set_defaults(func=cmd_train_encoder)
+
+
+def cmd_train_encoder(args: argparse.Namespace) -> int:
+    from trajwp.config_fields import config_from_json, config_in_file
+    from trajwp.models.view_encoder import ViewEncoderConfig
+    from trajwp.train.encoder_training import EncoderTrainConfig, train_view_encoder
+
+    sections = read_config_file(args.config, ("model", "train")) if args.config else {}
+    model_fields = dict(sections.get("model", {}))
+    for key, value in (("kind", args.kind), ("weights", args.weights)):
+        if value is not None:
+            model_fields[key] = value
+    if model_fields.get("kind", "cnn") != "cnn":
+        model_fields.setdefault("image_size", 224)
+    train_fields = dict(sections.get("train", {}))
+    for key in ("epochs", "panoramas_per_scene", "workers", "seed"):
+        if getattr(args, key) is not None:
+            train_fields[key] = getattr(args, key)
+    with config_in_file(args.config):
+        model_cfg = config_from_json(ViewEncoderConfig, model_fields, "model")
+        train_cfg = config_from_json(EncoderTrainConfig, train_fields, "train")
+    bar, advance = _staged_progress("train encoder")
+
+    row = train_view_encoder(args.data, args.out, model_cfg, train_cfg, args.resume, advance)
+    bar.close()
+    emit(row, args.json, [f"wrote {args.out}: " + ", ".join(f"{k} {v}" for k, v in row.items())])
     return 0

@@ -30,6 +30,7 @@ import numpy as np
 from trajwp.atomic import write_bytes_atomic
 from trajwp.data.subsets import evenly_spaced
 from trajwp.errors import require, require_finite_fields, require_seed
+from trajwp.eval.collision_sites import collision_sites
 from trajwp.nav.episode_runner import (
     BACKENDS,
     UnrunnableEpisode,
@@ -42,7 +43,7 @@ from trajwp.processes import ends_on_sigterm, ray_tasks, worker_pool
 from trajwp.run_folder import claim_run, file_digest, locked_run
 from trajwp.sim.config import CameraConfig
 from trajwp.sim.episodes import Episode, EpisodeError, EpisodeSplit, GroundTruth, read_split, resolve_scenes
-from trajwp.sim.measures import mean_metrics
+from trajwp.sim.measures import bootstrap_intervals, mean_metrics
 from trajwp.sim.protocol import Simulator
 
 logger = logging.getLogger(__name__)
@@ -62,6 +63,10 @@ class EvalConfig:
         seed: seeds the agent.
         checkpoint: the navigator run of a navigator agent (``twp``, ``cwp``, ...).
         guidance_steps, guidance_end: override the TWP's guided denoising steps (Figure 5).
+        teacher: the navigator agent acts on its teacher's choices (STOP within its run's teacher_radius,
+            1.5 m, of the goal, else the ghost geodesically closest to it; privileged): the ceiling of its
+            candidates and executor.
+        max_decisions: override the navigator's decision cap (None: its run's, ETPNav's 15).
     """
 
     agent: str = "oracle"
@@ -72,9 +77,22 @@ class EvalConfig:
     checkpoint: str | None = None
     guidance_steps: int | None = None
     guidance_end: str | None = None
+    teacher: bool = False
+    max_decisions: int | None = None
 
     def __post_init__(self) -> None:
         require_finite_fields(self)
+        require(
+            self.max_decisions is None or self.max_decisions >= 1,
+            "EvalConfig",
+            "max_decisions",
+            self.max_decisions,
+            ">= 1 or None",
+        )
+        for name in ("teacher", "max_decisions"):
+            value = getattr(self, name)
+            navigator = self.agent in NAVIGATOR_POLICIES
+            require(value in (False, None) or navigator, "EvalConfig", name, value, "used with a navigator agent only")
         CameraConfig(resolution=self.resolution)  # validates the resolution
         require_seed("EvalConfig", self.seed)
         if self.backend not in BACKENDS:
@@ -98,6 +116,8 @@ def _run_in_worker(
         checkpoint=cfg.checkpoint,
         guidance_steps=cfg.guidance_steps,
         guidance_end=cfg.guidance_end,
+        teacher=cfg.teacher,
+        max_decisions=cfg.max_decisions,
         **agent_kwargs,
     )
     if cfg.agent not in NAVIGATOR_POLICIES:
@@ -230,7 +250,9 @@ def evaluate(
         raise EpisodeError(f"{split_file}: the split has no episodes to evaluate")
     if any(not e.goals for e in chosen):
         raise EpisodeError(f"{split_file}: the split has no goals (a test split cannot be scored)")
-    policy = make_policy(cfg.agent, cfg.seed, cfg.checkpoint, cfg.guidance_steps, cfg.guidance_end)  # fails first
+    policy = make_policy(  # fails first
+        cfg.agent, cfg.seed, cfg.checkpoint, cfg.guidance_steps, cfg.guidance_end, cfg.teacher, cfg.max_decisions
+    )
     unknown = unknown_word_share(policy, chosen)
     scenes = Path(scenes_dir) if scenes_dir else data
     paths = resolve_scenes(chosen, scenes)
@@ -276,7 +298,11 @@ def run_identity(cfg: EvalConfig, split_file: Path) -> dict[str, Any]:
     hashes, the split and its file's hash, and the settings; not the episode count or the workers."""
     from trajwp.nav.navigator_checkpoint import navigator_identity
 
-    return asdict(cfg) | {
+    settings = asdict(cfg)
+    for name, default in (("teacher", False), ("max_decisions", None)):  # (runs from before they existed)
+        if settings[name] == default:
+            del settings[name]
+    return settings | {
         "checkpoint": navigator_identity(cfg.checkpoint) if cfg.checkpoint else None,
         "split": split_file.parent.name,
         "split_sha256": file_digest(split_file),
@@ -326,6 +352,8 @@ def _evaluate_into(
         )
     summary = mean_metrics({k: (math.nan if v is None else v) for k, v in row.items()} for row in wanted)
     record = {"split": split, "agent": cfg.agent, "config": asdict(cfg), "metrics": summary}
+    record["intervals_95"] = bootstrap_intervals(wanted)  # of the episode means, by resampling episodes
+    record["collision_sites"] = collision_sites(wanted)
     if skipped:
         record["skipped"] = {str(k): v for k, v in sorted(skipped.items())}
     if unknown_words is not None:  # the share of the instructions' words the navigator reads as <UNK>

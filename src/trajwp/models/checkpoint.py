@@ -1,6 +1,6 @@
 """Checkpoints: ``model.safetensors`` (weights, the TWP's normaliser included) + ``config.json``.
 
-``config.json`` holds the model kind ("twp", "cwp" or "ten") and its config; loading rebuilds the model
+``config.json`` holds the model kind ("twp", "cwp", "ten" or "view_encoder") and its config; loading rebuilds the model
 from the config and checks every tensor's shape against it, naming the first that does not fit. A
 model's ``frozen_prefixes`` (pretrained backbones loaded from their own folder, such as the navigator's
 text model) are neither saved nor expected.
@@ -23,7 +23,9 @@ from trajwp.models.weights import WEIGHTS_FILE, read_weights, require_finite
 CONFIG_FILE = "config.json"
 
 
-def _saved_state(model: nn.Module) -> dict[str, Any]:
+def trained_state(model: nn.Module) -> dict[str, Any]:
+    """The weights a checkpoint holds: all but a model's ``frozen_prefixes`` (pretrained backbones
+    loaded from their own folder)."""
     frozen = tuple(getattr(model, "frozen_prefixes", ()))
     return {k: v for k, v in model.state_dict().items() if not (frozen and k.startswith(frozen))}
 
@@ -33,7 +35,7 @@ def save_checkpoint(folder: str | Path, kind: str, model: nn.Module, extra: dict
     from safetensors.torch import save
 
     folder = Path(folder)
-    state = {k: v.detach().contiguous() for k, v in _saved_state(model).items()}
+    state = {k: v.detach().contiguous() for k, v in trained_state(model).items()}
     write_bytes_atomic(folder / WEIGHTS_FILE, save(state))
     payload = {"model": kind, "config": config_to_json(model.config)} | (extra or {})
     write_bytes_atomic(folder / CONFIG_FILE, json.dumps(payload, indent=1).encode())
@@ -95,7 +97,7 @@ def load_checkpoint(
     model = build_model(kind, config)
     weights = folder / WEIGHTS_FILE
     state = read_weights(weights)
-    own = _saved_state(model)
+    own = trained_state(model)
     for name, tensor in state.items():
         if name not in own:
             raise TrajwpError(f"{weights}: tensor {name!r} is not in a {kind} model of this config")
@@ -120,3 +122,17 @@ def checkpoint_identity(folder: str | Path) -> dict[str, str]:
         "weights_sha256": file_digest(folder / WEIGHTS_FILE),
         "config_sha256": file_digest(folder / CONFIG_FILE),
     }
+
+
+def require_checkpoint_kind(folder: str | Path, expected: str, owner: str) -> None:
+    """Refuse a folder that is not a checkpoint of model kind ``expected`` (before a run claims a folder).
+
+    Raises:
+        TrajwpError: no ``config.json`` there, or a checkpoint of another kind (``owner`` names the option).
+    """
+    folder = Path(folder)
+    if not (folder / CONFIG_FILE).is_file():
+        raise TrajwpError(f"{owner}: the {expected} checkpoint {folder} does not exist (no {CONFIG_FILE})")
+    kind = read_checkpoint_config(folder)["model"]
+    if kind != expected:
+        raise TrajwpError(f"{owner}: {folder} is a {kind!r} checkpoint, expected {expected!r}")

@@ -1,10 +1,11 @@
-"""Per-view image encoders: RGB (``cnn``, ``dinov3``, ``resnet50``) and depth (``cnn``, ``ddppo``).
+"""Per-view image encoders: RGB (``cnn``, ``dinov3``, ``resnet50``, ``clip``) and depth (``cnn``, ``ddppo``).
 
 Every encoder maps a batch of views to one feature vector per view, ``(N, feature_dim)``, and its
 ``forward_spatial`` also gives the spatial feature map it pooled, ``(N, map_channels, h, w)`` (what the
 navigator's metric map projects through the depth). The
 pretrained ones are loaded from a local folder the user gives (nothing downloads), frozen, and followed
-by a trained linear projection; the images are normalised here, with ImageNet statistics, so that no
+by a trained linear projection; the images are normalised here, with ImageNet statistics (CLIP's for
+CLIP), so that no
 torchvision is needed. ``cnn`` is a small network trained from scratch, the embedded default.
 
 The DD-PPO depth encoder is habitat-lab's GroupNorm ResNet-50 (base planes 32, 16 groups) with VLN-CE's
@@ -26,6 +27,14 @@ from trajwp.models.weights import require_finite
 
 IMAGENET_MEAN = (0.485, 0.456, 0.406)
 IMAGENET_STD = (0.229, 0.224, 0.225)
+CLIP_MEAN = (0.48145466, 0.4578275, 0.40821073)
+CLIP_STD = (0.26862954, 0.26130258, 0.27577711)
+PRETRAINED_MODEL_TYPES = {  # kind -> the transformers model types its folder may hold
+    "dinov3": ("dinov3_vit",),
+    "resnet50": ("resnet",),
+    "clip": ("clip", "clip_vision_model"),
+}
+PRETRAINED_RGB_KINDS = tuple(PRETRAINED_MODEL_TYPES)
 DDPPO_PREFIX = "actor_critic.net.visual_encoder."
 
 
@@ -104,11 +113,12 @@ class CNNDepthEncoder(nn.Module):
 
 
 class PretrainedRGBEncoder(nn.Module):
-    """A frozen transformers image model (``DINOv3ViTModel`` or ``ResNetModel``) from a local folder,
-    then a trained projection. RGB (N, S, S, 3) uint8 -> (N, feature_dim).
+    """A frozen transformers image model (``DINOv3ViTModel``, ``ResNetModel`` or CLIP's vision tower,
+    from a saved ``CLIPModel`` or ``CLIPVisionModel``) from a local folder, then a trained projection.
+    RGB (N, S, S, 3) uint8 -> (N, feature_dim).
 
     Args:
-        kind: "dinov3" or "resnet50".
+        kind: "dinov3", "resnet50" or "clip".
         weights: the folder ``save_pretrained`` wrote (config.json + weights).
         feature_dim: output size.
         image_size: the side the images are resized to (224 for the released models).
@@ -125,24 +135,32 @@ class PretrainedRGBEncoder(nn.Module):
             config = AutoConfig.from_pretrained(path, local_files_only=True)
         except (OSError, ValueError) as exc:
             raise TrajwpError(f"{kind} weights: {path}/config.json is not a transformers config ({exc})") from exc
-        expected = {"dinov3": "dinov3_vit", "resnet50": "resnet"}[kind]
-        if config.model_type != expected:
-            raise TrajwpError(f"{kind} weights: {path} is a {config.model_type!r} model, expected {expected!r}")
+        expected = PRETRAINED_MODEL_TYPES[kind]
+        if config.model_type not in expected:
+            raise TrajwpError(f"{kind} weights: {path} is a {config.model_type!r} model, expected {expected[0]!r}")
         try:
-            self.backbone = AutoModel.from_pretrained(path, local_files_only=True).eval()
+            if kind == "clip":  # the vision tower alone, from a whole CLIP model's folder or its own
+                from transformers import CLIPVisionModel
+
+                self.backbone = CLIPVisionModel.from_pretrained(path, local_files_only=True).eval()
+            else:
+                self.backbone = AutoModel.from_pretrained(path, local_files_only=True).eval()
         except (OSError, ValueError) as exc:
             raise TrajwpError(f"{kind} weights: cannot load the model in {path} ({exc})") from exc
         require_finite(self.backbone.state_dict(), f"{kind} weights {path}")
         self.backbone.requires_grad_(False)
-        width = config.hidden_size if kind == "dinov3" else config.hidden_sizes[-1]
+        vision = getattr(config, "vision_config", config)
+        width = vision.hidden_sizes[-1] if kind == "resnet50" else vision.hidden_size
         self.kind = kind
         self.map_channels = width
-        # DINOv3's sequence: the CLS token, the register tokens, then the patches.
-        self.prefix_tokens = 1 + int(getattr(config, "num_register_tokens", 0)) if kind == "dinov3" else 0
+        # A ViT's sequence: the CLS token (DINOv3's register tokens after it), then the patches.
+        self.prefix_tokens = 0 if kind == "resnet50" else 1 + int(getattr(vision, "num_register_tokens", 0))
         self.project = nn.Linear(width, feature_dim)
-        self.image_size = image_size
-        self.register_buffer("mean", torch.tensor(IMAGENET_MEAN).view(1, 3, 1, 1), persistent=False)
-        self.register_buffer("std", torch.tensor(IMAGENET_STD).view(1, 3, 1, 1), persistent=False)
+        # CLIP's position embeddings fix its input side (its config's); the others take image_size
+        self.image_size = int(getattr(vision, "image_size", image_size)) if kind == "clip" else image_size
+        mean, std = (CLIP_MEAN, CLIP_STD) if kind == "clip" else (IMAGENET_MEAN, IMAGENET_STD)
+        self.register_buffer("mean", torch.tensor(mean).view(1, 3, 1, 1), persistent=False)
+        self.register_buffer("std", torch.tensor(std).view(1, 3, 1, 1), persistent=False)
 
     def train(self, mode: bool = True) -> PretrainedRGBEncoder:
         super().train(mode)
@@ -153,12 +171,12 @@ class PretrainedRGBEncoder(nn.Module):
         return self.forward_spatial(rgb)[0]
 
     def forward_spatial(self, rgb: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """(N, feature_dim) and the spatial map (N, C, h, w): DINOv3's patch tokens laid out on the
-        patch grid, or the ResNet's last feature map."""
+        """(N, feature_dim) and the spatial map (N, C, h, w): a ViT's (DINOv3's, CLIP's) patch tokens
+        laid out on the patch grid, or the ResNet's last feature map."""
         x = (rgb.permute(0, 3, 1, 2).float() / 255.0 - self.mean) / self.std
         with torch.no_grad():
             output = self.backbone(pixel_values=area_resize(x, self.image_size))
-        if self.kind == "dinov3":
+        if self.kind != "resnet50":
             patches = output.last_hidden_state[:, self.prefix_tokens :]
             side = int(round(patches.shape[1] ** 0.5))
             feature_map = patches.transpose(1, 2).reshape(len(x), -1, side, side)

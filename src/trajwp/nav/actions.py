@@ -65,9 +65,8 @@ class TrajectoryAction:
         return True
 
     def execute(self, sim: Simulator) -> list[bool]:
-        """Follow the points; one collision flag per low-level step (the collided ones first)."""
-        result = sim.move_along(self.points)
-        return [True] * result.collisions + [False] * (result.steps - result.collisions)
+        """Follow the points; one collision flag per low-level step, in order."""
+        return list(sim.move_along(self.points).flags)
 
     def to_json(self) -> dict[str, Any]:
         return {"trajectory": self.points.round(4).tolist()}

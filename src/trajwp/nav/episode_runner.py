@@ -93,7 +93,10 @@ def run_episode(
         flags = last.execute(sim)
         collided.extend(flags)
         moved.extend([last.is_move] * len(flags))
-        actions.append(last.to_json())
+        record = last.to_json()
+        if isinstance(record, dict) and any(flags):  # which points of a trajectory collided
+            record["collided"] = [i for i, flag in enumerate(flags) if flag]
+        actions.append(record)
     called_stop = last is not None and last.is_stop
     reference = truth.locations if truth else None
     metrics = run_metrics(sim, episode, called_stop, collided, reference, inclusive, moved)

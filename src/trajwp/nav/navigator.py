@@ -1,9 +1,11 @@
 """The navigator: observe -> propose (TWP or CWP) -> map -> choose (TEN or the teacher) -> execute.
 
 At every decision the navigator encodes the panorama once with the TWP's panorama encoder (F_env for the
-node embeddings, the spatial feature maps for the metric map), proposes candidates, adds the current
-node and the candidates to the topological map and the panorama to the metric map, builds the
-navigator state and lets its slot policy pick a slot:
+node embeddings, the spatial feature maps for the metric map) and, with ``view_features``, reads what
+each view holds (the concepts of :mod:`trajwp.sim.view_labels`, as the view encoder's probabilities or,
+for the diagnosis only, the semantic render's labels) into the node embeddings beside F_env. It
+proposes candidates, adds the current node and the candidates to the topological map and the panorama
+to the metric map, builds the navigator state and lets its slot policy pick a slot:
 
 - STOP ends the episode;
 - a ghost proposed at the current node: its own truncated trajectory is executed with ``move_along``
@@ -50,8 +52,10 @@ from trajwp.nav.topo_map import TopologicalMap
 from trajwp.sim.config import STOREY_SPACING
 from trajwp.sim.episodes import Episode, EpisodeError, InstructionVocab
 from trajwp.sim.protocol import Simulator
+from trajwp.sim.view_labels import CONCEPTS, mentioned_concepts, object_concepts, view_labels
 
 CANDIDATE_SOURCES = ("twp", "cwp")
+VIEW_FEATURES = ("none", "encoder", "labels")
 SlotPolicy = Callable[[dict[str, Any], str, np.ndarray], int]  # (state, instruction, tokens) -> slot
 
 
@@ -68,6 +72,12 @@ class NavigatorActingConfig:
         merge_radius: the topological map's merge radius, metres (ETPNav's 0.5).
         map_extent, map_cell: the world feature map's side and cell, metres.
         tsdf: the local TSDF for the guidance.
+        view_features: what each view holds, beside F_env in the node features: "none", "encoder" (the
+            view encoder's concept probabilities) or "labels" (the semantic render's concepts, read from
+            the scene: privileged, an upper bound for the diagnosis, never a shipped agent).
+        instruction_match: with view features, add each view's concepts that the instruction names
+            (:func:`trajwp.sim.view_labels.mentioned_concepts`, times the view's concepts): what a joint
+            text-image embedding such as CLIP's gives a navigator from the start.
     """
 
     candidates: str = "twp"
@@ -79,6 +89,8 @@ class NavigatorActingConfig:
     map_extent: float = 40.0
     map_cell: float = 0.25
     tsdf: TSDFConfig = field(default_factory=TSDFConfig)
+    view_features: str = "none"
+    instruction_match: bool = False
 
     def __post_init__(self) -> None:
         require_finite_fields(self)
@@ -88,6 +100,21 @@ class NavigatorActingConfig:
         )
         require(self.max_decisions >= 1, owner, "max_decisions", self.max_decisions, ">= 1")
         require(self.merge_radius > 0, owner, "merge_radius", self.merge_radius, "> 0 metres")
+        require(
+            self.view_features in VIEW_FEATURES, owner, "view_features", self.view_features, f"one of {VIEW_FEATURES}"
+        )
+        require(
+            not self.instruction_match or self.view_features != "none",
+            owner,
+            "instruction_match",
+            self.instruction_match,
+            "only with view_features",
+        )
+
+    @property
+    def semantic_width(self) -> int:
+        """Node-feature columns the view features add after F_env (0 without them)."""
+        return 0 if self.view_features == "none" else len(CONCEPTS) * (2 if self.instruction_match else 1)
 
 
 def navigator_policy(ten) -> SlotPolicy:
@@ -113,9 +140,10 @@ class Navigator:
             file's ``instruction_tokens`` index that file's vocabulary, not the navigator's).
         cwp: the node-centric predictor (``config.candidates == "cwp"``).
         map_grid, map_grid_cell, max_points: the navigator's metric grid and trajectory length.
-        record: keep every state (with the teacher's label when ``teacher`` is set) in ``records``.
-        teacher_radius: the teacher's STOP radius, metres; a teacher is made at reset when recording.
+        record: keep every state (with the teacher's label when ``teacher_radius`` is set) in ``records``.
+        teacher_radius: the teacher's STOP radius, metres; with it, a teacher labels every state (``target``).
         seed: the diffusion noise.
+        view_encoder: the :class:`trajwp.models.view_encoder.ViewEncoder` (``view_features = "encoder"``).
     """
 
     def __init__(
@@ -131,10 +159,14 @@ class Navigator:
         record: bool = False,
         teacher_radius: float | None = None,
         seed: int = 0,
+        view_encoder=None,
     ) -> None:
         self.config = cfg = config or NavigatorActingConfig()
         if cfg.candidates == "cwp" and cwp is None:
             raise TrajwpError("the cwp agent needs a CWP checkpoint (the node-centric waypoints)")
+        if cfg.view_features == "encoder" and view_encoder is None:
+            raise TrajwpError("view_features 'encoder' needs a view encoder (trajwp train encoder)")
+        self.view_encoder = view_encoder
         self.twp, self.cwp, self.policy = twp, cwp, policy
         if vocab is None:
             raise TrajwpError("the navigator needs its vocabulary (a navigator run's vocab.json)")
@@ -160,6 +192,7 @@ class Navigator:
         self.episode = episode
         self.instruction = episode.instruction_text
         self.tokens = np.asarray(self.vocab.encode(episode.instruction_text), np.int64)
+        self._mentioned = mentioned_concepts(episode.instruction_text)
         self.camera = simulator.camera
         state = simulator.get_state()
         self.topo = TopologicalMap(self.config.merge_radius)
@@ -171,8 +204,16 @@ class Navigator:
         self._position = state.position.copy()
         self.records = []
         self.decision_log: list[dict[str, Any]] = []
-        if self.record and self.teacher_radius is not None:
+        if self.teacher_radius is not None:
             self.teacher = Teacher(simulator.pathfinder, episode.goal_position, self.teacher_radius)
+        if self.config.view_features == "labels":
+            scene = getattr(simulator, "scene", None)
+            if scene is None or not scene.objects:
+                raise TrajwpError(
+                    "view_features 'labels' reads the scene's semantics: it needs the embedded backend and a "
+                    "scene with objects"
+                )
+            self._concepts = object_concepts(scene)
 
     @property
     def metric(self) -> MetricMap:
@@ -212,6 +253,22 @@ class Navigator:
             )
         return f_env, spatial, depth, rgb
 
+    def view_node_features(self, observation: dict[str, Any], f_env: torch.Tensor, depth: np.ndarray) -> torch.Tensor:
+        """(12, H + semantic_width) float32: each view's F_env, then what it holds (``view_features``)."""
+        kind = self.config.view_features
+        if kind == "none":
+            return f_env[0]
+        if kind == "labels":
+            semantic = view_labels(np.asarray(observation["semantic"]), self._concepts)
+        else:
+            rgb = torch.from_numpy(np.ascontiguousarray(observation["rgb"]))
+            with torch.no_grad():
+                semantic = self.view_encoder.concept_probabilities(rgb, torch.from_numpy(depth)).numpy()
+        semantic = semantic.astype(np.float32)
+        if self.config.instruction_match:
+            semantic = np.concatenate([semantic, semantic * self._mentioned], axis=1)
+        return torch.cat([f_env[0], torch.from_numpy(semantic)], dim=1)
+
     def _propose(
         self, observation: dict[str, Any], f_env: torch.Tensor, depth: np.ndarray, rgb: torch.Tensor
     ) -> list[tuple[np.ndarray, int]]:
@@ -236,13 +293,14 @@ class Navigator:
         if self.decisions > self.config.max_decisions:
             return True
         f_env, spatial, depth, rgb = self._encode(observation)
+        views = self.view_node_features(observation, f_env, depth)
         self.metric.add_panorama(spatial[0].numpy(), depth, xz, heading, self.camera.hfov_deg)
-        self.topo.add_visited(xz, f_env[0].mean(dim=0).numpy(), self._last_path, height=float(self._position[1]))
+        self.topo.add_visited(xz, views.mean(dim=0).numpy(), self._last_path, height=float(self._position[1]))
         candidates_world = []
         for points, direction_bin in self._propose(observation, f_env, depth, rgb):
             world = egocentric_to_world(points, xz, heading)
             view = int(view_of_direction(torch.tensor(direction_bin)))
-            self.topo.add_candidate(world, f_env[0, view].numpy(), self.metric.sample(world)[0])
+            self.topo.add_candidate(world, views[view].numpy(), self.metric.sample(world)[0])
             candidates_world.append(world.round(3).tolist())
         state = build_state(self.topo, self.metric, xz, heading, self.map_grid, self.map_grid_cell, self.max_points)
         if self.teacher is not None:
@@ -268,6 +326,7 @@ class Navigator:
         self.topo.remove_ghost(ghost_id)
         self._last_path = np.vstack([xz[None], back_points, trajectory])
         self.decision_log[-1]["trajectory"] = self._last_path[1:].round(3).tolist()
+        self.decision_log[-1]["walk_back"] = len(back_points)  # its first points retrace executed edges
         if self.config.candidates == "cwp":
             self._plan.extend([FollowPoints(back_points)] if len(back_points) else [])
             self._plan.extend([DriveTo(trajectory[-1])])

@@ -2,7 +2,8 @@
 
 A navigator run holds ``model.safetensors`` + ``config.json`` (model "ten", its :class:`TENConfig`) and,
 in ``config.json``, ``twp`` (the TWP run whose encoder and candidates it uses), ``cwp`` (the node-centric
-predictor of the ``cwp`` navigator, or null) and ``agent`` (the :class:`NavigatorActingConfig` it was
+predictor of the ``cwp`` navigator, or null), ``view_encoder`` (the view encoder of an agent whose
+``view_features`` are "encoder", or null) and ``agent`` (the :class:`NavigatorActingConfig` it was
 trained with). Relative predictor paths resolve against the current folder first, then the run folder.
 
 ``vocab.json`` beside them is the navigator's own word vocabulary (its train split's): the navigator
@@ -42,6 +43,8 @@ class NavigatorBundle:
     agent_config: NavigatorActingConfig
     vocab: InstructionVocab
     cwp: Any = None
+    view_encoder: Any = None
+    teacher_radius: float = 1.5  # metres: the STOP radius of the teacher the run was trained with
 
     def policy(self) -> SlotPolicy:
         """The slot policy of the run's TEN."""
@@ -64,6 +67,7 @@ class NavigatorBundle:
             record,
             teacher_radius,
             seed,
+            self.view_encoder,
         )
 
 
@@ -79,16 +83,21 @@ def _predictor(path: str | Path, expected: str, owner: str) -> Any:
 
 
 def build_navigator(
-    twp_checkpoint: str | Path, ten_config: TENConfig | None, vocab_size: int, cwp_checkpoint: str | Path | None = None
+    twp_checkpoint: str | Path,
+    ten_config: TENConfig | None,
+    vocab_size: int,
+    cwp_checkpoint: str | Path | None = None,
+    semantic_width: int = 0,
 ) -> tuple[Any, TENConfig]:
-    """A new TEN sized to its TWP (feature widths, horizon) and the dataset's vocabulary."""
+    """A new TEN sized to its TWP (feature widths, horizon), the view features' ``semantic_width``
+    (:attr:`NavigatorActingConfig.semantic_width`) and the dataset's vocabulary."""
     twp = _predictor(twp_checkpoint, "twp", "--twp")
     if cwp_checkpoint is not None:
         _predictor(cwp_checkpoint, "cwp", "--cwp")
     cfg = ten_config or TENConfig()
     cfg = replace(
         cfg,
-        node_feature_dim=twp.config.encoder.hidden,
+        node_feature_dim=twp.config.encoder.hidden + semantic_width,
         map_feature_dim=twp.encoder.map_channels,
         max_trajectory_points=twp.config.horizon,
         text=replace(cfg.text, vocab_size=vocab_size),
@@ -104,12 +113,14 @@ def save_navigator(
     agent_config: NavigatorActingConfig,
     vocab: InstructionVocab,
     extra: dict[str, Any] | None = None,
+    view_encoder_checkpoint: str | Path | None = None,
 ) -> Path:
-    """Write the navigator checkpoint with the predictors it runs on and its vocabulary."""
+    """Write the navigator checkpoint with the predictors (and view encoder) it runs on and its vocabulary."""
     vocab.write(Path(folder) / VOCAB_FILE)
     references = {
         "twp": str(twp_checkpoint),
         "cwp": str(cwp_checkpoint) if cwp_checkpoint else None,
+        "view_encoder": str(view_encoder_checkpoint) if view_encoder_checkpoint else None,
         "agent": asdict(agent_config),
     }
     return save_checkpoint(folder, "ten", ten, references | (extra or {}))
@@ -130,6 +141,7 @@ def load_bundle(
     ten_config: TENConfig | None = None,
     agent_config: NavigatorActingConfig | None = None,
     vocab: InstructionVocab | None = None,
+    view_encoder: str | Path | None = None,
 ) -> NavigatorBundle:
     """A navigator run folder as a bundle, or (without ``folder``) a fresh TEN of ``ten_config`` and
     ``vocab`` over the given predictors (what the decision cache's workers use before loading the
@@ -150,6 +162,7 @@ def load_bundle(
             agent_config or NavigatorActingConfig(),
             vocab,
             _predictor(cwp, "cwp", "--cwp") if cwp else None,
+            _predictor(view_encoder, "view_encoder", "--view-encoder") if view_encoder else None,
         )
     folder = Path(folder)
     if not (folder / CONFIG_FILE).is_file():
@@ -163,15 +176,20 @@ def load_bundle(
     twp_path = _resolve(str(twp or data.get("twp") or ""), folder)
     twp_model = _predictor(twp_path, "twp", f"{config_path} field 'twp'")
     ten_cfg = config_from_json(TENConfig, data["config"])
+    saved_agent = None
+    if data.get("agent"):
+        with config_in_file(config_path):
+            saved_agent = config_from_json(NavigatorActingConfig, data["agent"], "agent")
+    acting = agent_config or saved_agent or NavigatorActingConfig()
     widths = {
-        "node_feature_dim": twp_model.config.encoder.hidden,
+        "node_feature_dim": twp_model.config.encoder.hidden + acting.semantic_width,
         "map_feature_dim": twp_model.encoder.map_channels,
     }
     for name, width in widths.items():
         if getattr(ten_cfg, name) != width:
             raise TrajwpError(
-                f"{config_path}: field 'config.{name}' is {getattr(ten_cfg, name)} but its TWP {twp_path} gives {width}"
-                " (the navigator was trained on another predictor)"
+                f"{config_path}: field 'config.{name}' is {getattr(ten_cfg, name)} but its TWP {twp_path} with "
+                f"view_features {acting.view_features!r} gives {width} (the navigator was trained on other features)"
             )
     vocab = read_navigator_vocab(folder, ten_cfg)
     _, ten = load_checkpoint(folder)
@@ -180,11 +198,17 @@ def load_bundle(
     cwp_model = (
         _predictor(_resolve(str(cwp_reference), folder), "cwp", f"{config_path} field 'cwp'") if cwp_reference else None
     )
-    saved_agent = None
-    if data.get("agent"):
-        with config_in_file(config_path):
-            saved_agent = config_from_json(NavigatorActingConfig, data["agent"], "agent")
-    return NavigatorBundle(twp_model, ten, agent_config or saved_agent or NavigatorActingConfig(), vocab, cwp_model)
+    view_reference = view_encoder or data.get("view_encoder")
+    if acting.view_features == "encoder" and not view_reference:
+        raise TrajwpError(f"{config_path}: view_features 'encoder' but no field 'view_encoder' (its checkpoint)")
+    view_model = (
+        _predictor(_resolve(str(view_reference), folder), "view_encoder", f"{config_path} field 'view_encoder'")
+        if view_reference and acting.view_features == "encoder"
+        else None
+    )
+    train = data.get("train") if isinstance(data.get("train"), dict) else {}
+    radius = float(train.get("teacher_radius", NavigatorBundle.teacher_radius))
+    return NavigatorBundle(twp_model, ten, acting, vocab, cwp_model, view_model, radius)
 
 
 def read_navigator_vocab(folder: Path, config: TENConfig) -> InstructionVocab:
@@ -215,6 +239,6 @@ def navigator_identity(folder: str | Path) -> dict[str, Any]:
     data = read_checkpoint_config(folder)
     predictors = {
         name: checkpoint_identity(_resolve(str(data[name]), folder)) if data.get(name) else None
-        for name in ("twp", "cwp")
+        for name in ("twp", "cwp", "view_encoder")
     }
     return checkpoint_identity(folder) | predictors

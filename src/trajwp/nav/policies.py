@@ -105,19 +105,29 @@ NAVIGATOR_POLICIES: dict[str, dict[str, Any]] = {
 }
 POLICY_NAMES = (*POLICIES, *NAVIGATOR_POLICIES)
 
+
+def teacher_choice(state: dict[str, Any], instruction: str, tokens: Any) -> int:
+    """The slot policy that takes the teacher's label of each state (``--teacher``)."""
+    return int(state["target"])
+
+
 _BUNDLES: dict[tuple, Any] = {}
 
 
-def _navigator_bundle(name: str, checkpoint: str, guidance_steps: int | None, guidance_end: str | None):
+def _navigator_bundle(
+    name: str, checkpoint: str, guidance_steps: int | None, guidance_end: str | None, max_decisions: int | None
+):
     """The bundle of a navigator, loaded once per process and kept."""
     from trajwp.nav.navigator_checkpoint import load_bundle
 
-    key = (name, str(checkpoint), guidance_steps, guidance_end)
+    key = (name, str(checkpoint), guidance_steps, guidance_end, max_decisions)
     if key not in _BUNDLES:
         bundle = load_bundle(checkpoint)
         acting = replace(
             bundle.agent_config, guidance_steps=guidance_steps, guidance_end=guidance_end, **NAVIGATOR_POLICIES[name]
         )
+        if max_decisions is not None:
+            acting = replace(acting, max_decisions=max_decisions)
         ten = bundle.ten.config
         if name == "twp-no-ten" and (ten.trajectory_embedding or ten.trajectory_to_cell):
             raise TrajwpError(
@@ -137,15 +147,22 @@ def make_policy(
     checkpoint: str | None = None,
     guidance_steps: int | None = None,
     guidance_end: str | None = None,
+    teacher: bool = False,
+    max_decisions: int | None = None,
     **kwargs: Any,
 ) -> NavPolicy:
     """A navigation policy by its ``--agent`` name: one of :data:`POLICIES`, or a navigator of
     :data:`NAVIGATOR_POLICIES` loaded from the navigator run ``checkpoint`` (with the TWP's guided steps
-    overridden when given)."""
+    and the decision cap overridden when given; with ``teacher``, choosing as its teacher does)."""
     if name in NAVIGATOR_POLICIES:
         if checkpoint is None:
             raise TrajwpError(f"agent {name!r} needs --ckpt: a navigator run folder of 'trajwp train ten'")
-        return _navigator_bundle(name, checkpoint, guidance_steps, guidance_end).navigator(seed=seed)
+        bundle = _navigator_bundle(name, checkpoint, guidance_steps, guidance_end, max_decisions)
+        if teacher:
+            return bundle.navigator(teacher_choice, teacher_radius=bundle.teacher_radius, seed=seed)
+        return bundle.navigator(seed=seed)
+    if teacher:
+        raise TrajwpError(f"--teacher: agent {name!r} is not a navigator (choose from {', '.join(NAVIGATOR_POLICIES)})")
     if name not in POLICIES:
         raise TrajwpError(f"unknown agent {name!r} (choose from: {', '.join(POLICY_NAMES)})")
     return POLICIES[name](seed=seed, **kwargs)

@@ -11,6 +11,7 @@ STAGE_NAMES = (
     "twp",
     "cwp_depth",
     "cwp_rgbd",
+    "encoder",
     "ten",
     "ten_no_trajectory",
     "ten_cwp",

@@ -21,7 +21,9 @@ from trajwp.data.twp_samples import CollectConfig
 from trajwp.errors import require, require_finite_fields, require_seed
 from trajwp.models.navigator_config import TENConfig, TextConfig
 from trajwp.models.predictor_config import CWPConfig, EncoderConfig, TWPConfig
+from trajwp.models.view_encoder import ViewEncoderConfig
 from trajwp.nav.navigator import NavigatorActingConfig
+from trajwp.train.encoder_training import EncoderTrainConfig
 from trajwp.train.navigator_training import NavigatorTrainConfig
 from trajwp.train.predictor_training import TrainConfig
 
@@ -39,6 +41,8 @@ class ReproducePreset:
         twp, twp_train: the TWP and its training.
         cwp_depth, cwp_rgbd, cwp_train: the node-centric baselines (depth-only, RGB-D) and their training.
         ten, ten_train, agent: the navigator, its training (expert stage + DAgger) and how the agent acts.
+        view_encoder, encoder_train: the navigator's view encoder and its training (the ``encoder``
+            stage; the navigators read it where ``agent.view_features`` is "encoder").
         predictor_samples: graph-node samples of the predictor benchmark (None: all).
         nav_episodes: episodes per split and agent of the navigation benchmark (None: all).
         nav_resolution: the navigation benchmark's panorama side, pixels.
@@ -59,6 +63,8 @@ class ReproducePreset:
     ten: TENConfig
     ten_train: NavigatorTrainConfig
     agent: NavigatorActingConfig = field(default_factory=NavigatorActingConfig)
+    view_encoder: ViewEncoderConfig = field(default_factory=ViewEncoderConfig)
+    encoder_train: EncoderTrainConfig = field(default_factory=EncoderTrainConfig)
     predictor_samples: int | None = None
     nav_episodes: int | None = None
     nav_resolution: int = 128
@@ -91,6 +97,7 @@ class ReproducePreset:
             twp_train=replace(self.twp_train, seed=seed),
             cwp_train=replace(self.cwp_train, seed=seed),
             ten_train=replace(self.ten_train, seed=seed),
+            encoder_train=replace(self.encoder_train, seed=seed),
         )
 
     def to_json(self) -> dict[str, Any]:
@@ -123,7 +130,11 @@ def _tiny() -> ReproducePreset:
             resolution=32,
             workers=1,
         ),
-        agent=NavigatorActingConfig(max_decisions=3),
+        agent=NavigatorActingConfig(max_decisions=3, view_features="encoder"),
+        view_encoder=ViewEncoderConfig(image_size=16, width=8, embedding=32),
+        encoder_train=EncoderTrainConfig(
+            panoramas_per_scene=2, val_panoramas_per_scene=1, epochs=1, resolution=32, workers=1
+        ),
         predictor_samples=16,
         nav_episodes=2,
         nav_resolution=32,

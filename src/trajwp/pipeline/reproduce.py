@@ -8,6 +8,7 @@ The stages, in order (``STAGE_NAMES``), each writing under the reproduction fold
 ``twp``                   ``models/twp``: the Trajectory Waypoint Predictor
 ``cwp_depth``             ``models/cwp_depth``: the depth-only node-centric baseline (ETPNav's)
 ``cwp_rgbd``              ``models/cwp_rgbd``: the RGB-D node-centric baseline
+``encoder``               ``models/encoder``: the navigator's view encoder (``trajwp train encoder``)
 ``ten``                   ``models/ten``: the navigator on the TWP (expert stage, then DAgger)
 ``ten_no_trajectory``     ``models/ten_no_trajectory``: w/o the trajectory embedding (Table 4's w/o TEN)
 ``ten_cwp``               ``models/ten_cwp``: the navigator on the depth-only CWP (Table 4's w/o TWP)
@@ -132,6 +133,24 @@ def _navigator_variant(preset: ReproducePreset, name: str) -> tuple[Any, Any, st
     return preset.ten, preset.agent, None
 
 
+def _run_encoder(root: Path, preset: ReproducePreset, progress: StageProgress) -> None:
+    from trajwp.train.encoder_training import train_view_encoder
+
+    train_view_encoder(
+        root / "data",
+        root / "models" / "encoder",
+        preset.view_encoder,
+        replace(preset.encoder_train, workers=preset.workers),
+        resume=True,
+        progress=lambda _stage, step, total, _losses: progress(step, total),
+    )
+
+
+def _encoder_settings(preset: ReproducePreset) -> dict[str, Any]:
+    train = {k: v for k, v in asdict(preset.encoder_train).items() if k not in _WHERE_IT_RUNS}
+    return {"model": asdict(preset.view_encoder), "train": train}
+
+
 def _navigator_stage(name: str) -> Stage:
     def run(root: Path, preset: ReproducePreset, progress: StageProgress) -> None:
         from trajwp.train.navigator_training import train_navigator
@@ -150,6 +169,7 @@ def _navigator_stage(name: str) -> Stage:
             root / "models" / cwp if cwp else None,
             resume=True,
             progress=lambda _stage, step, total, _losses: progress(step, total),
+            view_encoder_checkpoint=root / "models" / "encoder" if agent.view_features == "encoder" else None,
         )
 
     def settings(preset: ReproducePreset) -> dict[str, Any]:
@@ -157,7 +177,7 @@ def _navigator_stage(name: str) -> Stage:
         train = {k: v for k, v in asdict(preset.ten_train).items() if k not in _WHERE_IT_RUNS}
         return {"model": asdict(ten), "train": train, "agent": asdict(agent), "cwp": cwp}
 
-    needs = ("dataset", "twp", "cwp_depth") if name == "ten_cwp" else ("dataset", "twp")
+    needs = ("dataset", "twp", "encoder", "cwp_depth") if name == "ten_cwp" else ("dataset", "twp", "encoder")
     return Stage(name, (f"models/{name}",), _model_files(f"models/{name}"), settings, run, needs)
 
 
@@ -244,6 +264,14 @@ STAGES: tuple[Stage, ...] = (
     _predictor_stage("twp", "twp", lambda p: p.twp, "twp_train"),
     _predictor_stage("cwp_depth", "cwp", lambda p: p.cwp_depth, "cwp_train"),
     _predictor_stage("cwp_rgbd", "cwp", lambda p: p.cwp_rgbd, "cwp_train"),
+    Stage(
+        "encoder",
+        ("models/encoder",),
+        _model_files("models/encoder"),
+        _encoder_settings,
+        _run_encoder,
+        ("dataset",),
+    ),
     _navigator_stage("ten"),
     _navigator_stage("ten_no_trajectory"),
     _navigator_stage("ten_cwp"),

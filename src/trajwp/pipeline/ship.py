@@ -40,7 +40,7 @@ def _copy_weights(source: Path, target: Path, half: bool) -> None:
 def _shipped_config(source: Path) -> dict[str, Any]:
     """A checkpoint's config with the folders it names made relative to the shipped folder."""
     data = json.loads((source / CONFIG_FILE).read_text())
-    for key in ("twp", "cwp"):
+    for key in ("twp", "cwp", "view_encoder"):
         if data.get(key):
             data[key] = f"../{Path(data[key]).name}"
     data.pop("shards", None)  # where it was trained: only a path on the training machine
@@ -144,7 +144,8 @@ def ship_reproduction(
     run, target = Path(run), check_ship_target(target)
     record = _finished_reproduction(run)
     with _staged(target) as staging:
-        sources = {name: _ship_model(run / "models" / name, staging / name, half) for name in MODELS}
+        shipped = (*MODELS, *(["encoder"] if (run / "models" / "encoder" / CONFIG_FILE).is_file() else []))
+        sources = {name: _ship_model(run / "models" / name, staging / name, half) for name in shipped}
         for table in SHIPPED_TABLES:
             _copy_tables(run / "tables" / table, staging / "tables" / table)
         vocab = read_split(run / "data" / "train" / "train.json.gz").vocab
@@ -163,7 +164,9 @@ def ship_reproduction(
         write_bytes_atomic(staging / PROVENANCE_FILE, json.dumps(provenance, indent=1).encode())
         # what ship writes is replaced; anything else there (another set of shipped predictors) stays
         _replace_folder(
-            staging, target, keep=lambda entry: entry.name not in (*MODELS, "tables", VOCAB_FILE, PROVENANCE_FILE)
+            staging,
+            target,
+            keep=lambda entry: entry.name not in (*MODELS, "encoder", "tables", VOCAB_FILE, PROVENANCE_FILE),
         )
     return provenance
 

@@ -77,6 +77,7 @@ class MoveResult:
         collisions: how many segments collided.
         steps: segments executed (each counts as one low-level step).
         reached: whether every point was executed (False if the step limit cut it short).
+        flags: whether each executed segment collided, in order (``steps`` of them).
     """
 
     position: np.ndarray
@@ -85,6 +86,7 @@ class MoveResult:
     collisions: int
     steps: int
     reached: bool
+    flags: tuple[bool, ...] = ()
 
 
 def follow_points(
@@ -105,18 +107,17 @@ def follow_points(
             :func:`trajectory_floor_points`.
     """
     xz = trajectory_floor_points(points)
-    collisions = steps = 0
+    flags: list[bool] = []
     for target in xz:
         if done():
             break
         state = get_state()
         delta = target - state.position[[0, 2]]
         heading = heading_towards(delta[0], delta[1]) if np.hypot(*delta) > 1e-9 else state.heading
-        collided = advance(target, heading)
-        steps += 1
-        collisions += int(collided)
+        flags.append(bool(advance(target, heading)))
     final = get_state()
-    return MoveResult(final.position, final.heading, collisions > 0, collisions, steps, steps == len(xz))
+    collisions, steps = sum(flags), len(flags)
+    return MoveResult(final.position, final.heading, collisions > 0, collisions, steps, steps == len(xz), tuple(flags))
 
 
 @dataclass

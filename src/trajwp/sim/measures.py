@@ -256,3 +256,25 @@ def mean_metrics(rows: Iterable[dict[str, float]]) -> dict[str, float]:
         means[key] = float(finite.mean()) if len(finite) else math.nan
     means["episodes"] = len(rows)
     return means
+
+
+INTERVAL_KEYS = ("sr", "spl", "ne", "osr", "ndtw")
+
+
+def bootstrap_intervals(
+    rows: Iterable[dict[str, float]], keys: tuple[str, ...] = INTERVAL_KEYS, samples: int = 2000, seed: int = 0
+) -> dict[str, list[float]]:
+    """95 % percentile-bootstrap intervals [lo, hi] of the episode means of ``keys`` (episodes resampled
+    with replacement ``samples`` times, from a fixed seed: the same rows give the same intervals)."""
+    rows = list(rows)
+    rng = np.random.default_rng(seed)
+    picks = rng.integers(0, len(rows), size=(samples, len(rows))) if rows else None
+    out: dict[str, list[float]] = {}
+    for key in keys:
+        values = np.array([math.nan if r.get(key) is None else float(r[key]) for r in rows], dtype=float)
+        if picks is None or not np.isfinite(values).any():
+            out[key] = [math.nan, math.nan]
+            continue
+        means = np.nanmean(values[picks], axis=1)
+        out[key] = [float(np.nanpercentile(means, 2.5)), float(np.nanpercentile(means, 97.5))]
+    return out

@@ -42,7 +42,12 @@ import torch
 from trajwp.atomic import save_torch_atomic
 from trajwp.config_fields import config_to_json
 from trajwp.errors import TrajwpError, require, require_finite_fields, require_seed
-from trajwp.models.checkpoint import CONFIG_FILE, checkpoint_identity, read_checkpoint_config
+from trajwp.models.checkpoint import (
+    CONFIG_FILE,
+    checkpoint_identity,
+    read_checkpoint_config,
+    require_checkpoint_kind,
+)
 from trajwp.models.navigator_config import TENConfig
 from trajwp.models.ten import navigation_loss
 from trajwp.nav.nav_state import collate_states
@@ -274,13 +279,20 @@ def train_navigator(
     cwp_checkpoint: str | Path | None = None,
     resume: bool = False,
     progress: Callable[[str, int, int, dict[str, float]], None] | None = None,
+    view_encoder_checkpoint: str | Path | None = None,
 ) -> dict[str, Any]:
-    """Train TEN (stage 1, then DAgger); returns the last log row.
+    """Train TEN (stage 1, then DAgger); returns the last log row. ``view_encoder_checkpoint``: the
+    frozen view encoder of ``agent_config.view_features = "encoder"``.
 
     Raises:
         TrajwpError: ``out`` holds a run and ``resume`` is not set; a checkpoint that does not fit.
         RunFolderError: ``out`` is in use, or holds a run on other data or predictors.
     """
+    for path, kind, owner in ((twp_checkpoint, "twp", "--twp"), (cwp_checkpoint, "cwp", "--cwp")):
+        if path:  # refused before the run folder is claimed
+            require_checkpoint_kind(path, kind, owner)
+    if view_encoder_checkpoint:
+        require_checkpoint_kind(view_encoder_checkpoint, "view_encoder", "--view-encoder")
     train_split = Path(data) / "train" / "train.json.gz"
     identity = {
         "train_split_sha256": file_digest(train_split),
@@ -292,9 +304,26 @@ def train_navigator(
         "twp": str(twp_checkpoint),
         "cwp": cwp_checkpoint and str(cwp_checkpoint),
     }
+    if view_encoder_checkpoint:  # (a run without one keeps the identity it always had)
+        identity["view_encoder"] = checkpoint_identity(view_encoder_checkpoint)
+        recorded["view_encoder"] = str(view_encoder_checkpoint)
+    acting = agent_config or NavigatorActingConfig()
+    if acting.view_features == "encoder" and not view_encoder_checkpoint:
+        raise TrajwpError("view_features 'encoder' needs --view-encoder: a run folder of 'trajwp train encoder'")
+    if view_encoder_checkpoint and acting.view_features != "encoder":
+        raise TrajwpError(f"--view-encoder is read with view_features 'encoder' only, not {acting.view_features!r}")
     with training_run(Path(out), "train ten", identity, recorded, environment_count("RANK", 0) == 0):
         return _train_navigator(
-            data, out, twp_checkpoint, ten_config, train_config, agent_config, cwp_checkpoint, resume, progress
+            data,
+            out,
+            twp_checkpoint,
+            ten_config,
+            train_config,
+            agent_config,
+            cwp_checkpoint,
+            resume,
+            progress,
+            view_encoder_checkpoint,
         )
 
 
@@ -308,6 +337,7 @@ def _train_navigator(
     cwp_checkpoint: str | Path | None,
     resume: bool,
     progress: Callable[[str, int, int, dict[str, float]], None] | None,
+    view_encoder_checkpoint: str | Path | None,
 ) -> dict[str, Any]:
     cfg = train_config or NavigatorTrainConfig()
     agent_cfg = agent_config or NavigatorActingConfig()
@@ -343,7 +373,9 @@ def _train_navigator(
         ten_cfg = ten.config
     else:
         vocab = train_split.vocab  # the navigator's own from now on: it tokenises every instruction's text
-        ten, ten_cfg = build_navigator(twp_checkpoint, ten_config, len(vocab.word_list), cwp_checkpoint)
+        ten, ten_cfg = build_navigator(
+            twp_checkpoint, ten_config, len(vocab.word_list), cwp_checkpoint, agent_cfg.semantic_width
+        )
     params = [p for p in ten.parameters() if p.requires_grad]
     optimiser = torch.optim.AdamW(params, lr=cfg.lr, weight_decay=cfg.weight_decay)
     if resuming:
@@ -362,9 +394,10 @@ def _train_navigator(
         "ten_config": ten_cfg,
         "agent_config": agent_cfg,
         "vocab": vocab,
+        "view_encoder": str(view_encoder_checkpoint) if view_encoder_checkpoint else None,
     }
     if ctx.main:
-        save_navigator(out, ten, twp_checkpoint, cwp_checkpoint, agent_cfg, vocab, extra)
+        save_navigator(out, ten, twp_checkpoint, cwp_checkpoint, agent_cfg, vocab, extra, view_encoder_checkpoint)
     barrier(ctx)
     ids = [e.episode_id for e in train_split.episodes][: cfg.episodes]
     if agent_cfg.candidates == "cwp":
@@ -402,7 +435,7 @@ def _train_navigator(
         row = {"stage": stage, "epoch": epoch, "decisions": len(pool), "lr": schedule.get_last_lr()[0]}
         row |= {f"train_{k}": v for k, v in losses.items()}
         if ctx.main:
-            save_navigator(out, ten, twp_checkpoint, cwp_checkpoint, agent_cfg, vocab, extra)
+            save_navigator(out, ten, twp_checkpoint, cwp_checkpoint, agent_cfg, vocab, extra, view_encoder_checkpoint)
             validated = _validate(out, data, cfg, val_agent) if last or epoch % cfg.val_every == 0 else {}
             row |= {"val_sr": validated.get("val_sr", ""), "val_spl": validated.get("val_spl", "")}
             append_log_row(out / LOG_FILE, row)

@@ -1,0 +1,115 @@
+"""What each view of a panorama holds, read from its semantic render: the labels a view encoder learns
+and the privileged node features of the navigator's diagnosis.
+
+A view's labels are a multi-hot vector over :data:`CONCEPTS`, grouped as :data:`LABEL_GROUPS`: the
+categories of the objects it sees, their colours and materials (as an instruction names them: "the tan
+aluminum storage box"), the types of the rooms it sees, and those rooms' wall colours and floors ("the
+study with the sage walls"). An object is seen when it covers at least :data:`MIN_VIEW_SHARE` of the
+view's pixels. The view's dominant room (the room whose objects cover most of its pixels) is the
+single-label target :func:`dominant_rooms` gives.
+"""
+
+from __future__ import annotations
+
+import re
+
+import numpy as np
+
+from trajwp.sim.scene import Scene
+from trajwp.sim.semantics import (
+    CATEGORIES,
+    FURNITURE_COLOURS,
+    FURNITURE_STYLE,
+    ROOM_STYLE,
+    ROOM_TYPES,
+    TEXTURE_MATERIALS,
+)
+
+MIN_VIEW_SHARE = 0.005  # of a view's pixels, for an object to count as seen in it
+
+LABEL_GROUPS: dict[str, tuple[str, ...]] = {
+    "category": CATEGORIES[1:],
+    "colour": tuple(
+        sorted({name for _, name in FURNITURE_COLOURS} | {s.colour_name for s in FURNITURE_STYLE.values()})
+    ),
+    "material": tuple(sorted({m for names in TEXTURE_MATERIALS.values() for m in names})),
+    "room": ROOM_TYPES,
+    "wall": tuple(sorted({style["wall"].colour_name for style in ROOM_STYLE.values()})),
+    "floor": tuple(sorted({style["floor"].colour_name for style in ROOM_STYLE.values()})),
+}
+CONCEPTS: tuple[str, ...] = tuple(f"{group}:{name}" for group, names in LABEL_GROUPS.items() for name in names)
+CONCEPT_INDEX: dict[str, int] = {concept: i for i, concept in enumerate(CONCEPTS)}
+GROUP_SLICES: dict[str, slice] = {
+    group: slice(CONCEPT_INDEX[f"{group}:{names[0]}"], CONCEPT_INDEX[f"{group}:{names[-1]}"] + 1)
+    for group, names in LABEL_GROUPS.items()
+}
+
+
+def object_concepts(scene: Scene) -> np.ndarray:
+    """(max_id + 1, len(CONCEPTS)) bool: the concepts each object id stands for (row 0: nothing).
+
+    A piece of furniture gives its category, its colour (its own, or its category's) and its material;
+    every object of a room gives the room's type; a wall or floor of a typed room its wall colour or floor.
+    """
+    table = np.zeros((max(scene.objects, default=0) + 1, len(CONCEPTS)), bool)
+    room_type = {room.id: room.type for room in scene.rooms}
+    for obj in scene.objects.values():
+        row = table[obj.id]
+        names = [f"category:{obj.category}"]
+        colour = obj.colour or (FURNITURE_STYLE[obj.category].colour_name if obj.category in FURNITURE_STYLE else None)
+        names += [f"colour:{colour}"] if colour else []
+        names += [f"material:{obj.material}"] if obj.material else []
+        kind = room_type.get(obj.room)
+        if kind is not None:
+            names.append(f"room:{kind}")
+            if obj.category in ("wall", "floor") and kind in ROOM_STYLE:
+                names.append(f"{obj.category}:{ROOM_STYLE[kind][obj.category].colour_name}")
+        for name in names:
+            if name in CONCEPT_INDEX:
+                row[CONCEPT_INDEX[name]] = True
+    return table
+
+
+def _pixel_counts(semantic: np.ndarray, objects: int) -> np.ndarray:
+    """(V, objects) pixels of each object id in each view of a (V, N, N) semantic render."""
+    views = semantic.shape[0]
+    ids = np.asarray(semantic, np.int64).reshape(views, -1)
+    if ids.size and (ids.min() < 0 or ids.max() >= objects):
+        raise ValueError(f"semantic ids in [{ids.min()}, {ids.max()}] outside the scene's objects [0, {objects - 1}]")
+    offsets = (np.arange(views) * objects)[:, None]
+    return np.bincount((ids + offsets).ravel(), minlength=views * objects).reshape(views, objects)
+
+
+def view_labels(semantic: np.ndarray, concepts: np.ndarray) -> np.ndarray:
+    """(V, len(CONCEPTS)) float32 multi-hot labels of a (V, N, N) semantic render, with ``concepts``
+    from :func:`object_concepts` of the rendered scene."""
+    counts = _pixel_counts(semantic, len(concepts))
+    seen = counts >= MIN_VIEW_SHARE * semantic[0].size
+    seen[:, 0] = False  # nothing hit
+    return (seen.astype(np.float32) @ concepts.astype(np.float32) > 0).astype(np.float32)
+
+
+def dominant_rooms(semantic: np.ndarray, concepts: np.ndarray) -> np.ndarray:
+    """(V,) int64 index into ``LABEL_GROUPS["room"]`` of the room type covering most of each view's
+    pixels, -1 where no room's objects are seen."""
+    counts = _pixel_counts(semantic, len(concepts)).astype(np.float64)
+    rooms = concepts[:, GROUP_SLICES["room"]].astype(np.float64)
+    per_room = counts[:, 1:] @ rooms[1:]
+    best = per_room.argmax(axis=1)
+    return np.where(per_room.max(axis=1) > 0, best, -1).astype(np.int64)
+
+
+def concept_phrase(concept: str) -> str:
+    """The words a concept is named by ("category:tv stand" -> "tv stand")."""
+    return concept.split(":", 1)[1]
+
+
+_PHRASES = [re.compile(rf"\b{re.escape(concept_phrase(c))}\b") for c in CONCEPTS]
+
+
+def mentioned_concepts(instruction: str) -> np.ndarray:
+    """(len(CONCEPTS),) float32: 1 where the instruction names the concept by its own name (whole words,
+    any case), as a text encoder that knows the concepts' names would read it; synonyms ("couch") are
+    left to the navigator's learned text encoder."""
+    text = instruction.lower()
+    return np.array([1.0 if phrase.search(text) else 0.0 for phrase in _PHRASES], np.float32)
