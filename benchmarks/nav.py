@@ -4,7 +4,8 @@
         [--ckpt RUN | shipped | shipped:NAME] [--json]
 
 Figures, on a generated apartment at a pose with a map of a few decisions already built: rendering the
-panorama, the local TSDF, the panorama encoder (F_env + spatial maps), the TWP head (prior, 5 seeds x 10
+panorama, the local TSDF, the panorama encoder (F_env + spatial maps), the view encoder (a navigator
+that reads one), the TWP head (prior, 5 seeds x 10
 denoising steps, 3 guided), the map update (metric projection, topological update, the navigator
 state), TEN's forward alone, and the whole decision (everything above, as the agent runs it): the median
 of --decisions decisions after --warmup untimed ones (the first calls compile and allocate: 2.3 s for the
@@ -58,18 +59,19 @@ def exploring_policy(ten):
 
 
 def navigator_models(ckpt: str | None):
-    """(TWP, TEN, vocabulary) of a navigator run, of ``shipped`` / ``shipped:NAME`` (resolved as ``eval
-    nav --ckpt`` resolves them), or untrained ones (None)."""
+    """(TWP, TEN, vocabulary, acting settings, view encoder or None) of a navigator run, of ``shipped`` /
+    ``shipped:NAME`` (resolved as ``eval nav --ckpt`` resolves them), or untrained ones (None)."""
     if ckpt:
         from trajwp.models.shipped import resolve_checkpoint
         from trajwp.nav.navigator_checkpoint import load_bundle
 
         bundle = load_bundle(resolve_checkpoint(ckpt, "twp"))  # "shipped": the navigator eval nav runs
-        return bundle.twp, bundle.ten, bundle.vocab
+        return bundle.twp, bundle.ten, bundle.vocab, bundle.agent_config, bundle.view_encoder
     twp = TWP(TWPConfig(nms_threshold=-1.0)).eval()
     vocab = InstructionVocab.build(["walk out of the bedroom and stop at the sofa"])
     text = TextConfig(vocab_size=len(vocab.word_list))
-    return twp, TEN(TENConfig(text=text, map_feature_dim=twp.encoder.map_channels)).eval(), vocab
+    ten = TEN(TENConfig(text=text, map_feature_dim=twp.encoder.map_channels)).eval()
+    return twp, ten, vocab, NavigatorActingConfig(), None
 
 
 def time_decisions(agent, sim, episode, rng, text: str, decisions: int, warmup: int) -> tuple[list[float], int]:
@@ -117,7 +119,7 @@ def main() -> None:
     if min(args.repeats, args.decisions) < 1 or args.warmup < 0:
         parser.error("--repeats and --decisions must be >= 1, --warmup >= 0")
     torch.set_num_threads(args.threads)
-    twp, ten, vocab = navigator_models(args.ckpt)
+    twp, ten, vocab, acting, view_encoder = navigator_models(args.ckpt)
     sim = EmbeddedSimulator(generate_apartment(seed=1), camera=CameraConfig(resolution=args.resolution))
     rng = np.random.default_rng(0)
     start, goal = sim.pathfinder.random_navigable_point(rng), sim.pathfinder.random_navigable_point(rng)
@@ -133,7 +135,9 @@ def main() -> None:
     )
     sim.reset(start, 0.0)
     grid, cell = ten.config.metric_grid, ten.config.metric_cell
-    agent = Navigator(twp, exploring_policy(ten), NavigatorActingConfig(), vocab, map_grid=grid, map_grid_cell=cell)
+    agent = Navigator(
+        twp, exploring_policy(ten), acting, vocab, map_grid=grid, map_grid_cell=cell, view_encoder=view_encoder
+    )
     agent.reset(episode, sim)
     text = "walk out of the bedroom and stop at the sofa"
     for _ in range(3):  # a map of a few decisions
@@ -153,6 +157,10 @@ def main() -> None:
     with torch.no_grad():
         results["encoder_ms"] = 1000 * median_seconds(lambda: twp.encoder.forward_spatial(rgb, depth), args.repeats)
         f_env, spatial = twp.encoder.forward_spatial(rgb, depth)
+        if view_encoder is not None:  # the navigator's view encoder, on the 12 views
+            results["view_encoder_ms"] = 1000 * median_seconds(
+                lambda: view_encoder.concept_probabilities(rgb[0], depth[0]), args.repeats
+            )
     tsdf = torch.from_numpy(build_tsdf(obs["depth"], camera.hfov_deg, camera.height).values)[None]
     results["twp_head_ms"] = 1000 * median_seconds(lambda: twp.candidates(f_env, tsdf), args.repeats)
 
