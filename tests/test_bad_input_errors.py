@@ -805,9 +805,10 @@ def test_the_navigation_benchmark_takes_the_shipped_navigator():
     from trajwp.nav.navigator_checkpoint import load_bundle
 
     nav = _benchmark_module()
-    _, ten, vocab = nav.navigator_models("shipped")
+    _, ten, vocab, acting, view_encoder = nav.navigator_models("shipped")
     shipped = load_bundle(resolve_checkpoint("shipped", "twp"))
     assert ten.config == shipped.ten.config and vocab == shipped.vocab
+    assert acting == shipped.agent_config and view_encoder is None  # the shipped navigator reads F_env alone
     assert all(
         torch.equal(a, b) for a, b in zip(ten.state_dict().values(), shipped.ten.state_dict().values(), strict=True)
     )
