@@ -61,16 +61,16 @@ class ViewSampleConfig:
 
 
 def _area_resize(images: np.ndarray, side: int) -> np.ndarray:
-    """(N, S, S, ...) -> (N, side, side, ...) float32 by area averaging (S a multiple of side), as
-    :func:`trajwp.models.encoders.area_resize` does."""
-    n, s = images.shape[:2]
-    if s == side:
-        return images.astype(np.float32)
-    if s % side:
-        raise TrajwpError(f"view sampling: the render's side {s} is not a multiple of the stored side {side}")
-    k = s // side
-    blocks = images.astype(np.float32).reshape(n, side, k, side, k, *images.shape[3:])
-    return blocks.mean(axis=(2, 4))
+    """(N, S, S) or (N, S, S, 3) -> the same at ``side`` pixels, float32, by the encoders' own
+    :func:`trajwp.models.encoders.area_resize` (what the view encoder does to a view itself)."""
+    import torch
+
+    from trajwp.models.encoders import area_resize
+
+    x = torch.from_numpy(np.ascontiguousarray(images, np.float32))
+    x = x[:, None] if x.ndim == 3 else x.permute(0, 3, 1, 2)
+    resized = area_resize(x, side)
+    return (resized[:, 0] if images.ndim == 3 else resized.permute(0, 2, 3, 1)).numpy()
 
 
 def render_scene_views(scene_path: Path, points: np.ndarray, cfg: ViewSampleConfig, seed: int) -> dict[str, np.ndarray]:

@@ -192,7 +192,7 @@ class Navigator:
         self.episode = episode
         self.instruction = episode.instruction_text
         self.tokens = np.asarray(self.vocab.encode(episode.instruction_text), np.int64)
-        self._mentioned = mentioned_concepts(episode.instruction_text)
+        self._mentioned = mentioned_concepts(episode.instruction_text) if self.config.instruction_match else None
         self.camera = simulator.camera
         state = simulator.get_state()
         self.topo = TopologicalMap(self.config.merge_radius)
@@ -253,17 +253,19 @@ class Navigator:
             )
         return f_env, spatial, depth, rgb
 
-    def view_node_features(self, observation: dict[str, Any], f_env: torch.Tensor, depth: np.ndarray) -> torch.Tensor:
-        """(12, H + semantic_width) float32: each view's F_env, then what it holds (``view_features``)."""
+    def view_node_features(
+        self, observation: dict[str, Any], f_env: torch.Tensor, depth: np.ndarray, rgb: torch.Tensor
+    ) -> torch.Tensor:
+        """(12, H + semantic_width) float32: each view's F_env, then what it holds (``view_features``);
+        ``rgb`` (1, 12, S, S, 3) and ``depth`` (12, S, S) m as :meth:`_encode` gave them."""
         kind = self.config.view_features
         if kind == "none":
             return f_env[0]
         if kind == "labels":
             semantic = view_labels(np.asarray(observation["semantic"]), self._concepts)
         else:
-            rgb = torch.from_numpy(np.ascontiguousarray(observation["rgb"]))
             with torch.no_grad():
-                semantic = self.view_encoder.concept_probabilities(rgb, torch.from_numpy(depth)).numpy()
+                semantic = self.view_encoder.concept_probabilities(rgb[0], torch.from_numpy(depth)).numpy()
         semantic = semantic.astype(np.float32)
         if self.config.instruction_match:
             semantic = np.concatenate([semantic, semantic * self._mentioned], axis=1)
@@ -293,7 +295,7 @@ class Navigator:
         if self.decisions > self.config.max_decisions:
             return True
         f_env, spatial, depth, rgb = self._encode(observation)
-        views = self.view_node_features(observation, f_env, depth)
+        views = self.view_node_features(observation, f_env, depth, rgb)
         self.metric.add_panorama(spatial[0].numpy(), depth, xz, heading, self.camera.hfov_deg)
         self.topo.add_visited(xz, views.mean(dim=0).numpy(), self._last_path, height=float(self._position[1]))
         candidates_world = []
