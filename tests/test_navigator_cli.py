@@ -6,18 +6,25 @@ from __future__ import annotations
 import csv
 import json
 import shutil
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 import pytest
+import torch
 import yaml
 
+from navigator_states import random_states
 from tiny_configs import TINY_RUN, TINY_TWP
 from trajwp.cli.main import main
 from trajwp.models.checkpoint import save_checkpoint
 from trajwp.models.cwp import CWP
+from trajwp.models.navigator_config import TENConfig, TextConfig
 from trajwp.models.predictor_config import CWPConfig, EncoderConfig
+from trajwp.models.ten import TEN
 from trajwp.models.twp import TWP
+from trajwp.nav.nav_state import collate_states
+from trajwp.nav.policies import oracle_stop_choice
 
 
 def _lines(path: Path) -> list[dict]:
@@ -109,6 +116,45 @@ def test_eval_nav_teacher_acts_on_the_teachers_choices_under_a_cap(navigator_run
     refused = ["eval", "nav", "--data", str(data), "--split", "val_unseen", "--agent", "oracle", "--teacher"]
     assert main([*refused, "--out", str(tmp_path / "oracle")]) == 2
     assert "teacher" in capsys.readouterr().err
+
+
+def test_eval_nav_oracle_stop_stops_only_where_the_teacher_stops(navigator_run, tmp_path, capsys):
+    """``--oracle-stop``: the navigator chooses its own ghosts and STOPs only where its teacher would
+    (within 1.5 m, geodesic, of the goal); it is refused with ``--teacher`` and for an agent that is not a
+    navigator."""
+    data, root, _ = navigator_run
+    out = tmp_path / "oracle_stop"
+    args = ["eval", "nav", "--data", str(data), "--split", "val_unseen", "--agent", "twp", "--ckpt", str(root / "run")]
+    args += ["--episodes", "3", "--resolution", "32", "--max-decisions", "4"]
+    assert main([*args, "--oracle-stop", "--out", str(out)]) == 0
+    for row in _lines(out / "episodes.jsonl"):
+        chosen = [d["chosen"] for d in row["decisions"]]
+        assert 0 not in chosen[:-1]
+        if chosen[-1] == 0:
+            assert row["distance_to_goal"] <= 1.5 + 1e-6
+    assert json.loads((out / "summary.json").read_text())["config"]["oracle_stop"] is True
+    assert main([*args, "--oracle-stop", "--teacher", "--out", str(tmp_path / "both")]) == 2
+    assert "oracle_stop" in capsys.readouterr().err
+    refused = ["eval", "nav", "--data", str(data), "--split", "val_unseen", "--agent", "oracle", "--oracle-stop"]
+    assert main([*refused, "--out", str(tmp_path / "oracle")]) == 2
+    err = capsys.readouterr().err
+    assert "oracle_stop" in err or "--oracle-stop" in err
+
+
+def test_oracle_stop_choice_takes_the_teachers_stop_and_otherwise_tens_best_ghost():
+    torch.manual_seed(0)
+    config = TENConfig(hidden=16, heads=2, layers=1, node_feature_dim=8, map_feature_dim=6, metric_grid=5)
+    ten = TEN(replace(config, text=TextConfig(vocab_size=50)))
+    ten.eval()
+    choose = oracle_stop_choice(ten)
+    for state, text, tokens in random_states(6):
+        with torch.no_grad():
+            logits = ten(collate_states([state], [text], [tokens]))["logits"][0]
+        ghosts = logits.clone()
+        ghosts[0] = float("-inf")
+        assert choose(state | {"target": 0}, text, tokens) == 0
+        ghost_target = int(np.nonzero(state["candidate_mask"][1:])[0][0]) + 1
+        assert choose(state | {"target": ghost_target}, text, tokens) == int(ghosts.argmax()) != 0
 
 
 @pytest.mark.slow

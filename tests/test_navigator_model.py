@@ -13,6 +13,7 @@ import numpy as np
 import pytest
 import torch
 
+from navigator_states import batch_of, random_states
 from tiny_configs import TINY_TWP
 from trajwp.errors import TrajwpError
 from trajwp.geometry.polar import polar_bin_of, world_to_egocentric
@@ -23,10 +24,7 @@ from trajwp.models.navigator_config import TENConfig, TextConfig
 from trajwp.models.ten import TEN, GraphAwareSelfAttention
 from trajwp.models.trajectory_encoding import TrajectoryEncoder
 from trajwp.models.twp import TWP
-from trajwp.nav.metric_map import MetricMap
-from trajwp.nav.nav_state import build_state, collate_states
 from trajwp.nav.navigator import Navigator, navigator_policy
-from trajwp.nav.topo_map import TopologicalMap
 
 
 def tiny_ten(**fields) -> TENConfig:
@@ -40,36 +38,6 @@ def tiny_ten(**fields) -> TENConfig:
         dropout=0.0,
     )
     return replace(base, **fields)
-
-
-def random_states(count: int, seed: int = 0) -> list[tuple[dict, str, np.ndarray]]:
-    """Navigator states of random little maps (8-d node features, 6-d map features), with targets."""
-    rng = np.random.default_rng(seed)
-    out = []
-    for i in range(count):
-        topo = TopologicalMap()
-        metric = MetricMap(np.zeros(2), channels=6, extent=12.0)
-        metric.sums[:] = rng.normal(size=metric.sums.shape).astype(np.float32)
-        metric.counts[:] = 1.0
-        position = np.zeros(2)
-        for _ in range(1 + i % 3):
-            topo.add_visited(position, rng.normal(size=8), None)
-            for _ in range(3):
-                end = position + rng.uniform(-3, 3, size=2)
-                points = position + (end - position) * (np.arange(1, 7) / 6)[:, None]
-                topo.add_candidate(points, rng.normal(size=8), metric.sample(points)[0])
-            position = position + rng.uniform(-1, 1, size=2)
-        state = build_state(topo, metric, position, float(rng.uniform(-3, 3)), 5, 0.5, 12)
-        choices = np.nonzero(state["candidate_mask"])[0]
-        state["target"] = int(choices[i % len(choices)])
-        tokens = np.zeros(20, np.int64)
-        tokens[: 5 + i % 4] = rng.integers(2, 50, size=5 + i % 4)
-        out.append((state, f"instruction {i}", tokens))
-    return out
-
-
-def batch_of(states) -> dict:
-    return collate_states([s for s, _, _ in states], [t for _, t, _ in states], [k for _, _, k in states])
 
 
 def test_gasa_bias_is_the_affine_map_of_graph_distances_added_to_every_head():

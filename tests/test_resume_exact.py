@@ -26,6 +26,7 @@ pytestmark = pytest.mark.slow
 
 NAV_ARGS = ["--episodes", "6", "--epochs", "1", "--dagger-rounds", "1", "--dagger-episodes", "2"]
 NAV_ARGS += ["--val-episodes", "0", "--workers", "2"]
+AUGMENTED = {"paraphrases": 2, "feature_dropout": 0.25}  # their draws are part of what a resume repeats
 
 
 def _weights(run: Path) -> dict[str, torch.Tensor]:
@@ -65,7 +66,7 @@ def unbroken(small_dataset, tmp_path_factory):
     root = tmp_path_factory.mktemp("exact")
     save_checkpoint(root / "twp", "twp", TWP(TINY_TWP))
     config = root / "tiny.yaml"
-    config.write_text(yaml.safe_dump(TINY_RUN))
+    config.write_text(yaml.safe_dump(TINY_RUN | {"train": TINY_RUN["train"] | AUGMENTED}))
     args = ["train", "ten", "--data", str(data), "--twp", str(root / "twp"), "--config", str(config), *NAV_ARGS]
     assert main([*args, "--out", str(root / "unbroken")]) == 0
     assert len(list((root / "unbroken" / "cache" / "expert").glob("*.pt"))) == 6

@@ -45,6 +45,12 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         help="the navigator agent acts on its teacher's choices (privileged: the ceiling of its candidates)",
     )
     nav.add_argument(
+        "--oracle-stop",
+        action="store_true",
+        help="the navigator agent stops where its teacher stops, choosing as itself elsewhere (privileged: "
+        "what knowing when to stop is worth)",
+    )
+    nav.add_argument(
         "--max-decisions", type=int_at_least(1), default=None, help="the navigator's decision cap (default its run's)"
     )
     nav.add_argument("--episodes", type=int_at_least(1), default=None, help="only the first N episodes")
@@ -108,6 +114,7 @@ def cmd_nav(args: argparse.Namespace) -> int:
         guidance_end=args.guidance_end,
         teacher=args.teacher,
         max_decisions=args.max_decisions,
+        oracle_stop=args.oracle_stop,
     )
     bar = progress(desc=f"{args.agent} on {args.split}", unit="episode")
 

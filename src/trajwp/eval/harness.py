@@ -67,6 +67,8 @@ class EvalConfig:
             1.5 m, of the goal, else the ghost geodesically closest to it; privileged): the ceiling of its
             candidates and executor.
         max_decisions: override the navigator's decision cap (None: its run's, ETPNav's 15).
+        oracle_stop: the navigator agent stops where its teacher stops and chooses as itself elsewhere
+            (privileged: what knowing when to stop is worth; not with ``teacher``).
     """
 
     agent: str = "oracle"
@@ -79,6 +81,7 @@ class EvalConfig:
     guidance_end: str | None = None
     teacher: bool = False
     max_decisions: int | None = None
+    oracle_stop: bool = False
 
     def __post_init__(self) -> None:
         require_finite_fields(self)
@@ -89,7 +92,8 @@ class EvalConfig:
             self.max_decisions,
             ">= 1 or None",
         )
-        for name in ("teacher", "max_decisions"):
+        require(not (self.teacher and self.oracle_stop), "EvalConfig", "oracle_stop", True, "not with teacher")
+        for name in ("teacher", "max_decisions", "oracle_stop"):
             value = getattr(self, name)
             navigator = self.agent in NAVIGATOR_POLICIES
             require(value in (False, None) or navigator, "EvalConfig", name, value, "used with a navigator agent only")
@@ -118,6 +122,7 @@ def _run_in_worker(
         guidance_end=cfg.guidance_end,
         teacher=cfg.teacher,
         max_decisions=cfg.max_decisions,
+        oracle_stop=cfg.oracle_stop,
         **agent_kwargs,
     )
     if cfg.agent not in NAVIGATOR_POLICIES:
@@ -251,7 +256,14 @@ def evaluate(
     if any(not e.goals for e in chosen):
         raise EpisodeError(f"{split_file}: the split has no goals (a test split cannot be scored)")
     policy = make_policy(  # fails first
-        cfg.agent, cfg.seed, cfg.checkpoint, cfg.guidance_steps, cfg.guidance_end, cfg.teacher, cfg.max_decisions
+        cfg.agent,
+        cfg.seed,
+        cfg.checkpoint,
+        cfg.guidance_steps,
+        cfg.guidance_end,
+        cfg.teacher,
+        cfg.max_decisions,
+        cfg.oracle_stop,
     )
     unknown = unknown_word_share(policy, chosen)
     scenes = Path(scenes_dir) if scenes_dir else data
@@ -299,7 +311,7 @@ def run_identity(cfg: EvalConfig, split_file: Path) -> dict[str, Any]:
     from trajwp.nav.navigator_checkpoint import navigator_identity
 
     settings = asdict(cfg)
-    for name, default in (("teacher", False), ("max_decisions", None)):  # (runs from before they existed)
+    for name, default in (("teacher", False), ("max_decisions", None), ("oracle_stop", False)):  # (older runs')
         if settings[name] == default:
             del settings[name]
     return settings | {

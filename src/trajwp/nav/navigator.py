@@ -117,6 +117,20 @@ class NavigatorActingConfig:
         return 0 if self.view_features == "none" else len(CONCEPTS) * (2 if self.instruction_match else 1)
 
 
+def rematched_node_features(node_features: np.ndarray, instruction: str, config: NavigatorActingConfig) -> np.ndarray:
+    """A state's node features (N, H + semantic_width) as another ``instruction`` would have made them:
+    with ``instruction_match``, the last len(CONCEPTS) columns (the views' concepts that the instruction
+    names) are recomputed from the concept columns before them; otherwise the features are the same
+    (nothing else in them reads the instruction). Returns a new array, or ``node_features`` itself."""
+    if not config.instruction_match:
+        return node_features
+    width = len(CONCEPTS)
+    features = np.array(node_features, copy=True)
+    concepts = features[:, -2 * width : -width].astype(np.float32)
+    features[:, -width:] = concepts * mentioned_concepts(instruction)
+    return features
+
+
 def navigator_policy(ten) -> SlotPolicy:
     """The slot policy that picks the slot of TEN's largest fused logit."""
 

@@ -111,6 +111,25 @@ def teacher_choice(state: dict[str, Any], instruction: str, tokens: Any) -> int:
     return int(state["target"])
 
 
+def oracle_stop_choice(ten: Any):
+    """The slot policy of ``--oracle-stop``: STOP where the teacher stops (within its radius of the goal),
+    and elsewhere TEN's best ghost, its STOP never taken. It separates choosing where to go from
+    knowing when to stop."""
+    import torch
+
+    from trajwp.nav.nav_state import STOP_SLOT, collate_states
+
+    def choose(state: dict[str, Any], instruction: str, tokens: Any) -> int:
+        if int(state["target"]) == STOP_SLOT:
+            return STOP_SLOT
+        with torch.no_grad():
+            logits = ten(collate_states([state], [instruction], [tokens]))["logits"][0]
+        logits[STOP_SLOT] = float("-inf")
+        return int(logits.argmax())  # (no ghost at all: every logit -inf, slot 0, STOP)
+
+    return choose
+
+
 _BUNDLES: dict[tuple, Any] = {}
 
 
@@ -149,20 +168,27 @@ def make_policy(
     guidance_end: str | None = None,
     teacher: bool = False,
     max_decisions: int | None = None,
+    oracle_stop: bool = False,
     **kwargs: Any,
 ) -> NavPolicy:
     """A navigation policy by its ``--agent`` name: one of :data:`POLICIES`, or a navigator of
     :data:`NAVIGATOR_POLICIES` loaded from the navigator run ``checkpoint`` (with the TWP's guided steps
-    and the decision cap overridden when given; with ``teacher``, choosing as its teacher does)."""
+    and the decision cap overridden when given; with ``teacher``, choosing as its teacher does; with
+    ``oracle_stop``, stopping as its teacher does: :func:`oracle_stop_choice`)."""
     if name in NAVIGATOR_POLICIES:
         if checkpoint is None:
             raise TrajwpError(f"agent {name!r} needs --ckpt: a navigator run folder of 'trajwp train ten'")
         bundle = _navigator_bundle(name, checkpoint, guidance_steps, guidance_end, max_decisions)
         if teacher:
             return bundle.navigator(teacher_choice, teacher_radius=bundle.teacher_radius, seed=seed)
+        if oracle_stop:
+            return bundle.navigator(oracle_stop_choice(bundle.ten), teacher_radius=bundle.teacher_radius, seed=seed)
         return bundle.navigator(seed=seed)
-    if teacher:
-        raise TrajwpError(f"--teacher: agent {name!r} is not a navigator (choose from {', '.join(NAVIGATOR_POLICIES)})")
+    for flag, used in (("--teacher", teacher), ("--oracle-stop", oracle_stop)):
+        if used:
+            raise TrajwpError(
+                f"{flag}: agent {name!r} is not a navigator (choose from {', '.join(NAVIGATOR_POLICIES)})"
+            )
     if name not in POLICIES:
         raise TrajwpError(f"unknown agent {name!r} (choose from: {', '.join(POLICY_NAMES)})")
     return POLICIES[name](seed=seed, **kwargs)

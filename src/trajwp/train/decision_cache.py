@@ -36,12 +36,13 @@ def _save_states(path: Path, states: list[dict[str, Any]], text: str, tokens: np
 
 
 def load_cache(folders: list[Path]) -> list[tuple[dict[str, Any], str, np.ndarray]]:
-    """Every cached decision (state, instruction, tokens) of the folders, in a fixed order."""
+    """Every cached decision (state, instruction, tokens) of the folders, in a fixed order; each state
+    carries its ``episode_id`` (its file's name)."""
     out = []
     for folder in folders:
         for file in sorted(folder.glob("*.pt"), key=lambda p: int(p.stem)):
             data = read_torch_file(file, "decision cache")
-            out.extend((s, data["text"], data["tokens"]) for s in data["states"])
+            out.extend((s | {"episode_id": int(file.stem)}, data["text"], data["tokens"]) for s in data["states"])
     return out
 
 

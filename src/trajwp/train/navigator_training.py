@@ -12,6 +12,11 @@ choice with probability 0.75^(⌊iteration / decay⌋ + 1) and the navigator's o
 labelled by the teacher and aggregated (``OUT/cache/dagger_<round>/``), and the navigator is trained on
 everything aggregated so far.
 
+Two augmentations keep the navigator from fitting its episodes by heart (:mod:`trajwp.train.augmentation`):
+with ``paraphrases`` every epoch reads each decision under one of its episode's instructions (its own or
+the generator's paraphrases, ``OUT/cache/paraphrases.json``), and with ``feature_dropout`` a share of
+each decision's visual feature channels is zeroed (EnvDrop).
+
 Every epoch writes ``model.safetensors`` + ``config.json`` + ``trainer.pt`` (the weights again, with the
 optimiser, schedule, random state and where the run is) and a row of ``log.csv`` (loss, accuracy, val
 SR / SPL); ``resume`` continues a killed run at the last finished epoch, and the caches resume episode
@@ -41,6 +46,7 @@ import torch
 
 from trajwp.atomic import save_torch_atomic
 from trajwp.config_fields import config_to_json
+from trajwp.data.instruction_paraphrases import PARAPHRASES_FILE, read_paraphrases, write_paraphrases
 from trajwp.errors import TrajwpError, require, require_finite_fields, require_seed
 from trajwp.models.checkpoint import (
     CONFIG_FILE,
@@ -59,6 +65,7 @@ from trajwp.nav.navigator_checkpoint import (
 )
 from trajwp.nav.teacher import teacher_forcing_probability
 from trajwp.run_folder import file_digest, resume_changes, trim_log
+from trajwp.train.augmentation import drop_feature_channels, paraphrased_pool
 from trajwp.train.decision_cache import CacheSettings, build_cache, load_cache
 from trajwp.train.distributed import DistributedContext, barrier, distributed_model, init_distributed
 from trajwp.train.run_files import (
@@ -89,6 +96,11 @@ class NavigatorTrainConfig:
         teacher_radius: the teacher's STOP radius, metres (1.5).
         batch_size: decisions per (global) step.
         lr, weight_decay: AdamW's.
+        paraphrases: instructions more per train episode, written by the dataset's generator; every
+            epoch each cached decision reads one of its episode's instructions, drawn at random
+            (:mod:`trajwp.train.augmentation`; 0: its own only).
+        feature_dropout: the share of visual feature channels zeroed per training decision (EnvDrop's
+            environmental dropout, :func:`trajwp.train.augmentation.drop_feature_channels`; 0: none).
         val_episodes: val_unseen episodes navigated for SR / SPL (0: none).
         val_every: validate after every this many epochs of a stage, and after each stage's last.
         resolution: the panorama's side in pixels.
@@ -117,6 +129,8 @@ class NavigatorTrainConfig:
     batch_size: int = 32
     lr: float = 5e-4
     weight_decay: float = 1e-2
+    paraphrases: int = 0
+    feature_dropout: float = 0.0
     val_episodes: int = 20
     val_every: int = 1
     resolution: int = 128
@@ -133,7 +147,8 @@ class NavigatorTrainConfig:
         require(self.weight_decay >= 0, owner, "weight_decay", self.weight_decay, ">= 0")
         for name in ("epochs", "batch_size", "threads", "workers", "val_every"):
             require(getattr(self, name) > 0, owner, name, getattr(self, name), "> 0")
-        for name in ("dagger_rounds", "dagger_episodes", "dagger_epochs", "val_episodes"):
+        require(0 <= self.feature_dropout < 1, owner, "feature_dropout", self.feature_dropout, "in [0, 1)")
+        for name in ("dagger_rounds", "dagger_episodes", "dagger_epochs", "val_episodes", "paraphrases"):
             require(getattr(self, name) >= 0, owner, name, getattr(self, name), ">= 0")
         require(self.episodes is None or self.episodes > 0, owner, "episodes", self.episodes, "> 0 or None")
         require(self.lr > 0, owner, "lr", self.lr, "> 0")
@@ -162,11 +177,12 @@ def train_epoch(
     ctx: DistributedContext | None = None,
     progress: Callable[[int, int, dict[str, float]], None] | None = None,
 ) -> dict[str, float]:
-    """One epoch over ``pool`` in global batches of ``batch_size`` (each process takes its slice);
-    returns the mean loss and accuracy (of this process's slices)."""
+    """One epoch over ``pool`` in global batches of ``batch_size`` (each process takes its slice), with
+    ``cfg.feature_dropout``; returns the mean loss and accuracy (of this process's slices)."""
     ctx = ctx or DistributedContext()
     order = list(range(len(pool)))
     random.Random(epoch_seed).shuffle(order)
+    dropout = torch.Generator().manual_seed(epoch_seed)  # the epoch's own: a resumed run draws the same
     model.train()
     sums, seen = {"loss": 0.0, "accuracy": 0.0}, 0
     steps = math.ceil(len(order) / cfg.batch_size)
@@ -177,7 +193,12 @@ def train_epoch(
         mine = chunk[ctx.rank :: ctx.world]
         items = [pool[i] for i in mine]
         batch = _to_device(
-            collate_states([s for s, _, _ in items], [t for _, t, _ in items], [k for _, _, k in items]), cfg.device
+            drop_feature_channels(
+                collate_states([s for s, _, _ in items], [t for _, t, _ in items], [k for _, _, k in items]),
+                cfg.feature_dropout,
+                dropout,
+            ),
+            cfg.device,
         )
         losses = navigation_loss(model(batch), batch["target"])  # through the DDP wrapper, if any
         optimiser.zero_grad(set_to_none=True)
@@ -203,6 +224,7 @@ class _Progress:
     iterations: int = 0
 
 
+NEWER_TRAIN_FIELDS = {"paraphrases": 0, "feature_dropout": 0.0}
 RUNTIME_SETTINGS = ("train.workers", "train.threads", "train.device")  # where the run works, not what it trains
 # Fields build_navigator derives from the TWP and the train split (which the run's identity already pins).
 DERIVED_MODEL_FIELDS = ("node_feature_dim", "map_feature_dim", "max_trajectory_points")
@@ -225,6 +247,8 @@ def _resumed_settings(
         model["text"]["vocab_size"] = saved_run["config"]["text"].get("vocab_size", model["text"]["vocab_size"])
     saved = {"model": saved_run["config"], "train": saved_run.get("train"), "agent": saved_run.get("agent")}
     saved = {section: fields for section, fields in saved.items() if isinstance(fields, dict)}
+    for name, default in NEWER_TRAIN_FIELDS.items():  # (runs from before they existed trained without them)
+        saved.get("train", {}).setdefault(name, default)
     dagger_begun = run.dagger_round > 0 or run.dagger_epoch > 0 or any((out / "cache" / "dagger_0").glob("*.pt"))
     extensible = {
         "train.epochs": "DAgger has begun, on the navigator of the stage-1 epochs done" if dagger_begun else None,
@@ -249,6 +273,21 @@ def _logged_epoch_done(row: dict[str, str], run: _Progress) -> bool:
         round_index = int(stage.removeprefix("dagger"))
         return round_index < run.dagger_round or (round_index == run.dagger_round and epoch <= run.dagger_epoch)
     return False
+
+
+def _paraphrases(
+    data: str, out: Path, ids: list[int], cfg: NavigatorTrainConfig, ctx: DistributedContext
+) -> dict[int, list[str]]:
+    """The run's paraphrases of its train episodes (``cfg.paraphrases`` each; written once by rank 0 to
+    ``OUT/cache/paraphrases.json``); empty without them."""
+    if cfg.paraphrases == 0:
+        return {}
+    path = out / "cache" / PARAPHRASES_FILE
+    if ctx.main:
+        digest = file_digest(Path(data) / "train" / "train.json.gz")
+        write_paraphrases(data, "train", ids, cfg.paraphrases, cfg.seed, path, digest)
+    barrier(ctx)
+    return read_paraphrases(path)[1]
 
 
 def _validate(out: Path, data: str, cfg: NavigatorTrainConfig, agent: str) -> dict[str, float]:
@@ -423,6 +462,14 @@ def _train_navigator(
     if not pool:
         raise TrajwpError(f"{expert}: the teacher produced no decisions to learn from")
     logger.info("stage 1: %d decisions cached (%d new)", len(pool), decisions)
+    paraphrases = _paraphrases(data, out, ids, cfg, ctx)
+
+    def instructed(items: list[tuple[dict[str, Any], str, np.ndarray]], epoch_seed: int):
+        """The epoch's decisions, each under one of its episode's instructions (``paraphrases``)."""
+        if not paraphrases:
+            return items
+        return paraphrased_pool(items, paraphrases, vocab, agent_cfg, random.Random(f"paraphrases {epoch_seed}"))
+
     schedule = torch.optim.lr_scheduler.LambdaLR(optimiser, _lr_factor)
     if resuming:  # (a new scheduler sets its first step's rate: the saved one's is put back)
         with restoring_state(state_file):
@@ -459,7 +506,8 @@ def _train_navigator(
         return lambda step, steps, losses: progress(stage, step, steps, losses)
 
     while run.stage1_epochs < cfg.epochs:
-        losses = train_epoch(model, optimiser, schedule, pool, cfg, cfg.seed + run.stage1_epochs, ctx, report("stage1"))
+        seed = cfg.seed + run.stage1_epochs
+        losses = train_epoch(model, optimiser, schedule, instructed(pool, seed), cfg, seed, ctx, report("stage1"))
         run.stage1_epochs += 1
         row = finish_epoch("stage1", run.stage1_epochs, losses, run.stage1_epochs == cfg.epochs)
     for round_index in range(cfg.dagger_rounds):
@@ -481,7 +529,8 @@ def _train_navigator(
         pool = pooled(folders)
         while run.dagger_epoch < cfg.dagger_epochs:
             seed = cfg.seed + 1000 * (round_index + 1) + run.dagger_epoch
-            losses = train_epoch(model, optimiser, schedule, pool, cfg, seed, ctx, report(f"dagger{round_index}"))
+            epoch_pool = instructed(pool, seed)
+            losses = train_epoch(model, optimiser, schedule, epoch_pool, cfg, seed, ctx, report(f"dagger{round_index}"))
             run.dagger_epoch += 1
             row = finish_epoch(f"dagger{round_index}", run.dagger_epoch, losses, run.dagger_epoch == cfg.dagger_epochs)
         run.dagger_round, run.dagger_epoch = round_index + 1, 0

@@ -1,0 +1,142 @@
+"""How much of what the navigator learns carries over to episodes it was not trained on, by its inputs.
+
+    python benchmarks/navigator_fit.py --run RUN [--data DATA] [--holdout 100] [--epochs 8] [--inputs all]
+        [--paraphrases 0] [--feature-dropout 0] [--no-metric] [--threads 1] [--json]
+
+Reads the teacher's decisions cached by a ``trajwp train ten`` run (``RUN/cache/expert``) and keeps its
+last ``--holdout`` episodes out. It then trains a fresh TEN of the run's model settings on the others,
+with the run's batch size and learning rate. After every epoch it prints the decision accuracy (the
+teacher's slot chosen) on the training decisions and on the held-out episodes' decisions, and on
+their first decisions alone.
+
+``--inputs`` takes the navigator's words or views away:
+- ``no-words``: every word reads as UNK;
+- ``no-views``: the node features are zeros;
+- ``geometry``: both.
+
+A navigator that reads its inputs does better with them than without on held-out episodes. One that
+fits its training episodes by heart does better on the training decisions only.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import random
+import time
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from trajwp.data.instruction_paraphrases import write_paraphrases
+from trajwp.models.checkpoint import read_checkpoint_config
+from trajwp.models.factory import build_model
+from trajwp.nav.nav_state import collate_states
+from trajwp.nav.navigator_checkpoint import load_bundle
+from trajwp.run_folder import file_digest
+from trajwp.train.augmentation import paraphrased_pool
+from trajwp.train.navigator_training import NavigatorTrainConfig, train_epoch
+from trajwp.train.run_files import read_torch_file
+
+INPUTS = ("all", "no-words", "no-views", "geometry")
+
+
+def cached_episodes(run: Path, inputs: str) -> list[tuple[int, list]]:
+    """(episode id, its decisions as (state, text, tokens)) of the run's expert cache, with ``inputs``."""
+    out = []
+    for file in sorted((run / "cache" / "expert").glob("*.pt"), key=lambda p: int(p.stem)):
+        data = read_torch_file(file, "decision cache")
+        tokens = np.asarray(data["tokens"])
+        if inputs in ("no-words", "geometry"):
+            tokens = np.where(tokens > 0, 1, 0)  # every word UNK, the length kept
+        decisions = []
+        for index, state in enumerate(data["states"]):
+            state = state | {"episode_id": int(file.stem), "index": index}
+            if inputs in ("no-views", "geometry"):
+                state["node_features"] = np.zeros_like(state["node_features"])
+            decisions.append((state, data["text"], tokens))
+        out.append((int(file.stem), decisions))
+    return out
+
+
+def accuracy(model: torch.nn.Module, items: list, first_only: bool = False) -> float:
+    """The share of ``items`` (or of their first decisions) where the model picks the teacher's slot."""
+    items = [x for x in items if x[0]["index"] == 0] if first_only else items
+    model.eval()
+    right = 0
+    with torch.no_grad():
+        for start in range(0, len(items), 64):
+            chunk = items[start : start + 64]
+            batch = collate_states([s for s, _, _ in chunk], [t for _, t, _ in chunk], [k for _, _, k in chunk])
+            right += int((model(batch)["logits"].argmax(dim=1) == batch["target"]).sum())
+    model.train()
+    return right / max(1, len(items))
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--run", type=Path, required=True, help="a 'trajwp train ten' run folder with its cache")
+    parser.add_argument("--data", type=Path, default=None, help="the run's dataset (default: the one it recorded)")
+    parser.add_argument("--holdout", type=int, default=100, help="the cache's last episodes, kept out")
+    parser.add_argument("--epochs", type=int, default=8)
+    parser.add_argument("--inputs", choices=INPUTS, default="all")
+    parser.add_argument("--paraphrases", type=int, default=0, help="the generator's instructions more per episode")
+    parser.add_argument("--feature-dropout", type=float, default=0.0)
+    parser.add_argument("--no-metric", action="store_true", help="the topological branch alone (faster)")
+    parser.add_argument("--threads", type=int, default=1)
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--json", action="store_true")
+    args = parser.parse_args()
+    torch.set_num_threads(args.threads)
+    torch.manual_seed(args.seed)
+    if args.paraphrases and args.inputs in ("no-words", "geometry"):
+        raise SystemExit(f"--paraphrases would give back the words that --inputs {args.inputs} takes away")
+    saved = read_checkpoint_config(args.run)
+    bundle = load_bundle(args.run)
+    episodes = cached_episodes(args.run, args.inputs)
+    if len(episodes) <= args.holdout:
+        raise SystemExit(f"{args.run}: {len(episodes)} cached episodes, not more than --holdout {args.holdout}")
+    train = [x for _, decisions in episodes[: -args.holdout] for x in decisions]
+    held = [x for _, decisions in episodes[-args.holdout :] for x in decisions]
+    ten_config = replace(bundle.ten.config, metric_branch=bundle.ten.config.metric_branch and not args.no_metric)
+    model = build_model("ten", ten_config)
+    run_train = saved.get("train", {})
+    cfg = NavigatorTrainConfig(
+        batch_size=int(run_train.get("batch_size", 32)),
+        lr=float(run_train.get("lr", 5e-4)),
+        feature_dropout=args.feature_dropout,
+        threads=args.threads,
+    )
+    paraphrases = {}
+    if args.paraphrases:
+        data = args.data or Path(json.loads((args.run / "run.json").read_text())["recorded"]["data"])
+        split = data / "train" / "train.json.gz"
+        ids = [episode_id for episode_id, _ in episodes[: -args.holdout]]
+        target = args.run / "fit" / f"paraphrases_{args.paraphrases}.json"
+        paraphrases = write_paraphrases(data, "train", ids, args.paraphrases, args.seed, target, file_digest(split))
+    optimiser = torch.optim.AdamW([p for p in model.parameters() if p.requires_grad], lr=cfg.lr, weight_decay=1e-2)
+    schedule = torch.optim.lr_scheduler.LambdaLR(optimiser, lambda step: min(1.0, (step + 1) / 50))
+    rows = []
+    for epoch in range(args.epochs):
+        started = time.perf_counter()
+        pool = paraphrased_pool(train, paraphrases, bundle.vocab, bundle.agent_config, random.Random(epoch))
+        losses = train_epoch(model, optimiser, schedule, pool, cfg, args.seed + epoch)
+        row = {
+            "epoch": epoch + 1,
+            "loss": round(losses["loss"], 4),
+            "train_accuracy": round(accuracy(model, train[:1500]), 3),
+            "held_out_accuracy": round(accuracy(model, held), 3),
+            "held_out_first_decision": round(accuracy(model, held, first_only=True), 3),
+            "seconds": round(time.perf_counter() - started, 1),
+        }
+        rows.append(row)
+        if not args.json:
+            print(json.dumps(row), flush=True)
+    if args.json:
+        print(json.dumps({"inputs": args.inputs, "train": len(train), "held_out": len(held), "epochs": rows}))
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,81 @@
+"""What keeps the navigator from fitting its training episodes instead of learning to follow them.
+
+Measured on 600 cached train episodes (README, "Where the navigator's gap is"): the navigator fits
+94 % of its training decisions and 52 % of those of held-out episodes, and a navigator that reads no
+words and no views does as well on the held-out ones (51 %). It fits each episode by what its views
+look like and how its instruction is worded, and reads neither. Two remedies of the field, each a
+training setting (:class:`trajwp.train.navigator_training.NavigatorTrainConfig`):
+
+- ``paraphrases``: every epoch, each cached decision is read under one of its episode's instructions,
+  its own or one of the generator's paraphrases (:mod:`trajwp.data.instruction_paraphrases`), drawn
+  at random. This is Fried et al.'s speaker augmentation.
+- ``feature_dropout``: EnvDrop's environmental dropout (Tan et al. 2019). For every decision, a random
+  share of the visual feature channels is zeroed: the same channels at every node, and at every
+  trajectory point and metric cell. Survivors are scaled by 1 / (1 - p), so that an episode's look
+  cannot be learned by heart.
+"""
+
+from __future__ import annotations
+
+import random
+from typing import Any
+
+import numpy as np
+import torch
+
+from trajwp.nav.navigator import NavigatorActingConfig, rematched_node_features
+from trajwp.sim.episodes import InstructionVocab
+
+CachedDecision = tuple[dict[str, Any], str, np.ndarray]  # (state, instruction, tokens)
+
+
+def paraphrased_pool(
+    pool: list[CachedDecision],
+    paraphrases: dict[int, list[str]],
+    vocab: InstructionVocab,
+    acting: NavigatorActingConfig,
+    rng: random.Random,
+) -> list[CachedDecision]:
+    """``pool`` with each decision under one of its episode's instructions drawn by ``rng``.
+
+    The draw is among the decision's own instruction and its episode's paraphrases, which are looked up
+    by the state's ``episode_id``. A decision's node features are recomputed for the drawn
+    instruction where they read it (:func:`trajwp.nav.navigator.rematched_node_features`).
+    Decisions of episodes without paraphrases keep their own instruction. Returns new tuples; the
+    states of ``pool`` are not changed.
+    """
+    tokens: dict[str, np.ndarray] = {}
+    out: list[CachedDecision] = []
+    for state, text, own_tokens in pool:
+        choices = paraphrases.get(int(state.get("episode_id", -1)), [])
+        pick = rng.randrange(len(choices) + 1)
+        if pick == 0:
+            out.append((state, text, own_tokens))
+            continue
+        new_text = choices[pick - 1]
+        if new_text not in tokens:
+            tokens[new_text] = np.asarray(vocab.encode(new_text), np.int64)
+        features = rematched_node_features(state["node_features"], new_text, acting)
+        out.append((state | {"node_features": features}, new_text, tokens[new_text]))
+    return out
+
+
+def drop_feature_channels(batch: dict[str, Any], p: float, generator: torch.Generator) -> dict[str, Any]:
+    """A collated batch with environmental dropout at rate ``p``.
+
+    Per decision, each channel of ``node_features`` (B, N, H) is zeroed with probability ``p`` at every
+    node. One mask over the C map channels zeroes the same channels of ``traj_features`` (B, N, P, C)
+    and ``bev_features`` (B, G², C), since both come from the panorama encoder's map. The channels kept
+    are scaled by 1 / (1 - p). The batch's other keys are kept; ``p`` = 0 returns ``batch`` itself.
+    """
+    if p <= 0:
+        return batch
+    nodes = batch["node_features"]
+    b, h, c = nodes.shape[0], nodes.shape[2], batch["traj_features"].shape[3]
+    keep_nodes = (torch.rand((b, 1, h), generator=generator) >= p).to(nodes.dtype) / (1 - p)
+    keep_map = (torch.rand((b, c), generator=generator) >= p).to(nodes.dtype) / (1 - p)
+    return batch | {
+        "node_features": nodes * keep_nodes,
+        "traj_features": batch["traj_features"] * keep_map[:, None, None, :],
+        "bev_features": batch["bev_features"] * keep_map[:, None, :],
+    }
