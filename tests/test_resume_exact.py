@@ -219,6 +219,30 @@ def test_train_twp_resume_refuses_another_batch_size_seed_or_lr_and_records_more
     assert "may only grow" in capsys.readouterr().err
 
 
+def test_train_cwp_extended_under_a_constant_rate_ends_where_a_run_planned_that_long_ends(small_shards, tmp_path):
+    """Issue 26's extendable schedule: one epoch, then resumed to two, under ``schedule: constant`` gives
+    the weights of a two-epoch run; under the cosine decay the first epoch's rates depend on the planned
+    length, so the same extension does not."""
+    from dataclasses import replace
+
+    from trajwp.train.predictor_training import _lr_factor, train_predictor
+
+    shards, _ = small_shards
+    constant = replace(QUICK, schedule="constant")
+    planned = train_predictor("cwp", shards, tmp_path / "planned", CWP_TINY, constant)
+    train_predictor("cwp", shards, tmp_path / "extended", CWP_TINY, replace(constant, epochs=1))
+    extended = train_predictor("cwp", shards, tmp_path / "extended", CWP_TINY, constant, resume=True)
+    assert _same_weights(tmp_path / "extended", tmp_path / "planned")
+    assert extended["train_loss"] == planned["train_loss"]
+    cosine = replace(QUICK, schedule="cosine")
+    train_predictor("cwp", shards, tmp_path / "cosine_planned", CWP_TINY, cosine)
+    train_predictor("cwp", shards, tmp_path / "cosine_extended", CWP_TINY, replace(cosine, epochs=1))
+    train_predictor("cwp", shards, tmp_path / "cosine_extended", CWP_TINY, cosine, resume=True)
+    assert not _same_weights(tmp_path / "cosine_extended", tmp_path / "cosine_planned")
+    assert [_lr_factor(s, 10, 2, "constant") for s in (0, 1, 2, 9, 50)] == [0.5, 1.0, 1.0, 1.0, 1.0]
+    assert _lr_factor(9, 10, 2) < 0.05 < _lr_factor(2, 10, 2) == 1.0
+
+
 def test_trim_log_keeps_the_rows_the_state_covers(tmp_path):
     log = tmp_path / "log.csv"
     log.write_text("epoch,loss\r\n1,0.5\r\n1,0.4\r\n2,0.3\r\n3,0.2\r\n4,0.")  # a repeated row, a torn last line

@@ -1,8 +1,8 @@
 """Training the waypoint predictors (TWP and the CWP baseline) on TWP shards.
 
-AdamW with a linear warm-up and a cosine decay over all steps; validation on a second shard folder
-(val_unseen) after every epoch; a checkpoint after every epoch and every ``checkpoint_every`` steps
-inside one (``model.safetensors`` + ``config.json`` with the model config, and ``trainer.pt`` with the
+AdamW with a linear warm-up and a cosine decay over all steps (or a constant rate, which a run can
+extend); validation on a second shard folder (val_unseen) after every epoch; a checkpoint after every
+epoch and every ``checkpoint_every`` steps inside one (``model.safetensors`` + ``config.json`` with the model config, and ``trainer.pt`` with the
 optimiser, the schedule, the random states and the epoch's step and running losses), so a killed run
 resumes at its last checkpoint and ends with the weights an unbroken run ends with; ``log.csv`` gets one
 row per epoch (cut back on a resume to the epochs ``trainer.pt`` holds, so that a run killed between a
@@ -53,6 +53,7 @@ logger = logging.getLogger(__name__)
 
 
 TRAINING_STAGES = ("joint", "two_stage")
+SCHEDULES = ("cosine", "constant")
 
 
 @dataclass(frozen=True)
@@ -63,7 +64,10 @@ class TrainConfig:
         epochs: passes over the training shards.
         batch_size: source poses per step.
         lr, weight_decay: AdamW's.
-        warmup_steps: linear warm-up before the cosine decay.
+        warmup_steps: linear warm-up before the cosine decay (or the constant rate).
+        schedule: "cosine" (decay to zero over all the run's steps, the default) or "constant" (the rate
+            after the warm-up kept: a run extended with more epochs ends where a run planned that long
+            from the start ends; see below).
         val_samples: validation samples per epoch (at most; 0: no validation).
         calibration_samples: graph-node training samples, spread over the split, the NMS threshold is
             calibrated on.
@@ -87,8 +91,9 @@ class TrainConfig:
     value; except ``threads`` and ``checkpoint_every`` (how the run works, not what it trains; the weights
     are exact for the same threads), and ``epochs`` when it grows: the run goes on for the added epochs,
     under the cosine schedule over the new total from the step it resumes at (so not to the weights of a
-    run started with that many). Those are accepted, written to ``config.json`` and recorded there under
-    ``resumed`` (where the run was and each field's saved and new value).
+    run started with that many; with ``schedule: constant`` to exactly those weights, since no rate
+    depends on the planned length). Those are accepted, written to ``config.json`` and recorded there
+    under ``resumed`` (where the run was and each field's saved and new value).
     """
 
     epochs: int = 6
@@ -96,6 +101,7 @@ class TrainConfig:
     lr: float = 5e-4
     weight_decay: float = 1e-4
     warmup_steps: int = 50
+    schedule: str = "cosine"
     val_samples: int = 256
     calibration_samples: int = 256
     seed: int = 0
@@ -115,6 +121,7 @@ class TrainConfig:
         require(self.weight_decay >= 0, owner, "weight_decay", self.weight_decay, ">= 0")
         require(self.checkpoint_every >= 0, owner, "checkpoint_every", self.checkpoint_every, ">= 0 (0: per epoch)")
         require(self.stages in TRAINING_STAGES, owner, "stages", self.stages, f"one of {TRAINING_STAGES}")
+        require(self.schedule in SCHEDULES, owner, "schedule", self.schedule, f"one of {SCHEDULES}")
         require(
             self.stages == "joint" or 1 <= self.stage1_epochs < self.epochs,
             owner,
@@ -124,9 +131,13 @@ class TrainConfig:
         )
 
 
-def _lr_factor(step: int, total: int, warmup: int) -> float:
+def _lr_factor(step: int, total: int, warmup: int, schedule: str = "cosine") -> float:
+    """The learning rate's factor at optimiser step ``step`` of ``total``: a linear warm-up over
+    ``warmup`` steps, then a cosine decay to zero at ``total`` or, with ``schedule`` "constant", 1."""
     if step < warmup:
         return (step + 1) / warmup
+    if schedule == "constant":
+        return 1.0
     progress = (step - warmup) / max(1, total - warmup)
     return 0.5 * (1.0 + math.cos(math.pi * min(1.0, progress)))
 
@@ -296,6 +307,7 @@ def _resumed_settings(out: Path, kind: str, model_config, cfg: TrainConfig) -> l
     calibrated = {"nms_threshold": None}  # set by the run's end, not by the user
     saved = {"model": saved_run["config"] | calibrated, "train": saved_run.get("train")}
     saved = {section: fields for section, fields in saved.items() if isinstance(fields, dict)}
+    saved.get("train", {}).setdefault("schedule", "cosine")  # (runs from before it existed decayed)
     wanted = {"model": config_to_json(model_config) | calibrated, "train": asdict(cfg)}
     changed = resume_changes(out, saved, wanted, RUNTIME_SETTINGS, {"train.epochs": None})
     history = saved_run.get("resumed")
@@ -379,7 +391,9 @@ def _train_predictor(
     optimiser = torch.optim.AdamW(params, lr=cfg.lr, weight_decay=cfg.weight_decay)
     steps_per_epoch = math.ceil(len(train_set) / cfg.batch_size)
     total = steps_per_epoch * cfg.epochs
-    schedule = torch.optim.lr_scheduler.LambdaLR(optimiser, lambda s: _lr_factor(s, total, cfg.warmup_steps))
+    schedule = torch.optim.lr_scheduler.LambdaLR(
+        optimiser, lambda s: _lr_factor(s, total, cfg.warmup_steps, cfg.schedule)
+    )
     if resume and state_file.is_file():
         _, loaded = load_checkpoint(out, expect=(kind,))  # checked tensor by tensor against the config
         state = read_torch_file(state_file, "trainer state")
