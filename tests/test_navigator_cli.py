@@ -65,6 +65,13 @@ def test_train_ten_writes_a_resumable_run(navigator_run, capsys):
         assert (run / name).is_file(), name
     rows = list(csv.DictReader((run / "log.csv").open()))
     assert [r["stage"] for r in rows] == ["stage1", "dagger0"]
+    # each stage's navigator kept, loadable on its own; the last stage's is the run's
+    from trajwp.nav.navigator_checkpoint import load_bundle
+
+    final, first = load_bundle(run).ten.state_dict(), load_bundle(run / "stages" / "stage1").ten.state_dict()
+    last = load_bundle(run / "stages" / "dagger0").ten.state_dict()
+    assert all(torch.equal(final[k], last[k]) for k in final)
+    assert not all(torch.equal(final[k], first[k]) for k in final)
     assert {"train_loss", "train_accuracy", "val_sr", "val_spl"} <= set(rows[0])
     assert len(list((run / "cache" / "expert").glob("*.pt"))) == 2
     config = json.loads((run / "config.json").read_text())

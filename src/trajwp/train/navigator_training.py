@@ -19,7 +19,8 @@ each decision's visual feature channels is zeroed (EnvDrop).
 
 Every epoch writes ``model.safetensors`` + ``config.json`` + ``trainer.pt`` (the weights again, with the
 optimiser, schedule, random state and where the run is) and a row of ``log.csv`` (loss, accuracy, val
-SR / SPL); ``resume`` continues a killed run at the last finished epoch, and the caches resume episode
+SR / SPL), and the last epoch of each stage keeps its navigator in ``OUT/stages/<stage>`` (a run folder
+``eval nav --ckpt`` reads: the points of a learning curve); ``resume`` continues a killed run at the last finished epoch, and the caches resume episode
 by episode. A resumed run ends with the weights an unbroken one ends with, wherever it was killed: every
 episode of the decision cache computes on the same torch thread count in a worker as in this process
 (:func:`trajwp.nav.episode_runner.episode_threads`) and from its own random state, the weights are those saved
@@ -224,6 +225,7 @@ class _Progress:
     iterations: int = 0
 
 
+STAGES_FOLDER = "stages"  # OUT/stages/<stage>: the navigator at the end of each stage (stage1, dagger0, ...)
 NEWER_TRAIN_FIELDS = {"paraphrases": 0, "feature_dropout": 0.0}
 RUNTIME_SETTINGS = ("train.workers", "train.threads", "train.device")  # where the run works, not what it trains
 # Fields build_navigator derives from the TWP and the train split (which the run's identity already pins).
@@ -478,11 +480,18 @@ def _train_navigator(
             group["lr"] = lr
     row: dict[str, Any] = {}
 
+    twp_path, cwp_path, encoder_path = (
+        str(Path(p).resolve()) if p else None for p in (twp_checkpoint, cwp_checkpoint, view_encoder_checkpoint)
+    )
+
     def finish_epoch(stage: str, epoch: int, losses: dict[str, float], last: bool) -> dict[str, Any]:
         row = {"stage": stage, "epoch": epoch, "decisions": len(pool), "lr": schedule.get_last_lr()[0]}
         row |= {f"train_{k}": v for k, v in losses.items()}
         if ctx.main:
             save_navigator(out, ten, twp_checkpoint, cwp_checkpoint, agent_cfg, vocab, extra, view_encoder_checkpoint)
+            if last:  # the stage's navigator kept (the learning curve's points), its predictors by absolute path
+                stage_folder = out / STAGES_FOLDER / stage
+                save_navigator(stage_folder, ten, twp_path, cwp_path, agent_cfg, vocab, extra, encoder_path)
             validated = _validate(out, data, cfg, val_agent) if last or epoch % cfg.val_every == 0 else {}
             row |= {"val_sr": validated.get("val_sr", ""), "val_spl": validated.get("val_spl", "")}
             append_log_row(out / LOG_FILE, row)
