@@ -37,28 +37,24 @@ from trajwp.nav.nav_state import collate_states
 from trajwp.nav.navigator_checkpoint import load_bundle
 from trajwp.run_folder import file_digest
 from trajwp.train.augmentation import paraphrased_pool
-from trajwp.train.navigator_training import NavigatorTrainConfig, train_epoch
-from trajwp.train.run_files import read_torch_file
+from trajwp.train.decision_cache import load_cache
+from trajwp.train.navigator_training import NavigatorTrainConfig, _lr_factor, train_epoch
 
 INPUTS = ("all", "no-words", "no-views", "geometry")
 
 
 def cached_episodes(run: Path, inputs: str) -> list[tuple[int, list]]:
-    """(episode id, its decisions as (state, text, tokens)) of the run's expert cache, with ``inputs``."""
-    out = []
-    for file in sorted((run / "cache" / "expert").glob("*.pt"), key=lambda p: int(p.stem)):
-        data = read_torch_file(file, "decision cache")
-        tokens = np.asarray(data["tokens"])
+    """(episode id, its decisions as (state, text, tokens)) of the run's expert cache, with ``inputs``;
+    each state carries its ``index`` in its episode."""
+    episodes: dict[int, list] = {}
+    for state, text, tokens in load_cache([run / "cache" / "expert"]):
         if inputs in ("no-words", "geometry"):
-            tokens = np.where(tokens > 0, 1, 0)  # every word UNK, the length kept
-        decisions = []
-        for index, state in enumerate(data["states"]):
-            state = state | {"episode_id": int(file.stem), "index": index}
-            if inputs in ("no-views", "geometry"):
-                state["node_features"] = np.zeros_like(state["node_features"])
-            decisions.append((state, data["text"], tokens))
-        out.append((int(file.stem), decisions))
-    return out
+            tokens = np.where(np.asarray(tokens) > 0, 1, 0)  # every word UNK, the length kept
+        if inputs in ("no-views", "geometry"):
+            state["node_features"] = np.zeros_like(state["node_features"])
+        decisions = episodes.setdefault(state["episode_id"], [])
+        decisions.append((state | {"index": len(decisions)}, text, tokens))
+    return list(episodes.items())
 
 
 def accuracy(model: torch.nn.Module, items: list, first_only: bool = False) -> float:
@@ -106,6 +102,7 @@ def main() -> None:
     cfg = NavigatorTrainConfig(
         batch_size=int(run_train.get("batch_size", 32)),
         lr=float(run_train.get("lr", 5e-4)),
+        weight_decay=float(run_train.get("weight_decay", 1e-2)),
         feature_dropout=args.feature_dropout,
         threads=args.threads,
     )
@@ -116,12 +113,14 @@ def main() -> None:
         ids = [episode_id for episode_id, _ in episodes[: -args.holdout]]
         target = args.run / "fit" / f"paraphrases_{args.paraphrases}.json"
         paraphrases = write_paraphrases(data, "train", ids, args.paraphrases, args.seed, target, file_digest(split))
-    optimiser = torch.optim.AdamW([p for p in model.parameters() if p.requires_grad], lr=cfg.lr, weight_decay=1e-2)
-    schedule = torch.optim.lr_scheduler.LambdaLR(optimiser, lambda step: min(1.0, (step + 1) / 50))
-    rows = []
+    params = [p for p in model.parameters() if p.requires_grad]
+    optimiser = torch.optim.AdamW(params, lr=cfg.lr, weight_decay=cfg.weight_decay)
+    schedule = torch.optim.lr_scheduler.LambdaLR(optimiser, _lr_factor)  # the training's own warm-up
+    rows, encoded = [], {}
     for epoch in range(args.epochs):
         started = time.perf_counter()
-        pool = paraphrased_pool(train, paraphrases, bundle.vocab, bundle.agent_config, random.Random(epoch))
+        rng = random.Random(epoch)
+        pool = paraphrased_pool(train, paraphrases, bundle.vocab, bundle.agent_config, rng, encoded)
         losses = train_epoch(model, optimiser, schedule, pool, cfg, args.seed + epoch)
         row = {
             "epoch": epoch + 1,

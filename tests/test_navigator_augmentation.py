@@ -110,12 +110,13 @@ def test_rematching_names_what_the_new_instruction_names_and_nothing_without_ins
     sofa = CONCEPTS.index(next(c for c in CONCEPTS if c.endswith(":sofa")))
     state["node_features"][:, 4 + sofa] = 1.0
     plain = NavigatorActingConfig(view_features="labels")
-    assert rematched_node_features(state["node_features"], "go to the bed", plain) is state["node_features"]
+    bed_words = mentioned_concepts("go to the bed")
+    assert rematched_node_features(state["node_features"], bed_words, plain) is state["node_features"]
     match = NavigatorActingConfig(view_features="labels", instruction_match=True)
     width = len(CONCEPTS)
-    sofa_named = rematched_node_features(state["node_features"], "walk to the red sofa", match)
+    sofa_named = rematched_node_features(state["node_features"], mentioned_concepts("walk to the red sofa"), match)
     assert (sofa_named[:, 4 + width + sofa] == 1).all()
-    bed_named = rematched_node_features(sofa_named, "go to the bed", match)
+    bed_named = rematched_node_features(sofa_named, bed_words, match)
     assert (bed_named[:, 4 + width + sofa] == 0).all()
     bed = CONCEPTS.index("category:bed")
     assert np.array_equal(bed_named[:, 4 + width + bed], state["node_features"][:, 4 + bed])

@@ -70,11 +70,11 @@ def write_paraphrases(
             )
         return paraphrases
     episodes = {e.episode_id: e for e in read_split(Path(data) / split / f"{split}.json.gz").episodes}
-    writers: dict[str, InstructionGenerator] = {}
+    writer, writer_scene = None, None  # one scene at a time (the split's episodes come scene by scene)
     paraphrases: dict[int, list[str]] = {}
     for episode_id in episode_ids:
         episode = episodes[episode_id]
-        if episode.scene_id not in writers:
+        if episode.scene_id != writer_scene:
             scene_path = resolve_scene(episode.scene_id, Path(data), episode_id)
             scene = load_scene(scene_path)
             if not scene.rooms:
@@ -82,12 +82,11 @@ def write_paraphrases(
                     f"{scene_path}: train.paraphrases needs scenes with rooms and objects to name (a generated "
                     "scene's scene.json); this scene has none: set train.paraphrases to 0"
                 )
-            writers.clear()  # one scene at a time (the split's episodes come scene by scene)
-            writers[episode.scene_id] = InstructionGenerator(scene)
+            writer, writer_scene = InstructionGenerator(scene), episode.scene_id
         rng = np.random.default_rng([seed, episode_id])  # the episode's own draws, whatever came before
         heading = heading_from_quaternion(episode.start_rotation)
         path = np.asarray(episode.reference_path, np.float64)
-        paraphrases[episode_id] = [writers[episode.scene_id].describe(path, heading, rng) for _ in range(count)]
+        paraphrases[episode_id] = [writer.describe(path, heading, rng) for _ in range(count)]
     document = {"settings": settings, "paraphrases": {str(k): v for k, v in paraphrases.items()}}
     write_bytes_atomic(out, json.dumps(document).encode())
     logger.info("%s: %d instructions more for each of %d episodes", out, count, len(paraphrases))

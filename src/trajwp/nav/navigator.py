@@ -117,27 +117,35 @@ class NavigatorActingConfig:
         return 0 if self.view_features == "none" else len(CONCEPTS) * (2 if self.instruction_match else 1)
 
 
-def rematched_node_features(node_features: np.ndarray, instruction: str, config: NavigatorActingConfig) -> np.ndarray:
-    """A state's node features (N, H + semantic_width) as another ``instruction`` would have made them:
-    with ``instruction_match``, the last len(CONCEPTS) columns (the views' concepts that the instruction
-    names) are recomputed from the concept columns before them; otherwise the features are the same
-    (nothing else in them reads the instruction). Returns a new array, or ``node_features`` itself."""
+def rematched_node_features(
+    node_features: np.ndarray, mentioned: np.ndarray, config: NavigatorActingConfig
+) -> np.ndarray:
+    """A state's node features (N, H + semantic_width) as another instruction would have made them, given
+    the concepts it names (``mentioned``, (len(CONCEPTS),) from
+    :func:`trajwp.sim.view_labels.mentioned_concepts`): with ``instruction_match``, the last
+    len(CONCEPTS) columns (the views' concepts that the instruction names) are recomputed from the
+    concept columns before them; otherwise the features are the same (nothing else in them reads the
+    instruction). Returns a new array, or ``node_features`` itself."""
     if not config.instruction_match:
         return node_features
     width = len(CONCEPTS)
     features = np.array(node_features, copy=True)
     concepts = features[:, -2 * width : -width].astype(np.float32)
-    features[:, -width:] = concepts * mentioned_concepts(instruction)
+    features[:, -width:] = concepts * mentioned
     return features
+
+
+def navigator_logits(ten, state: dict[str, Any], instruction: str, tokens: np.ndarray) -> torch.Tensor:
+    """TEN's fused logits (N,) over one state's slots (STOP at 0, -inf where a slot is no candidate)."""
+    with torch.no_grad():
+        return ten(collate_states([state], [instruction], [tokens]))["logits"][0]
 
 
 def navigator_policy(ten) -> SlotPolicy:
     """The slot policy that picks the slot of TEN's largest fused logit."""
 
     def choose(state: dict[str, Any], instruction: str, tokens: np.ndarray) -> int:
-        batch = collate_states([state], [instruction], [tokens])
-        with torch.no_grad():
-            return int(ten(batch)["logits"][0].argmax())
+        return int(navigator_logits(ten, state, instruction, tokens).argmax())
 
     return choose
 

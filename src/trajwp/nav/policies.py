@@ -115,15 +115,13 @@ def oracle_stop_choice(ten: Any):
     """The slot policy of ``--oracle-stop``: STOP where the teacher stops (within its radius of the goal),
     and elsewhere TEN's best ghost, its STOP never taken. It separates choosing where to go from
     knowing when to stop."""
-    import torch
-
-    from trajwp.nav.nav_state import STOP_SLOT, collate_states
+    from trajwp.nav.nav_state import STOP_SLOT
+    from trajwp.nav.navigator import navigator_logits
 
     def choose(state: dict[str, Any], instruction: str, tokens: Any) -> int:
         if int(state["target"]) == STOP_SLOT:
             return STOP_SLOT
-        with torch.no_grad():
-            logits = ten(collate_states([state], [instruction], [tokens]))["logits"][0]
+        logits = navigator_logits(ten, state, instruction, tokens)
         logits[STOP_SLOT] = float("-inf")
         return int(logits.argmax())  # (no ghost at all: every logit -inf, slot 0, STOP)
 

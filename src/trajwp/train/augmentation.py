@@ -25,6 +25,7 @@ import torch
 
 from trajwp.nav.navigator import NavigatorActingConfig, rematched_node_features
 from trajwp.sim.episodes import InstructionVocab
+from trajwp.sim.view_labels import mentioned_concepts
 
 CachedDecision = tuple[dict[str, Any], str, np.ndarray]  # (state, instruction, tokens)
 
@@ -35,6 +36,7 @@ def paraphrased_pool(
     vocab: InstructionVocab,
     acting: NavigatorActingConfig,
     rng: random.Random,
+    encoded: dict[str, tuple[np.ndarray, np.ndarray | None]] | None = None,
 ) -> list[CachedDecision]:
     """``pool`` with each decision under one of its episode's instructions drawn by ``rng``.
 
@@ -42,9 +44,10 @@ def paraphrased_pool(
     by the state's ``episode_id``. A decision's node features are recomputed for the drawn
     instruction where they read it (:func:`trajwp.nav.navigator.rematched_node_features`).
     Decisions of episodes without paraphrases keep their own instruction. Returns new tuples; the
-    states of ``pool`` are not changed.
+    states of ``pool`` are not changed. ``encoded`` keeps each paraphrase's tokens and named concepts
+    (text -> (tokens, mentioned or None)) from one call to the next: pass the same dict every epoch.
     """
-    tokens: dict[str, np.ndarray] = {}
+    encoded = {} if encoded is None else encoded
     out: list[CachedDecision] = []
     for state, text, own_tokens in pool:
         choices = paraphrases.get(int(state.get("episode_id", -1)), [])
@@ -53,10 +56,12 @@ def paraphrased_pool(
             out.append((state, text, own_tokens))
             continue
         new_text = choices[pick - 1]
-        if new_text not in tokens:
-            tokens[new_text] = np.asarray(vocab.encode(new_text), np.int64)
-        features = rematched_node_features(state["node_features"], new_text, acting)
-        out.append((state | {"node_features": features}, new_text, tokens[new_text]))
+        if new_text not in encoded:
+            mentioned = mentioned_concepts(new_text) if acting.instruction_match else None
+            encoded[new_text] = (np.asarray(vocab.encode(new_text), np.int64), mentioned)
+        tokens, mentioned = encoded[new_text]
+        features = rematched_node_features(state["node_features"], mentioned, acting)
+        out.append((state | {"node_features": features}, new_text, tokens))
     return out
 
 

@@ -19,9 +19,9 @@ each decision's visual feature channels is zeroed (EnvDrop).
 
 Every epoch writes ``model.safetensors`` + ``config.json`` + ``trainer.pt`` (the weights again, with the
 optimiser, schedule, random state and where the run is) and a row of ``log.csv`` (loss, accuracy, val
-SR / SPL), and the last epoch of each stage keeps its navigator in ``OUT/stages/<stage>`` (a run folder
-``eval nav --ckpt`` reads: the points of a learning curve); ``resume`` continues a killed run at the last finished epoch, and the caches resume episode
-by episode. A resumed run ends with the weights an unbroken one ends with, wherever it was killed: every
+SR / SPL), and the last epoch of each stage keeps its navigator in ``OUT/stages/<stage>`` (a run
+folder ``eval nav --ckpt`` reads: the points of a learning curve); ``resume`` continues a killed run at
+the last finished epoch, and the caches resume episode by episode. A resumed run ends with the weights an unbroken one ends with, wherever it was killed: every
 episode of the decision cache computes on the same torch thread count in a worker as in this process
 (:func:`trajwp.nav.episode_runner.episode_threads`) and from its own random state, the weights are those saved
 with the optimiser, and ``log.csv`` is cut back to the epochs ``trainer.pt`` holds. A resume takes the
@@ -465,12 +465,14 @@ def _train_navigator(
         raise TrajwpError(f"{expert}: the teacher produced no decisions to learn from")
     logger.info("stage 1: %d decisions cached (%d new)", len(pool), decisions)
     paraphrases = _paraphrases(data, out, ids, cfg, ctx)
+    encoded: dict[str, tuple[np.ndarray, np.ndarray | None]] = {}  # each paraphrase tokenised once a run
 
     def instructed(items: list[tuple[dict[str, Any], str, np.ndarray]], epoch_seed: int):
         """The epoch's decisions, each under one of its episode's instructions (``paraphrases``)."""
         if not paraphrases:
             return items
-        return paraphrased_pool(items, paraphrases, vocab, agent_cfg, random.Random(f"paraphrases {epoch_seed}"))
+        rng = random.Random(f"paraphrases {epoch_seed}")
+        return paraphrased_pool(items, paraphrases, vocab, agent_cfg, rng, encoded)
 
     schedule = torch.optim.lr_scheduler.LambdaLR(optimiser, _lr_factor)
     if resuming:  # (a new scheduler sets its first step's rate: the saved one's is put back)
