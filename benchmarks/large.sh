@@ -16,7 +16,9 @@ mkdir -p "${1:-runs/large}" && cd "${1:-runs/large}"
 log() { echo "[$(date +%T)] $*"; }
 # The training scenes: the large preset without two-storey homes (the TWP's labels are of the ground
 # storey); the evaluation scenes: the default benchmark (cluttered, with them) and the clean one.
-[ -f large/dataset.json ] || { log "generate large"; $T dataset generate --preset large --two-storey-share 0 --out large --workers 2; }
+# The large set is of seed 1: seed 0's large preset holds the default benchmark's val_unseen homes under the
+# same indices (its single-storey ones byte for byte), which the models would then be scored on.
+[ -f large/dataset.json ] || { log "generate large"; $T dataset generate --preset large --two-storey-share 0 --seed 1 --out large --workers 2; }
 [ -f default/dataset.json ] || { log "generate default"; $T dataset generate --out default --workers 2; }
 [ -f clean/dataset.json ] || { log "generate clean"; $T dataset generate --style clean --out clean --workers 2; }
 [ -f shards/train/index.json ] || { log "collect large"; $T collect --preset large --data large --split train --out shards/train --workers 2; }

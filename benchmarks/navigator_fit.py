@@ -1,10 +1,11 @@
 """How much of what the navigator learns carries over to episodes it was not trained on, by its inputs.
 
     python benchmarks/navigator_fit.py --run RUN [--data DATA] [--holdout 100] [--epochs 8] [--inputs all]
-        [--paraphrases 0] [--feature-dropout 0] [--no-metric] [--threads 1] [--json]
+        [--train-episodes N] [--paraphrases 0] [--feature-dropout 0] [--no-metric] [--threads 1] [--json]
 
 Reads the teacher's decisions cached by a ``trajwp train ten`` run (``RUN/cache/expert``) and keeps its
-last ``--holdout`` episodes out. It then trains a fresh TEN of the run's model settings on the others,
+last ``--holdout`` episodes out. It then trains a fresh TEN of the run's model settings on the others
+(or on the first ``--train-episodes`` of them: the decision-level learning curve),
 with the run's batch size and learning rate. After every epoch it prints the decision accuracy (the
 teacher's slot chosen) on the training decisions and on the held-out episodes' decisions, and on
 their first decisions alone.
@@ -76,6 +77,7 @@ def main() -> None:
     parser.add_argument("--run", type=Path, required=True, help="a 'trajwp train ten' run folder with its cache")
     parser.add_argument("--data", type=Path, default=None, help="the run's dataset (default: the one it recorded)")
     parser.add_argument("--holdout", type=int, default=100, help="the cache's last episodes, kept out")
+    parser.add_argument("--train-episodes", type=int, default=None, help="the first N of the others (default: all)")
     parser.add_argument("--epochs", type=int, default=8)
     parser.add_argument("--inputs", choices=INPUTS, default="all")
     parser.add_argument("--paraphrases", type=int, default=0, help="the generator's instructions more per episode")
@@ -94,7 +96,8 @@ def main() -> None:
     episodes = cached_episodes(args.run, args.inputs)
     if len(episodes) <= args.holdout:
         raise SystemExit(f"{args.run}: {len(episodes)} cached episodes, not more than --holdout {args.holdout}")
-    train = [x for _, decisions in episodes[: -args.holdout] for x in decisions]
+    training_episodes = episodes[: -args.holdout][: args.train_episodes]
+    train = [x for _, decisions in training_episodes for x in decisions]
     held = [x for _, decisions in episodes[-args.holdout :] for x in decisions]
     ten_config = replace(bundle.ten.config, metric_branch=bundle.ten.config.metric_branch and not args.no_metric)
     model = build_model("ten", ten_config)
@@ -110,8 +113,8 @@ def main() -> None:
     if args.paraphrases:
         data = args.data or Path(json.loads((args.run / "run.json").read_text())["recorded"]["data"])
         split = data / "train" / "train.json.gz"
-        ids = [episode_id for episode_id, _ in episodes[: -args.holdout]]
-        target = args.run / "fit" / f"paraphrases_{args.paraphrases}.json"
+        ids = [episode_id for episode_id, _ in training_episodes]
+        target = args.run / "fit" / f"paraphrases_{args.paraphrases}_{len(ids)}.json"
         paraphrases = write_paraphrases(data, "train", ids, args.paraphrases, args.seed, target, file_digest(split))
     params = [p for p in model.parameters() if p.requires_grad]
     optimiser = torch.optim.AdamW(params, lr=cfg.lr, weight_decay=cfg.weight_decay)

@@ -18,7 +18,7 @@ from trajwp.models.encoders import DDPPO_PREFIX, DDPPODepthEncoder, DDPPOResNet5
 from trajwp.models.guidance import guidance_steps, safety_cost, tsdf_guidance
 from trajwp.models.location_prior import box_nms
 from trajwp.models.predictor_config import GuidanceConfig, TWPConfig
-from trajwp.models.twp import TWP, view_of_direction
+from trajwp.models.twp import TWP, endpoint_error, seed_points, view_of_direction
 
 
 def test_box_nms_picks_peaks_suppresses_a_wrapping_window_and_stops_at_the_threshold():
@@ -82,6 +82,49 @@ def test_guidance_never_raises_the_cost_and_leaves_safe_trajectories_alone():
     assert (guided[0, :, 0] < x[0, :, 0]).all()  # pushed left, away from the wall
 
 
+def test_guidance_substeps_add_up_to_one_step_on_a_constant_gradient_and_the_cap_bounds_the_move():
+    """On a TSDF that slopes evenly and lies within ε everywhere, J_safe's gradient is the same wherever the
+    sample goes: 4 steps of step / 4 move it exactly as one step does; the cap clips that move."""
+    coords = (torch.arange(128) + 0.5) * 0.05 - 3.2
+    tsdf = (0.2 - 0.01 * coords).expand(128, 128).clone()[None].expand(2, 128, 128)  # x along the last axis
+
+    def unnormalise(x):
+        return x * 0.25
+
+    x = torch.zeros(2, 12, 2)
+    x[1, :, 1] = 0.4
+    one = GuidanceConfig(weight=0.003, step=50.0, epsilon=0.3)
+    single = tsdf_guidance(x, unnormalise, tsdf, 6.4, one)
+    moved = single - x
+    assert moved.abs().max() > 0.01  # it moves
+    split = tsdf_guidance(x, unnormalise, tsdf, 6.4, replace(one, substeps=4))
+    torch.testing.assert_close(split, single, atol=1e-5, rtol=0)
+    cap = float(moved.abs().max()) / 2
+    capped = tsdf_guidance(x, unnormalise, tsdf, 6.4, replace(one, substeps=4, max_shift=cap))
+    torch.testing.assert_close(capped, x + moved.clamp(-cap, cap), atol=1e-5, rtol=0)
+    assert (capped - x).abs().max() <= cap + 1e-6
+    with pytest.raises(TrajwpError, match=r"GuidanceConfig\.substeps"):
+        GuidanceConfig(substeps=0)
+    with pytest.raises(TrajwpError, match=r"GuidanceConfig\.max_shift"):
+        GuidanceConfig(max_shift=0.0)
+
+
+def test_a_checkpoint_saved_before_multi_step_guidance_guides_as_it_did(tmp_path):
+    """Its config has no substeps or max_shift: it loads with one uncapped step whatever today's defaults,
+    so its tables (and the navigators trained on its candidates) stay valid; a new one keeps its own."""
+    import json
+
+    model = TWP(replace(TINY, guidance=GuidanceConfig(substeps=4, max_shift=0.2)))
+    save_checkpoint(tmp_path / "new", "twp", model)
+    assert load_checkpoint(tmp_path / "new")[1].config.guidance == model.config.guidance
+    save_checkpoint(tmp_path / "old", "twp", model)
+    config = json.loads((tmp_path / "old" / "config.json").read_text())
+    del config["config"]["guidance"]["substeps"], config["config"]["guidance"]["max_shift"]
+    (tmp_path / "old" / "config.json").write_text(json.dumps(config))
+    guidance = load_checkpoint(tmp_path / "old")[1].config.guidance
+    assert (guidance.substeps, guidance.max_shift) == (1, None)
+
+
 def test_normaliser_round_trip_and_truncation():
     torch.manual_seed(0)
     model = TWP(TINY).eval()
@@ -120,6 +163,47 @@ def test_losses_are_finite_and_the_denoiser_learns_a_batch():
     assert np.isfinite(first["loss"])
     assert float(losses["prior"].detach()) < first["prior"]
     assert float(losses["diffusion"].detach()) < 0.8 * first["diffusion"]
+
+
+def test_the_endpoint_term_is_zero_for_a_trajectory_ending_on_its_seed():
+    """Seed (bin 30: 90° clockwise, i.e. to the right; 4 steps: 1 m): its point is (1, 0). A trajectory
+    whose 4th point is there scores 0; one 0.1 m beyond it 0.01 m²; steps past the horizon read its end."""
+    bins, steps = torch.tensor([30, 30, 0]), torch.tensor([4, 4, 20])
+    np.testing.assert_allclose(seed_points(bins, steps).numpy(), [[1.0, 0.0], [1.0, 0.0], [0.0, 5.0]], atol=1e-12)
+    on_seed = torch.zeros(3, 12, 2, dtype=torch.float64)
+    on_seed[0, :, 0] = torch.arange(1, 13) * 0.25  # straight right: point 4 at (1, 0)
+    on_seed[1, :, 0] = torch.arange(1, 13) * 0.25
+    on_seed[1, 3, 0] = 1.1
+    on_seed[2, :, 1] = torch.arange(1, 13) * 0.25  # ends at (0, 3), the seed at (0, 5): 4 m²
+    torch.testing.assert_close(
+        endpoint_error(on_seed, bins, steps), torch.tensor([0.0, 0.01, 4.0], dtype=torch.float64)
+    )
+
+
+def test_the_endpoint_term_adds_to_the_diffusion_loss_and_end_at_seed_puts_waypoints_on_their_seeds():
+    torch.manual_seed(0)
+    batch = synthetic_batch(2)
+    plain, weighted = TWP(TINY), TWP(replace(TINY, endpoint_weight=1.0))
+    weighted.load_state_dict(plain.state_dict())
+    for model in (plain, weighted):
+        model.fit_normaliser(batch["adjusted"].numpy())
+    losses = [float(m.losses(batch, torch.Generator().manual_seed(0))["diffusion"].detach()) for m in (plain, weighted)]
+    assert losses[1] > losses[0] + 1e-3  # random trajectories do not end on their seeds
+
+    snapped = TWP(replace(TINY, end_at_seed=True)).eval()
+    snapped.load_state_dict(plain.state_dict())
+    args = (batch["rgb"], batch["depth"], batch["tsdf"])
+    free = plain.eval().predict(*args, generator=torch.Generator().manual_seed(0))
+    ends = snapped.predict(*args, generator=torch.Generator().manual_seed(0))
+    for free_step, snapped_step in zip(free, ends, strict=True):
+        for a, b in zip(free_step, snapped_step, strict=True):
+            seed = seed_points(torch.tensor([b.direction_bin]), torch.tensor([b.steps]))[0].numpy()
+            np.testing.assert_allclose(b.waypoint, seed, atol=1e-9)
+            # turned and scaled about the agent: every point's distance scales alike
+            ratio = np.linalg.norm(b.trajectory, axis=1) / np.linalg.norm(a.trajectory, axis=1)
+            np.testing.assert_allclose(ratio, ratio[0], rtol=1e-6)
+    with pytest.raises(TrajwpError, match=r"TWPConfig\.endpoint_weight"):
+        replace(TINY, endpoint_weight=-1.0)
 
 
 def test_a_batch_without_a_valid_trajectory_adds_nothing_to_training():

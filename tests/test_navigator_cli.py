@@ -117,7 +117,7 @@ def test_eval_nav_teacher_acts_on_the_teachers_choices_under_a_cap(navigator_run
     for row in _lines(out / "episodes.jsonl"):
         assert 1 <= len(row["decisions"]) <= 2
         if row["decisions"][-1]["chosen"] == 0:  # the teacher's STOP
-            assert row["distance_to_goal"] <= 1.5 + 1e-6
+            assert row["ne"] <= 1.5 + 1e-6  # the geodesic distance to the goal where it stopped
     summary = json.loads((out / "summary.json").read_text())
     assert summary["config"]["teacher"] is True and summary["config"]["max_decisions"] == 2
     refused = ["eval", "nav", "--data", str(data), "--split", "val_unseen", "--agent", "oracle", "--teacher"]
@@ -137,8 +137,8 @@ def test_eval_nav_oracle_stop_stops_only_where_the_teacher_stops(navigator_run, 
     for row in _lines(out / "episodes.jsonl"):
         chosen = [d["chosen"] for d in row["decisions"]]
         assert 0 not in chosen[:-1]
-        if chosen[-1] == 0:
-            assert row["distance_to_goal"] <= 1.5 + 1e-6
+        if chosen[-1] == 0 and row["decisions"][-1]["ghosts"]:  # (with no ghost left, STOP is all it has)
+            assert row["ne"] <= 1.5 + 1e-6  # the geodesic distance to the goal where it stopped
     assert json.loads((out / "summary.json").read_text())["config"]["oracle_stop"] is True
     assert main([*args, "--oracle-stop", "--teacher", "--out", str(tmp_path / "both")]) == 2
     assert "oracle_stop" in capsys.readouterr().err

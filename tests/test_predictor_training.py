@@ -11,6 +11,8 @@ import pytest
 import torch
 
 from tiny_configs import CWP_TINY, QUICK
+from trajwp.data.shard_dataset import TWPShardDataset
+from trajwp.data.twp_samples import GRAPH_SOURCE
 from trajwp.errors import TrajwpError
 from trajwp.eval.predictor_eval import evaluate_predictor
 from trajwp.eval.predictor_metrics import PredictorMetrics, chamfer_and_hausdorff
@@ -127,7 +129,6 @@ def test_training_batches_keep_the_earlier_runs_order_and_a_resume_skips_to_its_
 
 
 def test_the_threshold_is_calibrated_on_graph_nodes_spread_over_the_split():
-    from trajwp.data.twp_samples import GRAPH_SOURCE
     from trajwp.train.predictor_training import calibration_indices
 
     class Samples:  # a large preset's scene: 3 graph nodes, then 11 demonstration sources
@@ -159,6 +160,37 @@ def test_evaluation_metrics_are_in_range_and_guidance_is_switchable(runs, small_
         assert result["mean_abs_delta"] >= result["abs_mean_delta"]
     assert guided["guidance"] and not unguided["guidance"] and not baseline["guidance"]
     assert guided["predicted_waypoints"] == unguided["predicted_waypoints"]  # the same seeds
+    split = [evaluate_predictor(root / "cwp", shards, limit=12, subset=s) for s in ("low-obstacles", "rest")]
+    assert sum(r["nodes"] for r in split) == 12  # the low-obstacle nodes and the rest partition the split
+    assert sum(r["predicted_waypoints"] for r in split) == baseline["predicted_waypoints"]
+    dataset = TWPShardDataset(shards)
+    nodes = dataset.indices_of_kind(GRAPH_SOURCE)
+    first = dataset.scenes[0]
+    others = sum(dataset.scenes[dataset.locate(i)[0]] != first for i in nodes)
+    assert evaluate_predictor(root / "cwp", shards, exclude_scenes=[first])["nodes"] == others < len(nodes)
+    # the models trained on these very shards: every scene scored is named as seen, the excluded one not
+    assert baseline["seen_scenes"] == sorted({dataset.scenes[dataset.locate(i)[0]] for i in nodes[:12]})
+    trained_on = json.loads((root / "cwp" / "config.json").read_text())["train_scenes"]
+    assert trained_on == dataset.scene_digests() and len(set(trained_on.values())) == len(dataset.scenes)
+    assert evaluate_predictor(root / "cwp", shards, exclude_scenes=[first])["seen_scenes"] == sorted(
+        set(dataset.scenes) - {first}
+    )
+    with pytest.raises(TrajwpError, match=r"no shard of scene 'apt_9999' to exclude"):
+        evaluate_predictor(root / "cwp", shards, exclude_scenes=["apt_9999"])
+
+
+def benchmark_argv(shards, root) -> list[str]:
+    """`benchmark predictor` of the tiny TWP against the tiny depth-only CWP (no --out yet)."""
+    return [
+        "benchmark",
+        "predictor",
+        "--shards",
+        str(shards),
+        "--twp",
+        str(root / "twp"),
+        "--cwp-depth",
+        str(root / "cwp"),
+    ]
 
 
 @pytest.mark.slow
@@ -185,21 +217,19 @@ def test_cli_train_eval_benchmark_and_figure(runs, small_shards, tmp_path, capsy
     )
     assert json.loads(capsys.readouterr().out)["nodes"] == 4
     out = tmp_path / "tables"
-    argv = [
-        "benchmark",
-        "predictor",
-        "--shards",
-        str(shards),
-        "--twp",
-        str(root / "twp"),
-        "--cwp-depth",
-        str(root / "cwp"),
-    ]
+    argv = benchmark_argv(shards, root)
     assert main([*argv, "--out", str(out), "--limit", "4"]) == 0
     table1 = (out / "table1.md").read_text()
     assert "CWP depth-only" in table1 and "TWP without guidance" in table1 and "95.84" in table1
+    assert "Scored on scenes the models trained on" in table1  # the runs trained on these shards
     result = json.loads((out / "predictor_benchmark.json").read_text())
     assert len(result["table2"]) == 3 and len(result["guidance_steps"]) == 7
+    split = [result[f"subset {s}"] for s in ("low-obstacles", "rest")]
+    assert [[row["name"] for row in rows] for rows in split] == [
+        ["CWP depth-only (ETPNav)", "TWP (guidance on the last 3 steps)"]
+    ] * 2
+    assert sum(rows[0]["metrics"]["nodes"] for rows in split) == 4
+    assert "low-obstacles (" in (out / "table1_subsets.md").read_text()
     rows = {row["name"]: row["metrics"] for row in result["guidance_steps"] + result["table1"]}
     in_cells = rows["TWP (guidance on the last 3 steps)"]
     assert rows["last 3 of 10 steps, J_safe in metres"] != in_cells  # the units reach the sampler
@@ -219,6 +249,12 @@ def test_cli_train_eval_benchmark_and_figure(runs, small_shards, tmp_path, capsy
     argv = ["viz", "candidates", "--shards", str(shards), "--scene", scene, "--twp", str(root / "twp")]
     assert main([*argv, "--cwp", str(root / "cwp"), "--sources", "3", "--out", str(figure)]) == 0
     assert figure.stat().st_size > 10_000
+    close_up = tmp_path / "node.png"
+    assert main([*argv, "--cwp", str(root / "cwp"), "--node", "0", "--out", str(close_up)]) == 0
+    assert close_up.stat().st_size > 10_000
+    capsys.readouterr()
+    assert main([*argv, "--subset", "rest", "--node", "999", "--out", str(tmp_path / "none.png")]) == 2
+    assert "node 999 out of range" in capsys.readouterr().err
     assert main(["eval", "predictor", "--shards", str(shards), "--ckpt", str(tmp_path / "nowhere")]) == 2
 
 
@@ -304,3 +340,43 @@ def test_two_stage_training_freezes_the_encoder_after_stage_one(small_shards, tm
     assert any(not torch.equal(final[k], snapshot[k]) for k in denoiser)
     with pytest.raises(TrajwpError, match="two_stage"):
         train_predictor("cwp", shards, tmp_path / "cwp", CWP_TINY, config)
+
+
+@pytest.mark.slow
+def test_table1_on_shards_collected_from_a_z_up_scan_with_r2rce_episodes(runs, small_dataset, tmp_path, capsys):
+    """Issue 26's real-scan route: R2R-CE episode files on an MP3D-like z-up .glb (no graph beside it),
+    collected with --scenes and scored by `benchmark predictor` with its low-obstacle split."""
+    import gzip
+    import shutil
+
+    import trimesh
+
+    from trajwp.cli.main import main
+    from trajwp.sim.scene_io import load_scene
+
+    root, _, _ = runs
+    data, _ = small_dataset
+    split = json.loads(gzip.decompress((data / "val_unseen" / "val_unseen.json.gz").read_bytes()))
+    scene = load_scene(data / split["episodes"][0]["scene_id"])
+    world = scene.vertices.astype(np.float64)
+    scan = tmp_path / "scans" / "mp3d" / "house" / "house.glb"
+    scan.parent.mkdir(parents=True)
+    trimesh.Trimesh(np.stack([world[:, 0], -world[:, 2], world[:, 1]], axis=1), scene.faces, process=False).export(scan)
+    episodes = tmp_path / "R2R_VLNCE_v1-3_preprocessed"
+    shutil.copytree(data / "val_unseen", episodes / "val_unseen")
+    for episode in split["episodes"]:
+        episode["scene_id"] = "mp3d/house/house.glb"
+    (episodes / "val_unseen" / "val_unseen.json.gz").write_bytes(gzip.compress(json.dumps(split).encode()))
+
+    shards = tmp_path / "shards"
+    collect = ["collect", "--data", str(episodes), "--split", "val_unseen", "--out", str(shards), "--workers", "1"]
+    assert main([*collect, "--scenes", str(tmp_path / "scans"), "--resolution", "32", "--demo-sources", "1"]) == 0
+    capsys.readouterr()
+    index = json.loads((shards / "index.json").read_text())
+    assert list(index["shards"]) == ["house"] and index["shards"]["house"]["stats"]["graph_sources"] > 0
+    out = tmp_path / "tables"
+    argv = benchmark_argv(shards, root)
+    assert main([*argv, "--out", str(out), "--limit", "4", "--json"]) == 0
+    result = json.loads(capsys.readouterr().out)
+    assert result["table1"][0]["metrics"]["nodes"] == 4
+    assert sum(result[f"subset {s}"][0]["metrics"]["nodes"] for s in ("low-obstacles", "rest")) == 4

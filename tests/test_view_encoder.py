@@ -113,6 +113,10 @@ def test_the_concepts_an_instruction_names_by_their_own_names():
         "room:living room",
     }
     assert not mentioned_concepts("go to the sofas and the bedrooms").any()  # whole words only
+    island = {CONCEPTS[i] for i in np.flatnonzero(mentioned_concepts("stop at the kitchen island"))}
+    assert island == {"category:kitchen island"}  # not the kitchen: the word is the island's name
+    both = {CONCEPTS[i] for i in np.flatnonzero(mentioned_concepts("pass the kitchen island into the kitchen"))}
+    assert both == {"category:kitchen island", "room:kitchen"}
     with pytest.raises(TrajwpError, match="instruction_match"):
         NavigatorActingConfig(instruction_match=True)  # without view features
 

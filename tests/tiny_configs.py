@@ -3,7 +3,7 @@ modules import these from here, never from one another)."""
 
 from __future__ import annotations
 
-from trajwp.models.predictor_config import CWPConfig, EncoderConfig, TWPConfig
+from trajwp.models.predictor_config import CWPConfig, EncoderConfig, GuidanceConfig, TWPConfig
 from trajwp.train.predictor_training import TrainConfig
 
 # The predictor tests' TWP: a 2-head 16² encoder, a 1-layer denoiser.
@@ -11,12 +11,14 @@ TINY = TWPConfig(
     encoder=EncoderConfig(image_size=16, hidden=32, layers=1, heads=2), denoiser_width=32, denoiser_layers=1
 )
 
-# The navigator tests' TWP (the predictor a tiny TEN is trained on): a 16-d location embedding.
+# The navigator tests' TWP (the predictor a tiny TEN is trained on): a 16-d location embedding, and its
+# guidance in one gradient step (the navigator tests are not about guidance; ten steps cost every decision).
 TINY_TWP = TWPConfig(
     encoder=EncoderConfig(image_size=16, hidden=32, layers=1),
     denoiser_width=32,
     denoiser_layers=1,
     location_embedding=16,
+    guidance=GuidanceConfig(step=1.0, substeps=1),
 )
 
 # The predictor-training tests' CWP (depth only) and a 2-epoch training config.

@@ -31,6 +31,11 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     collect.add_argument("--split", required=True, help="split whose scenes to collect (train, val_unseen, ...)")
     collect.add_argument("--out", required=True, help="shard folder")
     collect.add_argument(
+        "--scenes",
+        default=None,
+        help="folder the episodes' scene_id resolves in (default: --data; R2R-CE: holds mp3d/)",
+    )
+    collect.add_argument(
         "--workers", type=int_at_least(1), default=os.cpu_count() or 1, help="processes (default: all cores)"
     )
     collect.add_argument("--ray", action="store_true", help="run the scenes as Ray tasks (the 'ray' extra)")
@@ -78,7 +83,7 @@ def cmd_collect(args: argparse.Namespace) -> int:
         bar.total = total
         bar.update(done - bar.n)
 
-    stats = collect(args.data, args.split, args.out, config, max(1, args.workers), args.ray, advance)
+    stats = collect(args.data, args.split, args.out, config, max(1, args.workers), args.ray, advance, args.scenes)
     bar.close()
     emit(
         stats,

@@ -213,3 +213,26 @@ def read_config_file(path: str, sections: tuple[str, ...] = ()) -> dict[str, Any
         if name in data and not isinstance(data[name], dict):
             raise TrajwpError(f"{file}: section {name!r} must be a mapping of fields, got {data[name]!r}")
     return data
+
+
+def add_guidance_arguments(parser: argparse.ArgumentParser) -> None:
+    """The TSDF guidance's settings at inference (``GuidanceConfig`` fields; default: the checkpoint's)."""
+    parser.add_argument("--guidance-end", choices=("first", "last"), default=None, help="which end is guided")
+    parser.add_argument("--guidance-steps", type=int_at_least(0), default=None, help="guided denoising steps")
+    parser.add_argument("--guidance-step", type=float, default=None, help="gradient step of a guided denoising step")
+    parser.add_argument(
+        "--guidance-substeps", type=int_at_least(1), default=None, help="gradient steps a guided step is split into"
+    )
+    parser.add_argument(
+        "--guidance-max-shift",
+        type=float,
+        default=None,
+        help="cap on how far one guided denoising step moves a normalised coordinate",
+    )
+
+
+def guidance_overrides(args: argparse.Namespace) -> dict:
+    """``{"guidance": {...}}`` of the flags :func:`add_guidance_arguments` added that were given."""
+    fields = ("end", "steps", "step", "substeps", "max_shift")
+    guidance = {f: getattr(args, f"guidance_{f}") for f in fields if getattr(args, f"guidance_{f}") is not None}
+    return {"guidance": guidance} if guidance else {}

@@ -82,6 +82,18 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     swap.add_argument("--seed", type=seed_value, default=0, help="the order paths give their instructions in")
     add_output_arguments(swap)
     swap.set_defaults(func=cmd_swap_instructions)
+    merge = commands.add_parser(
+        "merge",
+        help="more training data: other datasets' train and val_seen splits added to a benchmark's",
+        description="Writes OUT, a dataset with DATA's three splits and the train and val_seen episodes and "
+        "scenes of every MORE dataset (generated with other seeds: other homes), numbered after DATA's. "
+        "val_unseen stays DATA's; DATA's episodes keep their ids and token ids.",
+    )
+    merge.add_argument("data", help="the benchmark's dataset folder (its val_unseen is the merge's)")
+    merge.add_argument("more", nargs="+", help="dataset folders of other seeds whose train data is added")
+    merge.add_argument("--out", required=True, help="output folder (none of the datasets merged)")
+    add_output_arguments(merge)
+    merge.set_defaults(func=cmd_merge)
     check = commands.add_parser(
         "check",
         help="compare the episodes' recorded geodesics (Habitat's, for R2R-CE) with the embedded backend's",
@@ -170,6 +182,20 @@ def cmd_swap_instructions(args: argparse.Namespace) -> int:
         f"({kept} in scenes of one path kept theirs); evaluate with --data {out} --scenes {args.data}"
     ]
     emit(result, args.json, lines)
+    return 0
+
+
+def cmd_merge(args: argparse.Namespace) -> int:
+    from trajwp.data.dataset_merge import merge_datasets
+
+    manifest = merge_datasets(args.out, [args.data, *args.more])
+    counts = manifest["episodes"]
+    lines = [
+        f"wrote {args.out}: " + ", ".join(f"{split} {n} episodes" for split, n in counts.items()),
+        f"{len(manifest['scenes']['train'])} train scenes from {len(manifest['merged_from'])} datasets, "
+        f"vocabulary {manifest['vocab_size']} words",
+    ]
+    emit(manifest, args.json, lines)
     return 0
 
 

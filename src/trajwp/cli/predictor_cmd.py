@@ -6,7 +6,16 @@ from __future__ import annotations
 import argparse
 
 from trajwp.atomic import ensure_folder
-from trajwp.cli.common import add_output_arguments, emit, int_at_least, progress, resolution_value, seed_value
+from trajwp.cli.common import (
+    add_guidance_arguments,
+    add_output_arguments,
+    emit,
+    guidance_overrides,
+    int_at_least,
+    progress,
+    resolution_value,
+    seed_value,
+)
 
 _ORDER = (
     "mean_abs_delta",
@@ -36,16 +45,28 @@ def register_eval(commands: argparse._SubParsersAction) -> None:
         "--ckpt", required=True, help="run folder of 'trajwp train twp', 'shipped' or 'shipped:NAME' (large/twp)"
     )
     predictor.add_argument("--no-guidance", action="store_true", help="TWP without the TSDF guidance")
-    predictor.add_argument("--guidance-end", choices=("first", "last"), default=None, help="which end is guided")
-    predictor.add_argument("--guidance-steps", type=int_at_least(0), default=None, help="guided denoising steps")
+    add_guidance_arguments(predictor)
     predictor.add_argument(
         "--sampler", choices=("ddpm", "ddim"), default=None, help="reverse process (default: the checkpoint's, DDPM)"
     )
     predictor.add_argument(
         "--inference-steps", type=int_at_least(1), default=None, help="reverse steps (fewer than trained: ddim only)"
     )
+    predictor.add_argument(
+        "--end-at-seed",
+        action="store_true",
+        help="TWP: turn and scale each trajectory about the agent so that it ends on its seed's bin point",
+    )
     predictor.add_argument("--limit", type=int_at_least(1), default=None, help="only the first N graph-node samples")
+    add_exclude_scenes(predictor)
     predictor.add_argument("--seed", type=seed_value, default=0, help="seeds the diffusion noise")
+    predictor.add_argument(
+        "--subset",
+        choices=("low-obstacles", "rest"),
+        default=None,
+        help="only the nodes whose straight lines to their waypoints cross geometry 0.2-1.25 m tall within 1 m, "
+        "or only the others",
+    )
     predictor.add_argument(
         "--reference-decoding",
         action="store_true",
@@ -53,6 +74,16 @@ def register_eval(commands: argparse._SubParsersAction) -> None:
     )
     add_output_arguments(predictor)
     predictor.set_defaults(func=cmd_eval_predictor)
+
+
+def add_exclude_scenes(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument(
+        "--exclude-scenes",
+        type=lambda text: [name for name in text.split(",") if name],
+        default=[],
+        metavar="NAMES",
+        help="comma-separated shard scenes to leave out (apt_0063,...): scenes the models were trained on",
+    )
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -71,10 +102,16 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     )
     table.add_argument("--out", required=True, help="folder for table1.md, table2.md, predictor_benchmark.json")
     table.add_argument("--limit", type=int_at_least(1), default=None, help="only the first N graph-node samples")
+    add_exclude_scenes(table)
     table.add_argument(
         "--reference-decoding",
         action="store_true",
         help="add a Table 1 row per CWP scored with the reference evaluation's mirrored decoding",
+    )
+    table.add_argument(
+        "--no-subsets",
+        action="store_true",
+        help="skip table1_subsets.md (Table 1 on the low-obstacle nodes and the rest; reads the shards' scenes)",
     )
     add_output_arguments(table)
     table.set_defaults(func=cmd_benchmark)
@@ -110,16 +147,13 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 
 def _overrides(args: argparse.Namespace) -> dict | None:
-    guidance = {}
-    if args.guidance_end:
-        guidance["end"] = args.guidance_end
-    if args.guidance_steps is not None:
-        guidance["steps"] = args.guidance_steps
-    overrides: dict = {"guidance": guidance} if guidance else {}
+    overrides = guidance_overrides(args)
     if args.sampler:
         overrides["sampler"] = args.sampler
     if args.inference_steps is not None:
         overrides["inference_steps"] = args.inference_steps
+    if args.end_at_seed:
+        overrides["end_at_seed"] = True
     return overrides or None
 
 
@@ -134,10 +168,19 @@ def cmd_eval_predictor(args: argparse.Namespace) -> int:
         args.limit,
         seed=args.seed,
         reference_decoding=args.reference_decoding,
+        subset=args.subset,
+        exclude_scenes=args.exclude_scenes,
     )
     header = "  ".join(f"{k:>15}" for k in _ORDER)
     values = "  ".join(f"{result[k]:>15.3f}" for k in _ORDER)
-    emit(result, args.json, [header, values])
+    lines = [header, values]
+    if result["seen_scenes"]:
+        seen = result["seen_scenes"]
+        lines.append(
+            f"warning: {len(seen)} of these scenes are scenes the model trained on ({', '.join(seen)}); "
+            f"--exclude-scenes {','.join(seen)} scores the others"
+        )
+    emit(result, args.json, lines)
     return 0
 
 
@@ -173,6 +216,8 @@ def cmd_benchmark(args: argparse.Namespace) -> int:
         args.limit,
         advance,
         reference_decoding=args.reference_decoding,
+        subsets=not args.no_subsets,
+        exclude_scenes=args.exclude_scenes,
     )
     bar.close()
     from pathlib import Path

@@ -10,7 +10,7 @@ from typing import Any
 import numpy as np
 
 from trajwp.atomic import ensure_output_file
-from trajwp.cli.common import int_at_least
+from trajwp.cli.common import add_guidance_arguments, guidance_overrides, int_at_least
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -45,6 +45,16 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "--sources", type=int_at_least(1), default=12, help="graph-node sources to draw (default 12)"
     )
     candidates.add_argument("--no-guidance", action="store_true", help="the TWP without TSDF guidance")
+    add_guidance_arguments(candidates)
+    candidates.add_argument(
+        "--subset",
+        choices=("low-obstacles", "rest"),
+        default=None,
+        help="only the nodes whose straight lines to their waypoints cross geometry 0.2-1.25 m tall (or the rest)",
+    )
+    candidates.add_argument(
+        "--node", type=int_at_least(0), default=None, help="only this node (among those drawn), close up"
+    )
     candidates.add_argument("--out", required=True, help="output .png")
     candidates.set_defaults(func=cmd_candidates)
 
@@ -170,7 +180,17 @@ def cmd_candidates(args: argparse.Namespace) -> int:
 
     ensure_output_file(args.out, suffixes=(".png",))
     twp, cwp = resolve_checkpoint(args.twp), resolve_checkpoint(args.cwp)
-    figure = candidates_figure(args.shards, args.scene, twp, cwp, args.sources, not args.no_guidance)
+    figure = candidates_figure(
+        args.shards,
+        args.scene,
+        twp,
+        cwp,
+        args.sources,
+        not args.no_guidance,
+        args.subset,
+        args.node,
+        guidance_overrides(args) or None,
+    )
     save_figure(figure, Path(args.out))
     print(f"wrote {args.out}")
     return 0

@@ -46,8 +46,9 @@ TIMING_KEY = "timing"
 LOG_FILE = "collect_log.jsonl"  # per shard as it arrives: scene, seconds, worker memory (not part of the data)
 
 
-def split_scenes(data_dir: Path, split: str) -> dict[str, Path]:
-    """Scene name -> scene file of every scene the split's episodes use.
+def split_scenes(data_dir: Path, split: str, scenes_dir: Path | None = None) -> dict[str, Path]:
+    """Scene name -> scene file of every scene the split's episodes use (``scene_id`` resolved in
+    ``scenes_dir``, default ``data_dir``); a scan ``mp3d/<scan>/<scan>.glb`` is named ``<scan>``.
 
     Raises:
         TrajwpError: no split file, a split without episodes, or a scene that does not resolve.
@@ -60,7 +61,7 @@ def split_scenes(data_dir: Path, split: str) -> dict[str, Path]:
         raise TrajwpError(f"{split_file}: split {split!r} has no episodes, so no scenes to collect")
     scenes: dict[str, Path] = {}
     for episode in episodes:
-        path = resolve_scene(episode.scene_id, Path(data_dir), episode.episode_id)
+        path = resolve_scene(episode.scene_id, Path(scenes_dir or data_dir), episode.episode_id)
         scenes.setdefault(path.parent.name if path.name == "scene.glb" else path.stem, path)
     return dict(sorted(scenes.items()))
 
@@ -77,6 +78,7 @@ def collect_scene_shard(scene_path: str, scene_name: str, config: dict[str, Any]
         "file": file,
         "scene": scene_name,
         "scene_path": str(scene_path),
+        "scene_sha256": file_digest(scene_path),  # which scenes a model trained on, whatever their names
         "samples": len(samples),
         "trajectories": stats.trajectories,
         "sha256": checksum,
@@ -172,17 +174,20 @@ def collect(
     workers: int = 1,
     use_ray: bool = False,
     progress: Callable[[int, int], None] | None = None,
+    scenes_dir: str | Path | None = None,
 ) -> dict[str, Any]:
     """Collect (or finish collecting) the shards of ``split`` into ``out``; returns ``stats.json``.
 
     Args:
-        data_dir: a dataset folder (``trajwp dataset generate``'s layout).
+        data_dir: a dataset folder (``trajwp dataset generate``'s layout, or R2R-CE's episode files).
         split: the split whose scenes to collect.
         out: the shard folder.
         config: the collection settings (must equal those of a run being resumed).
         workers: processes (or Ray CPUs).
         use_ray: run the scenes as Ray tasks instead of a process pool.
         progress: called with (scenes done, scenes in all) as shards arrive.
+        scenes_dir: where the episodes' ``scene_id`` resolves (default ``data_dir``): the folder holding
+            ``mp3d/`` for R2R-CE's episodes on real scans.
 
     Raises:
         TrajwpError: a bad split, or ``out`` holding shards of another configuration, dataset or split.
@@ -194,7 +199,7 @@ def collect(
         from trajwp.ray_address import require_ray_address
 
         require_ray_address("collect --ray")
-    scenes = split_scenes(Path(data_dir), split)
+    scenes = split_scenes(Path(data_dir), split, Path(scenes_dir) if scenes_dir else None)
     with locked_run(out, "collect", scaffolding=(INDEX_FILE,)) as folder:  # an index of no shards yet
         return _collect_into(folder, Path(data_dir), split, scenes, cfg, workers, use_ray, progress)
 

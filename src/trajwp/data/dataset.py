@@ -287,6 +287,7 @@ def generated_with(folder: str | os.PathLike[str], cfg: DatasetConfig, held_out_
     return (
         isinstance(manifest, dict)
         and manifest.get("config") == dataset_config_json(cfg)
+        and "merged_from" not in manifest  # a merge keeps its first dataset's config and holds more
         and manifest.get("instructions") == INSTRUCTIONS_VERSION
         and all((folder / split / f"{split}.json.gz").is_file() for split in splits)
     )

@@ -17,6 +17,7 @@ from torch.utils.data import Dataset
 
 from trajwp.data.shards import INDEX_FILE, ShardError, ShardIndex, ShardReader
 from trajwp.data.twp_samples import TRAJECTORY_FIELDS
+from trajwp.run_folder import file_digest
 
 
 def require_collect_config(
@@ -70,8 +71,22 @@ class TWPShardDataset(Dataset):
         require_collect_config(index.config, self.root / INDEX_FILE, horizon, tsdf_size, tsdf_resolution)
         entries = [entry for _, entry in sorted(index.shards.items())]
         self.readers = [ShardReader.indexed(self.root, entry) for entry in entries]
+        self.scenes = [str(entry.get("scene", name)) for name, entry in sorted(index.shards.items())]  # per shard
+        self.scene_paths = [entry.get("scene_path") for entry in entries]  # per shard, as collected
+        self._scene_digests = [entry.get("scene_sha256") for entry in entries]
         counts = [entry["samples"] for entry in entries]
         self._starts = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
+
+    def scene_digests(self) -> dict[str, str]:
+        """Scene name -> sha256 of the shard's scene file: recorded at collection, or (shards collected
+        before it was) read from the recorded ``scene_path``; a scene no longer there is left out."""
+        digests = {}
+        for name, recorded, path in zip(self.scenes, self._scene_digests, self.scene_paths, strict=True):
+            if recorded:
+                digests[name] = str(recorded)
+            elif path and Path(path).is_file():
+                digests[name] = file_digest(path)
+        return digests
 
     def __len__(self) -> int:
         return int(self._starts[-1])

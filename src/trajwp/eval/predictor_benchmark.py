@@ -10,12 +10,13 @@ embedded benchmark's, so only the comparisons within a table carry over).
 from __future__ import annotations
 
 import json
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
 from trajwp.atomic import write_bytes_atomic
 from trajwp.errors import TrajwpError
-from trajwp.eval.predictor_eval import evaluate_predictor
+from trajwp.eval.predictor_eval import SUBSETS, evaluate_predictor
 from trajwp.models.checkpoint import read_checkpoint_config
 
 # REFERENCE.md: Table 1 (|Δ|, %Open, d_C, d_H) and Table 2 (%Open, d_C, d_H) of the paper.
@@ -75,6 +76,9 @@ def _markdown(rows: list[dict[str, Any]], first: str) -> str:
         paper = row.get("paper")
         cells.append(" / ".join(f"{v:g}" for v in paper) if paper else "")
         lines.append("| " + " | ".join(cells) + " |")
+    seen = sorted({scene for row in rows for scene in row["metrics"].get("seen_scenes", [])})
+    if seen:  # a held-out table that is not: said under it
+        lines.append(f"\nScored on scenes the models trained on: {', '.join(seen)} (--exclude-scenes leaves them out).")
     return "\n".join(lines) + "\n"
 
 
@@ -88,6 +92,8 @@ def predictor_benchmark(
     progress=None,
     sweep: tuple[int, ...] = (1, 5, 10),
     reference_decoding: bool = False,
+    subsets: bool = True,
+    exclude_scenes: Sequence[str] = (),
 ) -> dict[str, Any]:
     """Build both tables.
 
@@ -102,6 +108,10 @@ def predictor_benchmark(
             3 steps are in Tables 1 and 2).
         reference_decoding: add a Table 1 row per baseline scored with the reference evaluation's
             mirrored decoding, to show how much of the paper's CWP d_C the defect explains.
+        subsets: Table 1's predictors (the CWPs and the guided TWP) on the low-obstacle nodes and on
+            the rest as well (``table1_subsets.md``; the shards' scenes must be where they were
+            collected).
+        exclude_scenes: shard scenes left out of every table (scenes the models trained on).
 
     Raises:
         TrajwpError: a checkpoint of the wrong kind (a TWP given as a baseline, say), before any work.
@@ -121,9 +131,13 @@ def predictor_benchmark(
         if reference_decoding:
             jobs.append(("table1", f"{name}, reference decoding (mirrored)", Path(ckpt), False, None, paper, True))
     jobs.append(("table1", "TWP without guidance", Path(twp), False, None, None, False))
-    jobs.append(
-        ("table1", "TWP (guidance on the last 3 steps)", Path(twp), True, _guidance("last"), PAPER_TABLE1["TWP"], False)
-    )
+    guided_twp = ("TWP (guidance on the last 3 steps)", Path(twp), True, _guidance("last"))
+    jobs.append(("table1", *guided_twp, PAPER_TABLE1["TWP"], False))
+    if subsets:  # the paper's Figure 4 case: the nodes where straight lines cross low geometry, and the rest
+        for subset in SUBSETS:
+            for name, (ckpt, _) in baselines.items():
+                jobs.append((f"subset {subset}", name, Path(ckpt), False, None, None, False))
+            jobs.append((f"subset {subset}", *guided_twp, None, False))
     jobs.append(("table1", "TWP (guidance on the first 3 steps)", Path(twp), True, _guidance("first"), None, False))
     for encoder, ckpt in (encoders or {"cnn": twp}).items():
         jobs.append(
@@ -144,16 +158,32 @@ def predictor_benchmark(
         name = f"{sampler.upper()}, {steps} steps (last {min(3, steps)} guided)"
         jobs.append(("sampling", name, Path(twp), True, overrides, None, False))
     tables: dict[str, list[dict[str, Any]]] = {"table1": [], "table2": [], "guidance_steps": [], "sampling": []}
+    tables |= {f"subset {subset}": [] for subset in SUBSETS} if subsets else {}
     for i, (table, name, ckpt, guided, overrides, paper, mirrored) in enumerate(jobs):
+        subset = table.removeprefix("subset ") if table.startswith("subset ") else None
         metrics = evaluate_predictor(
-            ckpt, shards, guidance=guided, overrides=overrides, limit=limit, reference_decoding=mirrored
+            ckpt,
+            shards,
+            guidance=guided,
+            overrides=overrides,
+            limit=limit,
+            reference_decoding=mirrored,
+            subset=subset,
+            exclude_scenes=exclude_scenes,
         )
         tables[table].append({"name": name, "checkpoint": str(ckpt), "metrics": metrics, "paper": paper})
         if progress:
             progress(i + 1, len(jobs))
-    result = {"shards": str(shards), "limit": limit, **tables}
+    result = {"shards": str(shards), "limit": limit, "excluded_scenes": list(exclude_scenes), **tables}
     out.mkdir(parents=True, exist_ok=True)
     write_bytes_atomic(out / "table1.md", _markdown(tables["table1"], "predictor").encode())
+    if subsets:
+        split = [
+            f"{subset} ({tables[f'subset {subset}'][0]['metrics']['nodes']} nodes)\n\n"
+            + _markdown(tables[f"subset {subset}"], "predictor")
+            for subset in SUBSETS
+        ]
+        write_bytes_atomic(out / "table1_subsets.md", "\n".join(split).encode())
     write_bytes_atomic(out / "table2.md", _markdown(tables["table2"], "encoder, guidance").encode())
     write_bytes_atomic(out / "guidance_steps.md", _markdown(tables["guidance_steps"], "guided steps").encode())
     write_bytes_atomic(out / "sampling.md", _markdown(tables["sampling"], "sampler").encode())

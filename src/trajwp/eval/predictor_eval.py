@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import logging
 import time
+from collections.abc import Collection
 from pathlib import Path
 from typing import Any
 
@@ -10,14 +12,67 @@ import numpy as np
 import torch
 from torch.utils.data import DataLoader, Subset
 
+from trajwp.data.low_obstacles import LowObstacleRule, low_obstacle_flags
 from trajwp.data.shard_dataset import TWPShardDataset, collate_samples
-from trajwp.data.shards import ShardError
+from trajwp.data.shards import INDEX_FILE, ShardError
 from trajwp.data.twp_samples import GRAPH_SOURCE
-from trajwp.errors import require
+from trajwp.errors import TrajwpError, require
 from trajwp.eval.predictor_metrics import PredictorMetrics
 from trajwp.geometry.polyline import straight_line_path
-from trajwp.models.checkpoint import load_checkpoint
+from trajwp.models.checkpoint import load_checkpoint, read_checkpoint_config
 from trajwp.models.shipped import resolve_checkpoint
+
+logger = logging.getLogger(__name__)
+
+SUBSETS = ("low-obstacles", "rest")  # Table 1 split by the paper's Figure 4 case (trajwp.data.low_obstacles)
+
+
+def low_obstacle_nodes(dataset: TWPShardDataset, nodes: list[int], rule: LowObstacleRule | None = None) -> list[bool]:
+    """Per graph node of ``nodes`` (dataset indices), whether it is in the low-obstacle subset, from its
+    pose, its ground-truth waypoints and its shard's scene.
+
+    Raises:
+        ShardError: a shard whose recorded scene file is gone (named, with its index).
+    """
+    by_shard: dict[int, list[int]] = {}
+    for index in nodes:
+        by_shard.setdefault(dataset.locate(index)[0], []).append(index)
+    flags: dict[int, bool] = {}
+    for shard, indices in by_shard.items():
+        scene = dataset.scene_paths[shard]
+        if not scene or not Path(scene).is_file():
+            raise ShardError(
+                f"{dataset.root / INDEX_FILE}: shard {shard}'s field 'scene_path' is {scene!r}, not a scene file "
+                "here: the low-obstacle subset reads the scene's geometry; collect the shards on this machine"
+            )
+        samples = [dataset.readers[shard].sample(dataset.locate(i)[1]) for i in indices]
+        found = low_obstacle_flags(
+            np.array([s["pose"] for s in samples]), [s["waypoints"] for s in samples], scene, rule
+        )
+        flags.update(zip(indices, found.tolist(), strict=True))
+    return [flags[i] for i in nodes]
+
+
+def seen_scenes(checkpoint: Path, dataset: TWPShardDataset, scored: set[str]) -> list[str]:
+    """The ``scored`` shard scenes that are, byte for byte, scenes the checkpoint trained on (its
+    ``train_scenes``; a checkpoint saved before it recorded them gives none), logged as a warning:
+    a held-out figure over them would be a training figure."""
+    trained_on = read_checkpoint_config(checkpoint).get("train_scenes")
+    if not isinstance(trained_on, dict):
+        return []
+    known = set(trained_on.values())
+    seen = sorted(name for name, digest in dataset.scene_digests().items() if name in scored and digest in known)
+    if seen:
+        logger.warning(
+            "%s: %d of the %d scenes scored are scenes %s trained on (%s); --exclude-scenes %s leaves them out",
+            dataset.root,
+            len(seen),
+            len(scored),
+            checkpoint,
+            ", ".join(seen),
+            ",".join(seen),
+        )
+    return seen
 
 
 def evaluate_predictor(
@@ -30,6 +85,8 @@ def evaluate_predictor(
     seed: int = 0,
     threads: int = 2,
     reference_decoding: bool = False,
+    subset: str | None = None,
+    exclude_scenes: Collection[str] = (),
 ) -> dict[str, Any]:
     """The predictor metrics of a checkpoint over the graph-node samples of ``shards``.
 
@@ -39,22 +96,42 @@ def evaluate_predictor(
         limit: evaluate the first ``limit`` graph-node samples only.
         reference_decoding: score d_C / d_H with the reference evaluation's mirrored decoding
             (:func:`~trajwp.eval.predictor_metrics.reference_decoded`).
+        subset: "low-obstacles" (the nodes whose straight lines to their ground-truth waypoints pass
+            over geometry 0.2-1.25 m tall within 1 m: :mod:`trajwp.data.low_obstacles`), "rest" (the
+            others) or None (every node); ``limit`` applies first.
+        exclude_scenes: shard scene names (``apt_0063``) left out: scenes the model was trained on.
+
+    Raises:
+        TrajwpError: a name of ``exclude_scenes`` that no shard has.
     """
     torch.set_num_threads(threads)
-    kind, model = load_checkpoint(resolve_checkpoint(str(checkpoint)), overrides, expect=("twp", "cwp"))
+    folder = resolve_checkpoint(str(checkpoint))
+    kind, model = load_checkpoint(folder, overrides, expect=("twp", "cwp"))
     horizon = getattr(model.config, "horizon", None)
     dataset = TWPShardDataset(shards, horizon=horizon)
     size = float(dataset.config["tsdf"]["size"])
     epsilon = model.config.guidance.epsilon if kind == "twp" else 0.3
     metrics = PredictorMetrics(size=size, epsilon=epsilon, reference_decoding=reference_decoding)
     require(limit is None or limit >= 1, "evaluate_predictor", "limit", limit, "None or >= 1 samples")
-    nodes = dataset.indices_of_kind(GRAPH_SOURCE)[:limit]
+    require(subset is None or subset in SUBSETS, "evaluate_predictor", "subset", subset, f"None or one of {SUBSETS}")
+    excluded = set(exclude_scenes)
+    unknown = sorted(excluded - set(dataset.scenes))
+    if unknown:
+        raise TrajwpError(
+            f"{shards}: no shard of scene {unknown[0]!r} to exclude (scenes: {', '.join(dataset.scenes)})"
+        )
+    nodes = dataset.indices_of_kind(GRAPH_SOURCE)
+    nodes = [i for i in nodes if dataset.scenes[dataset.locate(i)[0]] not in excluded][:limit]
+    seen = seen_scenes(folder, dataset, {dataset.scenes[dataset.locate(i)[0]] for i in nodes})
     if not nodes:
         raise ShardError(f"{shards}: no graph-node samples to evaluate")
-    subset = Subset(dataset, nodes)
+    if subset is not None:  # may leave none: the metrics of no nodes are NaN
+        low = low_obstacle_nodes(dataset, nodes)
+        nodes = [i for i, flag in zip(nodes, low, strict=True) if flag == (subset == "low-obstacles")]
+    node_samples = Subset(dataset, nodes)
     generator = torch.Generator().manual_seed(seed)
     started = time.perf_counter()
-    for batch in DataLoader(subset, batch_size=batch_size, collate_fn=collate_samples):
+    for batch in DataLoader(node_samples, batch_size=batch_size, collate_fn=collate_samples):
         rgb = batch["rgb"] if model.config.encoder.rgb != "none" else None
         if kind == "twp":
             candidates = model.predict(rgb, batch["depth"], batch["tsdf"], size, guidance, generator)
@@ -82,6 +159,9 @@ def evaluate_predictor(
         "checkpoint": str(checkpoint),
         "guidance": bool(guidance and kind == "twp"),
         "reference_decoding": reference_decoding,
+        "subset": subset,
+        "excluded_scenes": sorted(excluded),
+        "seen_scenes": seen,
         "seconds": seconds,
         "ms_per_node": 1000 * seconds / max(1, metrics.nodes),
     }

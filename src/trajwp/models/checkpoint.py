@@ -21,6 +21,10 @@ from trajwp.models.factory import MODEL_KINDS, build_model, config_class
 from trajwp.models.weights import WEIGHTS_FILE, read_weights, require_finite
 
 CONFIG_FILE = "config.json"
+# What a TWP checkpoint saved before the multi-step guidance existed guides with: one gradient step per
+# guided denoising step, uncapped (its results, and the navigators trained on its candidates, stay as
+# they were; new checkpoints save the fields).
+LEGACY_GUIDANCE = {"substeps": 1, "max_shift": None}
 
 
 def trained_state(model: nn.Module) -> dict[str, Any]:
@@ -91,7 +95,10 @@ def load_checkpoint(
     kind = data["model"]
     if kind not in expect:
         raise TrajwpError(f"{folder}: a {kind!r} checkpoint, expected {' or '.join(map(repr, expect))}")
-    merged = _merged(data["config"], overrides or {})
+    saved = data["config"]
+    if kind == "twp" and isinstance(saved, dict) and isinstance(saved.get("guidance"), dict):
+        saved = saved | {"guidance": LEGACY_GUIDANCE | saved["guidance"]}
+    merged = _merged(saved, overrides or {})
     with config_in_file(folder / CONFIG_FILE):
         config = config_from_json(config_class(kind), merged, "config")
     model = build_model(kind, config)

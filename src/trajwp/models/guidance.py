@@ -2,7 +2,8 @@
 
 J_safe(τ) = Σ_i max(0, ε − TSDF(p_i)) over the trajectory's points p_i (cumulative sums of the
 un-normalised displacements); after a guided scheduler step the normalised sample moves against the
-cost's gradient, τ ← τ − step · ∇_τ (weight · J_safe). With ``cost_in_cells`` the cost is measured in
+cost's gradient, τ ← τ − step · ∇_τ (weight · J_safe), in one step or in several smaller ones with a cap
+on how far they move it. With ``cost_in_cells`` the cost is measured in
 TSDF cells (metres / resolution), the pixel units NaviDiffusor's constants (0.003, 1.0) were set for.
 """
 
@@ -30,14 +31,14 @@ def safety_cost(points: torch.Tensor, tsdf: torch.Tensor, size: float, epsilon: 
     return torch.relu(epsilon - sample_tsdf(tsdf, points, size)).sum(dim=1)
 
 
-def tsdf_guidance(
+def cost_gradient(
     x: torch.Tensor,
     unnormalise: Callable[[torch.Tensor], torch.Tensor],
     tsdf: torch.Tensor,
     size: float,
     config: GuidanceConfig,
 ) -> torch.Tensor:
-    """One guidance update of normalised samples x (M, T, 2) against their TSDFs (M, H, W)."""
+    """∇_x (weight · J_safe) of normalised samples x (M, T, 2) against their TSDFs (M, H, W): (M, T, 2)."""
     x = x.detach().requires_grad_(True)
     with torch.enable_grad():
         points = torch.cumsum(unnormalise(x), dim=1)
@@ -45,4 +46,23 @@ def tsdf_guidance(
         if config.cost_in_cells:
             cost = cost / (size / tsdf.shape[-1])
         (gradient,) = torch.autograd.grad(config.weight * cost.sum(), x)
-    return (x - config.step * gradient).detach()
+    return gradient
+
+
+def tsdf_guidance(
+    x: torch.Tensor,
+    unnormalise: Callable[[torch.Tensor], torch.Tensor],
+    tsdf: torch.Tensor,
+    size: float,
+    config: GuidanceConfig,
+) -> torch.Tensor:
+    """The guidance of one denoising step on normalised samples x (M, T, 2) against their TSDFs (M, H, W):
+    ``config.substeps`` gradient steps of ``step / substeps``, the sample's total move capped at
+    ``config.max_shift`` per coordinate."""
+    start = x.detach()
+    x = start
+    for _ in range(config.substeps):
+        x = x - (config.step / config.substeps) * cost_gradient(x, unnormalise, tsdf, size, config)
+        if config.max_shift is not None:
+            x = start + (x - start).clamp(-config.max_shift, config.max_shift)
+    return x.detach()

@@ -49,11 +49,16 @@ class EncoderConfig:
 
 @dataclass(frozen=True)
 class GuidanceConfig:
-    """TSDF guidance (NaviDiffusor's constants; §4.1 and the appendix).
+    """TSDF guidance (§4.1 and the appendix): NaviDiffusor's cost weight, and its single update step taken
+    in 10 smaller ones. The default (5.0 in 10 steps of 0.5, uncapped) was chosen on graph nodes of the
+    train split: with the large TWP it opens 92.5 % of the waypoints against NaviDiffusor's single step
+    of 1.0 (87.2 %) and leaves 3.8 % of the points nearer than ε (10.7 %); one step of 5.0 overshoots.
+    Checkpoints saved before ``substeps`` existed load with one step (:data:`trajwp.models.checkpoint.
+    LEGACY_GUIDANCE`) and keep their step.
 
     Attributes:
         weight: the cost weight (0.003).
-        step: the update step on the normalised sample (1.0).
+        step: the update step on the normalised sample (5.0; NaviDiffusor's 1.0 in one step).
         steps: guided denoising steps (3).
         end: which end of the reverse process they are counted from: "first" (the noisiest steps) or
             "last" (the final ones). The predictor benchmark decides the default, "last": on the
@@ -63,14 +68,20 @@ class GuidanceConfig:
         epsilon: the hinge distance ε of J_safe, metres.
         cost_in_cells: J_safe and the points in TSDF cells rather than metres (NaviDiffusor's cost map
             is an image in pixel units, for which its constants were tuned); False: metres.
+        substeps: gradient steps per guided denoising step, each of ``step / substeps`` with the
+            gradient taken afresh (10; 1: NaviDiffusor's single step).
+        max_shift: the most one guided denoising step moves any normalised coordinate of a sample
+            (its substeps together; None: no cap). The normalised range of a displacement is [-1, 1].
     """
 
     weight: float = 0.003
-    step: float = 1.0
+    step: float = 5.0
     steps: int = 3
     end: str = "last"
     epsilon: float = 0.3
     cost_in_cells: bool = True
+    substeps: int = 10
+    max_shift: float | None = None
 
     def __post_init__(self) -> None:
         require_finite_fields(self)
@@ -80,6 +91,8 @@ class GuidanceConfig:
         require(self.steps >= 0, owner, "steps", self.steps, ">= 0")
         require(self.end in GUIDANCE_ENDS, owner, "end", self.end, f"one of {GUIDANCE_ENDS}")
         require(self.epsilon > 0, owner, "epsilon", self.epsilon, "> 0 metres")
+        require(self.substeps >= 1, owner, "substeps", self.substeps, ">= 1 gradient steps")
+        require(self.max_shift is None or self.max_shift > 0, owner, "max_shift", self.max_shift, "None or > 0")
 
 
 MAX_HORIZON = 1024  # trajectory steps (the paper's 12 are 3 m): a checkpoint's 1e12 would allocate petabytes
@@ -111,6 +124,13 @@ class TWPConfig:
             |Δ| 1.03 and d_C 0.74 with it, 2.0 and 0.85 with "cross_entropy" to the normalised
             heatmap), or "cross_entropy". The seeds' probabilities are the softmax over all 1440 cells either way.
         guidance: the TSDF guidance at inference.
+        endpoint_weight: λ of the endpoint term added to the denoiser's ε-MSE in training: λ times the
+            squared distance (m²) between the s_k-th point of the denoiser's estimate of the clean
+            trajectory and its seed's bin point, weighted by ᾱ_t (the estimate is noise at the noisiest
+            steps); 0: the paper's ε-MSE alone.
+        end_at_seed: at inference, turn and scale each trajectory about the agent so that its s_k-th
+            point lands on its seed's bin point (its shape kept; the guided trajectory is moved after
+            the guidance).
     """
 
     encoder: EncoderConfig = field(default_factory=EncoderConfig)
@@ -129,11 +149,14 @@ class TWPConfig:
     location_embedding: int = 64
     prior_loss: str = "mse"
     guidance: GuidanceConfig = field(default_factory=GuidanceConfig)
+    endpoint_weight: float = 0.0
+    end_at_seed: bool = False
 
     def __post_init__(self) -> None:
         require_finite_fields(self)
         owner = type(self).__name__
         levels = len(self.unet_channels)
+        require(self.endpoint_weight >= 0, owner, "endpoint_weight", self.endpoint_weight, ">= 0")
         require(self.denoiser in DENOISERS, owner, "denoiser", self.denoiser, f"one of {DENOISERS}")
         require(self.prior_loss in PRIOR_LOSSES, owner, "prior_loss", self.prior_loss, f"one of {PRIOR_LOSSES}")
         require(

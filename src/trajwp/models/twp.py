@@ -18,7 +18,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from trajwp.geometry.polar import DIRECTION_BIN_SIZE, NUM_DIRECTION_BINS, NUM_DISTANCE_BINS
+from trajwp.geometry.polar import DIRECTION_BIN_SIZE, DISTANCE_BIN_SIZE, NUM_DIRECTION_BINS, NUM_DISTANCE_BINS
 from trajwp.models.denoiser import ConditionalUnet1D, TransformerDenoiser
 from trajwp.models.guidance import guidance_steps, tsdf_guidance
 from trajwp.models.location_prior import LocationPrior, box_nms
@@ -64,6 +64,33 @@ def prior_heatmap_loss(logits: torch.Tensor, heatmap: torch.Tensor, kind: str) -
         return logits.sum() * 0
     loss = -(target / mass.clamp_min(1e-9) * F.log_softmax(logits.flatten(1), dim=1)).sum(dim=1)
     return loss[keep].mean()
+
+
+def seed_points(direction_bin: torch.Tensor, steps: torch.Tensor) -> torch.Tensor:
+    """The egocentric points (M, 2) [right, forward] metres of seeds (M,): direction a·3° clockwise at
+    s·0.25 m (:func:`trajwp.geometry.polar.polar_bin_centre` of distance bin s − 1)."""
+    angle = direction_bin.double() * DIRECTION_BIN_SIZE
+    radius = steps.double() * DISTANCE_BIN_SIZE
+    return torch.stack([angle.sin(), angle.cos()], dim=-1) * radius[:, None]
+
+
+def endpoint_error(points: torch.Tensor, direction_bin: torch.Tensor, steps: torch.Tensor) -> torch.Tensor:
+    """The squared distance (M,) m² between each trajectory's ``steps``-th point (points (M, T, 2)
+    egocentric metres) and its seed's point: the endpoint term of :attr:`TWPConfig.endpoint_weight`."""
+    index = steps.long().clamp(1, points.shape[1]) - 1
+    ends = points[torch.arange(len(points)), index]
+    return ((ends - seed_points(direction_bin, steps).to(points.dtype)) ** 2).sum(dim=-1)
+
+
+def ending_at_seeds(points: np.ndarray, seeds: np.ndarray, steps: np.ndarray) -> np.ndarray:
+    """Trajectories (M, T, 2) turned and scaled about the agent so that point ``steps - 1`` of each lies
+    on its seed point (M, 2) (:attr:`TWPConfig.end_at_seed`); one whose end is at the agent is kept."""
+    path = points[..., 0] + 1j * points[..., 1]
+    ends = path[np.arange(len(path)), np.clip(steps, 1, points.shape[1]) - 1]
+    target = seeds[:, 0] + 1j * seeds[:, 1]
+    factor = np.where(np.abs(ends) > 1e-6, target / np.where(np.abs(ends) > 1e-6, ends, 1.0), 1.0)
+    moved = path * factor[:, None]
+    return np.stack([moved.real, moved.imag], axis=-1)
 
 
 @dataclass(frozen=True)
@@ -173,7 +200,17 @@ class TWP(nn.Module):
         noise = torch.randn(x0.shape, generator=generator)
         t = torch.randint(0, self.config.diffusion_steps, (len(x0),), generator=generator)
         noisy = self.scheduler.add_noise(x0, noise, t)
-        return F.mse_loss(self.denoiser(noisy, t, cond), noise)
+        predicted = self.denoiser(noisy, t, cond)
+        loss = F.mse_loss(predicted, noise)
+        if self.config.endpoint_weight > 0:
+            alpha = self.scheduler.alphas_cumprod.to(noisy.dtype)[t][:, None, None]
+            clean = ((noisy - (1 - alpha).sqrt() * predicted) / alpha.sqrt()).clamp(-1, 1)  # as the sampler clips
+            points = torch.cumsum(self.unnormalise(clean), dim=1)
+            bins, steps = batch["direction_bin"][valid].long(), batch["steps"][valid].long()
+            # weighted by ᾱ_t: the estimate of the clean trajectory is noise at the noisiest steps
+            error = alpha[:, 0, 0] * endpoint_error(points, bins, steps)
+            loss = loss + self.config.endpoint_weight * error.mean()
+        return loss
 
     # -- inference ------------------------------------------------------------------------------
 
@@ -243,6 +280,8 @@ class TWP(nn.Module):
         x = self.sample(cond, guided, maps, tsdf_size, generator, guidance_config=guiding)
         with torch.no_grad():
             points = torch.cumsum(self.unnormalise(x), dim=1).numpy().astype(np.float64)
+        if cfg.end_at_seed:
+            points = ending_at_seeds(points, seed_points(bins, steps).numpy(), steps.numpy())
         out: list[list[TrajectoryCandidate]] = [[] for _ in seeds]
         flat = [k for s in seeds for k in s]
         for m, (b, seed) in enumerate(zip(owner.tolist(), flat, strict=True)):

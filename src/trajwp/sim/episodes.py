@@ -63,6 +63,13 @@ class InstructionVocab:
         words = sorted((w for w, c in counts.items() if c >= min_count), key=lambda w: (-counts[w], w))
         return cls((PAD_TOKEN, UNK_TOKEN, *words))
 
+    def extended(self, texts: list[str]) -> InstructionVocab:
+        """This vocabulary with the words of ``texts`` it lacks appended, by falling frequency (ties
+        alphabetical): every word keeps its id, so token ids encoded with this one stay valid."""
+        known = set(self.word_list)
+        added = InstructionVocab.build(texts).word_list[2:]
+        return InstructionVocab((*self.word_list, *(w for w in added if w not in known)))
+
     @property
     def stoi(self) -> dict[str, int]:
         return {w: i for i, w in enumerate(self.word_list)}

@@ -104,12 +104,29 @@ def concept_phrase(concept: str) -> str:
     return concept.split(":", 1)[1]
 
 
-_PHRASES = [re.compile(rf"\b{re.escape(concept_phrase(c))}\b") for c in CONCEPTS]
+def _named_phrases() -> list[tuple[list[int], re.Pattern[str]]]:
+    """Each concept name's pattern with the concepts it names (the same words may name several:
+    "cream", a colour and a wall colour), longest names first: a name inside a longer one ("kitchen"
+    in "kitchen island") is read only where the longer one does not cover it."""
+    named: dict[str, list[int]] = {}
+    for index, concept in enumerate(CONCEPTS):
+        named.setdefault(concept_phrase(concept), []).append(index)
+    longest_first = sorted(named.items(), key=lambda item: -len(item[0]))
+    return [(indices, re.compile(rf"\b{re.escape(name)}\b")) for name, indices in longest_first]
+
+
+_PHRASES = _named_phrases()
 
 
 def mentioned_concepts(instruction: str) -> np.ndarray:
     """(len(CONCEPTS),) float32: 1 where the instruction names the concept by its own name (whole words,
     any case), as a text encoder that knows the concepts' names would read it; synonyms ("couch") are
-    left to the navigator's learned text encoder."""
+    left to the navigator's learned text encoder. Each word counts for the longest name it is part
+    of: "the kitchen island" names the island, not the kitchen."""
     text = instruction.lower()
-    return np.array([1.0 if phrase.search(text) else 0.0 for phrase in _PHRASES], np.float32)
+    found = np.zeros(len(CONCEPTS), np.float32)
+    for indices, phrase in _PHRASES:
+        if phrase.search(text):
+            found[indices] = 1.0
+            text = phrase.sub(lambda match: " " * len(match.group()), text)
+    return found

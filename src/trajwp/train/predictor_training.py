@@ -14,6 +14,7 @@ split).
 
 from __future__ import annotations
 
+import functools
 import json
 import logging
 import math
@@ -320,13 +321,21 @@ def _resumed_settings(out: Path, kind: str, model_config, cfg: TrainConfig) -> l
     return history
 
 
+@functools.lru_cache(maxsize=4)
+def train_scene_digests(shards) -> dict[str, str]:
+    """Scene name -> sha256 of every training scene (the checkpoint's ``train_scenes``: an evaluation
+    names the scenes it scores that the model trained on, byte for byte)."""
+    return TWPShardDataset(shards).scene_digests()
+
+
 def _save_run(
     out: Path, kind: str, model, cfg: TrainConfig, shards, optimiser, schedule, epoch: int, within, history=()
 ) -> None:
     """Checkpoint a run after ``epoch`` finished epochs and, inside the next one, ``within``'s ``step``
     steps (with its running loss sums, sample count and noise generator state; empty at an epoch's end);
     ``history``: the settings resumes changed (:func:`_resumed_settings`)."""
-    extra = {"train": asdict(cfg), "epoch": epoch, "shards": str(shards)} | ({"step": within["step"]} if within else {})
+    extra = {"train": asdict(cfg), "epoch": epoch, "shards": str(shards), "train_scenes": train_scene_digests(shards)}
+    extra |= {"step": within["step"]} if within else {}
     extra |= _history_field(list(history))
     save_checkpoint(out, kind, model, extra)
     state = {"model": model.state_dict(), "optimiser": optimiser.state_dict(), "schedule": schedule.state_dict()}
@@ -459,6 +468,12 @@ def _train_predictor(
         logger.info("epoch %d: %s", epoch + 1, json.dumps(row))
     threshold = calibrate_threshold(model, kind, train_set, cfg)
     model.config = replace(model.config, nms_threshold=threshold)
-    extra = {"train": asdict(cfg), "epoch": cfg.epochs, "shards": str(shards)} | _history_field(history)
+    extra = {
+        "train": asdict(cfg),
+        "epoch": cfg.epochs,
+        "shards": str(shards),
+        "train_scenes": train_scene_digests(shards),
+    }
+    extra |= _history_field(history)
     save_checkpoint(out, kind, model, extra)
     return row | {"nms_threshold": threshold}

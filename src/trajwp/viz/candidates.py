@@ -32,6 +32,8 @@ def draw_candidates(
     poses: Sequence[np.ndarray],
     panels: dict[str, Sequence[Sequence[np.ndarray]]],
     title: str = "",
+    truth: Sequence[np.ndarray] | None = None,
+    focus: float | None = None,
 ):
     """One panel per predictor over the scene's map.
 
@@ -39,6 +41,8 @@ def draw_candidates(
         poses: per source, its world pose [x, y, z, heading].
         panels: predictor name -> per source, its candidates' egocentric paths ((k, 2) each, from the
             first point after the source to the waypoint).
+        truth: per source, its ground-truth waypoints (M, 2) egocentric, drawn as black crosses.
+        focus: a window of this half-width (metres) round the first source instead of the whole map.
     """
     import matplotlib
 
@@ -69,9 +73,17 @@ def draw_candidates(
                     markeredgecolor="k",
                     markeredgewidth=0.4,
                 )
+        for pose, waypoints in zip(poses, truth or (), strict=False):
+            world = egocentric_to_world(np.asarray(waypoints).reshape(-1, 2), pose[[0, 2]], float(pose[3]))
+            ax.plot(world[:, 0], world[:, 1], "kx", markersize=6, markeredgewidth=1.2)
         ax.set_title(f"{name}: {reached}/{total} reachable ({100.0 * reached / max(1, total):.1f}%)", fontsize=9)
-        ax.set_xlim(x0, x1)
-        ax.set_ylim(z1, z0)
+        if focus is not None:
+            cx, cz = float(poses[0][0]), float(poses[0][2])
+            ax.set_xlim(cx - focus, cx + focus)
+            ax.set_ylim(cz + focus, cz - focus)
+        else:
+            ax.set_xlim(x0, x1)
+            ax.set_ylim(z1, z0)
         ax.set_aspect("equal")
         ax.set_xlabel("x (m)")
         ax.set_ylabel("z (m)")
@@ -88,15 +100,26 @@ def candidates_figure(
     cwp: str | os.PathLike[str] | None = None,
     sources: int = 12,
     guidance: bool = True,
+    subset: str | None = None,
+    node: int | None = None,
+    overrides: dict | None = None,
 ):
     """Figure 3 for one scene of a shard folder: the CWP's straight lines (when ``cwp`` is given) beside
     the TWP's trajectories from the scene's first ``sources`` graph-node samples.
+
+    Args:
+        subset: only the nodes of this subset of :data:`trajwp.eval.predictor_eval.SUBSETS` (the
+            low-obstacle nodes of the paper's Figure 4, or the rest).
+        node: only this one of those nodes (its index among them), drawn close up with its
+            ground-truth waypoints.
+        overrides: the TWP's config fields changed at load (its ``guidance``, say).
 
     Raises:
         TrajwpError: no shard for ``scene``; a checkpoint of the wrong kind.
     """
     import torch
 
+    from trajwp.data.low_obstacles import low_obstacle_flags
     from trajwp.data.shards import ShardIndex, ShardReader
     from trajwp.data.twp_samples import GRAPH_SOURCE
     from trajwp.errors import TrajwpError
@@ -110,6 +133,17 @@ def candidates_figure(
     entry = index.shards[scene]
     reader = ShardReader.indexed(Path(shards), entry)
     samples = [s for s in (reader.sample(i) for i in range(len(reader))) if int(s["kind"]) == GRAPH_SOURCE]
+    if subset is not None:
+        low = low_obstacle_flags(
+            np.array([s["pose"] for s in samples]), [s["waypoints"] for s in samples], entry["scene_path"]
+        )
+        samples = [s for s, flag in zip(samples, low, strict=True) if flag == (subset == "low-obstacles")]
+    if node is not None:
+        if not 0 <= node < len(samples):
+            raise TrajwpError(
+                f"{scene}: node {node} out of range: {len(samples)} graph nodes" + (f" in {subset}" if subset else "")
+            )
+        samples = samples[node : node + 1]
     samples = samples[:sources]
     rgb = torch.from_numpy(np.stack([s["rgb"] for s in samples]))
     depth = torch.from_numpy(np.stack([s["depth"] for s in samples]).astype(np.float32))
@@ -119,8 +153,12 @@ def candidates_figure(
         _, baseline = load_checkpoint(cwp, expect=("cwp",))
         waypoints = baseline.predict_waypoints(rgb if baseline.config.encoder.rgb != "none" else None, depth)
         panels["node-centric (CWP)"] = [[straight_line_path(w) for w in ws] for ws in waypoints]
-    _, predictor = load_checkpoint(twp, expect=("twp",))
+    _, predictor = load_checkpoint(twp, overrides, expect=("twp",))
     candidates = predictor.predict(rgb, depth, tsdf, guidance=guidance, generator=torch.Generator().manual_seed(0))
     panels["trajectory waypoints (TWP)"] = [[c.points for c in cs] for cs in candidates]
     pathfinder = PathFinder(load_episode_scene(entry["scene_path"]))
-    return draw_candidates(pathfinder, [s["pose"] for s in samples], panels, f"{scene}: {len(samples)} source nodes")
+    poses = [s["pose"] for s in samples]
+    if node is not None:
+        title = f"{scene}: graph node {node}" + (f" of the {subset} subset" if subset else "") + " (x: ground truth)"
+        return draw_candidates(pathfinder, poses, panels, title, [s["waypoints"] for s in samples], focus=2.5)
+    return draw_candidates(pathfinder, poses, panels, f"{scene}: {len(samples)} source nodes")
