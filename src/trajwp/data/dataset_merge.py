@@ -66,10 +66,15 @@ def _moved_scene_id(scene_id: str, prefix: str, source: Path, episode_id: int) -
 
 
 def _copy_scene(source: Path, scene_id: str, out: Path, moved_id: str) -> None:
-    """The scene's folder (its mesh, semantics and connectivity graph) into ``out``, once."""
+    """The scene's folder (its mesh, semantics and connectivity graph) into ``out``, once: copied beside
+    its place and renamed into it, so a merge killed mid-copy leaves no half scene to be taken as whole."""
     target = out / Path(moved_id).parent
-    if not target.is_dir():
-        shutil.copytree(source / Path(scene_id).parent, target)
+    if target.is_dir():
+        return
+    partial = target.with_name(f".{target.name}.partial")
+    shutil.rmtree(partial, ignore_errors=True)
+    shutil.copytree(source / Path(scene_id).parent, partial)
+    os.replace(partial, target)
 
 
 def merge_datasets(out: str | os.PathLike[str], sources: list[str | os.PathLike[str]]) -> dict[str, Any]:
