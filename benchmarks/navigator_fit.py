@@ -1,6 +1,7 @@
 """How much of what the navigator learns carries over to episodes it was not trained on, by its inputs.
 
-    python benchmarks/navigator_fit.py --run RUN [--data DATA] [--holdout 100] [--epochs 8] [--inputs all]
+    python benchmarks/navigator_fit.py --run RUN [--data DATA] [--holdout 100 | --holdout-ids FIRST:LAST]
+        [--epochs 8] [--inputs all]
         [--train-episodes N] [--paraphrases 0] [--feature-dropout 0] [--no-metric] [--threads 1] [--json]
 
 Reads the teacher's decisions cached by a ``trajwp train ten`` run (``RUN/cache/expert``) and keeps its
@@ -77,6 +78,12 @@ def main() -> None:
     parser.add_argument("--run", type=Path, required=True, help="a 'trajwp train ten' run folder with its cache")
     parser.add_argument("--data", type=Path, default=None, help="the run's dataset (default: the one it recorded)")
     parser.add_argument("--holdout", type=int, default=100, help="the cache's last episodes, kept out")
+    parser.add_argument(
+        "--holdout-ids",
+        default=None,
+        metavar="FIRST:LAST",
+        help="keep these episode ids out instead (inclusive): the same held-out episodes for caches of any size",
+    )
     parser.add_argument("--train-episodes", type=int, default=None, help="the first N of the others (default: all)")
     parser.add_argument("--epochs", type=int, default=8)
     parser.add_argument("--inputs", choices=INPUTS, default="all")
@@ -94,11 +101,18 @@ def main() -> None:
     saved = read_checkpoint_config(args.run)
     bundle = load_bundle(args.run)
     episodes = cached_episodes(args.run, args.inputs)
-    if len(episodes) <= args.holdout:
-        raise SystemExit(f"{args.run}: {len(episodes)} cached episodes, not more than --holdout {args.holdout}")
-    training_episodes = episodes[: -args.holdout][: args.train_episodes]
+    if args.holdout_ids:
+        first, _, last = args.holdout_ids.partition(":")
+        held_ids = set(range(int(first), int(last) + 1))
+    else:
+        if len(episodes) <= args.holdout:
+            raise SystemExit(f"{args.run}: {len(episodes)} cached episodes, not more than --holdout {args.holdout}")
+        held_ids = {episode_id for episode_id, _ in episodes[-args.holdout :]}
+    training_episodes = [item for item in episodes if item[0] not in held_ids][: args.train_episodes]
     train = [x for _, decisions in training_episodes for x in decisions]
-    held = [x for _, decisions in episodes[-args.holdout :] for x in decisions]
+    held = [x for episode_id, decisions in episodes if episode_id in held_ids for x in decisions]
+    if not held:
+        raise SystemExit(f"{args.run}: no cached episode among the held-out ids {args.holdout_ids}")
     ten_config = replace(bundle.ten.config, metric_branch=bundle.ten.config.metric_branch and not args.no_metric)
     model = build_model("ten", ten_config)
     run_train = saved.get("train", {})
