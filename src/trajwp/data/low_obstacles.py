@@ -20,6 +20,8 @@ from trajwp.errors import require, require_finite_fields
 from trajwp.geometry.polar import egocentric_to_world
 from trajwp.sim.raycast import RayCaster
 
+SUBSETS = ("low-obstacles", "rest")  # Table 1 split by the paper's Figure 4 case, and the other nodes
+
 
 @dataclass(frozen=True)
 class LowObstacleRule:
@@ -96,3 +98,17 @@ def low_obstacle_flags(
 
     caster = RayCaster(load_episode_scene(Path(scene_path)), threads=1)
     return np.array([crosses_low_geometry(caster, p, w, rule) for p, w in zip(poses, waypoints, strict=True)], bool)
+
+
+def in_subset(
+    poses: np.ndarray,
+    waypoints: list[np.ndarray],
+    scene_path: str | Path,
+    subset: str,
+    rule: LowObstacleRule | None = None,
+) -> np.ndarray:
+    """Per node of one scene (as :func:`low_obstacle_flags` takes them), whether it is in ``subset`` of
+    :data:`SUBSETS`: (N,) bool."""
+    require(subset in SUBSETS, "in_subset", "subset", subset, f"one of {SUBSETS}")
+    low = low_obstacle_flags(poses, waypoints, scene_path, rule)
+    return low if subset == "low-obstacles" else ~low

@@ -74,6 +74,7 @@ class TWPShardDataset(Dataset):
         self.scenes = [str(entry.get("scene", name)) for name, entry in sorted(index.shards.items())]  # per shard
         self.scene_paths = [entry.get("scene_path") for entry in entries]  # per shard, as collected
         self._scene_digests = [entry.get("scene_sha256") for entry in entries]
+        self.shard_digests = [str(entry["sha256"]) for entry in entries]  # per shard: its content
         counts = [entry["samples"] for entry in entries]
         self._starts = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
 

@@ -15,8 +15,9 @@ from pathlib import Path
 from typing import Any
 
 from trajwp.atomic import write_bytes_atomic
+from trajwp.data.low_obstacles import SUBSETS
 from trajwp.errors import TrajwpError
-from trajwp.eval.predictor_eval import SUBSETS, evaluate_predictor
+from trajwp.eval.predictor_eval import evaluate_predictor
 from trajwp.models.checkpoint import read_checkpoint_config
 
 # REFERENCE.md: Table 1 (|Δ|, %Open, d_C, d_H) and Table 2 (%Open, d_C, d_H) of the paper.

@@ -12,7 +12,7 @@ import numpy as np
 import torch
 from torch.utils.data import DataLoader, Subset
 
-from trajwp.data.low_obstacles import LowObstacleRule, low_obstacle_flags
+from trajwp.data.low_obstacles import SUBSETS, in_subset
 from trajwp.data.shard_dataset import TWPShardDataset, collate_samples
 from trajwp.data.shards import INDEX_FILE, ShardError
 from trajwp.data.twp_samples import GRAPH_SOURCE
@@ -24,12 +24,14 @@ from trajwp.models.shipped import resolve_checkpoint
 
 logger = logging.getLogger(__name__)
 
-SUBSETS = ("low-obstacles", "rest")  # Table 1 split by the paper's Figure 4 case (trajwp.data.low_obstacles)
+# (shard sha256, its sample indices, subset) -> membership: the tables of one benchmark ask for the same
+# shards' subsets once per predictor, and the answer depends on the shard's content alone.
+_SUBSET_MEMBERSHIP: dict[tuple[str, tuple[int, ...], str], list[bool]] = {}
 
 
-def low_obstacle_nodes(dataset: TWPShardDataset, nodes: list[int], rule: LowObstacleRule | None = None) -> list[bool]:
-    """Per graph node of ``nodes`` (dataset indices), whether it is in the low-obstacle subset, from its
-    pose, its ground-truth waypoints and its shard's scene.
+def subset_nodes(dataset: TWPShardDataset, nodes: list[int], subset: str) -> list[int]:
+    """The graph nodes of ``nodes`` (dataset indices) in ``subset`` of :data:`SUBSETS`, from each node's
+    pose, its ground-truth waypoints and its shard's scene (computed once per shard's content).
 
     Raises:
         ShardError: a shard whose recorded scene file is gone (named, with its index).
@@ -37,20 +39,22 @@ def low_obstacle_nodes(dataset: TWPShardDataset, nodes: list[int], rule: LowObst
     by_shard: dict[int, list[int]] = {}
     for index in nodes:
         by_shard.setdefault(dataset.locate(index)[0], []).append(index)
-    flags: dict[int, bool] = {}
+    kept: set[int] = set()
     for shard, indices in by_shard.items():
-        scene = dataset.scene_paths[shard]
-        if not scene or not Path(scene).is_file():
-            raise ShardError(
-                f"{dataset.root / INDEX_FILE}: shard {shard}'s field 'scene_path' is {scene!r}, not a scene file "
-                "here: the low-obstacle subset reads the scene's geometry; collect the shards on this machine"
-            )
-        samples = [dataset.readers[shard].sample(dataset.locate(i)[1]) for i in indices]
-        found = low_obstacle_flags(
-            np.array([s["pose"] for s in samples]), [s["waypoints"] for s in samples], scene, rule
-        )
-        flags.update(zip(indices, found.tolist(), strict=True))
-    return [flags[i] for i in nodes]
+        local = tuple(dataset.locate(i)[1] for i in indices)
+        key = (dataset.shard_digests[shard], local, subset)
+        if key not in _SUBSET_MEMBERSHIP:
+            scene = dataset.scene_paths[shard]
+            if not scene or not Path(scene).is_file():
+                raise ShardError(
+                    f"{dataset.root / INDEX_FILE}: shard {shard}'s field 'scene_path' is {scene!r}, not a scene "
+                    "file here: the low-obstacle subset reads the scene's geometry; collect the shards on this machine"
+                )
+            samples = [dataset.readers[shard].sample(i) for i in local]
+            poses, waypoints = np.array([s["pose"] for s in samples]), [s["waypoints"] for s in samples]
+            _SUBSET_MEMBERSHIP[key] = in_subset(poses, waypoints, scene, subset).tolist()
+        kept.update(i for i, member in zip(indices, _SUBSET_MEMBERSHIP[key], strict=True) if member)
+    return [i for i in nodes if i in kept]
 
 
 def seen_scenes(checkpoint: Path, dataset: TWPShardDataset, scored: set[str]) -> list[str]:
@@ -126,8 +130,7 @@ def evaluate_predictor(
     if not nodes:
         raise ShardError(f"{shards}: no graph-node samples to evaluate")
     if subset is not None:  # may leave none: the metrics of no nodes are NaN
-        low = low_obstacle_nodes(dataset, nodes)
-        nodes = [i for i, flag in zip(nodes, low, strict=True) if flag == (subset == "low-obstacles")]
+        nodes = subset_nodes(dataset, nodes, subset)
     node_samples = Subset(dataset, nodes)
     generator = torch.Generator().manual_seed(seed)
     started = time.perf_counter()

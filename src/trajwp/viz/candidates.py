@@ -108,7 +108,7 @@ def candidates_figure(
     the TWP's trajectories from the scene's first ``sources`` graph-node samples.
 
     Args:
-        subset: only the nodes of this subset of :data:`trajwp.eval.predictor_eval.SUBSETS` (the
+        subset: only the nodes of this subset of :data:`trajwp.data.low_obstacles.SUBSETS` (the
             low-obstacle nodes of the paper's Figure 4, or the rest).
         node: only this one of those nodes (its index among them), drawn close up with its
             ground-truth waypoints.
@@ -119,7 +119,7 @@ def candidates_figure(
     """
     import torch
 
-    from trajwp.data.low_obstacles import low_obstacle_flags
+    from trajwp.data.low_obstacles import in_subset
     from trajwp.data.shards import ShardIndex, ShardReader
     from trajwp.data.twp_samples import GRAPH_SOURCE
     from trajwp.errors import TrajwpError
@@ -134,10 +134,9 @@ def candidates_figure(
     reader = ShardReader.indexed(Path(shards), entry)
     samples = [s for s in (reader.sample(i) for i in range(len(reader))) if int(s["kind"]) == GRAPH_SOURCE]
     if subset is not None:
-        low = low_obstacle_flags(
-            np.array([s["pose"] for s in samples]), [s["waypoints"] for s in samples], entry["scene_path"]
-        )
-        samples = [s for s, flag in zip(samples, low, strict=True) if flag == (subset == "low-obstacles")]
+        poses, waypoints = np.array([s["pose"] for s in samples]), [s["waypoints"] for s in samples]
+        member = in_subset(poses, waypoints, entry["scene_path"], subset)
+        samples = [s for s, keep in zip(samples, member, strict=True) if keep]
     if node is not None:
         if not 0 <= node < len(samples):
             raise TrajwpError(
