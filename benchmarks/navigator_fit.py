@@ -3,6 +3,7 @@
     python benchmarks/navigator_fit.py --run RUN [--data DATA] [--holdout 100 | --holdout-ids FIRST:LAST]
         [--epochs 8] [--inputs all]
         [--train-episodes N] [--paraphrases 0] [--feature-dropout 0] [--no-metric] [--threads 1] [--json]
+        [--model FIELD=VALUE ...]
 
 Reads the teacher's decisions cached by a ``trajwp train ten`` run (``RUN/cache/expert``) and keeps its
 last ``--holdout`` episodes out. It then trains a fresh TEN of the run's model settings on the others
@@ -10,6 +11,9 @@ last ``--holdout`` episodes out. It then trains a fresh TEN of the run's model s
 with the run's batch size and learning rate. After every epoch it prints the decision accuracy (the
 teacher's slot chosen) on the training decisions and on the held-out episodes' decisions, and on
 their first decisions alone.
+
+``--model`` changes a field of the run's TEN config (``step_embedding=true``, ``text.kind=minilm``; the
+value read as JSON, else as a string): model changes measured on the same cache.
 
 ``--inputs`` takes the navigator's words or views away:
 - ``no-words``: every word reads as UNK;
@@ -32,9 +36,11 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from trajwp.config_fields import config_from_json, config_to_json
 from trajwp.data.instruction_paraphrases import write_paraphrases
 from trajwp.models.checkpoint import read_checkpoint_config
 from trajwp.models.factory import build_model
+from trajwp.models.navigator_config import TENConfig
 from trajwp.nav.nav_state import collate_states
 from trajwp.nav.navigator_checkpoint import load_bundle
 from trajwp.run_folder import file_digest
@@ -57,6 +63,25 @@ def cached_episodes(run: Path, inputs: str) -> list[tuple[int, list]]:
         decisions = episodes.setdefault(state["episode_id"], [])
         decisions.append((state | {"index": len(decisions)}, text, tokens))
     return list(episodes.items())
+
+
+def changed_config(config: TENConfig, changes: list[str]) -> TENConfig:
+    """``config`` with each ``FIELD=VALUE`` of ``changes`` set (dotted fields reach nested sections)."""
+    fields = config_to_json(config)
+    for change in changes:
+        name, sep, text = change.partition("=")
+        if not sep:
+            raise SystemExit(f"--model {change!r}: expected FIELD=VALUE")
+        try:
+            value = json.loads(text)
+        except ValueError:
+            value = text
+        *sections, last = name.split(".")
+        target = fields
+        for section in sections:
+            target = target[section]
+        target[last] = value
+    return config_from_json(TENConfig, fields, "--model")
 
 
 def accuracy(model: torch.nn.Module, items: list, first_only: bool = False) -> float:
@@ -93,6 +118,7 @@ def main() -> None:
     parser.add_argument("--threads", type=int, default=1)
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--json", action="store_true")
+    parser.add_argument("--model", action="append", default=[], metavar="FIELD=VALUE", help="a TEN config change")
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
     torch.manual_seed(args.seed)
@@ -114,6 +140,7 @@ def main() -> None:
     if not held:
         raise SystemExit(f"{args.run}: no cached episode among the held-out ids {args.holdout_ids}")
     ten_config = replace(bundle.ten.config, metric_branch=bundle.ten.config.metric_branch and not args.no_metric)
+    ten_config = changed_config(ten_config, args.model)
     model = build_model("ten", ten_config)
     run_train = saved.get("train", {})
     cfg = NavigatorTrainConfig(

@@ -241,6 +241,23 @@ def test_an_empty_instruction_is_an_error_naming_the_episode(small_dataset):
 
 
 @pytest.mark.slow
+def test_eval_overrides_the_guidance_of_its_navigator_and_not_of_the_shared_twp(navigator_run):
+    from trajwp.errors import TrajwpError
+    from trajwp.eval.harness import EvalConfig
+    from trajwp.nav.policies import make_policy
+
+    _, root, _ = navigator_run
+    plain = make_policy("twp", checkpoint=str(root / "run"))
+    assert plain.guidance == TINY_TWP.guidance
+    ten_steps = make_policy("twp", checkpoint=str(root / "run"), guidance_step=5.0, guidance_substeps=10)
+    assert (ten_steps.guidance.step, ten_steps.guidance.substeps) == (5.0, 10)
+    assert ten_steps.guidance.steps == TINY_TWP.guidance.steps  # what is not overridden stays the TWP's
+    assert ten_steps.twp.config.guidance == TINY_TWP.guidance
+    with pytest.raises(TrajwpError, match="guidance_substeps"):
+        EvalConfig(agent="oracle", guidance_substeps=10)
+
+
+@pytest.mark.slow
 def test_train_ten_under_torchrun_with_two_gloo_processes(navigator_run, tmp_path):
     import subprocess
     import sys

@@ -13,7 +13,7 @@ from trajwp.geometry.polar import egocentric_to_world
 from trajwp.nav.actions import DiscreteAction, TrajectoryAction
 from trajwp.nav.controllers import DriveTo, FollowPoints, PlanExecutor, RotateThenForward
 from trajwp.nav.metric_map import MetricMap, egocentric_grid, grid_crossings
-from trajwp.nav.nav_state import KIND_CURRENT, KIND_GHOST, build_state
+from trajwp.nav.nav_state import KIND_CURRENT, KIND_GHOST, build_state, node_steps
 from trajwp.nav.teacher import Teacher, teacher_forcing_probability
 from trajwp.nav.topo_map import TopologicalMap
 from trajwp.sim.agent import Action, Agent
@@ -132,6 +132,21 @@ def test_build_state_slots_and_masks():
     np.testing.assert_allclose(state["node_position"][2], [0.0, 2.0, 2.0], atol=1e-6)  # -z is forward
     assert state["traj_mask"][2].sum() == 4 and not state["traj_mask"][1].any()
     assert state["bev_crossing"][:, 2].sum() == 4  # every point of the 2 m trajectory lies inside the 4.5 m grid
+
+
+def test_node_steps_are_the_decisions_that_made_each_node():
+    topo = TopologicalMap()
+    metric = MetricMap(np.zeros(2), channels=3, extent=10.0)
+    topo.add_visited(np.zeros(2), np.ones(4))  # decision 0
+    topo.add_candidate(_line(np.array([0.0, -2.0])), np.zeros(4), np.ones((4, 3)))  # ghost of decision 0
+    topo.add_candidate(_line(np.array([2.0, 0.0])), np.zeros(4), np.ones((4, 3)))  # ghost of decision 0
+    topo.add_visited(np.array([0.0, -2.0]), np.ones(4), path=_line(np.array([0.0, -2.0])))  # decision 1
+    topo.add_visited(np.array([0.0, -4.0]), np.ones(4), path=_line(np.array([0.0, -4.0]), np.array([0.0, -2.0])))
+    topo.add_candidate(_line(np.array([0.0, -6.0]), np.array([0.0, -4.0])), np.zeros(4), np.ones((4, 3)))
+    state = build_state(topo, metric, np.array([0.0, -4.0]), 0.0, 9, 0.5, 12)
+    # slots: STOP, visited 0 / 1 / 2 (current), then the ghosts of decisions 0, 0 and 2
+    assert state["node_kind"].tolist() == [0, 1, 1, KIND_CURRENT, KIND_GHOST, KIND_GHOST, KIND_GHOST]
+    assert node_steps(state["slot_ids"], state["node_kind"]).tolist() == [0, 0, 1, 2, 0, 0, 2]
 
 
 def test_rotate_then_forward_turns_to_face_then_walks_floor_d_over_step(box_room):

@@ -103,6 +103,21 @@ def test_ten_scores_only_stop_and_ghosts_and_its_switches_cut_the_trajectory_pat
     assert "metric" not in topo_only(batch)
 
 
+def test_step_embeddings_read_the_order_of_the_map_and_only_when_on():
+    torch.manual_seed(0)
+    batch = batch_of(random_states(4))
+    assert batch["node_step"].max() >= 1  # the little maps have two or three decisions
+    reordered = dict(batch, node_step=torch.zeros_like(batch["node_step"]))
+    plain = TEN(tiny_ten()).eval()
+    torch.testing.assert_close(plain(reordered)["logits"], plain(batch)["logits"])
+    stepped = TEN(tiny_ten(step_embedding=True)).eval()
+    assert not torch.allclose(stepped(reordered)["logits"], stepped(batch)["logits"], equal_nan=True)
+    # the same ages and steps past the last embedding read as the last one
+    late = dict(batch, node_step=batch["node_step"] + 40)
+    later = dict(batch, node_step=batch["node_step"] + 80)
+    torch.testing.assert_close(stepped(late)["logits"], stepped(later)["logits"])
+
+
 def test_navigator_checkpoint_round_trip(tmp_path):
     torch.manual_seed(0)
     batch = batch_of(random_states(3))

@@ -40,6 +40,16 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     )
     nav.add_argument("--guidance-end", choices=("first", "last"), default=None, help="which end they are counted from")
     nav.add_argument(
+        "--guidance-step", type=float, default=None, help="gradient step of a guided denoising step (the TWP's)"
+    )
+    nav.add_argument(
+        "--guidance-substeps",
+        type=int_at_least(1),
+        default=None,
+        help="gradient steps a guided denoising step is split into (the TWP's; issue 26's ten small steps: "
+        "--guidance-step 5 --guidance-substeps 10)",
+    )
+    nav.add_argument(
         "--teacher",
         action="store_true",
         help="the navigator agent acts on its teacher's choices (privileged: the ceiling of its candidates)",
@@ -115,6 +125,8 @@ def cmd_nav(args: argparse.Namespace) -> int:
         teacher=args.teacher,
         max_decisions=args.max_decisions,
         oracle_stop=args.oracle_stop,
+        guidance_step=args.guidance_step,
+        guidance_substeps=args.guidance_substeps,
     )
     bar = progress(desc=f"{args.agent} on {args.split}", unit="episode")
 

@@ -63,6 +63,8 @@ class EvalConfig:
         seed: seeds the agent.
         checkpoint: the navigator run of a navigator agent (``twp``, ``cwp``, ...).
         guidance_steps, guidance_end: override the TWP's guided denoising steps (Figure 5).
+        guidance_step, guidance_substeps: override its gradient step per guided step and the gradient
+            steps that one is split into (issue 26's ten small steps: 5.0 and 10).
         teacher: the navigator agent acts on its teacher's choices (STOP within its run's teacher_radius,
             1.5 m, of the goal, else the ghost geodesically closest to it; privileged): the ceiling of its
             candidates and executor.
@@ -82,6 +84,8 @@ class EvalConfig:
     teacher: bool = False
     max_decisions: int | None = None
     oracle_stop: bool = False
+    guidance_step: float | None = None
+    guidance_substeps: int | None = None
 
     def __post_init__(self) -> None:
         require_finite_fields(self)
@@ -93,7 +97,7 @@ class EvalConfig:
             ">= 1 or None",
         )
         require(not (self.teacher and self.oracle_stop), "EvalConfig", "oracle_stop", True, "not with teacher")
-        for name in ("teacher", "max_decisions", "oracle_stop"):
+        for name in ("teacher", "max_decisions", "oracle_stop", "guidance_step", "guidance_substeps"):
             value = getattr(self, name)
             navigator = self.agent in NAVIGATOR_POLICIES
             require(value in (False, None) or navigator, "EvalConfig", name, value, "used with a navigator agent only")
@@ -123,6 +127,8 @@ def _run_in_worker(
         teacher=cfg.teacher,
         max_decisions=cfg.max_decisions,
         oracle_stop=cfg.oracle_stop,
+        guidance_step=cfg.guidance_step,
+        guidance_substeps=cfg.guidance_substeps,
         **agent_kwargs,
     )
     if cfg.agent not in NAVIGATOR_POLICIES:
@@ -264,6 +270,8 @@ def evaluate(
         cfg.teacher,
         cfg.max_decisions,
         cfg.oracle_stop,
+        cfg.guidance_step,
+        cfg.guidance_substeps,
     )
     unknown = unknown_word_share(policy, chosen)
     scenes = Path(scenes_dir) if scenes_dir else data

@@ -63,6 +63,11 @@ class TENConfig:
         trajectory_embedding: add the trajectory edge feature e_τ to ghost nodes (off: ETPNav's map fusion).
         trajectory_to_cell: add e_τ to the metric cells each trajectory crosses.
         metric_branch: use the metric branch (off: the topological branch alone).
+        step_embedding: add to every node the embeddings of the decision it was made at (a visited
+            node: the decision taken there; a ghost: the decision that first proposed it) and of how
+            many decisions ago that was (DUET / ETPNav's step ids): the map's order, which tells how far
+            along its instruction the agent is. Off in checkpoints saved before it existed.
+        max_steps: decisions the step embeddings tell apart; later ones share the last (ETPNav's 15).
         dropout: on the residual branches and in the text transformer (0 by default: torch's CPU dropout
             takes about 10 ms per (32, 122, 128) tensor here, half of a training step's time).
     """
@@ -80,6 +85,8 @@ class TENConfig:
     trajectory_embedding: bool = True
     trajectory_to_cell: bool = True
     metric_branch: bool = True
+    step_embedding: bool = False
+    max_steps: int = 15
     dropout: float = 0.0
 
     def __post_init__(self) -> None:
@@ -91,6 +98,7 @@ class TENConfig:
         require(self.metric_cell > 0, owner, "metric_cell", self.metric_cell, "> 0 metres")
         require(self.max_trajectory_points >= 1, owner, "max_trajectory_points", self.max_trajectory_points, ">= 1")
         require(self.graph_distance_scale > 0, owner, "graph_distance_scale", self.graph_distance_scale, "> 0")
+        require(self.max_steps >= 1, owner, "max_steps", self.max_steps, ">= 1")
         require(0 <= self.dropout < 1, owner, "dropout", self.dropout, "in [0, 1)")
         for name in ("node_feature_dim", "map_feature_dim"):
             require(getattr(self, name) >= 1, owner, name, getattr(self, name), ">= 1")

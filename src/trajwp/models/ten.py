@@ -2,7 +2,8 @@
 trajectory-enhanced topo-metric map that scores STOP and every ghost node.
 
 Topological branch (ETPNav): tokens [STOP, nodes...]; a node's embedding is its visual feature plus its
-type and its position relative to the agent, and a ghost's gets its trajectory edge feature e_τ
+type and its position relative to the agent (with ``step_embedding``, also the decision it was made at
+and how long ago that was), and a ghost's gets its trajectory edge feature e_τ
 (:mod:`trajwp.models.trajectory_encoding`). Each layer: cross-attention to the instruction, then
 graph-aware self-attention (GASA: a learned affine function of the pairwise graph distance / 30 added
 to every head's attention logits), then an FFN.
@@ -19,7 +20,8 @@ y forward):
 
     texts (B,) str; tokens (B, L) int; node_features (B, N, H); node_kind (B, N) int (0 STOP,
     1 visited, 2 current, 3 ghost); node_mask (B, N) bool; node_position (B, N, 3) [x, y, graph
-    distance from the current node]; graph_distance (B, N, N) m; traj_features (B, N, P, C);
+    distance from the current node]; node_step (B, N) int (the decision each node was made at:
+    :func:`trajwp.nav.nav_state.node_steps`); graph_distance (B, N, N) m; traj_features (B, N, P, C);
     traj_points (B, N, P, 2); traj_mask (B, N, P) bool; bev_features (B, G², C); bev_mask (B, G²) bool;
     bev_crossing (B, G², N) points of each node's trajectory per cell; candidate_mask (B, N) bool;
     target (B,) int (training).
@@ -110,6 +112,9 @@ class TEN(nn.Module):
         self.node_kind = nn.Embedding(NODE_KINDS, d)
         self.node_position = nn.Sequential(nn.Linear(4, d), nn.GELU(), nn.Linear(d, d))
         self.node_norm = nn.LayerNorm(d)
+        if cfg.step_embedding:
+            self.node_step = nn.Embedding(cfg.max_steps, d)  # the decision a node was made at
+            self.node_age = nn.Embedding(cfg.max_steps, d)  # decisions since then (the current node: 0)
         self.uses_trajectories = cfg.trajectory_embedding or (cfg.trajectory_to_cell and cfg.metric_branch)
         if self.uses_trajectories:  # no unused parameters (DistributedDataParallel needs every one used)
             self.trajectory = TrajectoryEncoder(cfg.map_feature_dim, d, cfg.max_trajectory_points, cfg.heads)
@@ -154,6 +159,11 @@ class TEN(nn.Module):
         distance = torch.linalg.norm(position[..., :2], dim=-1, keepdim=True)
         geometry = torch.cat([position[..., :2] / 5.0, distance / 5.0, position[..., 2:3] / 10.0], dim=-1)
         x = self.node_visual(batch["node_features"]) + self.node_kind(batch["node_kind"]) + self.node_position(geometry)
+        if self.config.step_embedding:
+            last = self.config.max_steps - 1
+            step = batch["node_step"]
+            now = step.max(dim=1, keepdim=True).values  # the current node's: every other was made before
+            x = x + self.node_step(step.clamp(max=last)) + self.node_age((now - step).clamp(min=0, max=last))
         if edges is not None:
             x = x + edges  # v̂_node = v_node + e_τ
         return self.node_norm(x)

@@ -91,6 +91,17 @@ def build_state(
     }
 
 
+def node_steps(slot_ids: np.ndarray, node_kind: np.ndarray) -> np.ndarray:
+    """(N,) int64: the decision (0 = the episode's first) each slot's node was made at, read off the node
+    ids, which the topological map hands out in order: a visited node's is the decision taken on it
+    (visited ids sorted are the decisions' order); a ghost's, the decision that first proposed it (the
+    last visited node made before it). STOP's slot is 0."""
+    ids, kinds = np.asarray(slot_ids, np.int64), np.asarray(node_kind)
+    visited = np.sort(ids[(kinds == KIND_VISITED) | (kinds == KIND_CURRENT)])
+    steps = np.searchsorted(visited, ids, side="right") - 1
+    return np.where(kinds == KIND_STOP, 0, steps).astype(np.int64)
+
+
 def collate_states(states: list[dict[str, Any]], texts: list[str], tokens: list[np.ndarray]) -> dict[str, Any]:
     """Pad decisions to one batch of torch tensors (float32 features); ``target`` when the states have one."""
     b = len(states)
@@ -112,6 +123,7 @@ def collate_states(states: list[dict[str, Any]], texts: list[str], tokens: list[
         "bev_mask": torch.zeros((b, cells), dtype=torch.bool),
         "bev_crossing": torch.zeros((b, cells, n)),
         "candidate_mask": torch.zeros((b, n), dtype=torch.bool),
+        "node_step": torch.zeros((b, n), dtype=torch.long),
     }
     for i, s in enumerate(states):
         k = len(s["node_kind"])
@@ -127,6 +139,7 @@ def collate_states(states: list[dict[str, Any]], texts: list[str], tokens: list[
         out["bev_mask"][i] = torch.from_numpy(s["bev_mask"])
         out["bev_crossing"][i, :, :k] = torch.from_numpy(s["bev_crossing"])
         out["candidate_mask"][i, :k] = torch.from_numpy(s["candidate_mask"])
+        out["node_step"][i, :k] = torch.from_numpy(node_steps(s["slot_ids"], s["node_kind"]))
     width = max(1, max(int((np.asarray(t) > 0).sum()) for t in tokens))
     out["tokens"] = torch.from_numpy(np.stack([np.asarray(t, np.int64)[:width] for t in tokens]))
     out["texts"] = list(texts)

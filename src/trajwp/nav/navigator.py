@@ -68,6 +68,8 @@ class NavigatorActingConfig:
             rotate-then-forward).
         guidance: the TWP's TSDF guidance at inference.
         guidance_steps, guidance_end: override the TWP's guided steps (None: its config's).
+        guidance_step, guidance_substeps: override the gradient step of a guided denoising step and the
+            gradient steps it is split into (None: the TWP's; issue 26's ten small steps: 5.0 and 10).
         max_decisions: decisions before the navigator stops (ETPNav's 15).
         merge_radius: the topological map's merge radius, metres (ETPNav's 0.5).
         map_extent, map_cell: the world feature map's side and cell, metres.
@@ -84,6 +86,8 @@ class NavigatorActingConfig:
     guidance: bool = True
     guidance_steps: int | None = None
     guidance_end: str | None = None
+    guidance_step: float | None = None
+    guidance_substeps: int | None = None
     max_decisions: int = 15
     merge_radius: float = 0.5
     map_extent: float = 40.0
@@ -97,6 +101,13 @@ class NavigatorActingConfig:
         owner = type(self).__name__
         require(
             self.candidates in CANDIDATE_SOURCES, owner, "candidates", self.candidates, f"one of {CANDIDATE_SOURCES}"
+        )
+        require(
+            self.guidance_substeps is None or self.guidance_substeps >= 1,
+            owner,
+            "guidance_substeps",
+            self.guidance_substeps,
+            ">= 1 or None",
         )
         require(self.max_decisions >= 1, owner, "max_decisions", self.max_decisions, ">= 1")
         require(self.merge_radius > 0, owner, "merge_radius", self.merge_radius, "> 0 metres")
@@ -199,12 +210,13 @@ class Navigator:
         self.records: list[dict[str, Any]] = []
         self.teacher: Teacher | None = None
         # the TWP's guidance with this navigator's overrides, passed per call: a shared TWP stays as it is
-        guidance = twp.config.guidance
-        self.guidance = replace(
-            guidance,
-            steps=guidance.steps if cfg.guidance_steps is None else cfg.guidance_steps,
-            end=guidance.end if cfg.guidance_end is None else cfg.guidance_end,
-        )
+        overrides = {
+            "steps": cfg.guidance_steps,
+            "end": cfg.guidance_end,
+            "step": cfg.guidance_step,
+            "substeps": cfg.guidance_substeps,
+        }
+        self.guidance = replace(twp.config.guidance, **{k: v for k, v in overrides.items() if v is not None})
 
     # -- episode --------------------------------------------------------------------------------
 

@@ -131,18 +131,19 @@ def oracle_stop_choice(ten: Any):
 _BUNDLES: dict[tuple, Any] = {}
 
 
-def _navigator_bundle(
-    name: str, checkpoint: str, guidance_steps: int | None, guidance_end: str | None, max_decisions: int | None
-):
-    """The bundle of a navigator, loaded once per process and kept."""
+GUIDANCE_OVERRIDES = ("guidance_steps", "guidance_end", "guidance_step", "guidance_substeps")
+
+
+def _navigator_bundle(name: str, checkpoint: str, guidance: dict[str, Any], max_decisions: int | None):
+    """The bundle of a navigator, loaded once per process and kept; ``guidance`` sets the
+    :data:`GUIDANCE_OVERRIDES` fields of its acting config (None: the TWP's)."""
     from trajwp.nav.navigator_checkpoint import load_bundle
 
-    key = (name, str(checkpoint), guidance_steps, guidance_end, max_decisions)
+    key = (name, str(checkpoint), tuple(guidance.get(f) for f in GUIDANCE_OVERRIDES), max_decisions)
     if key not in _BUNDLES:
         bundle = load_bundle(checkpoint)
-        acting = replace(
-            bundle.agent_config, guidance_steps=guidance_steps, guidance_end=guidance_end, **NAVIGATOR_POLICIES[name]
-        )
+        overrides = {f: guidance.get(f) for f in GUIDANCE_OVERRIDES}
+        acting = replace(bundle.agent_config, **overrides, **NAVIGATOR_POLICIES[name])
         if max_decisions is not None:
             acting = replace(acting, max_decisions=max_decisions)
         ten = bundle.ten.config
@@ -167,16 +168,24 @@ def make_policy(
     teacher: bool = False,
     max_decisions: int | None = None,
     oracle_stop: bool = False,
+    guidance_step: float | None = None,
+    guidance_substeps: int | None = None,
     **kwargs: Any,
 ) -> NavPolicy:
     """A navigation policy by its ``--agent`` name: one of :data:`POLICIES`, or a navigator of
-    :data:`NAVIGATOR_POLICIES` loaded from the navigator run ``checkpoint`` (with the TWP's guided steps
-    and the decision cap overridden when given; with ``teacher``, choosing as its teacher does; with
+    :data:`NAVIGATOR_POLICIES` loaded from the navigator run ``checkpoint`` (with the TWP's guidance
+    (its guided steps, their end, gradient step and substeps) and the decision cap overridden when given; with ``teacher``, choosing as its teacher does; with
     ``oracle_stop``, stopping as its teacher does: :func:`oracle_stop_choice`)."""
     if name in NAVIGATOR_POLICIES:
         if checkpoint is None:
             raise TrajwpError(f"agent {name!r} needs --ckpt: a navigator run folder of 'trajwp train ten'")
-        bundle = _navigator_bundle(name, checkpoint, guidance_steps, guidance_end, max_decisions)
+        guidance = {
+            "guidance_steps": guidance_steps,
+            "guidance_end": guidance_end,
+            "guidance_step": guidance_step,
+            "guidance_substeps": guidance_substeps,
+        }
+        bundle = _navigator_bundle(name, checkpoint, guidance, max_decisions)
         if teacher:
             return bundle.navigator(teacher_choice, teacher_radius=bundle.teacher_radius, seed=seed)
         if oracle_stop:
