@@ -18,7 +18,9 @@ value read as JSON, else as a string): model changes measured on the same cache.
 ``--inputs`` takes the navigator's words or views away:
 - ``no-words``: every word reads as UNK;
 - ``no-views``: the node features are zeros;
-- ``geometry``: both.
+- ``geometry``: both;
+- ``no-concepts``: the view features' columns after F_env are zeros (a navigator run with
+  ``--view-features``: what the view encoder's concepts add).
 
 A navigator that reads its inputs does better with them than without on held-out episodes. One that
 fits its training episodes by heart does better on the training decisions only.
@@ -48,18 +50,22 @@ from trajwp.train.augmentation import paraphrased_pool
 from trajwp.train.decision_cache import load_cache
 from trajwp.train.navigator_training import NavigatorTrainConfig, _lr_factor, train_epoch
 
-INPUTS = ("all", "no-words", "no-views", "geometry")
+INPUTS = ("all", "no-words", "no-views", "geometry", "no-concepts")
 
 
-def cached_episodes(run: Path, inputs: str) -> list[tuple[int, list]]:
-    """(episode id, its decisions as (state, text, tokens)) of the run's expert cache, with ``inputs``;
-    each state carries its ``index`` in its episode."""
+def cached_episodes(run: Path, inputs: str, env_width: int) -> list[tuple[int, list]]:
+    """(episode id, its decisions as (state, text, tokens)) of the run's expert cache, with ``inputs``
+    (``env_width``: the node features' F_env columns, before the view features); each state carries its
+    ``index`` in its episode."""
     episodes: dict[int, list] = {}
     for state, text, tokens in load_cache([run / "cache" / "expert"]):
         if inputs in ("no-words", "geometry"):
             tokens = np.where(np.asarray(tokens) > 0, 1, 0)  # every word UNK, the length kept
         if inputs in ("no-views", "geometry"):
             state["node_features"] = np.zeros_like(state["node_features"])
+        if inputs == "no-concepts":
+            state["node_features"] = state["node_features"].copy()
+            state["node_features"][:, env_width:] = 0
         decisions = episodes.setdefault(state["episode_id"], [])
         decisions.append((state | {"index": len(decisions)}, text, tokens))
     return list(episodes.items())
@@ -126,7 +132,9 @@ def main() -> None:
         raise SystemExit(f"--paraphrases would give back the words that --inputs {args.inputs} takes away")
     saved = read_checkpoint_config(args.run)
     bundle = load_bundle(args.run)
-    episodes = cached_episodes(args.run, args.inputs)
+    if args.inputs == "no-concepts" and bundle.agent_config.view_features == "none":
+        raise SystemExit(f"--inputs no-concepts: {args.run} reads no view features")
+    episodes = cached_episodes(args.run, args.inputs, bundle.twp.config.encoder.hidden)
     if args.holdout_ids:
         first, _, last = args.holdout_ids.partition(":")
         held_ids = set(range(int(first), int(last) + 1))
