@@ -322,6 +322,8 @@ def test_train_ten_reads_the_view_encoder_and_refuses_another(small_dataset, tmp
     assert "view_features 'encoder' only" in capsys.readouterr().err
     assert main([*args, "--view-encoder", str(tmp_path / "twp")]) == 2
     assert "is a 'twp' checkpoint, expected 'view_encoder'" in capsys.readouterr().err
+    assert main([*args, "--view-encoder", "shipped:no_such_encoder"]) == 2
+    assert "no shipped 'no_such_encoder' checkpoint" in capsys.readouterr().err
     assert main([*args, "--view-encoder", str(tmp_path / "enc")]) == 0
     saved = json.loads((tmp_path / "r" / "config.json").read_text())
     assert saved["view_encoder"] == str(tmp_path / "enc") and saved["agent"]["view_features"] == "encoder"

@@ -114,8 +114,12 @@ def register_ten(commands: argparse._SubParsersAction) -> None:
         ),
     )
     ten.add_argument("--data", required=True, help="dataset folder (train and val_unseen splits)")
-    ten.add_argument("--twp", required=True, help="TWP run folder (frozen: features and candidates)")
-    ten.add_argument("--cwp", default=None, help="CWP run folder: train the node-centric 'cwp' agent's navigator")
+    ten.add_argument(
+        "--twp", required=True, help="TWP run folder, or shipped / shipped:NAME (frozen: features and candidates)"
+    )
+    ten.add_argument(
+        "--cwp", default=None, help="CWP run folder (or shipped:NAME): train the node-centric 'cwp' agent's navigator"
+    )
     ten.add_argument("--out", required=True, help="run folder")
     ten.add_argument("--config", default=None, help="YAML or JSON with 'model:', 'train:' and 'agent:' sections")
     ten.add_argument("--text", choices=("word", "minilm", "bert"), default=None, help="instruction encoder")
@@ -129,7 +133,9 @@ def register_ten(commands: argparse._SubParsersAction) -> None:
         "or the scene's own labels (labels: privileged, the diagnosis's upper bound)",
     )
     ten.add_argument(
-        "--view-encoder", default=None, help="run folder of 'trajwp train encoder' (--view-features encoder)"
+        "--view-encoder",
+        default=None,
+        help="run folder of 'trajwp train encoder', or shipped:view_encoder (--view-features encoder)",
     )
     ten.add_argument(
         "--episodes", type=int_at_least(1), default=None, help="train episodes the teacher walks (default all)"
@@ -158,6 +164,7 @@ def register_ten(commands: argparse._SubParsersAction) -> None:
 def cmd_train_ten(args: argparse.Namespace) -> int:
     from trajwp.config_fields import config_from_json, config_in_file
     from trajwp.models.navigator_config import TENConfig
+    from trajwp.models.shipped import resolve_checkpoint
     from trajwp.nav.navigator import NavigatorActingConfig
     from trajwp.train.navigator_training import NavigatorTrainConfig, train_navigator
     from trajwp.train.run_files import environment_count
@@ -197,12 +204,12 @@ def cmd_train_ten(args: argparse.Namespace) -> int:
     row = train_navigator(
         args.data,
         args.out,
-        args.twp,
+        resolve_checkpoint(args.twp),
         *configs,
-        args.cwp,
+        resolve_checkpoint(args.cwp),
         args.resume,
         advance,
-        args.view_encoder,
+        resolve_checkpoint(args.view_encoder),
     )
     bar.close()
     if environment_count("RANK", 0) == 0:  # under torchrun, one process reports
