@@ -17,6 +17,7 @@ from trajwp.models.checkpoint import load_checkpoint
 from trajwp.models.shipped import MODELS, SHIPPED_DIR, SHIPPED_DIR_VARIABLE
 from trajwp.pipeline.ship import ship_reproduction
 from trajwp.run_folder import file_digest
+from trajwp.sim.view_labels import CONCEPTS
 
 pytestmark = pytest.mark.slow
 
@@ -95,6 +96,13 @@ def test_the_repositorys_checkpoints_and_the_demo(tmp_path, capsys):
     for name in ("twp", "cwp_depth", "cwp_rgbd"):  # the predictors of benchmarks/large.sh, as trained
         assert file_digest(SHIPPED_DIR / "large" / name / "model.safetensors") == large[name]["float32_sha256"]
         assert load_checkpoint(SHIPPED_DIR / "large" / name)[0] == ("twp" if name == "twp" else "cwp")
+    encoder = json.loads((SHIPPED_DIR / "encoder" / "PROVENANCE.json").read_text())  # issue 24's view encoder
+    assert file_digest(SHIPPED_DIR / "encoder" / "model.safetensors") == encoder["float32_sha256"]
+    kind, model = load_checkpoint(SHIPPED_DIR / "encoder")
+    assert kind == "view_encoder" and model.config.concepts == len(CONCEPTS)  # today's concepts, in their order
+    held_out = json.loads((SHIPPED_DIR / "encoder" / "accuracy.json").read_text())
+    last = (SHIPPED_DIR / "encoder" / "log.csv").read_text().splitlines()[-1].split(",")
+    assert held_out["epoch"] == int(last[0]) and held_out["category_f1"] == pytest.approx(float(last[4]))
     out = tmp_path / "demo"
     argv = ["demo", "--out", str(out), "--episodes", "2", "--resolution", "32", "--workers", "1", "--json"]
     assert main(argv) == 0

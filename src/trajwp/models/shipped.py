@@ -6,6 +6,9 @@
 relative to themselves, ``../twp``, and carry their ``vocab.json``), its tables and figures
 (``tables/``), the train split's vocabulary (``vocab.json``) and ``PROVENANCE.json``: the preset, the
 seed, the commit, each stage's record and the sha256 of the full-precision weights they came from.
+Beside them: ``large/`` (the predictors at the paper's data scale, ``shipped:large/twp``) and
+``encoder/`` (the navigator's view encoder trained on the default benchmark's train scenes,
+``--view-encoder shipped:encoder``), each with its own ``PROVENANCE.json``.
 ``TRAJWP_SHIPPED_DIR`` points ``shipped`` at another folder of that layout (e.g. one ``trajwp ship``
 wrote from your own run: :mod:`trajwp.pipeline.ship`).
 """
