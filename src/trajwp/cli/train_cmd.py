@@ -135,7 +135,7 @@ def register_ten(commands: argparse._SubParsersAction) -> None:
     ten.add_argument(
         "--view-encoder",
         default=None,
-        help="run folder of 'trajwp train encoder', or shipped:view_encoder (--view-features encoder)",
+        help="run folder of 'trajwp train encoder', or shipped:encoder (--view-features encoder)",
     )
     ten.add_argument(
         "--episodes", type=int_at_least(1), default=None, help="train episodes the teacher walks (default all)"
