@@ -4,6 +4,7 @@ the checkpoints in the repository are what the README says they are."""
 
 from __future__ import annotations
 
+import csv
 import gzip
 import json
 
@@ -101,8 +102,11 @@ def test_the_repositorys_checkpoints_and_the_demo(tmp_path, capsys):
     kind, model = load_checkpoint(SHIPPED_DIR / "encoder")
     assert kind == "view_encoder" and model.config.concepts == len(CONCEPTS)  # today's concepts, in their order
     held_out = json.loads((SHIPPED_DIR / "encoder" / "accuracy.json").read_text())
-    last = (SHIPPED_DIR / "encoder" / "log.csv").read_text().splitlines()[-1].split(",")
-    assert held_out["epoch"] == int(last[0]) and held_out["category_f1"] == pytest.approx(float(last[4]))
+    with open(SHIPPED_DIR / "encoder" / "log.csv", newline="") as handle:
+        last = list(csv.DictReader(handle))[-1]
+    assert held_out["epoch"] == int(last["epoch"]) and held_out["category_f1"] == pytest.approx(
+        float(last["val_category_f1"])
+    )
     out = tmp_path / "demo"
     argv = ["demo", "--out", str(out), "--episodes", "2", "--resolution", "32", "--workers", "1", "--json"]
     assert main(argv) == 0

@@ -135,15 +135,14 @@ GUIDANCE_OVERRIDES = ("guidance_steps", "guidance_end", "guidance_step", "guidan
 
 
 def _navigator_bundle(name: str, checkpoint: str, guidance: dict[str, Any], max_decisions: int | None):
-    """The bundle of a navigator, loaded once per process and kept; ``guidance`` sets the
-    :data:`GUIDANCE_OVERRIDES` fields of its acting config (None: the TWP's)."""
+    """The bundle of a navigator, loaded once per process and kept; ``guidance`` holds a value (None: the
+    TWP's) for each of the :data:`GUIDANCE_OVERRIDES` fields of its acting config."""
     from trajwp.nav.navigator_checkpoint import load_bundle
 
-    key = (name, str(checkpoint), tuple(guidance.get(f) for f in GUIDANCE_OVERRIDES), max_decisions)
+    key = (name, str(checkpoint), tuple(guidance.items()), max_decisions)
     if key not in _BUNDLES:
         bundle = load_bundle(checkpoint)
-        overrides = {f: guidance.get(f) for f in GUIDANCE_OVERRIDES}
-        acting = replace(bundle.agent_config, **overrides, **NAVIGATOR_POLICIES[name])
+        acting = replace(bundle.agent_config, **guidance, **NAVIGATOR_POLICIES[name])
         if max_decisions is not None:
             acting = replace(acting, max_decisions=max_decisions)
         ten = bundle.ten.config
@@ -174,17 +173,14 @@ def make_policy(
 ) -> NavPolicy:
     """A navigation policy by its ``--agent`` name: one of :data:`POLICIES`, or a navigator of
     :data:`NAVIGATOR_POLICIES` loaded from the navigator run ``checkpoint`` (with the TWP's guidance
-    (its guided steps, their end, gradient step and substeps) and the decision cap overridden when given; with ``teacher``, choosing as its teacher does; with
-    ``oracle_stop``, stopping as its teacher does: :func:`oracle_stop_choice`)."""
+    (its guided steps, their end, gradient step and substeps) and the decision cap overridden when
+    given; with ``teacher``, choosing as its teacher does; with ``oracle_stop``, stopping as its
+    teacher does: :func:`oracle_stop_choice`)."""
     if name in NAVIGATOR_POLICIES:
         if checkpoint is None:
             raise TrajwpError(f"agent {name!r} needs --ckpt: a navigator run folder of 'trajwp train ten'")
-        guidance = {
-            "guidance_steps": guidance_steps,
-            "guidance_end": guidance_end,
-            "guidance_step": guidance_step,
-            "guidance_substeps": guidance_substeps,
-        }
+        given = (guidance_steps, guidance_end, guidance_step, guidance_substeps)
+        guidance = dict(zip(GUIDANCE_OVERRIDES, given, strict=True))
         bundle = _navigator_bundle(name, checkpoint, guidance, max_decisions)
         if teacher:
             return bundle.navigator(teacher_choice, teacher_radius=bundle.teacher_radius, seed=seed)
