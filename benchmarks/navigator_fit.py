@@ -40,11 +40,12 @@ import torch
 
 from trajwp.config_fields import config_from_json, config_to_json
 from trajwp.data.instruction_paraphrases import write_paraphrases
+from trajwp.errors import TrajwpError
 from trajwp.models.checkpoint import read_checkpoint_config
 from trajwp.models.factory import build_model
 from trajwp.models.navigator_config import TENConfig
 from trajwp.nav.nav_state import collate_states
-from trajwp.nav.navigator_checkpoint import load_bundle
+from trajwp.nav.navigator_checkpoint import load_bundle, sized_ten_config
 from trajwp.run_folder import file_digest
 from trajwp.train.augmentation import paraphrased_pool
 from trajwp.train.decision_cache import load_cache
@@ -148,7 +149,12 @@ def main() -> None:
     if not held:
         raise SystemExit(f"{args.run}: no cached episode among the held-out ids {args.holdout_ids}")
     ten_config = replace(bundle.ten.config, metric_branch=bundle.ten.config.metric_branch and not args.no_metric)
-    ten_config = changed_config(ten_config, args.model)
+    try:
+        ten_config = sized_ten_config(
+            changed_config(ten_config, args.model), bundle.twp, bundle.agent_config.semantic_width
+        )
+    except TrajwpError as error:
+        raise SystemExit(f"--model: {error}") from None
     model = build_model("ten", ten_config)
     run_train = saved.get("train", {})
     cfg = NavigatorTrainConfig(

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import csv
 import json
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -13,12 +14,16 @@ import torch
 import yaml
 
 from conftest import BOX_ROOM, POSITION, build_scene
+from navigator_states import random_states
 from tiny_configs import TINY_RUN, TINY_TWP
 from trajwp.cli.main import main
 from trajwp.errors import TrajwpError
 from trajwp.models.checkpoint import load_checkpoint, save_checkpoint
+from trajwp.models.navigator_config import TENConfig, TextConfig
+from trajwp.models.ten import TEN, sentence_concept_match
 from trajwp.models.twp import TWP
 from trajwp.models.view_encoder import ViewEncoder, ViewEncoderConfig
+from trajwp.nav.nav_state import collate_states
 from trajwp.nav.navigator import NavigatorActingConfig
 from trajwp.sim.config import CameraConfig
 from trajwp.sim.render import PanoramaRenderer
@@ -32,6 +37,7 @@ from trajwp.sim.view_labels import (
     dominant_rooms,
     mentioned_concepts,
     object_concepts,
+    sentence_mentions,
     view_labels,
 )
 from trajwp.train.encoder_training import concept_measures
@@ -119,6 +125,57 @@ def test_the_concepts_an_instruction_names_by_their_own_names():
     assert both == {"category:kitchen island", "room:kitchen"}
     with pytest.raises(TrajwpError, match="instruction_match"):
         NavigatorActingConfig(instruction_match=True)  # without view features
+
+
+def test_each_sentence_names_its_own_concepts_the_last_sentence_first():
+    text = "Walk past the red sofa. Then go into the kitchen! Stop by the bed."
+    rows = sentence_mentions(text, 4)
+    assert rows.shape == (4, len(CONCEPTS)) and not rows.flags.writeable
+    named = [{CONCEPTS[i] for i in np.flatnonzero(row)} for row in rows]
+    assert named == [{"category:bed"}, {"room:kitchen"}, {"category:sofa", "colour:red"}, set()]
+    assert np.array_equal(sentence_mentions(text, 1)[0], rows[0])  # the last sentence, however many are read
+    assert np.array_equal(rows.max(axis=0), mentioned_concepts(text))
+
+
+def test_sentence_match_is_each_sentences_mean_and_largest_concept_probability():
+    c = len(CONCEPTS)
+    features = torch.zeros((1, 2, 3 + c))  # 3 F_env columns, then the concepts
+    bed, sofa, red = (3 + CONCEPT_INDEX[name] for name in ("category:bed", "category:sofa", "colour:red"))
+    features[0, 0, bed] = 0.9  # node 0 sees a bed
+    features[0, 1, sofa], features[0, 1, red] = 0.8, 0.2  # node 1 a sofa, barely red
+    features[0, :, :3] = 7.0  # F_env is never read
+    match = sentence_concept_match(features, ["Pass the red sofa. Stop by the bed."], 3, offset=3)
+    # columns: mean of sentences 0 (bed), 1 (red, sofa), 2 (none); then their largest
+    expected = torch.tensor([[[0.9, 0.0, 0.0, 0.9, 0.0, 0.0], [0.0, 0.5, 0.0, 0.0, 0.8, 0.0]]])
+    torch.testing.assert_close(match, expected)
+
+
+def test_a_sentence_matching_navigator_reads_which_sentence_names_what_a_node_sees():
+    torch.manual_seed(0)
+    config = TENConfig(
+        text=TextConfig(vocab_size=50, layers=1),
+        hidden=32,
+        node_feature_dim=8 + len(CONCEPTS),
+        map_feature_dim=6,
+        layers=1,
+        metric_grid=5,
+        sentence_match=2,
+        concept_offset=8,
+    )
+    ten = TEN(config).eval()
+    states = random_states(2)
+    for state, _, _ in states:
+        state["node_features"] = np.concatenate(
+            [state["node_features"], np.zeros((len(state["node_kind"]), len(CONCEPTS)), np.float16)], axis=1
+        )
+        state["node_features"][1, 8 + CONCEPT_INDEX["category:bed"]] = 1.0
+    tokens = [k for _, _, k in states]
+    batch = collate_states([s for s, _, _ in states], ["Pass the sofa. Stop by the bed."] * 2, tokens)
+    swapped = collate_states([s for s, _, _ in states], ["Pass the bed. Stop by the sofa."] * 2, tokens)
+    # the same words, the same tokens: only the sentence that names the bed differs
+    assert not torch.allclose(ten(batch)["logits"], ten(swapped)["logits"], equal_nan=True)
+    with pytest.raises(TrajwpError, match="concept_offset"):
+        TEN(replace(config, concept_offset=9))  # the concepts would run past the node features
 
 
 def test_concept_measures_by_hand():
@@ -250,12 +307,13 @@ def test_view_file_of_other_settings_is_refused(small_dataset, tmp_path):
         build_view_samples(data, "val_unseen", tmp_path, replace(cfg, panoramas_per_scene=2))
 
 
-def _tiny_navigator_run(data, folder, agent: dict) -> list[str]:
+def _tiny_navigator_run(data, folder, agent: dict, model: dict | None = None) -> list[str]:
     """The arguments of a one-episode `train ten` into ``folder / "r"`` on a tiny TWP saved there, with
-    the acting settings ``agent``."""
+    the acting settings ``agent`` and the model settings ``model``."""
     save_checkpoint(folder / "twp", "twp", TWP(TINY_TWP))
     config = folder / "tiny.yaml"
-    config.write_text(yaml.safe_dump(TINY_RUN | {"agent": TINY_RUN["agent"] | agent}))
+    sections = {"agent": TINY_RUN["agent"] | agent, "model": TINY_RUN["model"] | (model or {})}
+    config.write_text(yaml.safe_dump(TINY_RUN | sections))
     args = ["train", "ten", "--data", str(data), "--twp", str(folder / "twp"), "--config", str(config)]
     args += ["--episodes", "1", "--epochs", "1", "--dagger-rounds", "0", "--val-episodes", "0"]
     return [*args, "--out", str(folder / "r")]
@@ -265,7 +323,7 @@ def _tiny_navigator_run(data, folder, agent: dict) -> list[str]:
 def test_navigator_node_features_carry_the_views_concepts(small_dataset, tmp_path):
     """With view_features "labels" the node features are F_env then the views' concepts: a visited
     node's concept columns are the mean of its 12 views' labels; the decision cache holds what the live
-    rollout's policy saw (the same logits)."""
+    rollout's policy saw (the same logits), its sentences matched against the concepts included."""
     from trajwp.nav.episode_runner import make_simulator, run_episode
     from trajwp.nav.nav_state import collate_states
     from trajwp.nav.navigator_checkpoint import load_bundle
@@ -273,10 +331,12 @@ def test_navigator_node_features_carry_the_views_concepts(small_dataset, tmp_pat
     from trajwp.train.decision_cache import _save_states, load_cache
 
     data, _ = small_dataset
-    args = _tiny_navigator_run(data, tmp_path, {"view_features": "labels", "instruction_match": True})
+    agent = {"view_features": "labels", "instruction_match": True}
+    args = _tiny_navigator_run(data, tmp_path, agent, {"sentence_match": 3})
     assert main(args) == 0
     bundle = load_bundle(tmp_path / "r")
     assert bundle.ten.config.node_feature_dim == TINY_TWP.encoder.hidden + 2 * len(CONCEPTS)
+    assert bundle.ten.config.concept_offset == TINY_TWP.encoder.hidden  # the concepts follow F_env
     episode = read_split(data / "val_unseen" / "val_unseen.json.gz").episodes[0]
     sim = make_simulator(resolve_scene(episode.scene_id, data, episode.episode_id), resolution=32)
     live: list[torch.Tensor] = []
@@ -315,6 +375,8 @@ def test_train_ten_reads_the_view_encoder_and_refuses_another(small_dataset, tmp
     save_checkpoint(tmp_path / "enc", "view_encoder", ViewEncoder(tiny))
     torch.manual_seed(1)
     save_checkpoint(tmp_path / "other", "view_encoder", ViewEncoder(tiny))
+    assert main(_tiny_navigator_run(data, tmp_path, {}, {"sentence_match": 2})) == 2
+    assert "sentence_match 2 matches sentences against view concepts" in capsys.readouterr().err
     args = _tiny_navigator_run(data, tmp_path, {})
     assert main([*args, "--view-features", "encoder"]) == 2
     assert "needs --view-encoder" in capsys.readouterr().err

@@ -68,6 +68,15 @@ class TENConfig:
             many decisions ago that was (DUET / ETPNav's step ids): the map's order, which tells how far
             along its instruction the agent is. Off in checkpoints saved before it existed.
         max_steps: decisions the step embeddings tell apart; later ones share the last (ETPNav's 15).
+        sentence_match: the instruction's last this many sentences, each matched against every node's
+            view concepts (0: off; needs view features). Per sentence, the mean and the largest of the
+            node's concept probabilities over the concepts the sentence names
+            (:func:`trajwp.sim.view_labels.sentence_mentions`), 2 x sentence_match numbers embedded and
+            added to the node's embedding: what a joint text-image model's similarity of each
+            sub-instruction to each view gives (the last sentence says where to stop). Paired with the
+            step embeddings, it tells the navigator which part of the instruction a node answers.
+        concept_offset: the node features' first concept column (the TWP's F_env width; set by
+            :func:`trajwp.nav.navigator_checkpoint.build_navigator` from the TWP).
         dropout: on the residual branches and in the text transformer (0 by default: torch's CPU dropout
             takes about 10 ms per (32, 122, 128) tensor here, half of a training step's time).
     """
@@ -87,6 +96,8 @@ class TENConfig:
     metric_branch: bool = True
     step_embedding: bool = False
     max_steps: int = 15
+    sentence_match: int = 0
+    concept_offset: int = 0
     dropout: float = 0.0
 
     def __post_init__(self) -> None:
@@ -99,6 +110,8 @@ class TENConfig:
         require(self.max_trajectory_points >= 1, owner, "max_trajectory_points", self.max_trajectory_points, ">= 1")
         require(self.graph_distance_scale > 0, owner, "graph_distance_scale", self.graph_distance_scale, "> 0")
         require(self.max_steps >= 1, owner, "max_steps", self.max_steps, ">= 1")
+        require(self.sentence_match >= 0, owner, "sentence_match", self.sentence_match, ">= 0 sentences")
+        require(self.concept_offset >= 0, owner, "concept_offset", self.concept_offset, ">= 0")
         require(0 <= self.dropout < 1, owner, "dropout", self.dropout, "in [0, 1)")
         for name in ("node_feature_dim", "map_feature_dim"):
             require(getattr(self, name) >= 1, owner, name, getattr(self, name), ">= 1")

@@ -29,13 +29,16 @@ y forward):
 
 from __future__ import annotations
 
+import numpy as np
 import torch
 import torch.nn.functional as F
 from torch import nn
 
+from trajwp.errors import require
 from trajwp.models.instruction_encoder import build_instruction_encoder
 from trajwp.models.navigator_config import TENConfig
 from trajwp.models.trajectory_encoding import TrajectoryEncoder, trajectory_to_cell
+from trajwp.sim.view_labels import CONCEPTS, sentence_mentions
 
 NODE_KINDS = 4  # STOP, visited, current, ghost
 
@@ -93,6 +96,18 @@ class CrossModalLayer(nn.Module):
         return self.norms[2](x + self.drop(self.ffn(x)))
 
 
+def sentence_concept_match(node_features: torch.Tensor, texts: list[str], sentences: int, offset: int) -> torch.Tensor:
+    """(B, N, 2 x sentences): for each of the instructions' last ``sentences`` sentences (the last first,
+    :func:`trajwp.sim.view_labels.sentence_mentions`), the mean and the largest of each node's concept
+    probabilities (``node_features`` (B, N, H) columns ``offset`` onwards, len(CONCEPTS) of them) over
+    the concepts the sentence names; zeros for a sentence that names none."""
+    concepts = node_features[..., offset : offset + len(CONCEPTS)]
+    named = torch.from_numpy(np.stack([sentence_mentions(text, sentences) for text in texts]))  # (B, S, C)
+    mean = torch.einsum("bnc,bsc->bns", concepts, named) / named.sum(dim=-1).clamp(min=1)[:, None, :]
+    largest = (concepts[:, :, None, :] * named[:, None]).amax(dim=-1)
+    return torch.cat([mean, largest], dim=-1)
+
+
 def _score_head(hidden: int) -> nn.Module:
     return nn.Sequential(nn.Linear(hidden, hidden), nn.GELU(), nn.LayerNorm(hidden), nn.Linear(hidden, 1))
 
@@ -115,6 +130,16 @@ class TEN(nn.Module):
         if cfg.step_embedding:
             self.node_step = nn.Embedding(cfg.max_steps, d)  # the decision a node was made at
             self.node_age = nn.Embedding(cfg.max_steps, d)  # decisions since then (the current node: 0)
+        if cfg.sentence_match:
+            require(
+                cfg.concept_offset + len(CONCEPTS) <= cfg.node_feature_dim,
+                "TENConfig",
+                "concept_offset",
+                cfg.concept_offset,
+                f"+ {len(CONCEPTS)} concepts within node_feature_dim {cfg.node_feature_dim} (sentence_match needs "
+                "view features)",
+            )
+            self.node_sentence = nn.Linear(2 * cfg.sentence_match, d)
         self.uses_trajectories = cfg.trajectory_embedding or (cfg.trajectory_to_cell and cfg.metric_branch)
         if self.uses_trajectories:  # no unused parameters (DistributedDataParallel needs every one used)
             self.trajectory = TrajectoryEncoder(cfg.map_feature_dim, d, cfg.max_trajectory_points, cfg.heads)
@@ -164,6 +189,11 @@ class TEN(nn.Module):
             step = batch["node_step"]
             now = step.max(dim=1, keepdim=True).values  # the current node's: every other was made before
             x = x + self.node_step(step.clamp(max=last)) + self.node_age((now - step).clamp(min=0, max=last))
+        if self.config.sentence_match:
+            match = sentence_concept_match(
+                batch["node_features"], batch["texts"], self.config.sentence_match, self.config.concept_offset
+            )
+            x = x + self.node_sentence(match)
         if edges is not None:
             x = x + edges  # v̂_node = v_node + e_τ
         return self.node_norm(x)

@@ -94,15 +94,30 @@ def build_navigator(
     twp = _predictor(twp_checkpoint, "twp", "--twp")
     if cwp_checkpoint is not None:
         _predictor(cwp_checkpoint, "cwp", "--cwp")
-    cfg = ten_config or TENConfig()
-    cfg = replace(
-        cfg,
+    cfg = sized_ten_config(ten_config or TENConfig(), twp, semantic_width)
+    cfg = replace(cfg, text=replace(cfg.text, vocab_size=vocab_size))
+    return build_model("ten", cfg), cfg
+
+
+def sized_ten_config(config: TENConfig, twp: Any, semantic_width: int) -> TENConfig:
+    """``config`` with the widths its TWP's features and the view features' ``semantic_width`` give
+    (the node features, the map's channels, the trajectories' points, the first concept column).
+
+    Raises:
+        TrajwpError: ``sentence_match`` without view features.
+    """
+    if config.sentence_match and not semantic_width:
+        raise TrajwpError(
+            f"model.sentence_match {config.sentence_match} matches sentences against view concepts: it needs "
+            "agent.view_features 'encoder' or 'labels'"
+        )
+    return replace(
+        config,
         node_feature_dim=twp.config.encoder.hidden + semantic_width,
+        concept_offset=twp.config.encoder.hidden if config.sentence_match else 0,
         map_feature_dim=twp.encoder.map_channels,
         max_trajectory_points=twp.config.horizon,
-        text=replace(cfg.text, vocab_size=vocab_size),
     )
-    return build_model("ten", cfg), cfg
 
 
 def save_navigator(
@@ -184,6 +199,7 @@ def load_bundle(
     widths = {
         "node_feature_dim": twp_model.config.encoder.hidden + acting.semantic_width,
         "map_feature_dim": twp_model.encoder.map_channels,
+        "concept_offset": twp_model.config.encoder.hidden if ten_cfg.sentence_match else 0,
     }
     for name, width in widths.items():
         if getattr(ten_cfg, name) != width:

@@ -11,6 +11,7 @@ single-label target :func:`dominant_rooms` gives.
 
 from __future__ import annotations
 
+import functools
 import re
 
 import numpy as np
@@ -130,3 +131,24 @@ def mentioned_concepts(instruction: str) -> np.ndarray:
             found[indices] = 1.0
             text = phrase.sub(lambda match: " " * len(match.group()), text)
     return found
+
+
+_SENTENCE_END = re.compile(r"[.!?]+")
+
+
+@functools.lru_cache(maxsize=65536)
+def _sentence_mentions(instruction: str, sentences: int) -> np.ndarray:
+    sentence_texts = [text for text in _SENTENCE_END.split(instruction) if text.strip()]
+    found = np.zeros((sentences, len(CONCEPTS)), np.float32)
+    for row, text in enumerate(reversed(sentence_texts[-sentences:])):
+        found[row] = mentioned_concepts(text)
+    found.flags.writeable = False
+    return found
+
+
+def sentence_mentions(instruction: str, sentences: int) -> np.ndarray:
+    """(sentences, len(CONCEPTS)) float32, read-only: the concepts each of the instruction's last
+    ``sentences`` sentences names (:func:`mentioned_concepts` of each), the last sentence (where the
+    instruction says where to stop) in row 0, the one before it in row 1; rows past the instruction's
+    first sentence are zeros. Sentences end at ".", "!" or "?"."""
+    return _sentence_mentions(instruction, sentences)

@@ -229,7 +229,7 @@ STAGES_FOLDER = "stages"  # OUT/stages/<stage>: the navigator at the end of each
 NEWER_TRAIN_FIELDS = {"paraphrases": 0, "feature_dropout": 0.0}
 RUNTIME_SETTINGS = ("train.workers", "train.threads", "train.device")  # where the run works, not what it trains
 # Fields build_navigator derives from the TWP and the train split (which the run's identity already pins).
-DERIVED_MODEL_FIELDS = ("node_feature_dim", "map_feature_dim", "max_trajectory_points")
+DERIVED_MODEL_FIELDS = ("node_feature_dim", "map_feature_dim", "max_trajectory_points", "concept_offset")
 
 
 def _resumed_settings(
