@@ -111,13 +111,17 @@ def sized_ten_config(config: TENConfig, twp: Any, semantic_width: int) -> TENCon
             f"model.sentence_match {config.sentence_match} matches sentences against view concepts: it needs "
             "agent.view_features 'encoder' or 'labels'"
         )
-    return replace(
-        config,
-        node_feature_dim=twp.config.encoder.hidden + semantic_width,
-        concept_offset=twp.config.encoder.hidden if config.sentence_match else 0,
-        map_feature_dim=twp.encoder.map_channels,
-        max_trajectory_points=twp.config.horizon,
-    )
+    widths = _feature_widths(twp, semantic_width, config.sentence_match)
+    return replace(config, **widths, max_trajectory_points=twp.config.horizon)
+
+
+def _feature_widths(twp: Any, semantic_width: int, sentence_match: int) -> dict[str, int]:
+    """The TENConfig widths that the TWP's features and the view features' ``semantic_width`` fix."""
+    return {
+        "node_feature_dim": twp.config.encoder.hidden + semantic_width,
+        "map_feature_dim": twp.encoder.map_channels,
+        "concept_offset": twp.config.encoder.hidden if sentence_match else 0,
+    }
 
 
 def save_navigator(
@@ -196,11 +200,7 @@ def load_bundle(
         with config_in_file(config_path):
             saved_agent = config_from_json(NavigatorActingConfig, data["agent"], "agent")
     acting = agent_config or saved_agent or NavigatorActingConfig()
-    widths = {
-        "node_feature_dim": twp_model.config.encoder.hidden + acting.semantic_width,
-        "map_feature_dim": twp_model.encoder.map_channels,
-        "concept_offset": twp_model.config.encoder.hidden if ten_cfg.sentence_match else 0,
-    }
+    widths = _feature_widths(twp_model, acting.semantic_width, ten_cfg.sentence_match)
     for name, width in widths.items():
         if getattr(ten_cfg, name) != width:
             raise TrajwpError(

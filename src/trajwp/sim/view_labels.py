@@ -136,19 +136,15 @@ def mentioned_concepts(instruction: str) -> np.ndarray:
 _SENTENCE_END = re.compile(r"[.!?]+")
 
 
-@functools.lru_cache(maxsize=65536)
-def _sentence_mentions(instruction: str, sentences: int) -> np.ndarray:
+@functools.lru_cache(maxsize=65536)  # the navigator asks again for every batch the instruction is in
+def sentence_mentions(instruction: str, sentences: int) -> np.ndarray:
+    """(sentences, len(CONCEPTS)) float32, read-only: the concepts each of the instruction's last
+    ``sentences`` sentences names (:func:`mentioned_concepts` of each), the last sentence (where the
+    instruction says where to stop) in row 0, the one before it in row 1; rows past the instruction's
+    first sentence are zeros. Sentences end at ".", "!" or "?"."""
     sentence_texts = [text for text in _SENTENCE_END.split(instruction) if text.strip()]
     found = np.zeros((sentences, len(CONCEPTS)), np.float32)
     for row, text in enumerate(reversed(sentence_texts[-sentences:])):
         found[row] = mentioned_concepts(text)
     found.flags.writeable = False
     return found
-
-
-def sentence_mentions(instruction: str, sentences: int) -> np.ndarray:
-    """(sentences, len(CONCEPTS)) float32, read-only: the concepts each of the instruction's last
-    ``sentences`` sentences names (:func:`mentioned_concepts` of each), the last sentence (where the
-    instruction says where to stop) in row 0, the one before it in row 1; rows past the instruction's
-    first sentence are zeros. Sentences end at ".", "!" or "?"."""
-    return _sentence_mentions(instruction, sentences)
