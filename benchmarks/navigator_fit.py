@@ -2,15 +2,19 @@
 
     python benchmarks/navigator_fit.py --run RUN [--data DATA] [--holdout 100 | --holdout-ids FIRST:LAST]
         [--epochs 8] [--inputs all]
-        [--train-episodes N] [--paraphrases 0] [--feature-dropout 0] [--no-metric] [--threads 1] [--json]
-        [--model FIELD=VALUE ...]
+        [--train-episodes N] [--paraphrases 0] [--feature-dropout 0] [--soft-targets 0] [--no-metric]
+        [--threads 1] [--json] [--model FIELD=VALUE ...]
 
 Reads the teacher's decisions cached by a ``trajwp train ten`` run (``RUN/cache/expert``) and keeps its
 last ``--holdout`` episodes out. It then trains a fresh TEN of the run's model settings on the others
 (or on the first ``--train-episodes`` of them: the decision-level learning curve),
 with the run's batch size and learning rate. After every epoch it prints the decision accuracy (the
 teacher's slot chosen) on the training decisions and on the held-out episodes' decisions, and on
-their first decisions alone.
+their first decisions alone. Where the cache holds the teacher's goal distances (caches recorded since
+they were kept), it also prints the held-out regret (how much farther from the goal, in geodesic
+metres, the chosen slot is than the teacher's, on average) and the share of held-out decisions whose
+chosen slot is within 0.5 m of the teacher's: a choice that is not the teacher's slot can be as good.
+``--soft-targets T`` trains toward the teacher's soft targets at T metres (``train.soft_targets``).
 
 ``--model`` changes a field of the run's TEN config (``step_embedding=true``, ``text.kind=minilm``; the
 value read as JSON, else as a string): model changes measured on the same cache.
@@ -44,7 +48,7 @@ from trajwp.errors import TrajwpError
 from trajwp.models.checkpoint import read_checkpoint_config
 from trajwp.models.factory import build_model
 from trajwp.models.navigator_config import TENConfig
-from trajwp.nav.nav_state import collate_states
+from trajwp.nav.nav_state import KIND_GHOST, STOP_SLOT, collate_states
 from trajwp.nav.navigator_checkpoint import load_bundle, sized_ten_config
 from trajwp.run_folder import file_digest
 from trajwp.train.augmentation import paraphrased_pool
@@ -91,18 +95,49 @@ def changed_config(config: TENConfig, changes: list[str]) -> TENConfig:
     return config_from_json(TENConfig, fields, "--model")
 
 
-def accuracy(model: torch.nn.Module, items: list, first_only: bool = False) -> float:
-    """The share of ``items`` (or of their first decisions) where the model picks the teacher's slot."""
+def decision_scores(model: torch.nn.Module, items: list, first_only: bool = False) -> dict[str, float]:
+    """Over ``items`` (or their first decisions): ``accuracy``, the share where the model picks the
+    teacher's slot; with the teacher's goal distances, ``regret`` (metres, the mean over the choices the
+    goal can be reached from) and ``within_half_metre``, the share whose choice is at most 0.5 m farther."""
     items = [x for x in items if x[0]["index"] == 0] if first_only else items
     model.eval()
-    right = 0
+    right, extra, near, reachable = 0, 0.0, 0, 0
     with torch.no_grad():
         for start in range(0, len(items), 64):
             chunk = items[start : start + 64]
             batch = collate_states([s for s, _, _ in chunk], [t for _, t, _ in chunk], [k for _, _, k in chunk])
-            right += int((model(batch)["logits"].argmax(dim=1) == batch["target"]).sum())
+            chosen = model(batch)["logits"].argmax(dim=1)
+            right += int((chosen == batch["target"]).sum())
+            if "goal_distance" in batch:
+                distance = batch["goal_distance"]
+                more = distance.gather(1, chosen[:, None]) - distance.gather(1, batch["target"][:, None])
+                finite = torch.isfinite(more)
+                extra += float(more[finite].sum())
+                reachable += int(finite.sum())
+                near += int((more <= 0.5).sum())
     model.train()
-    return right / max(1, len(items))
+    scores = {"accuracy": right / max(1, len(items))}
+    if reachable:
+        scores |= {"regret": extra / reachable, "within_half_metre": near / max(1, len(items))}
+    return scores
+
+
+def teacher_margins(items: list, within: tuple[float, ...] = (0.25, 0.5, 1.0)) -> dict[str, float]:
+    """How often the teacher's label is a near tie: over the decisions where it moves, the share whose
+    second-nearest reachable ghost is at most each of ``within`` metres farther from the goal than its
+    nearest (empty without the teacher's goal distances)."""
+    gaps = []
+    for state, _, _ in items:
+        if "goal_distance" not in state or state["target"] == STOP_SLOT:
+            continue
+        ghosts = np.sort(state["goal_distance"][state["node_kind"] == KIND_GHOST])
+        ghosts = ghosts[np.isfinite(ghosts)]
+        gaps.append(ghosts[1] - ghosts[0] if len(ghosts) > 1 else np.inf)
+    if not gaps:
+        return {}
+    return {"moving_decisions": len(gaps)} | {
+        f"second_within_{m}m": float(np.mean(np.array(gaps) <= m)) for m in within
+    }
 
 
 def main() -> None:
@@ -121,6 +156,7 @@ def main() -> None:
     parser.add_argument("--inputs", choices=INPUTS, default="all")
     parser.add_argument("--paraphrases", type=int, default=0, help="the generator's instructions more per episode")
     parser.add_argument("--feature-dropout", type=float, default=0.0)
+    parser.add_argument("--soft-targets", type=float, default=0.0, help="metres (train.soft_targets; 0: off)")
     parser.add_argument("--no-metric", action="store_true", help="the topological branch alone (faster)")
     parser.add_argument("--threads", type=int, default=1)
     parser.add_argument("--seed", type=int, default=0)
@@ -136,6 +172,8 @@ def main() -> None:
     if args.inputs == "no-concepts" and bundle.agent_config.view_features == "none":
         raise SystemExit(f"--inputs no-concepts: {args.run} reads no view features")
     episodes = cached_episodes(args.run, args.inputs, bundle.twp.config.encoder.hidden)
+    if args.soft_targets and any("goal_distance" not in x[0] for _, decisions in episodes for x in decisions):
+        raise SystemExit(f"--soft-targets: {args.run}'s cache was recorded without the teacher's goal distances")
     if args.holdout_ids:
         first, _, last = args.holdout_ids.partition(":")
         held_ids = set(range(int(first), int(last) + 1))
@@ -148,6 +186,9 @@ def main() -> None:
     held = [x for episode_id, decisions in episodes if episode_id in held_ids for x in decisions]
     if not held:
         raise SystemExit(f"{args.run}: no cached episode among the held-out ids {args.holdout_ids}")
+    margins = {k: round(v, 3) for k, v in teacher_margins(train + held).items()}
+    if margins and not args.json:
+        print(json.dumps({"teacher_margins": margins}), flush=True)
     ten_config = replace(bundle.ten.config, metric_branch=bundle.ten.config.metric_branch and not args.no_metric)
     try:
         ten_config = sized_ten_config(
@@ -162,6 +203,7 @@ def main() -> None:
         lr=float(run_train.get("lr", 5e-4)),
         weight_decay=float(run_train.get("weight_decay", 1e-2)),
         feature_dropout=args.feature_dropout,
+        soft_targets=args.soft_targets,
         threads=args.threads,
     )
     paraphrases = {}
@@ -180,19 +222,22 @@ def main() -> None:
         rng = random.Random(epoch)
         pool = paraphrased_pool(train, paraphrases, bundle.vocab, bundle.agent_config, rng, encoded)
         losses = train_epoch(model, optimiser, schedule, pool, cfg, args.seed + epoch)
+        held_out = decision_scores(model, held)
         row = {
             "epoch": epoch + 1,
             "loss": round(losses["loss"], 4),
-            "train_accuracy": round(accuracy(model, train[:1500]), 3),
-            "held_out_accuracy": round(accuracy(model, held), 3),
-            "held_out_first_decision": round(accuracy(model, held, first_only=True), 3),
+            "train_accuracy": round(decision_scores(model, train[:1500])["accuracy"], 3),
+            "held_out_accuracy": round(held_out.pop("accuracy"), 3),
+            "held_out_first_decision": round(decision_scores(model, held, first_only=True)["accuracy"], 3),
+            **{f"held_out_{k}": round(v, 3) for k, v in held_out.items()},
             "seconds": round(time.perf_counter() - started, 1),
         }
         rows.append(row)
         if not args.json:
             print(json.dumps(row), flush=True)
     if args.json:
-        print(json.dumps({"inputs": args.inputs, "train": len(train), "held_out": len(held), "epochs": rows}))
+        summary = {"inputs": args.inputs, "train": len(train), "held_out": len(held), "epochs": rows}
+        print(json.dumps(summary | ({"teacher_margins": margins} if margins else {})))
 
 
 if __name__ == "__main__":

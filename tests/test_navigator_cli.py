@@ -221,6 +221,35 @@ def test_navigator_bad_inputs_get_one_line_and_exit_2(navigator_run, tmp_path, c
     assert "does not exist" in capsys.readouterr().err
 
 
+@pytest.mark.slow
+def test_the_cache_keeps_the_teachers_goal_distances_and_soft_targets_need_them(navigator_run, tmp_path, capsys):
+    _, root, args = navigator_run
+    files = sorted((root / "run" / "cache" / "expert").glob("*.pt"))
+    states = [s for f in files for s in torch.load(f, weights_only=False)["states"]]
+    for state in states:  # the label is the distances' choice: STOP within 1.5 m, else the nearest ghost
+        distance = state["goal_distance"]
+        ghosts = np.where(state["node_kind"] == 3, distance, np.inf)
+        nearest = 0 if distance[0] <= 1.5 else int(np.argmin(ghosts))
+        assert state["target"] == nearest
+        assert np.isinf(distance[~state["candidate_mask"]]).all()  # the visited nodes are no candidates
+        assert np.isfinite(distance[0]) and (distance[state["candidate_mask"]] >= 0).all()  # inf: unreachable
+    config = tmp_path / "soft.yaml"
+    config.write_text(yaml.safe_dump(TINY_RUN | {"train": TINY_RUN["train"] | {"soft_targets": 0.5}}))
+    soft = [*args[: args.index("--config")], "--config", str(config), *args[args.index("--config") + 2 :]]
+    for name, strip in (("soft", False), ("old", True)):
+        cache = tmp_path / name / "cache" / "expert"
+        cache.mkdir(parents=True)
+        for file in files:
+            data = torch.load(file, weights_only=False)
+            if strip:
+                data["states"] = [{k: v for k, v in s.items() if k != "goal_distance"} for s in data["states"]]
+            torch.save(data, cache / file.name)
+    assert main([*soft, "--out", str(tmp_path / "soft")]) == 0
+    assert main([*soft, "--out", str(tmp_path / "old")]) == 2
+    err = capsys.readouterr().err
+    assert f"{tmp_path / 'old' / 'cache' / 'expert' / files[0].name}: train.soft_targets" in err, err
+
+
 def test_an_empty_instruction_is_an_error_naming_the_episode(small_dataset):
     from dataclasses import replace
 

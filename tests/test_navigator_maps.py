@@ -216,6 +216,13 @@ def test_teacher_stops_near_the_goal_and_otherwise_picks_the_geodesically_closes
     assert state["slot_ids"][slot] == min(ghosts, key=ghosts.get) == round_the_end
     assert ghosts[across_the_wall] > ghosts[round_the_end] + 1.0
     assert teacher.choose(state, topo, np.array([-1.0, 0.0, 1.5])) == 0  # within 1.5 m of the goal: STOP
+    # every slot's distance: STOP's the agent's own, the visited node's none (not a candidate)
+    distances = teacher.goal_distances(state, topo, np.array([1.5, 0.0, -2.0]))
+    assert distances.shape == (len(state["node_kind"]),)
+    assert distances[0] == pytest.approx(teacher.distance_to_goal(start, 0.0))
+    assert distances[1] == np.inf
+    assert [distances[s] for s in (2, 3)] == pytest.approx([ghosts[int(n)] for n in state["slot_ids"][2:]])
+    assert teacher.choose_from(state, distances) == slot
 
 
 def test_teacher_forcing_probability_decays_as_etpnav():

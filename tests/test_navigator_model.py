@@ -21,7 +21,7 @@ from trajwp.geometry.polyline import resample_polyline
 from trajwp.models.checkpoint import load_checkpoint, save_checkpoint
 from trajwp.models.instruction_encoder import PretrainedTextEncoder, WordTransformerEncoder
 from trajwp.models.navigator_config import TENConfig, TextConfig
-from trajwp.models.ten import TEN, GraphAwareSelfAttention
+from trajwp.models.ten import TEN, GraphAwareSelfAttention, navigation_loss, soft_teacher_targets
 from trajwp.models.trajectory_encoding import TrajectoryEncoder
 from trajwp.models.twp import TWP
 from trajwp.nav.navigator import Navigator, navigator_policy
@@ -116,6 +116,31 @@ def test_step_embeddings_read_the_order_of_the_map_and_only_when_on():
     late = dict(batch, node_step=batch["node_step"] + 40)
     later = dict(batch, node_step=batch["node_step"] + 80)
     torch.testing.assert_close(stepped(late)["logits"], stepped(later)["logits"])
+
+
+def test_soft_targets_share_the_teachers_label_among_ghosts_as_near_the_goal():
+    inf = math.inf
+    # slots: STOP, a visited node, three ghosts at 4.0, 4.5 and 6.0 m from the goal; the second row stops
+    distance = torch.tensor([[5.0, inf, 4.0, 4.5, 6.0], [1.0, inf, 0.5, 2.0, 3.0]])
+    target = torch.tensor([2, 0])
+    weights = soft_teacher_targets(target, distance, temperature=0.5)
+    by_hand = np.exp([0.0, -1.0, -4.0]) / np.exp([0.0, -1.0, -4.0]).sum()
+    np.testing.assert_allclose(weights[0].numpy(), [0, 0, *by_hand], rtol=1e-6)
+    np.testing.assert_array_equal(weights[1].numpy(), [1, 0, 0, 0, 0])  # the teacher stops: STOP alone
+    # a cold temperature is the teacher's slot: the loss becomes the cross-entropy to it
+    logits = torch.tensor([[0.3, -inf, 1.0, 0.2, -0.5], [0.9, -inf, 0.1, 0.0, -0.2]])
+    cold = navigation_loss({"logits": logits}, target, distance, soft_targets=1e-3)
+    hard = navigation_loss({"logits": logits}, target, distance)
+    assert cold["loss"].item() == pytest.approx(hard["loss"].item(), rel=1e-5)
+    scores = logits.clone().requires_grad_(True)
+    navigation_loss({"logits": scores}, target, distance, soft_targets=0.5)["loss"].backward()
+    assert torch.isfinite(scores.grad).all() and (scores.grad[:, 1] == 0).all()  # none to the non-candidate
+    # regret: the chosen slots (2 and STOP) against the teacher's (2 and STOP): none
+    assert hard["regret"].item() == 0.0
+    wrong = navigation_loss({"logits": logits.flip(0)}, target, distance)  # chooses STOP (5.0 m), then ghost 2
+    assert wrong["regret"].item() == pytest.approx(((5.0 - 4.0) + (0.5 - 1.0)) / 2)
+    with pytest.raises(TrajwpError, match="goal_distance"):
+        navigation_loss({"logits": logits}, target, None, soft_targets=0.5)
 
 
 def test_navigator_checkpoint_round_trip(tmp_path):

@@ -24,7 +24,8 @@ y forward):
     :func:`trajwp.nav.nav_state.node_steps`); graph_distance (B, N, N) m; traj_features (B, N, P, C);
     traj_points (B, N, P, 2); traj_mask (B, N, P) bool; bev_features (B, G², C); bev_mask (B, G²) bool;
     bev_crossing (B, G², N) points of each node's trajectory per cell; candidate_mask (B, N) bool;
-    target (B,) int (training).
+    target (B,) int and goal_distance (B, N) geodesic metres to the goal (training:
+    :meth:`trajwp.nav.teacher.Teacher.goal_distances`).
 """
 
 from __future__ import annotations
@@ -34,7 +35,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from trajwp.errors import require
+from trajwp.errors import TrajwpError, require
 from trajwp.models.instruction_encoder import build_instruction_encoder
 from trajwp.models.navigator_config import TENConfig
 from trajwp.models.trajectory_encoding import TrajectoryEncoder, trajectory_to_cell
@@ -253,11 +254,52 @@ class TEN(nn.Module):
 
     def loss(self, batch: dict) -> dict[str, torch.Tensor]:
         """:func:`navigation_loss` of this batch's forward."""
-        return navigation_loss(self.forward(batch), batch["target"])
+        return navigation_loss(self.forward(batch), batch["target"], batch.get("goal_distance"))
 
 
-def navigation_loss(out: dict[str, torch.Tensor], target: torch.Tensor) -> dict[str, torch.Tensor]:
-    """Cross-entropy of the fused logits (B, N) to the teacher's slots ``target`` (B,), and the accuracy."""
-    loss = F.cross_entropy(out["logits"], target)
-    accuracy = (out["logits"].argmax(dim=1) == target).float().mean()
-    return {"loss": loss, "accuracy": accuracy.detach()}
+def soft_teacher_targets(target: torch.Tensor, goal_distance: torch.Tensor, temperature: float) -> torch.Tensor:
+    """(B, N) target distributions that share the teacher's choice among the ghosts about as close to
+    the goal: where the teacher moves, softmax(-(d - d_min) / temperature) over the ghosts' geodesic
+    distances ``goal_distance`` (B, N) metres (STOP, the visited nodes and padding get 0); where it
+    stops, all mass on STOP. ``temperature`` metres, > 0; its limit 0 is the teacher's slot alone."""
+    moving = target != 0  # slot 0 is STOP (the batch layout of the module docstring)
+    ghosts = torch.isfinite(goal_distance)
+    ghosts[:, 0] = False
+    d = goal_distance.masked_fill(~ghosts, torch.inf)
+    nearest = d.min(dim=1, keepdim=True).values
+    scores = (-(d - nearest) / temperature).masked_fill(~ghosts, float("-inf"))
+    soft = torch.softmax(scores.masked_fill(~moving[:, None], 0.0), dim=1)
+    hard = F.one_hot(target, goal_distance.shape[1]).to(soft.dtype)
+    return torch.where(moving[:, None], soft, hard)
+
+
+def navigation_loss(
+    out: dict[str, torch.Tensor],
+    target: torch.Tensor,
+    goal_distance: torch.Tensor | None = None,
+    soft_targets: float = 0.0,
+) -> dict[str, torch.Tensor]:
+    """Cross-entropy of the fused logits (B, N) to the teacher: to its slots ``target`` (B,), or with
+    ``soft_targets`` > 0 (metres) to :func:`soft_teacher_targets` of ``goal_distance`` (B, N). Also
+    the accuracy (the teacher's slot chosen) and, with ``goal_distance``, the regret: the mean of how
+    much farther (geodesic metres) from the goal the chosen slot is than the teacher's (0 where they
+    agree; below 0 where STOP, the agent's own distance, is nearer than the teacher's slot), over the
+    decisions whose chosen ghost the goal can be reached from (an unreachable one's distance is +inf)."""
+    logits = out["logits"]
+    if soft_targets > 0:
+        if goal_distance is None:
+            raise TrajwpError("soft_targets needs the decisions' goal_distance (a cache recorded with it)")
+        weights = soft_teacher_targets(target, goal_distance, soft_targets)
+        log_p = torch.log_softmax(logits, dim=1)
+        loss = -torch.where(weights > 0, weights * log_p, torch.zeros_like(log_p)).sum(dim=1).mean()
+    else:
+        loss = F.cross_entropy(logits, target)
+    chosen = logits.argmax(dim=1)
+    accuracy = (chosen == target).float().mean()
+    losses = {"loss": loss, "accuracy": accuracy.detach()}
+    if goal_distance is not None:
+        picked = goal_distance.gather(1, chosen[:, None]).squeeze(1)
+        best = goal_distance.gather(1, target[:, None]).squeeze(1)
+        reachable = torch.isfinite(picked)
+        losses["regret"] = (picked - best)[reachable].mean().detach() if reachable.any() else torch.tensor(0.0)
+    return losses

@@ -103,7 +103,8 @@ def node_steps(slot_ids: np.ndarray, node_kind: np.ndarray) -> np.ndarray:
 
 
 def collate_states(states: list[dict[str, Any]], texts: list[str], tokens: list[np.ndarray]) -> dict[str, Any]:
-    """Pad decisions to one batch of torch tensors (float32 features); ``target`` when the states have one."""
+    """Pad decisions to one batch of torch tensors (float32 features); ``target`` when the states have one,
+    and ``goal_distance`` (B, N) metres (+inf where padded) when they have theirs."""
     b = len(states)
     n = max(len(s["node_kind"]) for s in states)
     p = states[0]["traj_mask"].shape[1]
@@ -145,4 +146,8 @@ def collate_states(states: list[dict[str, Any]], texts: list[str], tokens: list[
     out["texts"] = list(texts)
     if all("target" in s for s in states):
         out["target"] = torch.tensor([int(s["target"]) for s in states], dtype=torch.long)
+    if all("goal_distance" in s for s in states):
+        out["goal_distance"] = torch.full((b, n), torch.inf)
+        for i, s in enumerate(states):
+            out["goal_distance"][i, : len(s["node_kind"])] = torch.from_numpy(s["goal_distance"])
     return out

@@ -174,7 +174,8 @@ class Navigator:
         cwp: the node-centric predictor (``config.candidates == "cwp"``).
         map_grid, map_grid_cell, max_points: the navigator's metric grid and trajectory length.
         record: keep every state (with the teacher's label when ``teacher_radius`` is set) in ``records``.
-        teacher_radius: the teacher's STOP radius, metres; with it, a teacher labels every state (``target``).
+        teacher_radius: the teacher's STOP radius, metres; with it, a teacher labels every state
+            (``target``, and each slot's geodesic ``goal_distance``: :meth:`Teacher.goal_distances`).
         seed: the diffusion noise.
         view_encoder: the :class:`trajwp.models.view_encoder.ViewEncoder` (``view_features = "encoder"``).
     """
@@ -340,7 +341,9 @@ class Navigator:
             candidates_world.append(world.round(3).tolist())
         state = build_state(self.topo, self.metric, xz, heading, self.map_grid, self.map_grid_cell, self.max_points)
         if self.teacher is not None:
-            state["target"] = self.teacher.choose(state, self.topo, self._position)
+            distances = self.teacher.goal_distances(state, self.topo, self._position)
+            state["target"] = self.teacher.choose_from(state, distances)
+            state["goal_distance"] = distances.astype(np.float32)
         slot = int(self.policy(state, self.instruction, self.tokens))
         if self.record:
             self.records.append(state)

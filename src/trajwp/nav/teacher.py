@@ -48,17 +48,25 @@ class Teacher:
         point = self.pathfinder.snap_point([float(xz[0]), floor_y, float(xz[1])])
         return float(self.pathfinder.geodesic_distance(point, self.goal))
 
+    def goal_distances(self, state: dict[str, Any], topo: TopologicalMap, agent_position: np.ndarray) -> np.ndarray:
+        """(N,) float64 metres: each slot's geodesic distance to the goal, STOP's the agent's own; +inf for
+        the visited nodes, which are not candidates."""
+        out = np.full(len(state["node_kind"]), np.inf, np.float64)
+        out[STOP_SLOT] = self.distance_to_goal(np.asarray(agent_position)[[0, 2]], float(agent_position[1]))
+        for slot, (kind, node_id) in enumerate(zip(state["node_kind"], state["slot_ids"], strict=True)):
+            if kind == KIND_GHOST:
+                ghost = topo.ghosts[int(node_id)]
+                out[slot] = self.distance_to_goal(ghost.position, ghost.height)
+        return out
+
+    def choose_from(self, state: dict[str, Any], distances: np.ndarray) -> int:
+        """The teacher's slot given :meth:`goal_distances`: STOP within ``stop_radius`` of the goal (or with
+        no ghost), else the ghost closest to it (the first of equals)."""
+        if distances[STOP_SLOT] <= self.stop_radius:
+            return STOP_SLOT
+        ghosts = np.where(np.asarray(state["node_kind"]) == KIND_GHOST, distances, np.inf)
+        return int(np.argmin(ghosts)) if np.isfinite(ghosts).any() else STOP_SLOT
+
     def choose(self, state: dict[str, Any], topo: TopologicalMap, agent_position: np.ndarray) -> int:
         """The teacher's slot: STOP (0) or the ghost closest to the goal."""
-        y = float(agent_position[1])
-        if self.distance_to_goal(np.asarray(agent_position)[[0, 2]], y) <= self.stop_radius:
-            return STOP_SLOT
-        best, best_distance = STOP_SLOT, math.inf
-        for slot, (kind, node_id) in enumerate(zip(state["node_kind"], state["slot_ids"], strict=True)):
-            if kind != KIND_GHOST:
-                continue
-            ghost = topo.ghosts[int(node_id)]
-            distance = self.distance_to_goal(ghost.position, ghost.height)
-            if distance < best_distance:
-                best, best_distance = slot, distance
-        return best
+        return self.choose_from(state, self.goal_distances(state, topo, agent_position))

@@ -102,6 +102,9 @@ class NavigatorTrainConfig:
             (:mod:`trajwp.train.augmentation`; 0: its own only).
         feature_dropout: the share of visual feature channels zeroed per training decision (EnvDrop's
             environmental dropout, :func:`trajwp.train.augmentation.drop_feature_channels`; 0: none).
+        soft_targets: metres; > 0 trains toward :func:`trajwp.models.ten.soft_teacher_targets` at
+            this temperature, which shares the teacher's label among the ghosts about as near the goal
+            (the caches must hold each decision's ``goal_distance``); 0: the teacher's slot (ETPNav's).
         val_episodes: val_unseen episodes navigated for SR / SPL (0: none).
         val_every: validate after every this many epochs of a stage, and after each stage's last.
         resolution: the panorama's side in pixels.
@@ -132,6 +135,7 @@ class NavigatorTrainConfig:
     weight_decay: float = 1e-2
     paraphrases: int = 0
     feature_dropout: float = 0.0
+    soft_targets: float = 0.0
     val_episodes: int = 20
     val_every: int = 1
     resolution: int = 128
@@ -149,6 +153,7 @@ class NavigatorTrainConfig:
         for name in ("epochs", "batch_size", "threads", "workers", "val_every"):
             require(getattr(self, name) > 0, owner, name, getattr(self, name), "> 0")
         require(0 <= self.feature_dropout < 1, owner, "feature_dropout", self.feature_dropout, "in [0, 1)")
+        require(self.soft_targets >= 0, owner, "soft_targets", self.soft_targets, ">= 0 metres")
         for name in ("dagger_rounds", "dagger_episodes", "dagger_epochs", "val_episodes", "paraphrases"):
             require(getattr(self, name) >= 0, owner, name, getattr(self, name), ">= 0")
         require(self.episodes is None or self.episodes > 0, owner, "episodes", self.episodes, "> 0 or None")
@@ -201,7 +206,8 @@ def train_epoch(
             ),
             cfg.device,
         )
-        losses = navigation_loss(model(batch), batch["target"])  # through the DDP wrapper, if any
+        # through the DDP wrapper, if any
+        losses = navigation_loss(model(batch), batch["target"], batch.get("goal_distance"), cfg.soft_targets)
         optimiser.zero_grad(set_to_none=True)
         losses["loss"].backward()
         torch.nn.utils.clip_grad_norm_(model.parameters(), 1.0)
@@ -226,7 +232,7 @@ class _Progress:
 
 
 STAGES_FOLDER = "stages"  # OUT/stages/<stage>: the navigator at the end of each stage (stage1, dagger0, ...)
-NEWER_TRAIN_FIELDS = {"paraphrases": 0, "feature_dropout": 0.0}
+NEWER_TRAIN_FIELDS = {"paraphrases": 0, "feature_dropout": 0.0, "soft_targets": 0.0}
 RUNTIME_SETTINGS = ("train.workers", "train.threads", "train.device")  # where the run works, not what it trains
 # Fields build_navigator derives from the TWP and the train split (which the run's identity already pins).
 DERIVED_MODEL_FIELDS = ("node_feature_dim", "map_feature_dim", "max_trajectory_points", "concept_offset")
@@ -290,6 +296,17 @@ def _paraphrases(
         write_paraphrases(data, "train", ids, cfg.paraphrases, cfg.seed, path, digest)
     barrier(ctx)
     return read_paraphrases(path)[1]
+
+
+def _require_goal_distances(folder: Path, items: list[tuple[dict[str, Any], str, np.ndarray]]) -> None:
+    """Refuse ``soft_targets`` on a cache recorded before the teacher kept each slot's goal distance."""
+    for state, _, _ in items:
+        if "goal_distance" not in state:
+            file = folder / f"{state['episode_id']}.pt"
+            raise TrajwpError(
+                f"{file}: train.soft_targets needs each decision's "
+                "'goal_distance', which this cache was recorded without; delete the folder to record it again"
+            )
 
 
 def _validate(out: Path, data: str, cfg: NavigatorTrainConfig, agent: str) -> dict[str, float]:
@@ -458,6 +475,8 @@ def _train_navigator(
         for folder in chosen:
             if folder not in loaded:
                 loaded[folder] = load_cache([folder])
+                if cfg.soft_targets > 0:
+                    _require_goal_distances(folder, loaded[folder])
         return [item for folder in chosen for item in loaded[folder]]
 
     pool = pooled(folders)
