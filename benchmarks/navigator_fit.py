@@ -48,6 +48,7 @@ from trajwp.errors import TrajwpError
 from trajwp.models.checkpoint import read_checkpoint_config
 from trajwp.models.factory import build_model
 from trajwp.models.navigator_config import TENConfig
+from trajwp.models.ten import choice_regret
 from trajwp.nav.nav_state import KIND_GHOST, STOP_SLOT, collate_states
 from trajwp.nav.navigator_checkpoint import load_bundle, sized_ten_config
 from trajwp.run_folder import file_digest
@@ -109,8 +110,7 @@ def decision_scores(model: torch.nn.Module, items: list, first_only: bool = Fals
             chosen = model(batch)["logits"].argmax(dim=1)
             right += int((chosen == batch["target"]).sum())
             if "goal_distance" in batch:
-                distance = batch["goal_distance"]
-                more = distance.gather(1, chosen[:, None]) - distance.gather(1, batch["target"][:, None])
+                more = choice_regret(chosen, batch["target"], batch["goal_distance"])
                 finite = torch.isfinite(more)
                 extra += float(more[finite].sum())
                 reachable += int(finite.sum())

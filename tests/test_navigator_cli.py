@@ -226,11 +226,12 @@ def test_the_cache_keeps_the_teachers_goal_distances_and_soft_targets_need_them(
     _, root, args = navigator_run
     files = sorted((root / "run" / "cache" / "expert").glob("*.pt"))
     states = [s for f in files for s in torch.load(f, weights_only=False)["states"]]
-    for state in states:  # the label is the distances' choice: STOP within 1.5 m, else the nearest ghost
+    for state in states:  # the label is the distances' choice: STOP within 1.5 m, else a nearest ghost
         distance = state["goal_distance"]
         ghosts = np.where(state["node_kind"] == 3, distance, np.inf)
-        nearest = 0 if distance[0] <= 1.5 else int(np.argmin(ghosts))
-        assert state["target"] == nearest
+        assert (state["target"] == 0) == (distance[0] <= 1.5)
+        if state["target"] != 0:  # (compared by distance: float32 may round a near tie to equals)
+            assert state["node_kind"][state["target"]] == 3 and distance[state["target"]] == ghosts.min()
         assert np.isinf(distance[~state["candidate_mask"]]).all()  # the visited nodes are no candidates
         assert np.isfinite(distance[0]) and (distance[state["candidate_mask"]] >= 0).all()  # inf: unreachable
     config = tmp_path / "soft.yaml"

@@ -265,9 +265,8 @@ def soft_teacher_targets(target: torch.Tensor, goal_distance: torch.Tensor, temp
     moving = target != 0  # slot 0 is STOP (the batch layout of the module docstring)
     ghosts = torch.isfinite(goal_distance)
     ghosts[:, 0] = False
-    d = goal_distance.masked_fill(~ghosts, torch.inf)
-    nearest = d.min(dim=1, keepdim=True).values
-    scores = (-(d - nearest) / temperature).masked_fill(~ghosts, float("-inf"))
+    nearest = goal_distance.masked_fill(~ghosts, torch.inf).min(dim=1, keepdim=True).values
+    scores = (-(goal_distance - nearest) / temperature).masked_fill(~ghosts, float("-inf"))
     soft = torch.softmax(scores.masked_fill(~moving[:, None], 0.0), dim=1)
     hard = F.one_hot(target, goal_distance.shape[1]).to(soft.dtype)
     return torch.where(moving[:, None], soft, hard)
@@ -298,8 +297,14 @@ def navigation_loss(
     accuracy = (chosen == target).float().mean()
     losses = {"loss": loss, "accuracy": accuracy.detach()}
     if goal_distance is not None:
-        picked = goal_distance.gather(1, chosen[:, None]).squeeze(1)
-        best = goal_distance.gather(1, target[:, None]).squeeze(1)
-        reachable = torch.isfinite(picked)
-        losses["regret"] = (picked - best)[reachable].mean().detach() if reachable.any() else torch.tensor(0.0)
+        regret = choice_regret(chosen, target, goal_distance)
+        reachable = torch.isfinite(regret)
+        losses["regret"] = regret[reachable].mean().detach() if reachable.any() else torch.tensor(0.0)
     return losses
+
+
+def choice_regret(chosen: torch.Tensor, target: torch.Tensor, goal_distance: torch.Tensor) -> torch.Tensor:
+    """(B,) metres: how much farther from the goal (geodesic) each chosen slot (B,) is than the
+    teacher's ``target`` (B,), read from ``goal_distance`` (B, N); +inf where the chosen ghost is
+    unreachable."""
+    return (goal_distance.gather(1, chosen[:, None]) - goal_distance.gather(1, target[:, None])).squeeze(1)
