@@ -2,7 +2,8 @@
 
     python benchmarks/navigator_fit.py --run RUN [--data DATA] [--holdout 100 | --holdout-ids FIRST:LAST]
         [--epochs 8] [--inputs all]
-        [--train-episodes N] [--paraphrases 0] [--feature-dropout 0] [--soft-targets 0] [--no-metric]
+        [--train-episodes N] [--paraphrases 0] [--feature-dropout 0] [--soft-targets 0] [--distance-loss 0]
+        [--no-metric]
         [--threads 1] [--json] [--model FIELD=VALUE ...]
 
 Reads the teacher's decisions cached by a ``trajwp train ten`` run (``RUN/cache/expert``) and keeps its
@@ -15,6 +16,8 @@ they were kept), it also prints the held-out regret (how much farther from the g
 metres, the chosen slot is than the teacher's, on average) and the share of held-out decisions whose
 chosen slot is within 0.5 m of the teacher's: a choice that is not the teacher's slot can be as good.
 ``--soft-targets T`` trains toward the teacher's soft targets at T metres (``train.soft_targets``).
+``--distance-loss W`` adds the goal-distance head (``model.goal_distance_head``) and its regression at
+weight W (``train.distance_loss``).
 
 ``--model`` changes a field of the run's TEN config (``step_embedding=true``, ``text.kind=minilm``; the
 value read as JSON, else as a string): model changes measured on the same cache.
@@ -50,7 +53,7 @@ from trajwp.models.factory import build_model
 from trajwp.models.navigator_config import TENConfig
 from trajwp.models.ten import choice_regret
 from trajwp.nav.nav_state import KIND_GHOST, STOP_SLOT, collate_states
-from trajwp.nav.navigator_checkpoint import load_bundle, sized_ten_config
+from trajwp.nav.navigator_checkpoint import load_bundle, sized_ten_config, vocabulary_text_config
 from trajwp.run_folder import file_digest
 from trajwp.train.augmentation import paraphrased_pool
 from trajwp.train.decision_cache import load_cache
@@ -157,6 +160,7 @@ def main() -> None:
     parser.add_argument("--paraphrases", type=int, default=0, help="the generator's instructions more per episode")
     parser.add_argument("--feature-dropout", type=float, default=0.0)
     parser.add_argument("--soft-targets", type=float, default=0.0, help="metres (train.soft_targets; 0: off)")
+    parser.add_argument("--distance-loss", type=float, default=0.0, help="train.distance_loss (0: off)")
     parser.add_argument("--no-metric", action="store_true", help="the topological branch alone (faster)")
     parser.add_argument("--threads", type=int, default=1)
     parser.add_argument("--seed", type=int, default=0)
@@ -172,8 +176,11 @@ def main() -> None:
     if args.inputs == "no-concepts" and bundle.agent_config.view_features == "none":
         raise SystemExit(f"--inputs no-concepts: {args.run} reads no view features")
     episodes = cached_episodes(args.run, args.inputs, bundle.twp.config.encoder.hidden)
-    if args.soft_targets and any("goal_distance" not in x[0] for _, decisions in episodes for x in decisions):
-        raise SystemExit(f"--soft-targets: {args.run}'s cache was recorded without the teacher's goal distances")
+    needs_distances = args.soft_targets or args.distance_loss
+    if needs_distances and any("goal_distance" not in x[0] for _, decisions in episodes for x in decisions):
+        raise SystemExit(
+            f"--soft-targets / --distance-loss: {args.run}'s cache was recorded without the teacher's goal distances"
+        )
     if args.holdout_ids:
         first, _, last = args.holdout_ids.partition(":")
         held_ids = set(range(int(first), int(last) + 1))
@@ -189,11 +196,16 @@ def main() -> None:
     margins = {k: round(v, 3) for k, v in teacher_margins(train + held).items()}
     if margins and not args.json:
         print(json.dumps({"teacher_margins": margins}), flush=True)
-    ten_config = replace(bundle.ten.config, metric_branch=bundle.ten.config.metric_branch and not args.no_metric)
+    ten_config = replace(
+        bundle.ten.config,
+        metric_branch=bundle.ten.config.metric_branch and not args.no_metric,
+        goal_distance_head=bundle.ten.config.goal_distance_head or args.distance_loss > 0,
+    )
     try:
         ten_config = sized_ten_config(
             changed_config(ten_config, args.model), bundle.twp, bundle.agent_config.semantic_width
         )
+        ten_config = replace(ten_config, text=vocabulary_text_config(ten_config.text, bundle.vocab.word_list))
     except TrajwpError as error:
         raise SystemExit(f"--model: {error}") from None
     model = build_model("ten", ten_config)
@@ -204,6 +216,7 @@ def main() -> None:
         weight_decay=float(run_train.get("weight_decay", 1e-2)),
         feature_dropout=args.feature_dropout,
         soft_targets=args.soft_targets,
+        distance_loss=args.distance_loss,
         threads=args.threads,
     )
     paraphrases = {}

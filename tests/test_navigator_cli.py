@@ -24,7 +24,7 @@ from trajwp.models.predictor_config import CWPConfig, EncoderConfig
 from trajwp.models.ten import TEN
 from trajwp.models.twp import TWP
 from trajwp.nav.nav_state import collate_states
-from trajwp.nav.policies import oracle_stop_choice
+from trajwp.nav.policies import erring_teacher_choice, oracle_stop_choice
 
 
 def _lines(path: Path) -> list[dict]:
@@ -120,6 +120,12 @@ def test_eval_nav_teacher_acts_on_the_teachers_choices_under_a_cap(navigator_run
             assert row["ne"] <= 1.5 + 1e-6  # the geodesic distance to the goal where it stopped
     summary = json.loads((out / "summary.json").read_text())
     assert summary["config"]["teacher"] is True and summary["config"]["max_decisions"] == 2
+    erring = tmp_path / "erring"
+    assert main([*args[: args.index("--out")], "--teacher-errors", "0.5", "--out", str(erring)]) == 0
+    assert json.loads((erring / "summary.json").read_text())["config"]["teacher_errors"] == 0.5
+    without = [a for a in args[: args.index("--out")] if a != "--teacher"]
+    assert main([*without, "--teacher-errors", "0.5", "--out", str(tmp_path / "without")]) == 2
+    assert "teacher_errors" in capsys.readouterr().err
     refused = ["eval", "nav", "--data", str(data), "--split", "val_unseen", "--agent", "oracle", "--teacher"]
     assert main([*refused, "--out", str(tmp_path / "oracle")]) == 2
     assert "teacher" in capsys.readouterr().err
@@ -162,6 +168,27 @@ def test_oracle_stop_choice_takes_the_teachers_stop_and_otherwise_tens_best_ghos
         assert choose(state | {"target": 0}, text, tokens) == 0
         ghost_target = int(np.nonzero(state["candidate_mask"][1:])[0][0]) + 1
         assert choose(state | {"target": ghost_target}, text, tokens) == int(ghosts.argmax()) != 0
+
+
+def test_the_erring_teacher_takes_another_candidate_at_the_share_of_decisions_it_is_given():
+    states = [state for state, _, _ in random_states(6)]
+    for state in states:
+        label = int(np.flatnonzero(state["candidate_mask"])[-1])
+        state["target"] = label
+        never = erring_teacher_choice(0.0, seed=3)
+        assert all(never(state, "", None) == label for _ in range(20))
+        always = erring_teacher_choice(0.999999, seed=3)
+        picks = [always(state, "", None) for _ in range(50)]
+        assert all(state["candidate_mask"][p] and p != label for p in picks)  # another candidate, every time
+    # about the share asked for, the same draws for the same seed, and the label when it is all there is
+    state = states[0]
+    choose = erring_teacher_choice(0.3, seed=1)
+    draws = [choose(state, "", None) for _ in range(2000)]
+    assert abs(np.mean(np.array(draws) != state["target"]) - 0.3) < 0.04  # 2000 draws: 4 sd ~ 0.04
+    again = erring_teacher_choice(0.3, seed=1)
+    assert [again(state, "", None) for _ in range(2000)] == draws
+    alone = state | {"candidate_mask": np.eye(len(state["candidate_mask"]), dtype=bool)[0], "target": 0}
+    assert erring_teacher_choice(0.999999, seed=0)(alone, "", None) == 0
 
 
 @pytest.mark.slow
@@ -222,21 +249,32 @@ def test_navigator_bad_inputs_get_one_line_and_exit_2(navigator_run, tmp_path, c
 
 
 @pytest.mark.slow
-def test_the_cache_keeps_the_teachers_goal_distances_and_soft_targets_need_them(navigator_run, tmp_path, capsys):
+def test_the_cache_keeps_the_teachers_goal_distances_and_soft_targets_and_the_distance_loss_need_them(
+    navigator_run, tmp_path, capsys
+):
     _, root, args = navigator_run
     files = sorted((root / "run" / "cache" / "expert").glob("*.pt"))
     states = [s for f in files for s in torch.load(f, weights_only=False)["states"]]
-    for state in states:  # the label is the distances' choice: STOP within 1.5 m, else a nearest ghost
-        distance = state["goal_distance"]
+    for state in states:  # the label is the distances' choice: STOP within 1.5 m (or with no reachable
+        distance = state["goal_distance"]  # ghost), else a nearest ghost
         ghosts = np.where(state["node_kind"] == 3, distance, np.inf)
-        assert (state["target"] == 0) == (distance[0] <= 1.5)
+        assert (state["target"] == 0) == (distance[0] <= 1.5 or np.isinf(ghosts).all())
         if state["target"] != 0:  # (compared by distance: float32 may round a near tie to equals)
             assert state["node_kind"][state["target"]] == 3 and distance[state["target"]] == ghosts.min()
         assert np.isinf(distance[~state["candidate_mask"]]).all()  # the visited nodes are no candidates
         assert np.isfinite(distance[0]) and (distance[state["candidate_mask"]] >= 0).all()  # inf: unreachable
-    config = tmp_path / "soft.yaml"
-    config.write_text(yaml.safe_dump(TINY_RUN | {"train": TINY_RUN["train"] | {"soft_targets": 0.5}}))
-    soft = [*args[: args.index("--config")], "--config", str(config), *args[args.index("--config") + 2 :]]
+
+    def with_config(name: str, train: dict, model: dict) -> list[str]:
+        config = tmp_path / f"{name}.yaml"
+        fields = TINY_RUN | {"train": TINY_RUN["train"] | train, "model": TINY_RUN.get("model", {}) | model}
+        config.write_text(yaml.safe_dump(fields))
+        return [*args[: args.index("--config")], "--config", str(config), *args[args.index("--config") + 2 :]]
+
+    # soft targets and the goal-distance regression together, both reading the cached distances
+    soft = with_config("soft", {"soft_targets": 0.5, "distance_loss": 1.0}, {"goal_distance_head": True})
+    headless = with_config("headless", {"distance_loss": 1.0}, {})
+    assert main([*headless, "--out", str(tmp_path / "headless")]) == 2
+    assert "NavigatorTrainConfig.distance_loss must be 0 unless" in capsys.readouterr().err
     for name, strip in (("soft", False), ("old", True)):
         cache = tmp_path / name / "cache" / "expert"
         cache.mkdir(parents=True)

@@ -21,10 +21,17 @@ from trajwp.geometry.polyline import resample_polyline
 from trajwp.models.checkpoint import load_checkpoint, save_checkpoint
 from trajwp.models.instruction_encoder import PretrainedTextEncoder, WordTransformerEncoder
 from trajwp.models.navigator_config import TENConfig, TextConfig
-from trajwp.models.ten import TEN, GraphAwareSelfAttention, navigation_loss, soft_teacher_targets
+from trajwp.models.ten import (
+    TEN,
+    GraphAwareSelfAttention,
+    goal_distance_error,
+    navigation_loss,
+    soft_teacher_targets,
+)
 from trajwp.models.trajectory_encoding import TrajectoryEncoder
 from trajwp.models.twp import TWP
 from trajwp.nav.navigator import Navigator, navigator_policy
+from trajwp.nav.navigator_checkpoint import vocabulary_text_config
 
 
 def tiny_ten(**fields) -> TENConfig:
@@ -143,6 +150,38 @@ def test_soft_targets_share_the_teachers_label_among_ghosts_as_near_the_goal():
         navigation_loss({"logits": logits}, target, None, soft_targets=0.5)
 
 
+def test_the_goal_distance_head_regresses_every_reachable_slot_and_only_those():
+    inf = math.inf
+    # slots: STOP (the agent 2 m from the goal), a visited node, a ghost 12 m away (capped at 10), padding
+    distance = torch.tensor([[2.0, inf, 12.0, inf]])
+    predicted = torch.tensor([[2.0, 7.0, 0.0, -3.0]], requires_grad=True)
+    error = goal_distance_error(predicted, distance)
+    assert error["mean_absolute"].item() == pytest.approx((0.0 + 10.0) / 2)
+    # in units of 5 m the residuals are 0 and 2: smooth L1 (beta 1) gives 0 and 2 - 0.5
+    assert error["loss"].item() == pytest.approx((0.0 + 1.5) / 2)
+    error["loss"].backward()
+    assert predicted.grad[0, 1] == 0 and predicted.grad[0, 3] == 0  # the visited node and the padding
+    assert predicted.grad[0, 2] < 0  # too near: pushed farther
+    assert goal_distance_error(predicted, torch.full((1, 4), inf))["loss"].item() == 0.0
+    # the head: off by default, a (B, N) output in metres when on, and its weight in the loss
+    torch.manual_seed(0)
+    batch = batch_of(random_states(4))
+    batch["goal_distance"] = torch.where(batch["candidate_mask"], 3.0, inf)
+    assert "goal_distance" not in TEN(tiny_ten())(batch)
+    ten = TEN(tiny_ten(goal_distance_head=True))
+    out = ten(batch)
+    assert out["goal_distance"].shape == batch["node_mask"].shape
+    plain = navigation_loss(out, batch["target"], batch["goal_distance"])
+    weighted = navigation_loss(out, batch["target"], batch["goal_distance"], distance_loss=0.5)
+    aux = goal_distance_error(out["goal_distance"], batch["goal_distance"])
+    assert weighted["loss"].item() == pytest.approx(plain["loss"].item() + 0.5 * aux["loss"].item(), rel=1e-6)
+    assert weighted["distance_error"].item() == pytest.approx(aux["mean_absolute"].item())
+    weighted["loss"].backward()
+    assert ten.goal_distance[-1].weight.grad.abs().sum() > 0
+    with pytest.raises(TrajwpError, match="goal_distance_head"):
+        navigation_loss({"logits": out["logits"]}, batch["target"], batch["goal_distance"], distance_loss=0.5)
+
+
 def test_navigator_checkpoint_round_trip(tmp_path):
     torch.manual_seed(0)
     batch = batch_of(random_states(3))
@@ -167,6 +206,46 @@ def test_word_encoder_truncates_with_a_warning_and_refuses_unknown_ids(caplog):
     assert "truncated to the encoder's limit of 4" in caplog.text
     with pytest.raises(TrajwpError, match="outside the vocabulary"):
         encoder.encode(["x"], torch.tensor([[2, 11]]))
+
+
+def test_sentence_embeddings_count_each_words_sentence_from_both_ends_and_follow_the_vocabulary():
+    # token 2 ends a sentence: "5 6 . 7 . 8 9" has three sentences, the last without its end
+    config = TextConfig(vocab_size=10, layers=1, sentence_embedding=True, sentence_end_token=2)
+    encoder = WordTransformerEncoder(config, hidden=8).eval()
+    tokens = torch.tensor([[5, 6, 2, 7, 2, 8, 9, 0, 0], [5, 2, 6, 6, 6, 6, 6, 6, 2]])
+    from_start, from_end = encoder.sentence_indices(tokens, tokens > 0)
+    mask = tokens > 0
+    assert from_start[0][mask[0]].tolist() == [0, 0, 0, 1, 1, 2, 2]
+    assert from_end[0][mask[0]].tolist() == [2, 2, 2, 1, 1, 0, 0]
+    assert from_start[1].tolist() == [0, 0, 1, 1, 1, 1, 1, 1, 1] and from_end[1].tolist() == [1, 1] + [0] * 7
+    many = torch.tensor([[5, 2] * 12])  # 12 sentences: the first ones share the last embedding from the end
+    start, end = encoder.sentence_indices(many, many > 0)
+    assert start.max() == 7 and end[0, :2].tolist() == [7, 7] and end[0, -2:].tolist() == [0, 0]
+    # the padding changes nothing at the real tokens; moving a sentence end changes their features
+    features, _ = encoder.encode(["x", "y"], tokens)
+    padded, _ = encoder.encode(["x"], torch.cat([tokens[:1], torch.zeros((1, 3), dtype=torch.long)], dim=1))
+    torch.testing.assert_close(padded[0, :7], features[0, :7])
+    # off, the encoder has no sentence embeddings (older checkpoints load as they were) and reads as the
+    # one with them zeroed; on, they change what the words read
+    plain = WordTransformerEncoder(replace(config, sentence_embedding=False), hidden=8).eval()
+    assert not any("sentence" in name for name in plain.state_dict())
+    plain.load_state_dict({k: v for k, v in encoder.state_dict().items() if "sentence" not in k})
+    assert not torch.allclose(plain.encode(["x", "y"], tokens)[0], features)
+    with torch.no_grad():
+        encoder.sentence_from_start.weight.zero_()
+        encoder.sentence_from_end.weight.zero_()
+    torch.testing.assert_close(encoder.encode(["x", "y"], tokens)[0], plain.encode(["x", "y"], tokens)[0])
+    with pytest.raises(TrajwpError, match="sentence_embedding"):
+        TextConfig(kind="minilm", sentence_embedding=True)
+    with pytest.raises(TrajwpError, match="sentence_end_token"):
+        TextConfig(vocab_size=4, sentence_embedding=True, sentence_end_token=-1)
+    # the id of "." comes from the navigator's vocabulary (a config read before it is known is valid)
+    assert TextConfig(sentence_embedding=True).vocab_size == 2
+    words = ["<PAD>", "<UNK>", "the", ".", "left"]
+    assert vocabulary_text_config(config, words).sentence_end_token == 3
+    assert vocabulary_text_config(config, words).vocab_size == 5
+    with pytest.raises(TrajwpError, match="no"):
+        vocabulary_text_config(config, ["<PAD>", "<UNK>", "left"])
 
 
 def test_minilm_from_the_package_folder_without_download(monkeypatch):

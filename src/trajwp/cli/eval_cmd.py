@@ -55,6 +55,14 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         help="the navigator agent acts on its teacher's choices (privileged: the ceiling of its candidates)",
     )
     nav.add_argument(
+        "--teacher-errors",
+        type=float,
+        default=0.0,
+        metavar="P",
+        help="with --teacher: the share of decisions at which it takes another candidate, drawn uniformly "
+        "(what a student erring that often at random reaches)",
+    )
+    nav.add_argument(
         "--oracle-stop",
         action="store_true",
         help="the navigator agent stops where its teacher stops, choosing as itself elsewhere (privileged: "
@@ -127,6 +135,7 @@ def cmd_nav(args: argparse.Namespace) -> int:
         oracle_stop=args.oracle_stop,
         guidance_step=args.guidance_step,
         guidance_substeps=args.guidance_substeps,
+        teacher_errors=args.teacher_errors,
     )
     bar = progress(desc=f"{args.agent} on {args.split}", unit="episode")
 

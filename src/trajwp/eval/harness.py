@@ -71,6 +71,9 @@ class EvalConfig:
         max_decisions: override the navigator's decision cap (None: its run's, ETPNav's 15).
         oracle_stop: the navigator agent stops where its teacher stops and chooses as itself elsewhere
             (privileged: what knowing when to stop is worth; not with ``teacher``).
+        teacher_errors: with ``teacher``, the share of decisions (a draw per decision, seeded by the
+            episode) at which the teacher takes another of its candidates, uniformly, instead of its own:
+            what a student that errs that often, at random, would reach (in [0, 1)).
     """
 
     agent: str = "oracle"
@@ -86,9 +89,18 @@ class EvalConfig:
     oracle_stop: bool = False
     guidance_step: float | None = None
     guidance_substeps: int | None = None
+    teacher_errors: float = 0.0
 
     def __post_init__(self) -> None:
         require_finite_fields(self)
+        require(0 <= self.teacher_errors < 1, "EvalConfig", "teacher_errors", self.teacher_errors, "in [0, 1)")
+        require(
+            self.teacher_errors == 0 or self.teacher,
+            "EvalConfig",
+            "teacher_errors",
+            self.teacher_errors,
+            "0 unless the teacher acts (--teacher)",
+        )
         require(
             self.max_decisions is None or self.max_decisions >= 1,
             "EvalConfig",
@@ -129,6 +141,7 @@ def _run_in_worker(
         oracle_stop=cfg.oracle_stop,
         guidance_step=cfg.guidance_step,
         guidance_substeps=cfg.guidance_substeps,
+        teacher_errors=cfg.teacher_errors,
         **agent_kwargs,
     )
     if cfg.agent not in NAVIGATOR_POLICIES:
@@ -319,7 +332,8 @@ def run_identity(cfg: EvalConfig, split_file: Path) -> dict[str, Any]:
     from trajwp.nav.navigator_checkpoint import navigator_identity
 
     settings = asdict(cfg)
-    for name, default in (("teacher", False), ("max_decisions", None), ("oracle_stop", False)):  # (older runs')
+    older = (("teacher", False), ("max_decisions", None), ("oracle_stop", False), ("teacher_errors", 0.0))
+    for name, default in older:  # (settings older runs did not have)
         if settings[name] == default:
             del settings[name]
     return settings | {

@@ -28,6 +28,7 @@ from trajwp.models.weights import require_finite
 
 logger = logging.getLogger(__name__)
 
+MAX_SENTENCES = 8  # sentence embeddings tell this many apart; later sentences share the last
 BERT_FAMILY = ("bert", "roberta", "distilbert", "electra", "albert", "xlm-roberta", "camembert", "deberta", "mpnet")
 
 
@@ -70,7 +71,23 @@ class WordTransformerEncoder(nn.Module):
         self.transformer = nn.TransformerEncoder(layer, config.layers, enable_nested_tensor=False)
         self.norm = nn.LayerNorm(hidden)
         self.vocab_size = config.vocab_size
+        self.sentence_end = config.sentence_end_token if config.sentence_embedding else None
+        if config.sentence_embedding:
+            self.sentence_from_start = nn.Embedding(MAX_SENTENCES, hidden)
+            self.sentence_from_end = nn.Embedding(MAX_SENTENCES, hidden)
         self._warn_truncated = _TruncationWarning()
+
+    def sentence_indices(self, ids: torch.Tensor, mask: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """Each token's sentence (B, L) counted from the instruction's start and from its end (a
+        sentence ends with its ``sentence_end`` token, which belongs to it; padding reads 0 from the end),
+        both capped at MAX_SENTENCES - 1."""
+        ends = ((ids == self.sentence_end) & mask).long()
+        from_start = torch.cumsum(ends, dim=1) - ends
+        last = (mask.sum(dim=1, keepdim=True) - 1).clamp(min=0)
+        sentences = from_start.gather(1, last) + 1  # the last real token's sentence, + 1
+        from_end = (sentences - 1 - from_start).clamp(min=0)
+        cap = MAX_SENTENCES - 1
+        return from_start.clamp(max=cap), from_end.clamp(max=cap)
 
     def encode(self, texts: list[str], token_ids: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         mask = token_ids > 0
@@ -82,6 +99,9 @@ class WordTransformerEncoder(nn.Module):
         if int(ids.max()) >= self.vocab_size:
             raise TrajwpError(f"instruction token id {int(ids.max())} is outside the vocabulary ({self.vocab_size})")
         x = self.words(ids) + self.positions(torch.arange(width))[None]
+        if self.sentence_end is not None:
+            from_start, from_end = self.sentence_indices(ids, mask)
+            x = x + self.sentence_from_start(from_start) + self.sentence_from_end(from_end)
         return self.norm(self.transformer(x, src_key_padding_mask=~mask)), mask
 
 

@@ -25,6 +25,13 @@ class TextConfig:
         vocab_size: words of the dataset vocabulary ("word"; PAD = 0, UNK = 1).
         max_tokens: longer instructions are truncated, with a logged warning (200: R2R-CE's token padding).
         layers, heads: the word transformer's.
+        sentence_embedding: add to every word ("word") the embeddings of its sentence's index counted from
+            the instruction's start and from its end (the last sentence, which says where to stop, is 0
+            from the end): BERT's segment embeddings, one per sentence, so that the nodes' step
+            embeddings can meet the part of the instruction they answer. Off in checkpoints saved
+            before it existed.
+        sentence_end_token: the token id that ends a sentence (".": set from the vocabulary by
+            :func:`trajwp.nav.navigator_checkpoint.build_navigator`).
     """
 
     kind: str = "word"
@@ -33,10 +40,20 @@ class TextConfig:
     max_tokens: int = 200
     layers: int = 2
     heads: int = 4
+    sentence_embedding: bool = False
+    sentence_end_token: int = 2
 
     def __post_init__(self) -> None:
         require_finite_fields(self)
         owner = type(self).__name__
+        require(
+            not self.sentence_embedding or self.kind == "word",
+            owner,
+            "sentence_embedding",
+            self.sentence_embedding,
+            "off unless kind is 'word'",
+        )
+        require(self.sentence_end_token >= 0, owner, "sentence_end_token", self.sentence_end_token, "a token id >= 0")
         require(self.kind in TEXT_ENCODERS, owner, "kind", self.kind, f"one of {TEXT_ENCODERS}")
         require(self.vocab_size >= 2, owner, "vocab_size", self.vocab_size, ">= 2 (PAD and UNK)")
         require(self.max_tokens >= 2, owner, "max_tokens", self.max_tokens, ">= 2")
@@ -75,6 +92,11 @@ class TENConfig:
             added to the node's embedding: what a joint text-image model's similarity of each
             sub-instruction to each view gives (the last sentence says where to stop). Paired with the
             step embeddings, it tells the navigator which part of the instruction a node answers.
+        goal_distance_head: a head on the topological branch's tokens that regresses each slot's
+            geodesic distance to the goal in metres (STOP's slot: the agent's own, a progress monitor;
+            a ghost's: from its end point). It is an auxiliary objective of training
+            (``train.distance_loss``, the teacher's goal distances as targets: every reachable ghost
+            is supervised, not only the one the teacher picks); the agent's choice never reads it.
         concept_offset: the node features' first concept column (the TWP's F_env width; set by
             :func:`trajwp.nav.navigator_checkpoint.build_navigator` from the TWP).
         dropout: on the residual branches and in the text transformer (0 by default: torch's CPU dropout
@@ -97,6 +119,7 @@ class TENConfig:
     step_embedding: bool = False
     max_steps: int = 15
     sentence_match: int = 0
+    goal_distance_head: bool = False
     concept_offset: int = 0
     dropout: float = 0.0
 

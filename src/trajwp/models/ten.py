@@ -42,6 +42,8 @@ from trajwp.models.trajectory_encoding import TrajectoryEncoder, trajectory_to_c
 from trajwp.sim.view_labels import CONCEPTS, sentence_mentions
 
 NODE_KINDS = 4  # STOP, visited, current, ghost
+GOAL_DISTANCE_SCALE = 5.0  # metres per unit of the goal-distance head's output
+GOAL_DISTANCE_CAP = 10.0  # metres: farther targets are regressed as this far
 
 
 class GraphAwareSelfAttention(nn.Module):
@@ -148,6 +150,8 @@ class TEN(nn.Module):
             [CrossModalLayer(d, cfg.heads, cfg.graph_distance_scale, cfg.dropout) for _ in range(cfg.layers)]
         )
         self.topo_score = _score_head(d)
+        if cfg.goal_distance_head:
+            self.goal_distance = _score_head(d)
         if cfg.metric_branch:
             cells = cfg.metric_grid**2
             self.cell_visual = nn.Linear(cfg.map_feature_dim, d)
@@ -241,6 +245,8 @@ class TEN(nn.Module):
         topo = self.topo_score(x).squeeze(-1)
         candidates = batch["candidate_mask"]
         out = {"topo": topo.masked_fill(~candidates, float("-inf"))}
+        if cfg.goal_distance_head:
+            out["goal_distance"] = GOAL_DISTANCE_SCALE * self.goal_distance(x).squeeze(-1)
         if cfg.metric_branch:
             metric, inside, metric_stop = self.metric_logits(batch, text, text_mask, edges)
             weight = torch.sigmoid(self.fuse(torch.cat([x[:, 0], metric_stop], dim=-1)))  # (B, 1)
@@ -252,9 +258,11 @@ class TEN(nn.Module):
         out["logits"] = fused.masked_fill(~candidates, float("-inf"))
         return out
 
-    def loss(self, batch: dict) -> dict[str, torch.Tensor]:
+    def loss(self, batch: dict, distance_loss: float = 0.0) -> dict[str, torch.Tensor]:
         """:func:`navigation_loss` of this batch's forward."""
-        return navigation_loss(self.forward(batch), batch["target"], batch.get("goal_distance"))
+        return navigation_loss(
+            self.forward(batch), batch["target"], batch.get("goal_distance"), distance_loss=distance_loss
+        )
 
 
 def soft_teacher_targets(target: torch.Tensor, goal_distance: torch.Tensor, temperature: float) -> torch.Tensor:
@@ -277,9 +285,12 @@ def navigation_loss(
     target: torch.Tensor,
     goal_distance: torch.Tensor | None = None,
     soft_targets: float = 0.0,
+    distance_loss: float = 0.0,
 ) -> dict[str, torch.Tensor]:
     """Cross-entropy of the fused logits (B, N) to the teacher: to its slots ``target`` (B,), or with
-    ``soft_targets`` > 0 (metres) to :func:`soft_teacher_targets` of ``goal_distance`` (B, N). Also
+    ``soft_targets`` > 0 (metres) to :func:`soft_teacher_targets` of ``goal_distance`` (B, N); with
+    ``distance_loss`` > 0, plus that weight times :func:`goal_distance_error` of the model's
+    ``out["goal_distance"]`` (its ``goal_distance_head``), reported as ``distance_error``. Also
     the accuracy (the teacher's slot chosen) and, with ``goal_distance``, the regret: the mean of how
     much farther (geodesic metres) from the goal the chosen slot is than the teacher's (0 where they
     agree; below 0 where STOP, the agent's own distance, is nearer than the teacher's slot), over the
@@ -296,11 +307,36 @@ def navigation_loss(
     chosen = logits.argmax(dim=1)
     accuracy = (chosen == target).float().mean()
     losses = {"loss": loss, "accuracy": accuracy.detach()}
+    if distance_loss > 0:
+        if goal_distance is None or "goal_distance" not in out:
+            raise TrajwpError(
+                "distance_loss needs the decisions' goal_distance (a cache recorded with it) and a navigator "
+                "with goal_distance_head"
+            )
+        error = goal_distance_error(out["goal_distance"], goal_distance)
+        losses["loss"] = loss + distance_loss * error["loss"]
+        losses["distance_error"] = error["mean_absolute"]
     if goal_distance is not None:
         regret = choice_regret(chosen, target, goal_distance)
         reachable = torch.isfinite(regret)
         losses["regret"] = regret[reachable].mean().detach() if reachable.any() else torch.tensor(0.0)
     return losses
+
+
+def goal_distance_error(predicted: torch.Tensor, goal_distance: torch.Tensor) -> dict[str, torch.Tensor]:
+    """The goal-distance head's error over the slots the goal can be reached from (finite
+    ``goal_distance`` (B, N) metres: STOP and the reachable ghosts; the visited nodes, the unreachable
+    ghosts and the padding are +inf): ``loss``, the smooth L1 of ``predicted`` (B, N) metres against the
+    targets capped at GOAL_DISTANCE_CAP, both in units of GOAL_DISTANCE_SCALE; ``mean_absolute``, metres
+    (detached). Zeros where no slot is reachable."""
+    reachable = torch.isfinite(goal_distance)
+    if not reachable.any():
+        zero = predicted.sum() * 0.0
+        return {"loss": zero, "mean_absolute": zero.detach()}
+    target = goal_distance[reachable].clamp(max=GOAL_DISTANCE_CAP)
+    guess = predicted[reachable]
+    loss = F.smooth_l1_loss(guess / GOAL_DISTANCE_SCALE, target / GOAL_DISTANCE_SCALE)
+    return {"loss": loss, "mean_absolute": (guess - target).abs().mean().detach()}
 
 
 def choice_regret(chosen: torch.Tensor, target: torch.Tensor, goal_distance: torch.Tensor) -> torch.Tensor:

@@ -13,6 +13,7 @@ something only in that file's ``instruction_vocab``, are never read.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 from typing import Any
@@ -27,11 +28,12 @@ from trajwp.models.checkpoint import (
     save_checkpoint,
 )
 from trajwp.models.factory import build_model
-from trajwp.models.navigator_config import TENConfig
+from trajwp.models.navigator_config import TENConfig, TextConfig
 from trajwp.nav.navigator import Navigator, NavigatorActingConfig, SlotPolicy, navigator_policy
 from trajwp.sim.episodes import InstructionVocab
 
 VOCAB_FILE = "vocab.json"
+SENTENCE_END = "."  # the token that ends a sentence in the instructions' vocabularies
 
 
 @dataclass
@@ -85,18 +87,37 @@ def _predictor(path: str | Path, expected: str, owner: str) -> Any:
 def build_navigator(
     twp_checkpoint: str | Path,
     ten_config: TENConfig | None,
-    vocab_size: int,
+    words: Sequence[str],
     cwp_checkpoint: str | Path | None = None,
     semantic_width: int = 0,
 ) -> tuple[Any, TENConfig]:
     """A new TEN sized to its TWP (feature widths, horizon), the view features' ``semantic_width``
-    (:attr:`NavigatorActingConfig.semantic_width`) and the dataset's vocabulary."""
+    (:attr:`NavigatorActingConfig.semantic_width`) and the dataset's vocabulary ``words``
+    (:func:`vocabulary_text_config`)."""
     twp = _predictor(twp_checkpoint, "twp", "--twp")
     if cwp_checkpoint is not None:
         _predictor(cwp_checkpoint, "cwp", "--cwp")
     cfg = sized_ten_config(ten_config or TENConfig(), twp, semantic_width)
-    cfg = replace(cfg, text=replace(cfg.text, vocab_size=vocab_size))
+    cfg = replace(cfg, text=vocabulary_text_config(cfg.text, words))
     return build_model("ten", cfg), cfg
+
+
+def vocabulary_text_config(text: TextConfig, words: Sequence[str]) -> TextConfig:
+    """``text`` with the fields the vocabulary ``words`` fixes: its size and, with sentence embeddings,
+    the id of the sentence end ".".
+
+    Raises:
+        TrajwpError: sentence embeddings with a vocabulary that has no ".".
+    """
+    text = replace(text, vocab_size=len(words))
+    if not text.sentence_embedding:
+        return text
+    if SENTENCE_END not in words:
+        raise TrajwpError(
+            f"model.text.sentence_embedding needs the sentence end {SENTENCE_END!r} in the vocabulary "
+            f"({len(words)} words), which has none"
+        )
+    return replace(text, sentence_end_token=list(words).index(SENTENCE_END))
 
 
 def sized_ten_config(config: TENConfig, twp: Any, semantic_width: int) -> TENConfig:

@@ -111,6 +111,23 @@ def teacher_choice(state: dict[str, Any], instruction: str, tokens: Any) -> int:
     return int(state["target"])
 
 
+def erring_teacher_choice(errors: float, seed: int):
+    """The slot policy of ``--teacher --teacher-errors P``: at each decision, with probability ``errors``
+    (a seeded draw), another of the state's candidates (STOP or a ghost) drawn uniformly instead of the
+    teacher's label; the label where it is the only candidate."""
+    rng = np.random.default_rng(seed)
+
+    def choose(state: dict[str, Any], instruction: str, tokens: Any) -> int:
+        label = int(state["target"])
+        others = np.flatnonzero(np.asarray(state["candidate_mask"]))
+        others = others[others != label]
+        if rng.random() < errors and len(others):
+            return int(rng.choice(others))
+        return label
+
+    return choose
+
+
 def oracle_stop_choice(ten: Any):
     """The slot policy of ``--oracle-stop``: STOP where the teacher stops (within its radius of the goal),
     and elsewhere TEN's best ghost, its STOP never taken. It separates choosing where to go from
@@ -169,13 +186,15 @@ def make_policy(
     oracle_stop: bool = False,
     guidance_step: float | None = None,
     guidance_substeps: int | None = None,
+    teacher_errors: float = 0.0,
     **kwargs: Any,
 ) -> NavPolicy:
     """A navigation policy by its ``--agent`` name: one of :data:`POLICIES`, or a navigator of
     :data:`NAVIGATOR_POLICIES` loaded from the navigator run ``checkpoint`` (with the TWP's guidance
     (its guided steps, their end, gradient step and substeps) and the decision cap overridden when
-    given; with ``teacher``, choosing as its teacher does; with ``oracle_stop``, stopping as its
-    teacher does: :func:`oracle_stop_choice`)."""
+    given; with ``teacher``, choosing as its teacher does, or erring at ``teacher_errors`` of its
+    decisions: :func:`erring_teacher_choice`; with ``oracle_stop``, stopping as its teacher does:
+    :func:`oracle_stop_choice`)."""
     if name in NAVIGATOR_POLICIES:
         if checkpoint is None:
             raise TrajwpError(f"agent {name!r} needs --ckpt: a navigator run folder of 'trajwp train ten'")
@@ -183,7 +202,8 @@ def make_policy(
         guidance = dict(zip(GUIDANCE_OVERRIDES, given, strict=True))
         bundle = _navigator_bundle(name, checkpoint, guidance, max_decisions)
         if teacher:
-            return bundle.navigator(teacher_choice, teacher_radius=bundle.teacher_radius, seed=seed)
+            choice = erring_teacher_choice(teacher_errors, seed) if teacher_errors > 0 else teacher_choice
+            return bundle.navigator(choice, teacher_radius=bundle.teacher_radius, seed=seed)
         if oracle_stop:
             return bundle.navigator(oracle_stop_choice(bundle.ten), teacher_radius=bundle.teacher_radius, seed=seed)
         return bundle.navigator(seed=seed)

@@ -105,6 +105,10 @@ class NavigatorTrainConfig:
         soft_targets: metres; > 0 trains toward :func:`trajwp.models.ten.soft_teacher_targets` at
             this temperature, which shares the teacher's label among the ghosts about as near the goal
             (the caches must hold each decision's ``goal_distance``); 0: the teacher's slot (ETPNav's).
+        distance_loss: the weight of the auxiliary goal-distance regression
+            (:func:`trajwp.models.ten.goal_distance_error`: every reachable slot's geodesic distance to
+            the goal, the agent's own in STOP's slot) added to the cross-entropy; > 0 needs
+            ``model.goal_distance_head`` and caches that hold the distances; 0: off.
         val_episodes: val_unseen episodes navigated for SR / SPL (0: none).
         val_every: validate after every this many epochs of a stage, and after each stage's last.
         resolution: the panorama's side in pixels.
@@ -136,6 +140,7 @@ class NavigatorTrainConfig:
     paraphrases: int = 0
     feature_dropout: float = 0.0
     soft_targets: float = 0.0
+    distance_loss: float = 0.0
     val_episodes: int = 20
     val_every: int = 1
     resolution: int = 128
@@ -154,6 +159,7 @@ class NavigatorTrainConfig:
             require(getattr(self, name) > 0, owner, name, getattr(self, name), "> 0")
         require(0 <= self.feature_dropout < 1, owner, "feature_dropout", self.feature_dropout, "in [0, 1)")
         require(self.soft_targets >= 0, owner, "soft_targets", self.soft_targets, ">= 0 metres")
+        require(self.distance_loss >= 0, owner, "distance_loss", self.distance_loss, ">= 0")
         for name in ("dagger_rounds", "dagger_episodes", "dagger_epochs", "val_episodes", "paraphrases"):
             require(getattr(self, name) >= 0, owner, name, getattr(self, name), ">= 0")
         require(self.episodes is None or self.episodes > 0, owner, "episodes", self.episodes, "> 0 or None")
@@ -207,7 +213,9 @@ def train_epoch(
             cfg.device,
         )
         # through the DDP wrapper, if any
-        losses = navigation_loss(model(batch), batch["target"], batch.get("goal_distance"), cfg.soft_targets)
+        losses = navigation_loss(
+            model(batch), batch["target"], batch.get("goal_distance"), cfg.soft_targets, cfg.distance_loss
+        )
         optimiser.zero_grad(set_to_none=True)
         losses["loss"].backward()
         torch.nn.utils.clip_grad_norm_(model.parameters(), 1.0)
@@ -232,10 +240,11 @@ class _Progress:
 
 
 STAGES_FOLDER = "stages"  # OUT/stages/<stage>: the navigator at the end of each stage (stage1, dagger0, ...)
-NEWER_TRAIN_FIELDS = {"paraphrases": 0, "feature_dropout": 0.0, "soft_targets": 0.0}
+NEWER_TRAIN_FIELDS = {"paraphrases": 0, "feature_dropout": 0.0, "soft_targets": 0.0, "distance_loss": 0.0}
 RUNTIME_SETTINGS = ("train.workers", "train.threads", "train.device")  # where the run works, not what it trains
 # Fields build_navigator derives from the TWP and the train split (which the run's identity already pins).
 DERIVED_MODEL_FIELDS = ("node_feature_dim", "map_feature_dim", "max_trajectory_points", "concept_offset")
+DERIVED_TEXT_FIELDS = ("vocab_size", "sentence_end_token")  # build_navigator's, from the vocabulary
 
 
 def _resumed_settings(
@@ -252,7 +261,8 @@ def _resumed_settings(
     for name in DERIVED_MODEL_FIELDS:
         model[name] = saved_run["config"].get(name, model[name])
     if isinstance(model.get("text"), dict) and isinstance(saved_run["config"].get("text"), dict):
-        model["text"]["vocab_size"] = saved_run["config"]["text"].get("vocab_size", model["text"]["vocab_size"])
+        for name in DERIVED_TEXT_FIELDS:
+            model["text"][name] = saved_run["config"]["text"].get(name, model["text"][name])
     saved = {"model": saved_run["config"], "train": saved_run.get("train"), "agent": saved_run.get("agent")}
     saved = {section: fields for section, fields in saved.items() if isinstance(fields, dict)}
     for name, default in NEWER_TRAIN_FIELDS.items():  # (runs from before they existed trained without them)
@@ -299,12 +309,13 @@ def _paraphrases(
 
 
 def _require_goal_distances(folder: Path, items: list[tuple[dict[str, Any], str, np.ndarray]]) -> None:
-    """Refuse ``soft_targets`` on a cache recorded before the teacher kept each slot's goal distance."""
+    """Refuse ``soft_targets`` or ``distance_loss`` on a cache recorded before the teacher kept each
+    slot's goal distance."""
     for state, _, _ in items:
         if "goal_distance" not in state:
             file = folder / f"{state['episode_id']}.pt"
             raise TrajwpError(
-                f"{file}: train.soft_targets needs each decision's "
+                f"{file}: train.soft_targets and train.distance_loss need each decision's "
                 "'goal_distance', which this cache was recorded without; delete the folder to record it again"
             )
 
@@ -432,8 +443,15 @@ def _train_navigator(
     else:
         vocab = train_split.vocab  # the navigator's own from now on: it tokenises every instruction's text
         ten, ten_cfg = build_navigator(
-            twp_checkpoint, ten_config, len(vocab.word_list), cwp_checkpoint, agent_cfg.semantic_width
+            twp_checkpoint, ten_config, vocab.word_list, cwp_checkpoint, agent_cfg.semantic_width
         )
+    require(
+        cfg.distance_loss == 0 or ten_cfg.goal_distance_head,
+        "NavigatorTrainConfig",
+        "distance_loss",
+        cfg.distance_loss,
+        "0 unless the navigator has model.goal_distance_head",
+    )
     params = [p for p in ten.parameters() if p.requires_grad]
     optimiser = torch.optim.AdamW(params, lr=cfg.lr, weight_decay=cfg.weight_decay)
     if resuming:
@@ -475,7 +493,7 @@ def _train_navigator(
         for folder in chosen:
             if folder not in loaded:
                 loaded[folder] = load_cache([folder])
-                if cfg.soft_targets > 0:
+                if cfg.soft_targets > 0 or cfg.distance_loss > 0:
                     _require_goal_distances(folder, loaded[folder])
         return [item for folder in chosen for item in loaded[folder]]
 

@@ -1,0 +1,122 @@
+"""How often a trained navigator agrees with its teacher on the states it reaches itself, against the
+teacher's own states of the same episodes.
+
+    python benchmarks/own_states.py --navigator RUN/stages/stage1 --run RUN [--round 0] [--threads 1] [--json]
+
+A ``trajwp train ten`` run with DAgger caches, in ``RUN/cache/dagger_<round>``, the states its
+navigator reached when it rolled out those episodes (the navigator at the end of the stage before:
+``stages/stage1`` for round 0, ``stages/dagger<r-1>`` for round r), each with the teacher's label.
+``RUN/cache/expert`` holds the teacher's own states of the same episodes. This script scores
+``--navigator`` on both sets, by the index of the decision in its episode: the teacher's slot chosen
+(accuracy) and, where the caches hold the teacher's goal distances, the share of choices within
+0.5 m of it; and by what the teacher's label is (STOP, a ghost the current decision proposed, or an
+older one, which walks back), with the share of the navigator's choices of each kind. A navigator that fits its teacher's states but not its own is led off them by its own
+errors: what the closed loop pays and a held-out score of the teacher's states does not show.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+import torch
+
+from navigator_fit import decision_scores
+from trajwp.nav.nav_state import STOP_SLOT, collate_states, node_steps
+from trajwp.nav.navigator_checkpoint import load_bundle
+from trajwp.train.decision_cache import load_cache
+
+INDEX_GROUPS = ((0, 0), (1, 2), (3, 5), (6, 99))  # decisions by their index in the episode (inclusive)
+SLOT_KINDS = ("stop", "ghost proposed here", "older ghost")  # what a slot is, for the teacher and the choice
+
+
+def slot_kind(state: dict, slot: int) -> str:
+    """Which of :data:`SLOT_KINDS` ``slot`` of ``state`` is: STOP, a ghost the current decision proposed,
+    or one an earlier decision proposed (going there walks back along the map)."""
+    if slot == STOP_SLOT:
+        return SLOT_KINDS[0]
+    steps = node_steps(state["slot_ids"], state["node_kind"])
+    return SLOT_KINDS[1] if steps[slot] == steps.max() else SLOT_KINDS[2]
+
+
+def choices(model: torch.nn.Module, items: list) -> list[int]:
+    """The slot ``model`` picks in each of ``items``."""
+    model.eval()
+    picked = []
+    with torch.no_grad():
+        for start in range(0, len(items), 64):
+            chunk = items[start : start + 64]
+            batch = collate_states([s for s, _, _ in chunk], [t for _, t, _ in chunk], [k for _, _, k in chunk])
+            picked += model(batch)["logits"].argmax(dim=1).tolist()
+    return picked
+
+
+def scores_by_label(model: torch.nn.Module, items: list) -> dict[str, dict[str, float]]:
+    """For the decisions where the teacher's label is each of :data:`SLOT_KINDS`: their count, the
+    accuracy, and the share of the model's choices of each kind."""
+    picked = choices(model, items)
+    rows = {}
+    for kind in SLOT_KINDS:
+        mine = [(x, p) for x, p in zip(items, picked, strict=True) if slot_kind(x[0], x[0]["target"]) == kind]
+        if not mine:
+            continue
+        row = {"decisions": len(mine), "accuracy": sum(p == x[0]["target"] for x, p in mine) / len(mine)}
+        for chosen in SLOT_KINDS:
+            row[f"chose {chosen}"] = sum(slot_kind(x[0], p) == chosen for x, p in mine) / len(mine)
+        rows[f"teacher: {kind}"] = row
+    return rows
+
+
+def indexed(items: list) -> list:
+    """The cached decisions with each state's ``index`` in its episode (the order they were cached)."""
+    seen: dict[int, int] = {}
+    out = []
+    for state, text, tokens in items:
+        index = seen.get(state["episode_id"], 0)
+        seen[state["episode_id"]] = index + 1
+        out.append((state | {"index": index}, text, tokens))
+    return out
+
+
+def scores_by_index(model: torch.nn.Module, items: list) -> dict[str, dict[str, float]]:
+    """:func:`navigator_fit.decision_scores` of all ``items`` and of each :data:`INDEX_GROUPS` group."""
+    rows = {"all": decision_scores(model, items) | {"decisions": len(items)}}
+    for first, last in INDEX_GROUPS:
+        group = [x for x in items if first <= x[0]["index"] <= last]
+        if group:
+            rows[f"decisions {first}-{last}"] = decision_scores(model, group) | {"decisions": len(group)}
+    return rows
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--navigator", type=Path, required=True, help="the navigator scored (a run or a stage)")
+    parser.add_argument("--run", type=Path, required=True, help="the run whose caches are read")
+    parser.add_argument("--round", type=int, default=0, help="the DAgger round whose rollouts are the own states")
+    parser.add_argument("--threads", type=int, default=1)
+    parser.add_argument("--json", action="store_true")
+    args = parser.parse_args()
+    torch.set_num_threads(args.threads)
+    own_folder = args.run / "cache" / f"dagger_{args.round}"
+    own = indexed(load_cache([own_folder]))
+    if not own:
+        raise SystemExit(f"{own_folder}: no cached DAgger decisions")
+    episodes = {state["episode_id"] for state, _, _ in own}
+    expert = [x for x in indexed(load_cache([args.run / "cache" / "expert"])) if x[0]["episode_id"] in episodes]
+    model = load_bundle(args.navigator).ten
+    result = {
+        "episodes": len(episodes),
+        "teacher_states": scores_by_index(model, expert) | scores_by_label(model, expert),
+        "own_states": scores_by_index(model, own) | scores_by_label(model, own),
+    }
+    if args.json:
+        print(json.dumps(result))
+        return
+    for name in ("teacher_states", "own_states"):
+        for group, row in result[name].items():
+            print(json.dumps({"states": name, "group": group} | {k: round(v, 3) for k, v in row.items()}))
+
+
+if __name__ == "__main__":
+    main()

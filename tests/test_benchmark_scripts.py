@@ -1,0 +1,63 @@
+"""The diagnostic scripts under benchmarks/: what they count, on little states with known labels."""
+
+from __future__ import annotations
+
+import importlib.util
+import sys
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from navigator_states import random_states
+from trajwp.models.navigator_config import TENConfig, TextConfig
+from trajwp.models.ten import TEN
+from trajwp.nav.nav_state import collate_states
+
+BENCHMARKS = Path(__file__).resolve().parents[1] / "benchmarks"
+
+
+def _script(name: str):
+    sys.path.insert(0, str(BENCHMARKS))  # the scripts import one another, as when run from there
+    try:
+        spec = importlib.util.spec_from_file_location(f"benchmark_{name}", BENCHMARKS / f"{name}.py")
+        module = importlib.util.module_from_spec(spec)
+        spec.loader.exec_module(module)
+    finally:
+        sys.path.remove(str(BENCHMARKS))
+    return module
+
+
+def test_own_states_counts_each_decision_by_its_index_in_its_episode_and_scores_every_group():
+    own_states = _script("own_states")
+    items = random_states(7)
+    for i, (state, _, _) in enumerate(items):  # episodes 10, 11, 10, 11, ... in the cache's order
+        state["episode_id"] = 10 + i % 2
+    indexed = own_states.indexed(items)
+    assert [s["index"] for s, _, _ in indexed] == [0, 0, 1, 1, 2, 2, 3]
+    torch.manual_seed(0)
+    config = TENConfig(hidden=16, heads=2, layers=1, node_feature_dim=8, map_feature_dim=6, metric_grid=5)
+    model = TEN(replace(config, text=TextConfig(vocab_size=50)))
+    rows = own_states.scores_by_index(model, indexed)
+    assert rows["all"]["decisions"] == 7
+    assert rows["decisions 0-0"]["decisions"] == 2 and rows["decisions 1-2"]["decisions"] == 4
+    assert rows["decisions 3-5"]["decisions"] == 1 and "decisions 6-99" not in rows
+    with torch.no_grad():  # the accuracy is the share of argmax choices equal to the label
+        chosen = [int(model(collate_states([s], [t], [k]))["logits"][0].argmax()) for s, t, k in indexed]
+    right = sum(c == s["target"] for c, (s, _, _) in zip(chosen, indexed, strict=True))
+    assert rows["all"]["accuracy"] == right / 7
+    by_label = own_states.scores_by_label(model, indexed)
+    assert sum(row["decisions"] for row in by_label.values()) == 7
+    for name, row in by_label.items():  # every choice is of one kind; a right one is of the label's kind
+        shares = [row[f"chose {kind}"] for kind in own_states.SLOT_KINDS]
+        assert abs(sum(shares) - 1) < 1e-9 and row["accuracy"] <= row[f"chose {name.removeprefix('teacher: ')}"]
+
+
+def test_own_states_tells_stop_a_ghost_proposed_here_and_an_older_one_apart():
+    own_states = _script("own_states")
+    # STOP, the node visited first (id 5), the current one (id 9), a ghost made between them (id 7:
+    # proposed at the first decision) and one made after the current node (id 11: proposed here)
+    state = {"node_kind": np.array([0, 1, 2, 3, 3]), "slot_ids": np.array([0, 5, 9, 7, 11])}
+    kinds = [own_states.slot_kind(state, slot) for slot in (0, 3, 4)]
+    assert kinds == ["stop", "older ghost", "ghost proposed here"]
