@@ -60,6 +60,7 @@ from trajwp.train.decision_cache import load_cache
 from trajwp.train.navigator_training import NavigatorTrainConfig, _lr_factor, train_epoch
 
 INPUTS = ("all", "no-words", "no-views", "geometry", "no-concepts")
+STOP_RADIUS = 1.5  # metres: the teacher's (train.teacher_radius), for the distance head's stopping rule
 
 
 def cached_episodes(run: Path, inputs: str, env_width: int) -> list[tuple[int, list]]:
@@ -101,17 +102,30 @@ def changed_config(config: TENConfig, changes: list[str]) -> TENConfig:
 
 def decision_scores(model: torch.nn.Module, items: list, first_only: bool = False) -> dict[str, float]:
     """Over ``items`` (or their first decisions): ``accuracy``, the share where the model picks the
-    teacher's slot; with the teacher's goal distances, ``regret`` (metres, the mean over the choices the
-    goal can be reached from) and ``within_half_metre``, the share whose choice is at most 0.5 m farther."""
+    teacher's slot; ``stop_recall``, the share of the teacher's STOPs the model takes, and
+    ``false_stop``, the share of the teacher's moves where it stops instead; with a goal-distance head,
+    the same two for the rule "STOP where the predicted distance of the agent is within the teacher's
+    STOP_RADIUS" (``distance_rule_*``); with the teacher's goal distances, ``regret`` (metres, the mean
+    over the choices the goal can be reached from) and ``within_half_metre``, the share whose choice is
+    at most 0.5 m farther."""
     items = [x for x in items if x[0]["index"] == 0] if first_only else items
     model.eval()
     right, extra, near, reachable = 0, 0.0, 0, 0
+    stops = {"stop_recall": [], "false_stop": [], "distance_rule_stop_recall": [], "distance_rule_false_stop": []}
     with torch.no_grad():
         for start in range(0, len(items), 64):
             chunk = items[start : start + 64]
             batch = collate_states([s for s, _, _ in chunk], [t for _, t, _ in chunk], [k for _, _, k in chunk])
-            chosen = model(batch)["logits"].argmax(dim=1)
+            out = model(batch)
+            chosen = out["logits"].argmax(dim=1)
             right += int((chosen == batch["target"]).sum())
+            teacher_stops = batch["target"] == STOP_SLOT
+            stops["stop_recall"] += (chosen[teacher_stops] == STOP_SLOT).tolist()
+            stops["false_stop"] += (chosen[~teacher_stops] == STOP_SLOT).tolist()
+            if "goal_distance" in out:  # STOP by the teacher's own rule, read from the predicted distance
+                rule = out["goal_distance"][:, STOP_SLOT] <= STOP_RADIUS
+                stops["distance_rule_stop_recall"] += rule[teacher_stops].tolist()
+                stops["distance_rule_false_stop"] += rule[~teacher_stops].tolist()
             if "goal_distance" in batch:
                 more = choice_regret(chosen, batch["target"], batch["goal_distance"])
                 finite = torch.isfinite(more)
@@ -119,7 +133,7 @@ def decision_scores(model: torch.nn.Module, items: list, first_only: bool = Fals
                 reachable += int(finite.sum())
                 near += int((more <= 0.5).sum())
     model.train()
-    scores = {"accuracy": right / max(1, len(items))}
+    scores = {"accuracy": right / max(1, len(items))} | {k: float(np.mean(v)) for k, v in stops.items() if v}
     if reachable:
         scores |= {"regret": extra / reachable, "within_half_metre": near / max(1, len(items))}
     return scores
