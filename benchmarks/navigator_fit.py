@@ -63,12 +63,36 @@ INPUTS = ("all", "no-words", "no-views", "geometry", "no-concepts")
 STOP_RADIUS = 1.5  # metres: the teacher's (train.teacher_radius), for the distance head's stopping rule
 
 
+def indexed(items: list) -> list:
+    """Cached decisions (state, text, tokens), each state with its ``index`` in its episode (the order
+    the decisions were cached in)."""
+    seen: dict[int, int] = {}
+    out = []
+    for state, text, tokens in items:
+        index = seen.get(state["episode_id"], 0)
+        seen[state["episode_id"]] = index + 1
+        out.append((state | {"index": index}, text, tokens))
+    return out
+
+
+def forward_in_chunks(model: torch.nn.Module, items: list, size: int = 64):
+    """(batch, the model's output) for ``items`` in chunks of ``size``, in eval mode without gradients;
+    the model is back in training mode afterwards."""
+    model.eval()
+    with torch.no_grad():
+        for start in range(0, len(items), size):
+            chunk = items[start : start + size]
+            batch = collate_states([s for s, _, _ in chunk], [t for _, t, _ in chunk], [k for _, _, k in chunk])
+            yield batch, model(batch)
+    model.train()
+
+
 def cached_episodes(run: Path, inputs: str, env_width: int) -> list[tuple[int, list]]:
     """(episode id, its decisions as (state, text, tokens)) of the run's expert cache, with ``inputs``
     (``env_width``: the node features' F_env columns, before the view features); each state carries its
     ``index`` in its episode."""
     episodes: dict[int, list] = {}
-    for state, text, tokens in load_cache([run / "cache" / "expert"]):
+    for state, text, tokens in indexed(load_cache([run / "cache" / "expert"])):
         if inputs in ("no-words", "geometry"):
             tokens = np.where(np.asarray(tokens) > 0, 1, 0)  # every word UNK, the length kept
         if inputs in ("no-views", "geometry"):
@@ -76,8 +100,7 @@ def cached_episodes(run: Path, inputs: str, env_width: int) -> list[tuple[int, l
         if inputs == "no-concepts":
             state["node_features"] = state["node_features"].copy()
             state["node_features"][:, env_width:] = 0
-        decisions = episodes.setdefault(state["episode_id"], [])
-        decisions.append((state | {"index": len(decisions)}, text, tokens))
+        episodes.setdefault(state["episode_id"], []).append((state, text, tokens))
     return list(episodes.items())
 
 
@@ -109,30 +132,24 @@ def decision_scores(model: torch.nn.Module, items: list, first_only: bool = Fals
     over the choices the goal can be reached from) and ``within_half_metre``, the share whose choice is
     at most 0.5 m farther."""
     items = [x for x in items if x[0]["index"] == 0] if first_only else items
-    model.eval()
     right, extra, near, reachable = 0, 0.0, 0, 0
     stops = {"stop_recall": [], "false_stop": [], "distance_rule_stop_recall": [], "distance_rule_false_stop": []}
-    with torch.no_grad():
-        for start in range(0, len(items), 64):
-            chunk = items[start : start + 64]
-            batch = collate_states([s for s, _, _ in chunk], [t for _, t, _ in chunk], [k for _, _, k in chunk])
-            out = model(batch)
-            chosen = out["logits"].argmax(dim=1)
-            right += int((chosen == batch["target"]).sum())
-            teacher_stops = batch["target"] == STOP_SLOT
-            stops["stop_recall"] += (chosen[teacher_stops] == STOP_SLOT).tolist()
-            stops["false_stop"] += (chosen[~teacher_stops] == STOP_SLOT).tolist()
-            if "goal_distance" in out:  # STOP by the teacher's own rule, read from the predicted distance
-                rule = out["goal_distance"][:, STOP_SLOT] <= STOP_RADIUS
-                stops["distance_rule_stop_recall"] += rule[teacher_stops].tolist()
-                stops["distance_rule_false_stop"] += rule[~teacher_stops].tolist()
-            if "goal_distance" in batch:
-                more = choice_regret(chosen, batch["target"], batch["goal_distance"])
-                finite = torch.isfinite(more)
-                extra += float(more[finite].sum())
-                reachable += int(finite.sum())
-                near += int((more <= 0.5).sum())
-    model.train()
+    for batch, out in forward_in_chunks(model, items):
+        chosen = out["logits"].argmax(dim=1)
+        right += int((chosen == batch["target"]).sum())
+        teacher_stops = batch["target"] == STOP_SLOT
+        stops["stop_recall"] += (chosen[teacher_stops] == STOP_SLOT).tolist()
+        stops["false_stop"] += (chosen[~teacher_stops] == STOP_SLOT).tolist()
+        if "goal_distance" in out:  # STOP by the teacher's own rule, read from the predicted distance
+            rule = out["goal_distance"][:, STOP_SLOT] <= STOP_RADIUS
+            stops["distance_rule_stop_recall"] += rule[teacher_stops].tolist()
+            stops["distance_rule_false_stop"] += rule[~teacher_stops].tolist()
+        if "goal_distance" in batch:
+            more = choice_regret(chosen, batch["target"], batch["goal_distance"])
+            finite = torch.isfinite(more)
+            extra += float(more[finite].sum())
+            reachable += int(finite.sum())
+            near += int((more <= 0.5).sum())
     scores = {"accuracy": right / max(1, len(items))} | {k: float(np.mean(v)) for k, v in stops.items() if v}
     if reachable:
         scores |= {"regret": extra / reachable, "within_half_metre": near / max(1, len(items))}

@@ -22,8 +22,8 @@ from pathlib import Path
 
 import torch
 
-from navigator_fit import decision_scores
-from trajwp.nav.nav_state import STOP_SLOT, collate_states, node_steps
+from navigator_fit import decision_scores, forward_in_chunks, indexed
+from trajwp.nav.nav_state import STOP_SLOT, node_steps
 from trajwp.nav.navigator_checkpoint import load_bundle
 from trajwp.train.decision_cache import load_cache
 
@@ -40,43 +40,25 @@ def slot_kind(state: dict, slot: int) -> str:
     return SLOT_KINDS[1] if steps[slot] == steps.max() else SLOT_KINDS[2]
 
 
-def choices(model: torch.nn.Module, items: list) -> list[int]:
-    """The slot ``model`` picks in each of ``items``."""
-    model.eval()
-    picked = []
-    with torch.no_grad():
-        for start in range(0, len(items), 64):
-            chunk = items[start : start + 64]
-            batch = collate_states([s for s, _, _ in chunk], [t for _, t, _ in chunk], [k for _, _, k in chunk])
-            picked += model(batch)["logits"].argmax(dim=1).tolist()
-    return picked
-
-
 def scores_by_label(model: torch.nn.Module, items: list) -> dict[str, dict[str, float]]:
     """For the decisions where the teacher's label is each of :data:`SLOT_KINDS`: their count, the
     accuracy, and the share of the model's choices of each kind."""
-    picked = choices(model, items)
+    picked = [p for _, out in forward_in_chunks(model, items) for p in out["logits"].argmax(dim=1).tolist()]
+    # (the teacher's label, the model's choice, their kinds), each decision's kinds read once
+    decisions = [
+        (x[0]["target"], p, slot_kind(x[0], x[0]["target"]), slot_kind(x[0], p))
+        for x, p in zip(items, picked, strict=True)
+    ]
     rows = {}
     for kind in SLOT_KINDS:
-        mine = [(x, p) for x, p in zip(items, picked, strict=True) if slot_kind(x[0], x[0]["target"]) == kind]
+        mine = [d for d in decisions if d[2] == kind]
         if not mine:
             continue
-        row = {"decisions": len(mine), "accuracy": sum(p == x[0]["target"] for x, p in mine) / len(mine)}
+        row = {"decisions": len(mine), "accuracy": sum(label == p for label, p, _, _ in mine) / len(mine)}
         for chosen in SLOT_KINDS:
-            row[f"chose {chosen}"] = sum(slot_kind(x[0], p) == chosen for x, p in mine) / len(mine)
+            row[f"chose {chosen}"] = sum(d[3] == chosen for d in mine) / len(mine)
         rows[f"teacher: {kind}"] = row
     return rows
-
-
-def indexed(items: list) -> list:
-    """The cached decisions with each state's ``index`` in its episode (the order they were cached)."""
-    seen: dict[int, int] = {}
-    out = []
-    for state, text, tokens in items:
-        index = seen.get(state["episode_id"], 0)
-        seen[state["episode_id"]] = index + 1
-        out.append((state | {"index": index}, text, tokens))
-    return out
 
 
 def scores_by_index(model: torch.nn.Module, items: list) -> dict[str, dict[str, float]]:

@@ -43,8 +43,10 @@ def test_own_states_counts_each_decision_by_its_index_in_its_episode_and_scores_
     assert rows["all"]["decisions"] == 7
     assert rows["decisions 0-0"]["decisions"] == 2 and rows["decisions 1-2"]["decisions"] == 4
     assert rows["decisions 3-5"]["decisions"] == 1 and "decisions 6-99" not in rows
-    with torch.no_grad():  # the accuracy is the share of argmax choices equal to the label
-        chosen = [int(model(collate_states([s], [t], [k]))["logits"][0].argmax()) for s, t, k in indexed]
+    # the accuracy is the share of argmax choices equal to the label, from one batch as in the script
+    with torch.no_grad():
+        batch = collate_states(*map(list, zip(*indexed, strict=True)))
+        chosen = model.eval()(batch)["logits"].argmax(dim=1).tolist()
     right = sum(c == s["target"] for c, (s, _, _) in zip(chosen, indexed, strict=True))
     assert rows["all"]["accuracy"] == right / 7
     by_label = own_states.scores_by_label(model, indexed)

@@ -258,11 +258,9 @@ class TEN(nn.Module):
         out["logits"] = fused.masked_fill(~candidates, float("-inf"))
         return out
 
-    def loss(self, batch: dict, distance_loss: float = 0.0) -> dict[str, torch.Tensor]:
+    def loss(self, batch: dict) -> dict[str, torch.Tensor]:
         """:func:`navigation_loss` of this batch's forward."""
-        return navigation_loss(
-            self.forward(batch), batch["target"], batch.get("goal_distance"), distance_loss=distance_loss
-        )
+        return navigation_loss(self.forward(batch), batch["target"], batch.get("goal_distance"))
 
 
 def soft_teacher_targets(target: torch.Tensor, goal_distance: torch.Tensor, temperature: float) -> torch.Tensor:
