@@ -56,6 +56,44 @@ def test_own_states_counts_each_decision_by_its_index_in_its_episode_and_scores_
         assert abs(sum(shares) - 1) < 1e-9 and row["accuracy"] <= row[f"chose {name.removeprefix('teacher: ')}"]
 
 
+class _StopLogits(torch.nn.Module):
+    """A stand-in navigator: STOP's logit given per decision (in the cache's order), 0 for every ghost."""
+
+    def __init__(self, stop: list[float]) -> None:
+        super().__init__()
+        self.stop, self.seen = torch.tensor(stop), 0
+
+    def forward(self, batch: dict) -> dict:
+        mask = batch["candidate_mask"]
+        logits = torch.where(mask, torch.zeros(mask.shape), torch.tensor(float("-inf")))
+        logits[:, 0] = self.stop[self.seen : self.seen + len(mask)]
+        self.seen += len(mask)
+        return {"logits": logits}
+
+
+def test_own_states_stop_rates_count_stops_by_the_teachers_label_and_by_a_threshold():
+    own_states = _script("own_states")
+    items = random_states(8)
+    for i, (state, _, _) in enumerate(items):  # one episode; the teacher stops at the odd decisions
+        state["episode_id"] = 3
+        state["target"] = 0 if i % 2 else int(np.flatnonzero(state["candidate_mask"][1:])[0]) + 1
+    items = own_states.indexed(items)
+    stop_logits = [9.0, 9.0, 9.0, 0.5, -9.0, 9.0, -9.0, -9.0]  # STOP chosen at decisions 0-3 and 5
+    probabilities = []  # STOP's softmax probability where it is chosen: near 1 at +9, about 1/4 at 0.5
+    for (state, _, _), logit in zip(items, stop_logits, strict=True):
+        ghosts = int(state["candidate_mask"][1:].sum())
+        probabilities.append(np.exp(logit) / (np.exp(logit) + ghosts))
+    assert max(probabilities[i] for i in (4, 6, 7)) < 0.01 < probabilities[3] < 0.5
+    assert 0.5 < min(probabilities[i] for i in (0, 1, 2, 5))
+    rows = own_states.stop_rates(_StopLogits(stop_logits), items, [None, 0.5, 0.01])
+    plain, strict, loose = rows["stop threshold None"], rows["stop threshold 0.5"], rows["stop threshold 0.01"]
+    assert plain["teacher_stops"] == plain["others"] == 4
+    assert plain["recall"] == 3 / 4 and plain["false_stop"] == 2 / 4  # stops at 1, 3, 5; and at 0, 2
+    assert strict["recall"] == 2 / 4 and strict["false_stop"] == 2 / 4  # not at 3 any more
+    assert loose == plain  # at 0.01: STOP wherever its logit is 0.5 or 9, as the largest logit
+    assert plain["false_stop d0-0"] == 1.0 and plain["false_stop d1-2"] == 1.0 and plain["false_stop d3-5"] == 0.0
+
+
 def test_own_states_tells_stop_a_ghost_proposed_here_and_an_older_one_apart():
     own_states = _script("own_states")
     # STOP, the node visited first (id 5), the current one (id 9), a ghost made between them (id 7:

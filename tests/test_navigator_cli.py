@@ -17,6 +17,7 @@ import yaml
 from navigator_states import random_states
 from tiny_configs import TINY_RUN, TINY_TWP
 from trajwp.cli.main import main
+from trajwp.errors import TrajwpError
 from trajwp.models.checkpoint import save_checkpoint
 from trajwp.models.cwp import CWP
 from trajwp.models.navigator_config import TENConfig, TextConfig
@@ -24,6 +25,7 @@ from trajwp.models.predictor_config import CWPConfig, EncoderConfig
 from trajwp.models.ten import TEN
 from trajwp.models.twp import TWP
 from trajwp.nav.nav_state import collate_states
+from trajwp.nav.navigator import NavigatorActingConfig, thresholded_choice
 from trajwp.nav.policies import erring_teacher_choice, oracle_stop_choice
 
 
@@ -154,6 +156,45 @@ def test_eval_nav_oracle_stop_stops_only_where_the_teacher_stops(navigator_run, 
     assert "oracle_stop" in err or "--oracle-stop" in err
 
 
+def test_eval_nav_stop_threshold_is_recorded_and_refused_where_nothing_stops_on_tens_stop(
+    navigator_run, tmp_path, capsys
+):
+    """``--stop-threshold P`` overrides the run's and is recorded; it is refused outside (0, 1), with
+    ``--teacher`` or ``--oracle-stop`` (their STOPs are not TEN's), and for an agent that is not a navigator."""
+    data, root, _ = navigator_run
+    args = ["eval", "nav", "--data", str(data), "--split", "val_unseen", "--agent", "twp", "--ckpt", str(root / "run")]
+    args += ["--episodes", "2", "--resolution", "32", "--max-decisions", "3"]
+    out = tmp_path / "threshold"
+    assert main([*args, "--stop-threshold", "0.9", "--out", str(out)]) == 0
+    assert json.loads((out / "summary.json").read_text())["config"]["stop_threshold"] == 0.9
+    for extra in (["--stop-threshold", "1.0"], ["--stop-threshold", "0.9", "--teacher"]):
+        assert main([*args, *extra, "--out", str(tmp_path / "refused")]) == 2
+        assert "stop_threshold" in capsys.readouterr().err
+    refused = ["eval", "nav", "--data", str(data), "--split", "val_unseen", "--agent", "oracle"]
+    assert main([*refused, "--stop-threshold", "0.9", "--out", str(tmp_path / "oracle")]) == 2
+    assert "stop_threshold" in capsys.readouterr().err
+
+
+def test_a_stop_threshold_stops_exactly_at_or_above_it():
+    """STOP's softmax probability against the threshold: [2, 1, -inf, 0] gives STOP
+    e^2 / (e^2 + e + 1) = 0.665, so STOP at 0.6 and without a threshold, slot 1 (the best ghost) at 0.7;
+    [0, 1, 0.5] gives STOP 1 / (1 + e + e^0.5) = 0.186, the largest logit a ghost's, so STOP at 0.15;
+    without a ghost, STOP at any threshold."""
+    logits = torch.tensor([2.0, 1.0, float("-inf"), 0.0])
+    stop = float(np.exp(2) / (np.exp(2) + np.exp(1) + 1))
+    assert abs(float(torch.softmax(logits, 0)[0]) - stop) < 1e-6 and 0.6 < stop < 0.7
+    assert thresholded_choice(logits, None) == 0
+    assert thresholded_choice(logits, 0.6) == 0
+    assert thresholded_choice(logits, 0.7) == 1
+    below = torch.tensor([0.0, 1.0, 0.5])
+    assert 0.15 < float(torch.softmax(below, 0)[0]) < 0.2
+    assert thresholded_choice(below, None) == 1 and thresholded_choice(below, 0.2) == 1
+    assert thresholded_choice(below, 0.15) == 0  # STOP below the largest logit, above the threshold
+    assert thresholded_choice(torch.tensor([1.0, float("-inf")]), 0.99) == 0
+    with pytest.raises(TrajwpError, match="stop_threshold"):
+        NavigatorActingConfig(stop_threshold=1.0)
+
+
 def test_oracle_stop_choice_takes_the_teachers_stop_and_otherwise_tens_best_ghost():
     torch.manual_seed(0)
     config = TENConfig(hidden=16, heads=2, layers=1, node_feature_dim=8, map_feature_dim=6, metric_grid=5)
@@ -271,7 +312,8 @@ def test_the_cache_keeps_the_teachers_goal_distances_and_soft_targets_and_the_di
         return [*args[: args.index("--config")], "--config", str(config), *args[args.index("--config") + 2 :]]
 
     # soft targets and the goal-distance regression together, both reading the cached distances
-    soft = with_config("soft", {"soft_targets": 0.5, "distance_loss": 1.0}, {"goal_distance_head": True})
+    soft_fields = {"soft_targets": 0.5, "distance_loss": 1.0, "stop_radius": 2.5}  # the relabelled STOPs too
+    soft = with_config("soft", soft_fields, {"goal_distance_head": True})
     headless = with_config("headless", {"distance_loss": 1.0}, {})
     assert main([*headless, "--out", str(tmp_path / "headless")]) == 2
     assert "NavigatorTrainConfig.distance_loss must be 0 unless" in capsys.readouterr().err
@@ -287,6 +329,23 @@ def test_the_cache_keeps_the_teachers_goal_distances_and_soft_targets_and_the_di
     assert main([*soft, "--out", str(tmp_path / "old")]) == 2
     err = capsys.readouterr().err
     assert f"{tmp_path / 'old' / 'cache' / 'expert' / files[0].name}: train.soft_targets" in err, err
+
+
+def test_relabel_stops_labels_stop_within_the_radius_and_keeps_every_other_label():
+    """Own distances 1.0 (already STOP), 2.0, 2.5 and 3.5 m: at 2.5 m the second and third become STOP,
+    the fourth keeps its ghost; a radius below the teacher's is refused."""
+    from trajwp.train.cached_labels import relabel_stops
+    from trajwp.train.navigator_training import NavigatorTrainConfig
+
+    items = [
+        ({"target": target, "goal_distance": np.array([own, 9.0, 8.0])}, "", None)
+        for target, own in ((0, 1.0), (1, 2.0), (2, 2.5), (2, 3.5))
+    ]
+    assert relabel_stops(items, 2.5) == 2
+    assert [s["target"] for s, _, _ in items] == [0, 0, 0, 2]
+    assert relabel_stops(items, 2.5) == 0  # (again: nothing left to change)
+    with pytest.raises(TrajwpError, match="stop_radius"):
+        NavigatorTrainConfig(stop_radius=1.0)  # below the teacher's 1.5 m
 
 
 def test_an_empty_instruction_is_an_error_naming_the_episode(small_dataset):
@@ -310,7 +369,6 @@ def test_an_empty_instruction_is_an_error_naming_the_episode(small_dataset):
 
 @pytest.mark.slow
 def test_eval_overrides_the_guidance_of_its_navigator_and_not_of_the_shared_twp(navigator_run):
-    from trajwp.errors import TrajwpError
     from trajwp.eval.harness import EvalConfig
     from trajwp.nav.policies import make_policy
 

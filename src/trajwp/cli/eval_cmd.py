@@ -69,6 +69,14 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "what knowing when to stop is worth)",
     )
     nav.add_argument(
+        "--stop-threshold",
+        type=float,
+        default=None,
+        metavar="P",
+        help="the navigator stops exactly where its probability of STOP is at least P, else it takes its "
+        "best ghost (default its run's: the largest logit)",
+    )
+    nav.add_argument(
         "--max-decisions", type=int_at_least(1), default=None, help="the navigator's decision cap (default its run's)"
     )
     nav.add_argument("--episodes", type=int_at_least(1), default=None, help="only the first N episodes")
@@ -136,6 +144,7 @@ def cmd_nav(args: argparse.Namespace) -> int:
         guidance_step=args.guidance_step,
         guidance_substeps=args.guidance_substeps,
         teacher_errors=args.teacher_errors,
+        stop_threshold=args.stop_threshold,
     )
     bar = progress(desc=f"{args.agent} on {args.split}", unit="episode")
 

@@ -74,6 +74,8 @@ class EvalConfig:
         teacher_errors: with ``teacher``, the share of decisions (a draw per decision, seeded by the
             episode) at which the teacher takes another of its candidates, uniformly, instead of its own:
             what a student that errs that often, at random, would reach (in [0, 1)).
+        stop_threshold: override the navigator's STOP threshold (None: its run's; see
+            :class:`trajwp.nav.navigator.NavigatorActingConfig`), in (0, 1).
     """
 
     agent: str = "oracle"
@@ -90,9 +92,17 @@ class EvalConfig:
     guidance_step: float | None = None
     guidance_substeps: int | None = None
     teacher_errors: float = 0.0
+    stop_threshold: float | None = None
 
     def __post_init__(self) -> None:
         require_finite_fields(self)
+        require(
+            self.stop_threshold is None or 0 < self.stop_threshold < 1,
+            "EvalConfig",
+            "stop_threshold",
+            self.stop_threshold,
+            "in (0, 1) or None",
+        )
         require(0 <= self.teacher_errors < 1, "EvalConfig", "teacher_errors", self.teacher_errors, "in [0, 1)")
         require(
             self.teacher_errors == 0 or self.teacher,
@@ -109,7 +119,14 @@ class EvalConfig:
             ">= 1 or None",
         )
         require(not (self.teacher and self.oracle_stop), "EvalConfig", "oracle_stop", True, "not with teacher")
-        for name in ("teacher", "max_decisions", "oracle_stop", "guidance_step", "guidance_substeps"):
+        require(
+            self.stop_threshold is None or not (self.teacher or self.oracle_stop),
+            "EvalConfig",
+            "stop_threshold",
+            self.stop_threshold,
+            "None with teacher or oracle_stop (they do not stop on TEN's STOP)",
+        )
+        for name in ("teacher", "max_decisions", "oracle_stop", "guidance_step", "guidance_substeps", "stop_threshold"):
             value = getattr(self, name)
             navigator = self.agent in NAVIGATOR_POLICIES
             require(value in (False, None) or navigator, "EvalConfig", name, value, "used with a navigator agent only")
@@ -142,6 +159,7 @@ def _run_in_worker(
         guidance_step=cfg.guidance_step,
         guidance_substeps=cfg.guidance_substeps,
         teacher_errors=cfg.teacher_errors,
+        stop_threshold=cfg.stop_threshold,
         **agent_kwargs,
     )
     if cfg.agent not in NAVIGATOR_POLICIES:
@@ -285,6 +303,7 @@ def evaluate(
         cfg.oracle_stop,
         cfg.guidance_step,
         cfg.guidance_substeps,
+        stop_threshold=cfg.stop_threshold,
     )
     unknown = unknown_word_share(policy, chosen)
     scenes = Path(scenes_dir) if scenes_dir else data
@@ -332,7 +351,13 @@ def run_identity(cfg: EvalConfig, split_file: Path) -> dict[str, Any]:
     from trajwp.nav.navigator_checkpoint import navigator_identity
 
     settings = asdict(cfg)
-    older = (("teacher", False), ("max_decisions", None), ("oracle_stop", False), ("teacher_errors", 0.0))
+    older = (
+        ("teacher", False),
+        ("max_decisions", None),
+        ("oracle_stop", False),
+        ("teacher_errors", 0.0),
+        ("stop_threshold", None),
+    )
     for name, default in older:  # (settings older runs did not have)
         if settings[name] == default:
             del settings[name]

@@ -80,6 +80,10 @@ class NavigatorActingConfig:
         instruction_match: with view features, add each view's concepts that the instruction names
             (:func:`trajwp.sim.view_labels.mentioned_concepts`, times the view's concepts): what a joint
             text-image embedding such as CLIP's gives a navigator from the start.
+        stop_threshold: STOP exactly where TEN's probability of it (the softmax of its fused logits over
+            the state's candidates) is at least this, else the best ghost (None: the largest logit, STOP
+            included). Above the largest logit's implicit threshold it trades stops at the goal for fewer
+            early ones; below it, the other way.
     """
 
     candidates: str = "twp"
@@ -95,6 +99,7 @@ class NavigatorActingConfig:
     tsdf: TSDFConfig = field(default_factory=TSDFConfig)
     view_features: str = "none"
     instruction_match: bool = False
+    stop_threshold: float | None = None
 
     def __post_init__(self) -> None:
         require_finite_fields(self)
@@ -120,6 +125,13 @@ class NavigatorActingConfig:
             "instruction_match",
             self.instruction_match,
             "only with view_features",
+        )
+        require(
+            self.stop_threshold is None or 0 < self.stop_threshold < 1,
+            owner,
+            "stop_threshold",
+            self.stop_threshold,
+            "in (0, 1) or None",
         )
 
     @property
@@ -152,11 +164,25 @@ def navigator_logits(ten, state: dict[str, Any], instruction: str, tokens: np.nd
         return ten(collate_states([state], [instruction], [tokens]))["logits"][0]
 
 
-def navigator_policy(ten) -> SlotPolicy:
-    """The slot policy that picks the slot of TEN's largest fused logit."""
+def thresholded_choice(logits: torch.Tensor, stop_threshold: float | None) -> int:
+    """The slot chosen from ``logits`` (N,): with ``stop_threshold``, STOP (slot 0) exactly where its
+    softmax probability is at least the threshold, else the best ghost (STOP without one); without it,
+    the largest logit."""
+    if stop_threshold is None:
+        return int(logits.argmax())
+    if torch.softmax(logits, dim=0)[STOP_SLOT] >= stop_threshold:
+        return STOP_SLOT
+    ghosts = logits.clone()
+    ghosts[STOP_SLOT] = float("-inf")
+    return int(ghosts.argmax()) if torch.isfinite(ghosts).any() else STOP_SLOT
+
+
+def navigator_policy(ten, stop_threshold: float | None = None) -> SlotPolicy:
+    """The slot policy that picks the slot of TEN's largest fused logit, or with ``stop_threshold``, STOP
+    by its probability (:func:`thresholded_choice`)."""
 
     def choose(state: dict[str, Any], instruction: str, tokens: np.ndarray) -> int:
-        return int(navigator_logits(ten, state, instruction, tokens).argmax())
+        return thresholded_choice(navigator_logits(ten, state, instruction, tokens), stop_threshold)
 
     return choose
 

@@ -49,8 +49,8 @@ class NavigatorBundle:
     teacher_radius: float = 1.5  # metres: the STOP radius of the teacher the run was trained with
 
     def policy(self) -> SlotPolicy:
-        """The slot policy of the run's TEN."""
-        return navigator_policy(self.ten)
+        """The slot policy of the run's TEN, with its acting config's STOP threshold."""
+        return navigator_policy(self.ten, self.agent_config.stop_threshold)
 
     def navigator(
         self, policy: SlotPolicy | None = None, record: bool = False, teacher_radius: float | None = None, seed: int = 0

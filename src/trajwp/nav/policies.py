@@ -151,17 +151,21 @@ _BUNDLES: dict[tuple, Any] = {}
 GUIDANCE_OVERRIDES = ("guidance_steps", "guidance_end", "guidance_step", "guidance_substeps")
 
 
-def _navigator_bundle(name: str, checkpoint: str, guidance: dict[str, Any], max_decisions: int | None):
+def _navigator_bundle(
+    name: str, checkpoint: str, guidance: dict[str, Any], max_decisions: int | None, stop_threshold: float | None
+):
     """The bundle of a navigator, loaded once per process and kept; ``guidance`` holds a value (None: the
-    TWP's) for each of the :data:`GUIDANCE_OVERRIDES` fields of its acting config."""
+    TWP's) for each of the :data:`GUIDANCE_OVERRIDES` fields of its acting config; ``max_decisions`` and
+    ``stop_threshold`` override the run's when given."""
     from trajwp.nav.navigator_checkpoint import load_bundle
 
-    key = (name, str(checkpoint), tuple(guidance.items()), max_decisions)
+    key = (name, str(checkpoint), tuple(guidance.items()), max_decisions, stop_threshold)
     if key not in _BUNDLES:
         bundle = load_bundle(checkpoint)
         acting = replace(bundle.agent_config, **guidance, **NAVIGATOR_POLICIES[name])
-        if max_decisions is not None:
-            acting = replace(acting, max_decisions=max_decisions)
+        for field_name, value in (("max_decisions", max_decisions), ("stop_threshold", stop_threshold)):
+            if value is not None:
+                acting = replace(acting, **{field_name: value})
         ten = bundle.ten.config
         if name == "twp-no-ten" and (ten.trajectory_embedding or ten.trajectory_to_cell):
             raise TrajwpError(
@@ -187,6 +191,7 @@ def make_policy(
     guidance_step: float | None = None,
     guidance_substeps: int | None = None,
     teacher_errors: float = 0.0,
+    stop_threshold: float | None = None,
     **kwargs: Any,
 ) -> NavPolicy:
     """A navigation policy by its ``--agent`` name: one of :data:`POLICIES`, or a navigator of
@@ -194,20 +199,21 @@ def make_policy(
     (its guided steps, their end, gradient step and substeps) and the decision cap overridden when
     given; with ``teacher``, choosing as its teacher does, or erring at ``teacher_errors`` of its
     decisions: :func:`erring_teacher_choice`; with ``oracle_stop``, stopping as its teacher does:
-    :func:`oracle_stop_choice`)."""
+    :func:`oracle_stop_choice`; ``stop_threshold`` overrides its run's, see
+    :class:`trajwp.nav.navigator.NavigatorActingConfig`)."""
     if name in NAVIGATOR_POLICIES:
         if checkpoint is None:
             raise TrajwpError(f"agent {name!r} needs --ckpt: a navigator run folder of 'trajwp train ten'")
         given = (guidance_steps, guidance_end, guidance_step, guidance_substeps)
         guidance = dict(zip(GUIDANCE_OVERRIDES, given, strict=True))
-        bundle = _navigator_bundle(name, checkpoint, guidance, max_decisions)
+        bundle = _navigator_bundle(name, checkpoint, guidance, max_decisions, stop_threshold)
         if teacher:
             choice = erring_teacher_choice(teacher_errors, seed) if teacher_errors > 0 else teacher_choice
             return bundle.navigator(choice, teacher_radius=bundle.teacher_radius, seed=seed)
         if oracle_stop:
             return bundle.navigator(oracle_stop_choice(bundle.ten), teacher_radius=bundle.teacher_radius, seed=seed)
         return bundle.navigator(seed=seed)
-    for flag, used in (("--teacher", teacher), ("--oracle-stop", oracle_stop)):
+    for flag, used in (("--teacher", teacher), ("--oracle-stop", oracle_stop), ("--stop-threshold", stop_threshold)):
         if used:
             raise TrajwpError(
                 f"{flag}: agent {name!r} is not a navigator (choose from {', '.join(NAVIGATOR_POLICIES)})"

@@ -67,6 +67,7 @@ from trajwp.nav.navigator_checkpoint import (
 from trajwp.nav.teacher import teacher_forcing_probability
 from trajwp.run_folder import file_digest, resume_changes, trim_log
 from trajwp.train.augmentation import drop_feature_channels, paraphrased_pool
+from trajwp.train.cached_labels import prepare_labels
 from trajwp.train.decision_cache import CacheSettings, build_cache, load_cache
 from trajwp.train.distributed import DistributedContext, barrier, distributed_model, init_distributed
 from trajwp.train.run_files import (
@@ -109,6 +110,11 @@ class NavigatorTrainConfig:
             (:func:`trajwp.models.ten.goal_distance_error`: every reachable slot's geodesic distance to
             the goal, the agent's own in STOP's slot) added to the cross-entropy; > 0 needs
             ``model.goal_distance_head`` and caches that hold the distances; 0: off.
+        stop_radius: metres, at least ``teacher_radius``; every cached decision whose own geodesic
+            distance to the goal (its ``goal_distance`` in STOP's slot) is at most this is labelled STOP
+            when the caches are read (:func:`trajwp.train.cached_labels.relabel_stops`): STOP learned
+            over more of the success radius (3 m) than the teacher's own stops cover (the caches must
+            hold the distances; None: the teacher's labels).
         val_episodes: val_unseen episodes navigated for SR / SPL (0: none).
         val_every: validate after every this many epochs of a stage, and after each stage's last.
         resolution: the panorama's side in pixels.
@@ -141,6 +147,7 @@ class NavigatorTrainConfig:
     feature_dropout: float = 0.0
     soft_targets: float = 0.0
     distance_loss: float = 0.0
+    stop_radius: float | None = None
     val_episodes: int = 20
     val_every: int = 1
     resolution: int = 128
@@ -160,6 +167,13 @@ class NavigatorTrainConfig:
         require(0 <= self.feature_dropout < 1, owner, "feature_dropout", self.feature_dropout, "in [0, 1)")
         require(self.soft_targets >= 0, owner, "soft_targets", self.soft_targets, ">= 0 metres")
         require(self.distance_loss >= 0, owner, "distance_loss", self.distance_loss, ">= 0")
+        require(
+            self.stop_radius is None or self.stop_radius >= self.teacher_radius,
+            owner,
+            "stop_radius",
+            self.stop_radius,
+            f">= teacher_radius ({self.teacher_radius} m) or None",
+        )
         for name in ("dagger_rounds", "dagger_episodes", "dagger_epochs", "val_episodes", "paraphrases"):
             require(getattr(self, name) >= 0, owner, name, getattr(self, name), ">= 0")
         require(self.episodes is None or self.episodes > 0, owner, "episodes", self.episodes, "> 0 or None")
@@ -240,7 +254,13 @@ class _Progress:
 
 
 STAGES_FOLDER = "stages"  # OUT/stages/<stage>: the navigator at the end of each stage (stage1, dagger0, ...)
-NEWER_TRAIN_FIELDS = {"paraphrases": 0, "feature_dropout": 0.0, "soft_targets": 0.0, "distance_loss": 0.0}
+NEWER_TRAIN_FIELDS = {
+    "paraphrases": 0,
+    "feature_dropout": 0.0,
+    "soft_targets": 0.0,
+    "distance_loss": 0.0,
+    "stop_radius": None,
+}
 RUNTIME_SETTINGS = ("train.workers", "train.threads", "train.device")  # where the run works, not what it trains
 # Fields build_navigator derives from the TWP and the train split (which the run's identity already pins).
 DERIVED_MODEL_FIELDS = ("node_feature_dim", "map_feature_dim", "max_trajectory_points", "concept_offset")
@@ -306,18 +326,6 @@ def _paraphrases(
         write_paraphrases(data, "train", ids, cfg.paraphrases, cfg.seed, path, digest)
     barrier(ctx)
     return read_paraphrases(path)[1]
-
-
-def _require_goal_distances(folder: Path, items: list[tuple[dict[str, Any], str, np.ndarray]]) -> None:
-    """Refuse ``soft_targets`` or ``distance_loss`` on a cache recorded before the teacher kept each
-    slot's goal distance."""
-    for state, _, _ in items:
-        if "goal_distance" not in state:
-            file = folder / f"{state['episode_id']}.pt"
-            raise TrajwpError(
-                f"{file}: train.soft_targets and train.distance_loss need each decision's "
-                "'goal_distance', which this cache was recorded without; delete the folder to record it again"
-            )
 
 
 def _validate(out: Path, data: str, cfg: NavigatorTrainConfig, agent: str) -> dict[str, float]:
@@ -493,8 +501,7 @@ def _train_navigator(
         for folder in chosen:
             if folder not in loaded:
                 loaded[folder] = load_cache([folder])
-                if cfg.soft_targets > 0 or cfg.distance_loss > 0:
-                    _require_goal_distances(folder, loaded[folder])
+                prepare_labels(folder, loaded[folder], cfg.soft_targets > 0 or cfg.distance_loss > 0, cfg.stop_radius)
         return [item for folder in chosen for item in loaded[folder]]
 
     pool = pooled(folders)
