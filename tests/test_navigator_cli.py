@@ -331,6 +331,40 @@ def test_the_cache_keeps_the_teachers_goal_distances_and_soft_targets_and_the_di
     assert f"{tmp_path / 'old' / 'cache' / 'expert' / files[0].name}: train.soft_targets" in err, err
 
 
+@pytest.mark.slow
+def test_a_cache_built_with_other_settings_is_refused_even_linked_and_one_without_a_record_is_read(
+    navigator_run, tmp_path, capsys, caplog
+):
+    """The run's expert cache records what built it (the TWP by its weights, the mode, the seed...); a
+    run with another seed refuses it, linked into its folder, naming the field and both values."""
+    from trajwp.models.checkpoint import checkpoint_identity
+    from trajwp.train.decision_cache import CACHE_RECORD, claim_cache
+
+    _, root, args = navigator_run
+    expert = root / "run" / "cache" / "expert"
+    record = json.loads((expert / CACHE_RECORD).read_text())
+    assert record["twp"] == checkpoint_identity(root / "twp") and record["cwp"] is None
+    assert (record["mode"], record["beta"], record["seed"]) == ("expert", 1.0, 0)
+    assert json.loads((root / "run" / "cache" / "dagger_0" / CACHE_RECORD).read_text())["mode"] == "dagger"
+    config = tmp_path / "seed1.yaml"
+    config.write_text(yaml.safe_dump(TINY_RUN | {"train": TINY_RUN["train"] | {"seed": 1}}))
+    (tmp_path / "seed1" / "cache").mkdir(parents=True)
+    (tmp_path / "seed1" / "cache" / "expert").symlink_to(expert)
+    seeded = [*args[: args.index("--config")], "--config", str(config), *args[args.index("--config") + 2 :]]
+    assert main([*seeded, "--out", str(tmp_path / "seed1")]) == 2
+    err = capsys.readouterr().err
+    assert "this decision cache was built with seed = 0, and this run builds with 1" in err, err
+    # another TWP's weights: the first field that differs is named by its dotted key
+    other = record | {"twp": record["twp"] | {"weights_sha256": "0" * 64}}
+    with pytest.raises(TrajwpError, match=r"twp\.weights_sha256"):
+        claim_cache(expert, other)
+    legacy = tmp_path / "legacy"  # decisions recorded before records were kept: read, not checked
+    legacy.mkdir()
+    (legacy / "3.pt").write_bytes(next(expert.glob("*.pt")).read_bytes())
+    claim_cache(legacy, record)
+    assert not (legacy / CACHE_RECORD).exists() and "not checked" in caplog.text
+
+
 def test_relabel_stops_labels_stop_within_the_radius_and_keeps_every_other_label():
     """Own distances 1.0 (already STOP), 2.0, 2.5 and 3.5 m: at 2.5 m the second and third become STOP,
     the fourth keeps its ghost; a radius below the teacher's is refused."""

@@ -1,10 +1,17 @@
 """The navigator's decision cache: every decision of an episode run under the teacher (or a DAgger
 mixture), its navigator state with the teacher's label, saved per episode as ``<episode>.pt`` so that
 training epochs read it and never render, encode or denoise; the episodes run in worker processes or in
-this one, each computing the same floats wherever it runs (:func:`trajwp.nav.episode_runner.seeded_episode`)."""
+this one, each computing the same floats wherever it runs (:func:`trajwp.nav.episode_runner.seeded_episode`).
+
+Each folder records what its decisions were built with (``cache.json``: the predictors' and the view
+encoder's weights, the acting config, the split, the teacher's radius, the resolution, the mode, the
+teacher probability and the seed), and a folder built with anything else, a linked one included, is
+refused before a decision is added to it or read from it for training."""
 
 from __future__ import annotations
 
+import json
+import logging
 import random
 from dataclasses import dataclass
 from pathlib import Path
@@ -13,12 +20,20 @@ from typing import Any
 import numpy as np
 import torch
 
-from trajwp.atomic import save_torch_atomic
+from trajwp.atomic import save_torch_atomic, write_bytes_atomic
+from trajwp.config_fields import config_to_json
+from trajwp.errors import TrajwpError
+from trajwp.models.checkpoint import checkpoint_identity
 from trajwp.nav.episode_runner import make_simulator, run_episode, seeded_episode
 from trajwp.nav.navigator_checkpoint import NavigatorBundle, load_bundle
 from trajwp.processes import worker_pool
+from trajwp.run_folder import file_digest
 from trajwp.train.distributed import DistributedContext, barrier
 from trajwp.train.run_files import read_torch_file
+
+logger = logging.getLogger(__name__)
+
+CACHE_RECORD = "cache.json"  # in each cache folder: what its decisions were built with
 
 
 @dataclass(frozen=True)
@@ -103,6 +118,69 @@ def _record_episodes(
     return decisions
 
 
+def cache_record(
+    bundle_args: dict[str, Any], data: str, split: str, settings: CacheSettings, mode: str, beta: float, seed: int
+) -> dict[str, Any]:
+    """What a cache folder's decisions depend on, as JSON: the checkpoints by their files' sha256 (not
+    their paths), the acting config, the split file's sha256, the teacher's radius (m), the panorama's
+    resolution (px), the mode, the teacher probability and the seed (not the workers: any count
+    computes the same)."""
+    checkpoints = {name: bundle_args.get(name) for name in ("twp", "cwp", "view_encoder")}
+    record = {name: checkpoint_identity(path) if path else None for name, path in checkpoints.items()}
+    return record | {
+        "agent_config": config_to_json(bundle_args["agent_config"]),
+        "split_sha256": file_digest(Path(data) / split / f"{split}.json.gz"),
+        "teacher_radius": settings.teacher_radius,
+        "resolution": settings.resolution,
+        "mode": mode,
+        "beta": beta,
+        "seed": seed,
+    }
+
+
+def _first_difference(saved: Any, given: Any, key: str = "") -> tuple[str, Any, Any] | None:
+    """The first dotted key at which two JSON values differ, with both values (None: equal)."""
+    if isinstance(saved, dict) and isinstance(given, dict):
+        for name in sorted(set(saved) | set(given)):
+            found = _first_difference(saved.get(name), given.get(name), f"{key}.{name}" if key else name)
+            if found:
+                return found
+        return None
+    return None if saved == given else (key, saved, given)
+
+
+def claim_cache(out: Path, record: dict[str, Any], write: bool = True) -> None:
+    """Check ``out``'s ``cache.json`` against ``record`` (:func:`cache_record`), writing it (atomically,
+    with ``write``) where the folder has none and no decisions yet. A folder of decisions recorded
+    before records were kept is used as it is, with a warning.
+
+    Raises:
+        TrajwpError: the folder was built with anything else, naming the first field that differs.
+    """
+    file = out / CACHE_RECORD
+    if not file.exists():
+        if any(out.glob("*.pt")):
+            logger.warning(
+                "%s: a decision cache without %s (recorded before they were kept): not checked", out, CACHE_RECORD
+            )
+        elif write:
+            write_bytes_atomic(file, (json.dumps(record, indent=1, sort_keys=True) + "\n").encode())
+        return
+    try:
+        saved = json.loads(file.read_text())
+    except (OSError, ValueError) as exc:
+        raise TrajwpError(
+            f"{file}: not a readable decision-cache record ({exc}); delete {out} to build it again"
+        ) from exc
+    found = _first_difference(saved, record)
+    if found:
+        key, was, now = found
+        raise TrajwpError(
+            f"{out}: this decision cache was built with {key} = {was!r}, and this run builds with {now!r}; "
+            f"delete it (or the link) to build it again, or give the run the settings it was built with"
+        )
+
+
 def build_cache(
     bundle_args: dict[str, Any],
     data: str,
@@ -116,9 +194,11 @@ def build_cache(
     ten_state: dict[str, torch.Tensor] | None = None,
     ctx: DistributedContext | None = None,
 ) -> int:
-    """Cache the labelled decisions of ``episode_ids`` into ``out`` (episodes already there are kept)."""
+    """Cache the labelled decisions of ``episode_ids`` into ``out`` (episodes already there are kept;
+    a folder built with other settings is refused: :func:`claim_cache`)."""
     ctx = ctx or DistributedContext()
     out.mkdir(parents=True, exist_ok=True)
+    claim_cache(out, cache_record(bundle_args, data, split, settings, mode, beta, seed), write=ctx.main)
     mine = episode_ids[ctx.rank :: ctx.world]
     todo = [e for e in mine if not (out / f"{e}.pt").exists()]
     args = (data, split)
