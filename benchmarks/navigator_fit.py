@@ -60,7 +60,7 @@ from trajwp.train.decision_cache import load_cache
 from trajwp.train.navigator_training import NavigatorTrainConfig, _lr_factor, train_epoch
 
 INPUTS = ("all", "no-words", "no-views", "geometry", "no-concepts")
-STOP_RADIUS = 1.5  # metres: the teacher's (train.teacher_radius), for the distance head's stopping rule
+STOP_RADIUS = NavigatorTrainConfig.teacher_radius  # metres: the teacher's default, for the distance head's rule
 
 
 def indexed(items: list) -> list:

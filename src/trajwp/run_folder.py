@@ -140,13 +140,13 @@ def first_difference(expected: Any, found: Any, prefix: str = "") -> str | None:
     return None
 
 
-def _differences(saved: Any, wanted: Any, prefix: str = "") -> Iterator[tuple[str, Any, Any]]:
+def differences(saved: Any, wanted: Any, prefix: str = "") -> Iterator[tuple[str, Any, Any]]:
     """(dotted field, saved value, wanted value) of every leaf that differs, in :func:`first_difference`'s
     order; a field the saved record lacks (a setting an older trajwp did not record) is not one."""
     if isinstance(saved, dict) and isinstance(wanted, dict):
         for key in sorted(set(saved) | set(wanted)):
             if key in saved and key in wanted:
-                yield from _differences(saved[key], wanted[key], f"{prefix}{key}.")
+                yield from differences(saved[key], wanted[key], f"{prefix}{key}.")
     elif saved != wanted:
         yield prefix.rstrip("."), saved, wanted
 
@@ -176,7 +176,7 @@ def resume_changes(
     """
     extensible = extensible or {}
     accepted: dict[str, list[Any]] = {}
-    for name, before, after in _differences(json.loads(json.dumps(saved)), json.loads(json.dumps(wanted))):
+    for name, before, after in differences(json.loads(json.dumps(saved)), json.loads(json.dumps(wanted))):
         if name in runtime:
             accepted[name] = [before, after]
             continue

@@ -162,10 +162,9 @@ def _navigator_bundle(
     key = (name, str(checkpoint), tuple(guidance.items()), max_decisions, stop_threshold)
     if key not in _BUNDLES:
         bundle = load_bundle(checkpoint)
-        acting = replace(bundle.agent_config, **guidance, **NAVIGATOR_POLICIES[name])
-        for field_name, value in (("max_decisions", max_decisions), ("stop_threshold", stop_threshold)):
-            if value is not None:
-                acting = replace(acting, **{field_name: value})
+        given = {"max_decisions": max_decisions, "stop_threshold": stop_threshold}
+        overrides = {field_name: value for field_name, value in given.items() if value is not None}
+        acting = replace(bundle.agent_config, **guidance, **NAVIGATOR_POLICIES[name], **overrides)
         ten = bundle.ten.config
         if name == "twp-no-ten" and (ten.trajectory_embedding or ten.trajectory_to_cell):
             raise TrajwpError(

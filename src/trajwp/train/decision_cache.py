@@ -27,7 +27,7 @@ from trajwp.models.checkpoint import checkpoint_identity
 from trajwp.nav.episode_runner import make_simulator, run_episode, seeded_episode
 from trajwp.nav.navigator_checkpoint import NavigatorBundle, load_bundle
 from trajwp.processes import worker_pool
-from trajwp.run_folder import file_digest
+from trajwp.run_folder import differences, file_digest
 from trajwp.train.distributed import DistributedContext, barrier
 from trajwp.train.run_files import read_torch_file
 
@@ -138,17 +138,6 @@ def cache_record(
     }
 
 
-def _first_difference(saved: Any, given: Any, key: str = "") -> tuple[str, Any, Any] | None:
-    """The first dotted key at which two JSON values differ, with both values (None: equal)."""
-    if isinstance(saved, dict) and isinstance(given, dict):
-        for name in sorted(set(saved) | set(given)):
-            found = _first_difference(saved.get(name), given.get(name), f"{key}.{name}" if key else name)
-            if found:
-                return found
-        return None
-    return None if saved == given else (key, saved, given)
-
-
 def claim_cache(out: Path, record: dict[str, Any], write: bool = True) -> None:
     """Check ``out``'s ``cache.json`` against ``record`` (:func:`cache_record`), writing it (atomically,
     with ``write``) where the folder has none and no decisions yet. A folder of decisions recorded
@@ -172,7 +161,7 @@ def claim_cache(out: Path, record: dict[str, Any], write: bool = True) -> None:
         raise TrajwpError(
             f"{file}: not a readable decision-cache record ({exc}); delete {out} to build it again"
         ) from exc
-    found = _first_difference(saved, record)
+    found = next(differences(saved, record), None)
     if found:
         key, was, now = found
         raise TrajwpError(
