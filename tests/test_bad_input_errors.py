@@ -808,7 +808,8 @@ def test_the_navigation_benchmark_takes_the_shipped_navigator():
     _, ten, vocab, acting, view_encoder = nav.navigator_models("shipped")
     shipped = load_bundle(resolve_checkpoint("shipped", "twp"))
     assert ten.config == shipped.ten.config and vocab == shipped.vocab
-    assert acting == shipped.agent_config and view_encoder is None  # the shipped navigator reads F_env alone
+    assert acting == shipped.agent_config and acting.view_features == "encoder"  # issue 24's recipe: the concepts
+    assert view_encoder is not None and view_encoder.config == shipped.view_encoder.config
     assert all(
         torch.equal(a, b) for a, b in zip(ten.state_dict().values(), shipped.ten.state_dict().values(), strict=True)
     )

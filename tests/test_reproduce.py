@@ -56,6 +56,14 @@ def test_every_stage_ran_and_recorded_its_outputs(tiny_reproduction):
     assert on_disk["stages"]["twp"]["settings"]["train"]["epochs"] == 1
     table3 = (out / "tables/nav/table3.md").read_text()
     assert "| twp |" in table3 and "paper: TWP + TEN (R2R-CE)" in table3
+    benchmark = json.loads((out / "tables/nav/nav_benchmark.json").read_text())
+    for name, run in benchmark["runs"].items():  # Figure 5's runs on the preset's sweep_episodes, the tables' on 2
+        assert run["episodes"] == (1 if run["guidance_end"] else 2), name
+        done = json.loads((out / "tables/nav/runs" / name / "summary.json").read_text())
+        assert done["metrics"]["episodes"] == run["episodes"] and run["intervals_95"] == done["intervals_95"]
+    low, high = benchmark["runs"]["twp_val_unseen"]["intervals_95"]["sr"]
+    full = next(line for line in (out / "tables/nav/table4.md").read_text().splitlines() if "(`twp`)" in line)
+    assert f"[{100 * low:.1f}, {100 * high:.1f}]" in full  # SR's 95 % interval beside SR
     assert "| CWP depth-only (ETPNav) |" in (out / "tables/predictor/table1.md").read_text()
     assert (out / "report.html").stat().st_size > 50_000
 

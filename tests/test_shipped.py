@@ -7,6 +7,8 @@ from __future__ import annotations
 import csv
 import gzip
 import json
+import re
+import shutil
 
 import pytest
 import torch
@@ -85,6 +87,62 @@ def test_held_out_scenes_alone_give_the_benchmarks_own_val_unseen_files(small_da
     for name in ("val_unseen.json.gz", "val_unseen_gt.json.gz"):
         assert (tmp_path / "held_out" / "val_unseen" / name).read_bytes() == (data / "val_unseen" / name).read_bytes()
     assert not (tmp_path / "held_out" / "train").exists()
+
+
+def test_ship_navigators_replaces_the_navigators_and_tables_of_the_set_they_were_trained_on(
+    shipped_tiny, tmp_path, capsys
+):
+    from trajwp.errors import TrajwpError
+    from trajwp.pipeline.ship import ship_navigators
+
+    run, half_set, _ = shipped_tiny
+    models, tables = run / "models", run / "tables" / "nav"
+    target = tmp_path / "set"
+    ship_reproduction(run, target)  # float32: the very predictors and encoder the navigators were trained on
+    before = {p.relative_to(target): p.read_bytes() for p in target.rglob("*") if p.is_file()}
+    navigators = {"twp": models / "ten", "twp-no-ten": models / "ten_no_trajectory", "cwp": models / "ten_cwp"}
+    partial = tmp_path / "partial"  # the benchmark of two of the three navigators
+    shutil.copytree(tables, partial)
+    record = json.loads((partial / "nav_benchmark.json").read_text())
+    record["agents"].pop("cwp")
+    (partial / "nav_benchmark.json").write_text(json.dumps(record))
+    refusals = [
+        ({"twp": models / "ten"}, tables, target, "its 'twp-no-ten' rows were run with"),  # a navigator not given
+        (navigators, partial, target, "has no 'cwp' rows, and --navigator cwp="),  # one the tables do not describe
+        (navigators, run / "tables" / "predictor", target, "no readable nav_benchmark.json"),
+        (navigators | {"twp": models / "ten_cwp"}, tables, target, "whose weights are not those of --navigator twp="),
+        (navigators, tables, half_set, f"its twp ({models / 'twp'}) is not the 'twp' of"),  # the set's is float16
+        (navigators | {"twp-no-guidance": models / "ten"}, tables, target, "'twp-no-guidance' has no navigator"),
+        ({**navigators, "twp": run / "data"}, tables, target, "config.json"),  # not a checkpoint at all
+    ]
+    for given, benchmark, where, message in refusals:
+        with pytest.raises(TrajwpError, match=re.escape(message)):
+            ship_navigators(given, benchmark, where)
+    assert {p.relative_to(target): p.read_bytes() for p in target.rglob("*") if p.is_file()} == before  # untouched
+    assert not list(tmp_path.glob(".set.*"))  # and no staging folder left
+    argv = ["ship", "--to", str(target), "--nav-tables", str(tables)]
+    argv += [f"--navigator={agent}={folder}" for agent, folder in navigators.items()]
+    assert main([*argv, "--json"]) == 0
+    provenance = json.loads(capsys.readouterr().out)
+    for agent, name in (("twp", "ten"), ("twp-no-ten", "ten_no_trajectory"), ("cwp", "ten_cwp")):
+        assert (target / name / "model.safetensors").read_bytes() == (
+            navigators[agent] / "model.safetensors"
+        ).read_bytes()
+        assert provenance["float32_sha256"][name] == file_digest(navigators[agent] / "model.safetensors")
+        settings = provenance["stages"][name]["settings"]
+        assert settings["train"] == json.loads((navigators[agent] / "config.json").read_text())["train"]
+        assert "stage1" in provenance["stages"][name]["log"]  # the run's log.csv
+    assert json.loads((target / "ten_cwp" / "config.json").read_text())["cwp"] == "../cwp_depth"
+    shipped_tables = json.loads((target / "tables" / "nav" / "nav_benchmark.json").read_text())
+    assert shipped_tables["agents"]["twp-no-guidance"] == "shipped:ten"  # not a path on the training machine
+    assert (target / "tables" / "nav" / "table4.md").read_bytes() == (tables / "table4.md").read_bytes()
+    kept = ("twp", "cwp_depth", "cwp_rgbd", "encoder", "vocab.json", "tables/predictor/table1.md")
+    for name in kept:  # the predictors, the encoder, the vocabulary and Tables 1-2 stay as they were
+        for path, content in before.items():
+            if str(path) == name or str(path).startswith(f"{name}/"):
+                assert (target / path).read_bytes() == content, path
+    assert main(["ship", "--to", str(target), "--navigator", f"twp={models / 'ten'}"]) == 2  # no --nav-tables
+    assert "needs --nav-tables" in capsys.readouterr().err
 
 
 @pytest.mark.skipif(not (SHIPPED_DIR / "ten" / "model.safetensors").is_file(), reason="no shipped checkpoints")

@@ -119,10 +119,16 @@ def _agent_demo(args: argparse.Namespace) -> int:
         f"<tr><td>{name}</td>" + "".join(f"<td>{v:.2f}</td>" for v in values) + "</tr>" for name, values in side_by_side
     )
     episodes = int(next(iter(results.values()))["episodes"])
+    navigators = provenance.get("stages", {}).get("ten", {}).get("commit")  # ship --navigator records its own
+    commits = (
+        provenance.get("commit")
+        if navigators in (None, provenance.get("commit"))
+        else (f"{provenance.get('commit')}, the navigators {navigators}")
+    )
     demo = {
         "title": f"trajwp demo: the shipped agent on {episodes} val_unseen episodes",
         "intro": f"The shipped checkpoints (preset {provenance['preset']}, seed {provenance['seed']}, commit "
-        f"{provenance.get('commit')}) on the first {episodes} episodes of the default benchmark's first "
+        f"{commits}) on the first {episodes} episodes of the default benchmark's first "
         f"{args.scenes} val_unseen scene(s). The tables are the shipped models' own, measured by the "
         "reproduction they came from; the paper's rows are Matterport3D's.",
         "summary_html": f"<h2>This demo's episodes</h2>{table}</table>",

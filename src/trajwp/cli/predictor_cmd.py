@@ -142,6 +142,12 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         default=[0, 1, 3, 5, 10],
         help="Figure 5's guided steps (none: no figure)",
     )
+    nav.add_argument(
+        "--sweep-episodes",
+        type=int_at_least(1),
+        default=None,
+        help="N val_unseen episodes, spread, of Figure 5's runs (default: --episodes)",
+    )
     add_output_arguments(nav)
     nav.set_defaults(func=cmd_benchmark_nav)
 
@@ -246,7 +252,15 @@ def cmd_benchmark_nav(args: argparse.Namespace) -> int:
         bar.update(done - bar.n)
 
     result = nav_benchmark(
-        args.data, args.out, agents, args.episodes, max(1, args.workers), args.resolution, tuple(args.sweep), advance
+        args.data,
+        args.out,
+        agents,
+        args.episodes,
+        max(1, args.workers),
+        args.resolution,
+        tuple(args.sweep),
+        advance,
+        sweep_episodes=args.sweep_episodes,
     )
     bar.close()
     lines = [
@@ -254,8 +268,10 @@ def cmd_benchmark_nav(args: argparse.Namespace) -> int:
     ]
     for name, run in result["runs"].items():
         m = run["metrics"]
+        low, high = (run["intervals_95"] or {}).get("sr", (float("nan"), float("nan")))
         lines.append(
-            f"{name:>40}: SR {100 * m['sr']:.1f}  SPL {100 * m['spl']:.1f}  NE {m['ne']:.2f}  CR {m['cr']:.3f}"
+            f"{name:>40}: SR {100 * m['sr']:.1f} [{100 * low:.1f}, {100 * high:.1f}]  SPL {100 * m['spl']:.1f}  "
+            f"NE {m['ne']:.2f}  CR {m['cr']:.3f}  coll./move {m['collisions_per_move']:.3f}"
         )
     emit(result, args.json, lines)
     return 0

@@ -17,7 +17,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         description=(
             "Stages: " + ", ".join(STAGE_NAMES) + ". A finished stage whose outputs still have the checksums in "
             "OUT/reproduce.json is skipped; an unfinished one resumes (episodes, shards and epochs are its units). "
-            "Presets: tiny (CI, about 2 minutes), small (the shipped checkpoints' recipe, about 1 hour on 2 "
+            "Presets: tiny (CI, about 2 minutes), small (the shipped checkpoints' recipe, about 3 hours on 2 "
             "cores), paper (full size, about 2 days on 2 cores, estimated); their settings are in "
             "trajwp.pipeline.presets."
         ),
@@ -47,8 +47,21 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     ship = subparsers.add_parser(
         "ship",
         help="write a finished reproduction's models, tables and provenance as the checkpoints of --ckpt shipped",
+        description=(
+            "--run DIR ships a whole reproduction. --navigator AGENT=RUN (twp, twp-no-ten, cwp; each a 'trajwp train "
+            "ten' run or its stages/NAME, trained on the set's own TWP, CWP and view encoder) with --nav-tables (the "
+            "'trajwp benchmark nav' folder of exactly those navigators) replaces only the navigators and Tables 3-4."
+        ),
     )
-    ship.add_argument("--run", required=True, help="a finished reproduction folder")
+    source = ship.add_mutually_exclusive_group(required=True)
+    source.add_argument("--run", help="a finished reproduction folder")
+    source.add_argument(
+        "--navigator",
+        action="append",
+        metavar="AGENT=RUN",
+        help="a trained navigator to ship as AGENT's (repeat for each; with --nav-tables)",
+    )
+    ship.add_argument("--nav-tables", default=None, help="the 'trajwp benchmark nav' folder of the --navigator runs")
     ship.add_argument("--to", default=None, help="the folder to write (default: the package's own, src/trajwp/shipped)")
     ship.add_argument("--half", action="store_true", help="float16 weights (half the size; check the metrics)")
     add_output_arguments(ship)
@@ -106,10 +119,27 @@ def cmd_report(args: argparse.Namespace) -> int:
 
 
 def cmd_ship(args: argparse.Namespace) -> int:
+    from trajwp.errors import TrajwpError
     from trajwp.models.shipped import SHIPPED_DIR
-    from trajwp.pipeline.ship import ship_reproduction
+    from trajwp.pipeline.ship import ship_navigators, ship_reproduction
 
     target = args.to or SHIPPED_DIR
+    if args.navigator:
+        if not args.nav_tables or args.half:
+            raise TrajwpError(
+                "ship --navigator: needs --nav-tables (the benchmark of those navigators), and not --half"
+            )
+        navigators = {}
+        for item in args.navigator:
+            agent, sep, run = item.partition("=")
+            if not sep or agent in navigators:
+                raise TrajwpError(f"--navigator {item!r}: expected AGENT=RUN, each agent once")
+            navigators[agent] = run
+        provenance = ship_navigators(navigators, args.nav_tables, target)
+        emit(provenance, args.json, [f"wrote {target}: the navigators of {', '.join(navigators)} and Tables 3-4"])
+        return 0
+    if args.nav_tables:
+        raise TrajwpError("ship --nav-tables: goes with --navigator (a --run ships its own tables)")
     provenance = ship_reproduction(args.run, target, args.half)
     emit(provenance, args.json, [f"wrote {target}: preset {provenance['preset']}, seed {provenance['seed']}"])
     return 0

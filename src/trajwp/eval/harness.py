@@ -48,7 +48,8 @@ from trajwp.sim.protocol import Simulator
 
 logger = logging.getLogger(__name__)
 
-RESULT_FILES = ("episodes.jsonl", "summary.json")
+SUMMARY_FILE = "summary.json"
+RESULT_FILES = ("episodes.jsonl", SUMMARY_FILE)
 
 
 @dataclass(frozen=True)
@@ -417,8 +418,8 @@ def _evaluate_into(
         record["skipped"] = {str(k): v for k, v in sorted(skipped.items())}
     if unknown_words is not None:  # the share of the instructions' words the navigator reads as <UNK>
         record["unknown_words"] = round(unknown_words, 4)
-    write_bytes_atomic(out / "summary.json", json.dumps(record, indent=1).encode())
+    write_bytes_atomic(out / SUMMARY_FILE, json.dumps(record, indent=1).encode())
     return summary
 
 
-__all__ = ["EvalConfig", "evaluate", "read_results", "select_episodes", "unknown_word_share"]
+__all__ = ["SUMMARY_FILE", "EvalConfig", "evaluate", "read_results", "select_episodes", "unknown_word_share"]

@@ -3,12 +3,14 @@
 - ``table3.md``: the full agent (and every other agent given) on val_seen and val_unseen: NE, OSR, SR,
   SPL, plus nDTW and CR, with the paper's R2R-CE rows (ETPNav, BEVBert, ours) for reference;
 - ``table4.md``: the ablation on val_unseen: full, w/o TEN (``twp-no-ten``), w/o TSDF
-  (``twp-no-guidance``), w/o TWP (``cwp``), with CR and, beside it, the collisions per move and per
-  metre (CR divides by actions, turns included, so it does not compare a rotate-then-forward agent
-  with one that moves along trajectories);
+  (``twp-no-guidance``), w/o TWP (``cwp``), with SR's 95 % bootstrap interval (its order is only
+  read where the intervals allow), CR and, beside it, the collisions per move and per metre (CR
+  divides by actions, turns included, so it does not compare a rotate-then-forward agent with one
+  that moves along trajectories);
 - ``figure5.png``: the full agent's SR and CR against the number of guided denoising steps (0, 1, 3, 5,
-  10), counted from either end of the reverse process;
-- ``nav_benchmark.json``: every figure of every run.
+  10), counted from either end of the reverse process (on ``sweep_episodes`` episodes, which may be
+  fewer than the tables');
+- ``nav_benchmark.json``: every figure of every run, and each run's 95 % intervals.
 
 Each evaluation is an ordinary ``trajwp eval nav`` run folder under ``OUT/runs/``, so a killed benchmark
 resumes episode by episode. The paper's numbers are MP3D's: only the comparisons within a table carry
@@ -40,12 +42,20 @@ PAPER_TABLE4 = {
 FIGURE5_STEPS = (0, 1, 3, 5, 10)
 PERCENT = ("osr", "sr", "spl", "ndtw")
 RATES = ("cr", "collisions_per_move", "collisions_per_metre")  # printed with three decimals
-HEADERS = {"collisions_per_move": "coll. / move", "collisions_per_metre": "coll. / m"}
+HEADERS = {"collisions_per_move": "coll. / move", "collisions_per_metre": "coll. / m", "sr_95": "SR 95 %"}
 
 
 def _cell(metrics: dict[str, float], key: str) -> str:
     value = metrics.get(key, float("nan"))
     return f"{100 * value:.1f}" if key in PERCENT else f"{value:.3f}" if key in RATES else f"{value:.2f}"
+
+
+def _interval_cell(intervals: dict[str, list[float]] | None, key: str = "sr") -> str:
+    """A percentage's 95 % interval as ``[lo, hi]`` (empty where the run has none)."""
+    if not intervals or key not in intervals:
+        return ""
+    low, high = intervals[key]
+    return f"[{100 * low:.1f}, {100 * high:.1f}]"
 
 
 def table3_markdown(results: dict[str, dict[str, dict[str, float]]]) -> str:
@@ -66,14 +76,18 @@ def table3_markdown(results: dict[str, dict[str, dict[str, float]]]) -> str:
     return "\n".join(lines) + "\n"
 
 
-def table4_markdown(results: dict[str, dict[str, float]]) -> str:
-    """The ablation rows on val_unseen with the paper's figures beside them."""
-    keys = ("ne", "osr", "sr", "spl", "cr", "collisions_per_move", "collisions_per_metre")
+def table4_markdown(
+    results: dict[str, dict[str, float]], intervals: dict[str, dict[str, list[float]]] | None = None
+) -> str:
+    """The ablation rows on val_unseen with SR's 95 % interval (``intervals``: agent -> the run's
+    ``intervals_95``) and the paper's figures beside them."""
+    keys = ("ne", "osr", "sr", "sr_95", "spl", "cr", "collisions_per_move", "collisions_per_metre")
     header = ["method", *[HEADERS.get(k, k.upper()) for k in keys], "paper NE / OSR / SR / SPL / CR"]
     lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
     for agent, metrics in results.items():
         title, paper = PAPER_TABLE4.get(agent, (agent, None))
-        cells = [f"{title} (`{agent}`)", *[_cell(metrics, k) for k in keys]]
+        cells = [f"{title} (`{agent}`)"]
+        cells += [_interval_cell((intervals or {}).get(agent)) if k == "sr_95" else _cell(metrics, k) for k in keys]
         cells.append(" / ".join(f"{v:g}" for v in paper) if paper else "")
         lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"
@@ -118,6 +132,7 @@ def nav_benchmark(
     resolution: int = 128,
     sweep: tuple[int, ...] = FIGURE5_STEPS,
     progress=None,
+    sweep_episodes: int | None = None,
 ) -> dict[str, Any]:
     """Run every evaluation of the three artefacts and write them.
 
@@ -126,7 +141,10 @@ def nav_benchmark(
             ``twp`` is the full agent of Table 3 and Figure 5.
         episodes: N episodes of each split, spread evenly over it (None: all).
         sweep: Figure 5's guided-step counts (empty: no figure).
+        sweep_episodes: N val_unseen episodes, spread, of Figure 5's runs (None: ``episodes``).
     """
+    from trajwp.eval.harness import SUMMARY_FILE
+
     out = Path(out)
     jobs: list[tuple[str, str, str, int | None, str | None]] = []  # (run name, agent, split, steps, end)
     for agent in agents:
@@ -144,8 +162,18 @@ def nav_benchmark(
         config = EvalConfig(
             agent=agent, resolution=resolution, checkpoint=str(agents[agent]), guidance_steps=steps, guidance_end=end
         )
-        metrics = evaluate(data, split, out / "runs" / name, config, episodes=episodes, workers=workers, spread=True)
-        runs[name] = {"agent": agent, "split": split, "guidance_steps": steps, "guidance_end": end, "metrics": metrics}
+        count = episodes if end is None or sweep_episodes is None else sweep_episodes
+        metrics = evaluate(data, split, out / "runs" / name, config, episodes=count, workers=workers, spread=True)
+        intervals = json.loads((out / "runs" / name / SUMMARY_FILE).read_text()).get("intervals_95")
+        runs[name] = {
+            "agent": agent,
+            "split": split,
+            "guidance_steps": steps,
+            "guidance_end": end,
+            "episodes": count,
+            "metrics": metrics,
+            "intervals_95": intervals,
+        }
         if progress:
             progress(i + 1, len(jobs))
     table3 = {
@@ -163,12 +191,14 @@ def nav_benchmark(
     }
     out.mkdir(parents=True, exist_ok=True)
     write_bytes_atomic(out / "table3.md", table3_markdown(table3).encode())
-    write_bytes_atomic(out / "table4.md", table4_markdown(table4).encode())
+    table4_intervals = {agent: runs[f"{agent}_val_unseen"]["intervals_95"] for agent in table4}
+    write_bytes_atomic(out / "table4.md", table4_markdown(table4, table4_intervals).encode())
     if "twp" in agents and sweep:
         figure5(figure, out / "figure5.png")
     result = {
         "data": str(data),
         "episodes": episodes,
+        "sweep_episodes": sweep_episodes if sweep_episodes is not None else episodes,
         "episodes_spread": True,
         "agents": {k: str(v) for k, v in agents.items()},
         "runs": runs,

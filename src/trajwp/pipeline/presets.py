@@ -3,8 +3,13 @@
 - ``tiny``: a few scenes and one-epoch models at 16-32 pixels, for CI (a few minutes on 2 cores): it
   exercises every stage and every artefact, and its numbers mean nothing.
 - ``small``: the default benchmark (70 scenes, seed 0), the predictors at the paper's settings (6
-  epochs on the default collection) and a navigator trained on 300 teacher episodes plus one DAgger
-  round; the shipped checkpoints (:mod:`trajwp.models.shipped`) came from it.
+  epochs on the default collection), the view encoder, and the navigators on every train episode
+  (2,160) for 4 epochs, reading the view encoder's concepts, with paraphrased instructions and
+  environmental dropout (issue 24's recipe: the README's "The navigator on the view encoder's
+  concepts"); Tables 3-4 on every episode, Figure 5 on 48. No DAgger round: on this benchmark three
+  rounds left val_unseen SR where the teacher's episodes put it (26.9, 26.1, 30.8, 28.6 %, every
+  figure inside the others' intervals) and cost about 50 minutes. The shipped checkpoints
+  (:mod:`trajwp.models.shipped`) came from it.
 - ``paper``: the full-size recipe: the large dataset and collection (~124,000 waypoint-trajectory pairs),
   the predictors for 20 epochs, the navigator on every train episode with three DAgger rounds, and the
   benchmarks on every episode.
@@ -45,6 +50,7 @@ class ReproducePreset:
             stage; the navigators read it where ``agent.view_features`` is "encoder").
         predictor_samples: graph-node samples of the predictor benchmark (None: all).
         nav_episodes: episodes per split and agent of the navigation benchmark (None: all).
+        sweep_episodes: val_unseen episodes of each of Figure 5's runs (None: ``nav_episodes``).
         nav_resolution: the navigation benchmark's panorama side, pixels.
         sweep: Figure 5's guided-step counts.
         report_episodes: episodes the report shows with their decisions.
@@ -69,6 +75,7 @@ class ReproducePreset:
     nav_episodes: int | None = None
     nav_resolution: int = 128
     sweep: tuple[int, ...] = FIGURE5_SWEEP
+    sweep_episodes: int | None = None
     report_episodes: int = 12
     workers: int = 2
     expected: str = ""
@@ -79,7 +86,7 @@ class ReproducePreset:
         require(self.workers >= 1, owner, "workers", self.workers, ">= 1")
         require(self.report_episodes >= 1, owner, "report_episodes", self.report_episodes, ">= 1")
         require(self.nav_resolution >= 1, owner, "nav_resolution", self.nav_resolution, ">= 1 pixels")
-        for name in ("predictor_samples", "nav_episodes"):
+        for name in ("predictor_samples", "nav_episodes", "sweep_episodes"):
             value = getattr(self, name)
             require(value is None or value >= 1, owner, name, value, "None or >= 1")
 
@@ -139,6 +146,7 @@ def _tiny() -> ReproducePreset:
         nav_episodes=2,
         nav_resolution=32,
         sweep=(0, 3),
+        sweep_episodes=1,
         report_episodes=2,
         workers=1,  # two episodes a run: a pool's start-up would cost more than it saves
         expected="about 2 minutes on 2 cores",
@@ -155,12 +163,14 @@ def _small() -> ReproducePreset:
         cwp_depth=CWPConfig(encoder=EncoderConfig(rgb="none")),
         cwp_rgbd=CWPConfig(encoder=EncoderConfig(rgb="cnn")),
         cwp_train=TrainConfig(),
-        ten=TENConfig(),
+        ten=TENConfig(step_embedding=True),
         ten_train=NavigatorTrainConfig(
-            episodes=300, epochs=5, dagger_rounds=1, dagger_episodes=100, dagger_epochs=2, val_episodes=0
+            epochs=4, dagger_rounds=0, dagger_epochs=2, paraphrases=8, feature_dropout=0.4, val_episodes=0
         ),
-        nav_episodes=48,
-        expected="about 1 hour 5 minutes on 2 cores",
+        agent=NavigatorActingConfig(view_features="encoder", instruction_match=True),
+        nav_episodes=None,
+        sweep_episodes=48,
+        expected="about 2 hours 50 minutes on 2 cores (estimated from its stages' measured times)",
     )
 
 

@@ -235,6 +235,7 @@ def _run_nav_benchmark(root: Path, preset: ReproducePreset, progress: StageProgr
         preset.nav_resolution,
         preset.sweep,
         progress,
+        sweep_episodes=preset.sweep_episodes,
     )
 
 
@@ -287,7 +288,13 @@ STAGES: tuple[Stage, ...] = (
         "nav_benchmark",
         ("tables/nav",),
         tuple(f"tables/nav/{name}" for name in NAV_TABLES),
-        lambda p: {"episodes": p.nav_episodes, "spread": True, "resolution": p.nav_resolution, "sweep": list(p.sweep)},
+        lambda p: {
+            "episodes": p.nav_episodes,
+            "spread": True,
+            "resolution": p.nav_resolution,
+            "sweep": list(p.sweep),
+            "sweep_episodes": p.sweep_episodes,
+        },
         _run_nav_benchmark,
         ("dataset", "ten", "ten_no_trajectory", "ten_cwp"),
     ),

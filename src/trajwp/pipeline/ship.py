@@ -1,4 +1,5 @@
-"""Writing a set of shipped checkpoints: a finished reproduction (``trajwp ship``) or trained predictors
+"""Writing a set of shipped checkpoints: a finished reproduction (``trajwp ship --run``), trained
+navigators and their benchmark (``trajwp ship --navigator``) or trained predictors
 (``benchmarks/large.sh``) become a folder of the layout :mod:`trajwp.models.shipped` reads."""
 
 from __future__ import annotations
@@ -16,7 +17,7 @@ from typing import Any
 from trajwp.atomic import remove_orphaned_temp_files, write_bytes_atomic
 from trajwp.errors import TrajwpError
 from trajwp.models.checkpoint import CONFIG_FILE
-from trajwp.models.shipped import MODELS, PROVENANCE_FILE, SHIPPED_DIR
+from trajwp.models.shipped import AGENT_MODELS, MODELS, PROVENANCE_FILE, SHIPPED_DIR
 from trajwp.models.weights import WEIGHTS_FILE
 from trajwp.nav.navigator_checkpoint import VOCAB_FILE
 
@@ -271,4 +272,150 @@ def ship_predictors(
     return provenance
 
 
-__all__ = ["check_ship_target", "ship_predictors", "ship_reproduction"]
+NAVIGATOR_AGENTS = {agent: name for agent, name in AGENT_MODELS.items() if agent != "twp-no-guidance"}
+NAV_BENCHMARK_FILE = "nav_benchmark.json"
+
+
+def _navigator_config(agent: str, folder: Path, target: Path) -> dict[str, Any]:
+    """The config of a trained navigator that may ship as ``agent``'s, its predictors and view encoder
+    being the ones of the set at ``target`` (a shipped navigator names them as ``../NAME``).
+
+    Raises:
+        TrajwpError: an agent that has no navigator of its own, a folder that is not a trained TEN, or a
+            predictor / view encoder whose weights are not the set's of that name (both named).
+    """
+    from trajwp.models.checkpoint import read_checkpoint_config
+    from trajwp.run_folder import file_digest
+
+    if agent not in NAVIGATOR_AGENTS:
+        raise TrajwpError(
+            f"--navigator {agent}={folder}: {agent!r} has no navigator of its own to ship (one of "
+            f"{', '.join(NAVIGATOR_AGENTS)}; twp-no-guidance is the twp navigator without guidance)"
+        )
+    config = read_checkpoint_config(folder)
+    if config["model"] != "ten" or "train" not in config or "agent" not in config:
+        raise TrajwpError(
+            f"--navigator {agent}={folder}: not a trained 'trajwp train ten' navigator ({folder / CONFIG_FILE})"
+        )
+    for key in ("twp", "cwp", "view_encoder"):
+        if not config.get(key):
+            continue
+        used = Path(config[key]) if Path(config[key]).is_absolute() else folder / config[key]  # ../twp: beside it
+        shipped = target / used.name
+        if file_digest(used / WEIGHTS_FILE) != file_digest(shipped / WEIGHTS_FILE):
+            raise TrajwpError(
+                f"--navigator {agent}={folder}: its {key} ({used}) is not the {used.name!r} of {target} (the "
+                f"weights' sha256 differ or one is missing); a shipped navigator reads ../{used.name}, so it ships "
+                "only beside the checkpoints it was trained on"
+            )
+    return config
+
+
+def _check_benchmark(tables: Path, navigators: dict[str, Path]) -> dict[str, Any]:
+    """The ``trajwp benchmark nav`` record of ``tables``, every agent of it run with the navigators given.
+
+    Raises:
+        TrajwpError: no record, a navigator given that the benchmark did not run, an agent of the benchmark
+            without its navigator among those given, or one run with other weights (a table that would ship
+            beside navigators it does not describe).
+    """
+    from trajwp.run_folder import file_digest
+
+    try:
+        record = json.loads((tables / NAV_BENCHMARK_FILE).read_text())
+    except (OSError, ValueError) as exc:
+        raise TrajwpError(
+            f"--nav-tables {tables}: no readable {NAV_BENCHMARK_FILE} of 'trajwp benchmark nav' ({exc})"
+        ) from exc
+    benchmarked = record.get("agents", {})
+    for agent, folder in navigators.items():
+        if agent not in benchmarked:
+            raise TrajwpError(
+                f"--nav-tables {tables}: has no {agent!r} rows, and --navigator {agent}={folder} would ship"
+            )
+    for agent, folder in benchmarked.items():
+        own = "twp" if agent == "twp-no-guidance" else agent
+        if own not in navigators:
+            raise TrajwpError(
+                f"--nav-tables {tables}: its {agent!r} rows were run with {folder}, and no --navigator {own}=RUN "
+                "is shipped with them"
+            )
+        if file_digest(Path(folder) / WEIGHTS_FILE) != file_digest(navigators[own] / WEIGHTS_FILE):
+            raise TrajwpError(
+                f"--nav-tables {tables}: its {agent!r} rows were run with {folder}, whose weights are not those of "
+                f"--navigator {own}={navigators[own]}"
+            )
+    return record
+
+
+def _training_log(folder: Path) -> str:
+    """The ``log.csv`` of the run a navigator came from (``RUN`` or one of its ``RUN/stages/NAME``)."""
+    from trajwp.train.run_files import LOG_FILE
+
+    for run in [folder, folder.parent.parent] if folder.parent.name == "stages" else [folder]:
+        if (run / LOG_FILE).is_file():
+            return (run / LOG_FILE).read_text()
+    return ""
+
+
+def ship_navigators(
+    navigators: dict[str, str | os.PathLike[str]],
+    tables: str | os.PathLike[str],
+    target: str | os.PathLike[str] = SHIPPED_DIR,
+) -> dict[str, Any]:
+    """Replace a shipped set's navigators and its navigation tables with trained ones.
+
+    Args:
+        navigators: agent (``twp``, ``twp-no-ten``, ``cwp``) -> a ``trajwp train ten`` run folder or one
+            of its ``stages/NAME``; each must have been trained on the set's own TWP, CWP and view encoder.
+        tables: a ``trajwp benchmark nav`` folder whose every run used these navigators (``tables/nav``).
+        target: a set ``ship`` wrote (its ``PROVENANCE.json``), whose predictors and encoder stay.
+
+    Returns:
+        The new provenance: each navigator's float32 sha256 and, under ``stages``, its model, training
+        and acting settings, its training log, the commit that ships it and when.
+
+    Raises:
+        TrajwpError: ``target`` is not a set ship wrote, or a navigator or the tables do not belong together
+            (:func:`_navigator_config`, :func:`_check_benchmark`). Nothing is written then.
+    """
+    from trajwp.pipeline.reproduce import source_commit
+
+    target = check_ship_target(target)
+    if not written_by_ship(target):
+        raise TrajwpError(f"--to {target}: not a set of shipped checkpoints ('trajwp ship --run' writes one first)")
+    folders = {agent: Path(folder) for agent, folder in navigators.items()}
+    configs = {agent: _navigator_config(agent, folder, target) for agent, folder in folders.items()}
+    tables = Path(tables)
+    benchmark = _check_benchmark(tables, folders)
+    provenance = json.loads((target / PROVENANCE_FILE).read_text())
+    shipped = datetime.now(timezone.utc).isoformat(timespec="seconds")
+    commit = source_commit()
+    with _staged(target) as staging:
+        for agent, folder in folders.items():
+            name = NAVIGATOR_AGENTS[agent]
+            provenance["float32_sha256"][name] = _ship_model(folder, staging / name)
+            config = configs[agent]
+            provenance["stages"][name] = {
+                "settings": {"model": config["config"], "train": config["train"], "agent": config["agent"]},
+                "commit": commit,
+                "shipped": shipped,
+                "log": _training_log(folder),
+            }
+        _copy_tables(tables, staging / "tables" / "nav")
+        benchmark["agents"] = {agent: f"shipped:{AGENT_MODELS[agent]}" for agent in benchmark.get("agents", {})}
+        write_bytes_atomic(staging / "tables" / "nav" / NAV_BENCHMARK_FILE, json.dumps(benchmark, indent=1).encode())
+        if (target / "tables" / "predictor").is_dir():
+            shutil.copytree(target / "tables" / "predictor", staging / "tables" / "predictor")
+        provenance["stages"]["nav_benchmark"] = {
+            "settings": {k: benchmark.get(k) for k in ("episodes", "sweep_episodes", "episodes_spread")},
+            "commit": commit,
+            "shipped": shipped,
+        }
+        write_bytes_atomic(staging / PROVENANCE_FILE, json.dumps(provenance, indent=1).encode())
+        replaced = {NAVIGATOR_AGENTS[agent] for agent in folders}
+        _replace_folder(staging, target, keep=lambda entry: entry.name not in (*replaced, "tables", PROVENANCE_FILE))
+    return provenance
+
+
+__all__ = ["NAVIGATOR_AGENTS", "check_ship_target", "ship_navigators", "ship_predictors", "ship_reproduction"]
