@@ -125,6 +125,27 @@ def test_step_embeddings_read_the_order_of_the_map_and_only_when_on():
     torch.testing.assert_close(stepped(late)["logits"], stepped(later)["logits"])
 
 
+def test_words_read_the_graph_only_between_layers_and_only_when_on():
+    torch.manual_seed(0)
+    batch = batch_of(random_states(4))
+    two = tiny_ten(layers=2, metric_branch=False)
+    plain, coattending = TEN(two).eval(), TEN(replace(two, text_from_graph=True)).eval()
+    shared = {k: v for k, v in coattending.state_dict().items() if not k.startswith("text_updates.")}
+    assert set(shared) == set(plain.state_dict())  # one text update, after the first layer, is all it adds
+    plain.load_state_dict(shared)
+    assert len(coattending.text_updates) == 1
+    assert not torch.allclose(plain(batch)["logits"], coattending(batch)["logits"], equal_nan=True)
+    with torch.no_grad():  # a text update that adds nothing: zero attention and FFN outputs, no norms
+        update = coattending.text_updates[0]
+        for linear in (update.cross.out_proj, update.ffn[2]):
+            linear.weight.zero_()
+            linear.bias.zero_()
+        update.norms = torch.nn.ModuleList([torch.nn.Identity(), torch.nn.Identity()])
+    torch.testing.assert_close(plain(batch)["logits"], coattending(batch)["logits"])  # then it is the plain TEN
+    with pytest.raises(TrajwpError, match="text_from_graph"):
+        tiny_ten(layers=1, text_from_graph=True)
+
+
 def test_soft_targets_share_the_teachers_label_among_ghosts_as_near_the_goal():
     inf = math.inf
     # slots: STOP, a visited node, three ghosts at 4.0, 4.5 and 6.0 m from the goal; the second row stops

@@ -97,6 +97,10 @@ class TENConfig:
             a ghost's: from its end point). It is an auxiliary objective of training
             (``train.distance_loss``, the teacher's goal distances as targets: every reachable ghost
             is supervised, not only the one the teacher picks); the agent's choice never reads it.
+        text_from_graph: the instruction's tokens attend to the graph's nodes after each topological
+            layer but the last (LXMERT's co-attention), so the next layer's nodes read words conditioned
+            on the map, what has been walked included; off: the words are encoded once, as in ETPNav
+            (the metric branch reads them so either way). Needs ``layers`` >= 2.
         concept_offset: the node features' first concept column (the TWP's F_env width; set by
             :func:`trajwp.nav.navigator_checkpoint.build_navigator` from the TWP).
         dropout: on the residual branches and in the text transformer (0 by default: torch's CPU dropout
@@ -120,6 +124,7 @@ class TENConfig:
     max_steps: int = 15
     sentence_match: int = 0
     goal_distance_head: bool = False
+    text_from_graph: bool = False
     concept_offset: int = 0
     dropout: float = 0.0
 
@@ -135,6 +140,8 @@ class TENConfig:
         require(self.max_steps >= 1, owner, "max_steps", self.max_steps, ">= 1")
         require(self.sentence_match >= 0, owner, "sentence_match", self.sentence_match, ">= 0 sentences")
         require(self.concept_offset >= 0, owner, "concept_offset", self.concept_offset, ">= 0")
+        if self.text_from_graph:
+            require(self.layers >= 2, owner, "layers", self.layers, ">= 2 with text_from_graph (the last reads it)")
         require(0 <= self.dropout < 1, owner, "dropout", self.dropout, "in [0, 1)")
         for name in ("node_feature_dim", "map_feature_dim"):
             require(getattr(self, name) >= 1, owner, name, getattr(self, name), ">= 1")

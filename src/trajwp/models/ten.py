@@ -99,6 +99,23 @@ class CrossModalLayer(nn.Module):
         return self.norms[2](x + self.drop(self.ffn(x)))
 
 
+class TextFromGraph(nn.Module):
+    """The instruction's tokens (B, L, D) attend to the graph's nodes (B, N, D), then an FFN; post-norm
+    residuals (LXMERT's language-side co-attention)."""
+
+    def __init__(self, hidden: int, heads: int, dropout: float) -> None:
+        super().__init__()
+        self.cross = nn.MultiheadAttention(hidden, heads, batch_first=True)
+        self.ffn = nn.Sequential(nn.Linear(hidden, 2 * hidden), nn.GELU(), nn.Linear(2 * hidden, hidden))
+        self.norms = nn.ModuleList([nn.LayerNorm(hidden) for _ in range(2)])
+        self.drop = nn.Dropout(dropout)
+
+    def forward(self, text: torch.Tensor, nodes: torch.Tensor, node_mask: torch.Tensor) -> torch.Tensor:
+        attended, _ = self.cross(text, nodes, nodes, key_padding_mask=~node_mask, need_weights=False)
+        text = self.norms[0](text + self.drop(attended))
+        return self.norms[1](text + self.drop(self.ffn(text)))
+
+
 def sentence_concept_match(node_features: torch.Tensor, texts: list[str], sentences: int, offset: int) -> torch.Tensor:
     """(B, N, 2 x sentences): for each of the instructions' last ``sentences`` sentences (the last first,
     :func:`trajwp.sim.view_labels.sentence_mentions`), the mean and the largest of each node's concept
@@ -149,6 +166,8 @@ class TEN(nn.Module):
         self.topo_layers = nn.ModuleList(
             [CrossModalLayer(d, cfg.heads, cfg.graph_distance_scale, cfg.dropout) for _ in range(cfg.layers)]
         )
+        if cfg.text_from_graph:  # none after the last layer: nothing would read it
+            self.text_updates = nn.ModuleList([TextFromGraph(d, cfg.heads, cfg.dropout) for _ in range(cfg.layers - 1)])
         self.topo_score = _score_head(d)
         if cfg.goal_distance_head:
             self.goal_distance = _score_head(d)
@@ -240,8 +259,11 @@ class TEN(nn.Module):
         edges = self.trajectory_edges(batch) if self.uses_trajectories else None
         x = self.node_embeddings(batch, edges if cfg.trajectory_embedding else None)
         mask = batch["node_mask"]
-        for layer in self.topo_layers:
-            x = layer(x, mask, text, text_mask, batch["graph_distance"])
+        words = text
+        for i, layer in enumerate(self.topo_layers):
+            x = layer(x, mask, words, text_mask, batch["graph_distance"])
+            if cfg.text_from_graph and i < len(self.text_updates):
+                words = self.text_updates[i](words, x, mask)
         topo = self.topo_score(x).squeeze(-1)
         candidates = batch["candidate_mask"]
         out = {"topo": topo.masked_fill(~candidates, float("-inf"))}
