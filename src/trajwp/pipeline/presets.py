@@ -11,8 +11,8 @@
   figure inside the others' intervals) and cost about 50 minutes. The shipped checkpoints
   (:mod:`trajwp.models.shipped`) came from it.
 - ``paper``: the full-size recipe: the large dataset and collection (~124,000 waypoint-trajectory pairs),
-  the predictors for 20 epochs, the navigator on every train episode with three DAgger rounds, and the
-  benchmarks on every episode.
+  the predictors for 20 epochs, the navigators (``small``'s inputs and augmentations) on every train
+  episode for 10 epochs with three DAgger rounds, and the benchmarks on every episode.
 """
 
 from __future__ import annotations
@@ -184,8 +184,11 @@ def _paper() -> ReproducePreset:
         cwp_depth=CWPConfig(encoder=EncoderConfig(rgb="none")),
         cwp_rgbd=CWPConfig(encoder=EncoderConfig(rgb="cnn")),
         cwp_train=TrainConfig(epochs=20),
-        ten=TENConfig(),
-        ten_train=NavigatorTrainConfig(epochs=10, dagger_rounds=3, dagger_episodes=1000, dagger_epochs=3),
+        ten=TENConfig(step_embedding=True),
+        ten_train=NavigatorTrainConfig(
+            epochs=10, dagger_rounds=3, dagger_episodes=1000, dagger_epochs=3, paraphrases=8, feature_dropout=0.4
+        ),
+        agent=NavigatorActingConfig(view_features="encoder", instruction_match=True),
         expected="about 2 days on 2 cores (estimated); about half a day with 16 cores and one GPU (--device cuda)",
     )
 
