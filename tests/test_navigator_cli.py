@@ -572,3 +572,19 @@ def test_words_the_navigator_does_not_know_are_counted_and_warned_of(navigator_r
         assert unknown_word_share(navigator, odd) == pytest.approx(0.25)
     assert "25.0 % of the instructions' words are not in the navigator's vocabulary" in caplog.text
     assert unknown_word_share(make_policy("oracle"), odd) is None
+
+
+def test_name_equals_run_arguments_are_parsed_once_each_and_only_allowed_names():
+    from trajwp.cli.common import named_runs
+    from trajwp.errors import TrajwpError
+
+    assert named_runs(["twp=runs/a=b", "cwp=runs/c"], "--agent", ("twp", "cwp")) == {"twp": "runs/a=b", "cwp": "runs/c"}
+    for items, message in (
+        (["twp"], "expected NAME=RUN"),
+        (["=runs/a"], "expected NAME=RUN"),
+        (["twp="], "expected NAME=RUN"),
+        (["twp=a", "twp=b"], "each name once"),
+        (["teleport=a"], "NAME one of twp, cwp"),
+    ):
+        with pytest.raises(TrajwpError, match=message):
+            named_runs(items, "--agent", ("twp", "cwp"))

@@ -70,6 +70,24 @@ def finite_float(low: float = -math.inf, high: float = math.inf) -> Callable[[st
 HEADING_HELP = "heading in degrees, a Habitat yaw: 0 faces -z, positive turns left (counter-clockwise seen from above)"
 
 
+def named_runs(items: list[str], option: str, names: tuple[str, ...] | None = None) -> dict[str, str]:
+    """``NAME=RUN`` arguments as {name: run}, each name once (and one of ``names`` where given).
+
+    Raises:
+        TrajwpError: an item without ``=``, an empty name or run, a name given twice or not allowed.
+    """
+    from trajwp.errors import TrajwpError
+
+    runs: dict[str, str] = {}
+    allowed = f" with NAME one of {', '.join(names)}" if names else ""
+    for item in items:
+        name, sep, run = item.partition("=")
+        if not sep or not name or not run or name in runs or (names and name not in names):
+            raise TrajwpError(f"{option} {item!r}: expected NAME=RUN{allowed}, each name once")
+        runs[name] = run
+    return runs
+
+
 def add_scene_arguments(parser: argparse.ArgumentParser) -> None:
     """SCENE plus how to read a mesh file."""
     parser.add_argument(

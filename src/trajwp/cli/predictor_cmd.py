@@ -12,6 +12,7 @@ from trajwp.cli.common import (
     emit,
     guidance_overrides,
     int_at_least,
+    named_runs,
     progress,
     resolution_value,
     seed_value,
@@ -191,7 +192,6 @@ def cmd_eval_predictor(args: argparse.Namespace) -> int:
 
 
 def cmd_benchmark(args: argparse.Namespace) -> int:
-    from trajwp.errors import TrajwpError
     from trajwp.eval.predictor_benchmark import predictor_benchmark
     from trajwp.models.shipped import resolve_checkpoint
 
@@ -201,12 +201,7 @@ def cmd_benchmark(args: argparse.Namespace) -> int:
         baselines["CWP depth-only (ETPNav)"] = (resolve_checkpoint(args.cwp_depth), "ETPNav (CWP, depth)")
     if args.cwp_rgbd:
         baselines["CWP RGB-D (RecBERT / SmartWay)"] = (resolve_checkpoint(args.cwp_rgbd), "SmartWay (CWP, RGB-D)")
-    encoders = {}
-    for item in args.encoder:
-        name, sep, run = item.partition("=")
-        if not sep or not name or not run:
-            raise TrajwpError(f"--encoder {item!r}: expected NAME=RUN")
-        encoders[name] = resolve_checkpoint(run)
+    encoders = {name: resolve_checkpoint(run) for name, run in named_runs(args.encoder, "--encoder").items()}
     bar = progress(total=None, desc="evaluations", unit="run")
 
     def advance(done: int, total: int) -> None:
@@ -234,17 +229,11 @@ def cmd_benchmark(args: argparse.Namespace) -> int:
 
 
 def cmd_benchmark_nav(args: argparse.Namespace) -> int:
-    from trajwp.errors import TrajwpError
     from trajwp.eval.nav_benchmark import nav_benchmark
     from trajwp.nav.policies import NAVIGATOR_POLICIES
 
     ensure_folder(args.out)
-    agents = {}
-    for item in args.agent:
-        name, sep, run = item.partition("=")
-        if not sep or name not in NAVIGATOR_POLICIES:
-            raise TrajwpError(f"--agent {item!r}: expected NAME=RUN with NAME one of {', '.join(NAVIGATOR_POLICIES)}")
-        agents[name] = run
+    agents = named_runs(args.agent, "--agent", tuple(NAVIGATOR_POLICIES))
     bar = progress(total=None, desc="benchmark nav", unit="run")
 
     def advance(done: int, total: int) -> None:

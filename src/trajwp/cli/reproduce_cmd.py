@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import argparse
 
-from trajwp.cli.common import add_output_arguments, emit, int_at_least, progress, seed_value
+from trajwp.cli.common import add_output_arguments, emit, int_at_least, named_runs, progress, seed_value
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -129,12 +129,7 @@ def cmd_ship(args: argparse.Namespace) -> int:
             raise TrajwpError(
                 "ship --navigator: needs --nav-tables (the benchmark of those navigators), and not --half"
             )
-        navigators = {}
-        for item in args.navigator:
-            agent, sep, run = item.partition("=")
-            if not sep or agent in navigators:
-                raise TrajwpError(f"--navigator {item!r}: expected AGENT=RUN, each agent once")
-            navigators[agent] = run
+        navigators = named_runs(args.navigator, "--navigator")
         provenance = ship_navigators(navigators, args.nav_tables, target)
         emit(provenance, args.json, [f"wrote {target}: the navigators of {', '.join(navigators)} and Tables 3-4"])
         return 0
