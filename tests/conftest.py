@@ -21,6 +21,19 @@ from trajwp.world.procedural import generate_apartment
 WALL = 0.1
 
 
+@pytest.fixture(autouse=True)
+def _seeded_global_generators():
+    """Every test starts from the same global torch / NumPy / random state, whatever ran before it in this
+    process: an untrained model's weights, and so its candidates, do not depend on the test order."""
+    import random
+
+    import torch
+
+    random.seed(0)
+    np.random.seed(0)
+    torch.manual_seed(0)
+
+
 def walls_around(polygon: list[tuple[float, float]], height: float) -> list[tuple[np.ndarray, np.ndarray]]:
     """Wall boxes just outside every axis-aligned edge of ``polygon`` (x, z), so that the inner wall
     faces lie exactly on the edges; each box runs on by one wall thickness to close the corners."""

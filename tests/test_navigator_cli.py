@@ -38,6 +38,7 @@ def navigator_run(small_dataset, tmp_path_factory):
     """A tiny navigator trained on an untrained tiny TWP (and a CWP for the `cwp` agent's run)."""
     data, _ = small_dataset
     root = tmp_path_factory.mktemp("navigator")
+    torch.manual_seed(0)  # the untrained models' candidates, whatever ran before in this process
     save_checkpoint(root / "twp", "twp", TWP(TINY_TWP))
     save_checkpoint(root / "cwp", "cwp", CWP(CWPConfig(encoder=EncoderConfig(rgb="none", image_size=16, hidden=32))))
     config = root / "tiny.yaml"
@@ -118,7 +119,8 @@ def test_eval_nav_teacher_acts_on_the_teachers_choices_under_a_cap(navigator_run
     assert main(args) == 0
     for row in _lines(out / "episodes.jsonl"):
         assert 1 <= len(row["decisions"]) <= 2
-        if row["decisions"][-1]["chosen"] == 0:  # the teacher's STOP
+        last = row["decisions"][-1]
+        if last["chosen"] == 0 and last["ghosts"]:  # the teacher's STOP (with no ghost, STOP is all it has)
             assert row["ne"] <= 1.5 + 1e-6  # the geodesic distance to the goal where it stopped
     summary = json.loads((out / "summary.json").read_text())
     assert summary["config"]["teacher"] is True and summary["config"]["max_decisions"] == 2

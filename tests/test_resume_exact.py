@@ -64,6 +64,7 @@ def unbroken(small_dataset, tmp_path_factory):
     """A tiny `train ten` run of 6 episodes and a DAgger round of 2, its rollouts in 2 workers, unbroken."""
     data, _ = small_dataset
     root = tmp_path_factory.mktemp("exact")
+    torch.manual_seed(0)  # the untrained TWP's candidates, whatever ran before in this process
     save_checkpoint(root / "twp", "twp", TWP(TINY_TWP))
     config = root / "tiny.yaml"
     config.write_text(yaml.safe_dump(TINY_RUN | {"train": TINY_RUN["train"] | AUGMENTED}))
