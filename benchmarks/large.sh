@@ -8,23 +8,11 @@
 # checkpoint (every 500 steps), so a rerun continues. The three trainings run side by side, one thread
 # each (EPOCHS, default 3; the RGB-D CWP RGBD_EPOCHS, default 2); on 2 cores they take ~1.5 h.
 set -euo pipefail
-T="$(cd "$(dirname "$0")/.." && pwd)/.venv/bin/trajwp"
-[ -x "$T" ] || T=trajwp
+HERE="$(cd "$(dirname "$0")" && pwd)"
 EPOCHS=${EPOCHS:-3}
 RGBD_EPOCHS=${RGBD_EPOCHS:-2}
 mkdir -p "${1:-runs/large}" && cd "${1:-runs/large}"
-log() { echo "[$(date +%T)] $*"; }
-# The training scenes: the large preset without two-storey homes (the TWP's labels are of the ground
-# storey); the evaluation scenes: the default benchmark (cluttered, with them) and the clean one.
-# The large set is of seed 1: seed 0's large preset holds the default benchmark's val_unseen homes under the
-# same indices (its single-storey ones byte for byte), which the models would then be scored on.
-[ -f large/dataset.json ] || { log "generate large"; $T dataset generate --preset large --two-storey-share 0 --seed 1 --out large --workers 2; }
-[ -f default/dataset.json ] || { log "generate default"; $T dataset generate --out default --workers 2; }
-[ -f clean/dataset.json ] || { log "generate clean"; $T dataset generate --style clean --out clean --workers 2; }
-[ -f shards/train/index.json ] || { log "collect large"; $T collect --preset large --data large --split train --out shards/train --workers 2; }
-for bench in default clean; do
-  [ -f "shards/$bench/index.json" ] || { log "collect $bench"; $T collect --data "$bench" --split val_unseen --out "shards/$bench" --workers 2; }
-done
+source "$HERE/large_data.sh"
 train() {  # NAME EPOCHS EXTRA-ARGS...
   local name=$1 epochs=$2; shift 2
   [ -f "models/$name/done" ] && return
@@ -35,9 +23,7 @@ train() {  # NAME EPOCHS EXTRA-ARGS...
   echo $(( $(date +%s) - start )) > "models/$name/done"
 }
 mkdir -p models
-PY="$(dirname "$T")/python"; [ -x "$PY" ] || PY=python3
-"$PY" -c "from trajwp.data.training_cache import build_training_cache as build; build('shards/train', image_size=64)"
-train twp "$EPOCHS" & twp=$!  # the cache was built once above; the three runs read it
+train twp "$EPOCHS" & twp=$!  # the cache was built once (large_data.sh); the three runs read it
 { train cwp_depth "$EPOCHS" --model cwp --rgb none; train cwp_rgbd "$RGBD_EPOCHS" --model cwp --rgb cnn; } & cwps=$!
 wait "$twp"; wait "$cwps"
 for bench in default clean; do

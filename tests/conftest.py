@@ -23,14 +23,14 @@ WALL = 0.1
 
 @pytest.fixture(autouse=True)
 def _seeded_global_generators():
-    """Every test starts from the same global torch / NumPy / random state, whatever ran before it in this
-    process: an untrained model's weights, and so its candidates, do not depend on the test order."""
+    """Every test starts from the same global torch and ``random`` state, whatever ran before it in this
+    process: an untrained model's weights, and so its candidates, do not depend on the test order (the
+    library draws NumPy numbers from its own seeded generators only)."""
     import random
 
     import torch
 
     random.seed(0)
-    np.random.seed(0)
     torch.manual_seed(0)
 
 
