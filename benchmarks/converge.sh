@@ -1,0 +1,40 @@
+#!/usr/bin/env bash
+# Issue 26's runs to the end: the TWP and the depth-only CWP trained on the large preset (the data of
+# benchmarks/large.sh) until both validation losses are flat for two epochs, with equal budgets: both
+# train side by side, one thread each, an epoch at a time under a constant learning rate after the
+# warm-up (`train: {schedule: constant}`, so a run extended epoch by epoch ends with the weights of
+# one planned that long), and both go on until both have converged (benchmarks/converged.py) or reach
+# MAX_EPOCHS (default 20, the paper's). Then Table 1 on the default benchmark's val_unseen.
+#   bash benchmarks/converge.sh [WORKDIR]   (default runs/converge; ~17 GB of disk, as large.sh)
+# Every step is skipped when its output is there and a killed training resumes from its last
+# checkpoint (every 500 steps): run it again, in another session too, and it continues. The log of
+# each epoch is models/NAME.log; the curves are models/NAME/log.csv.
+set -euo pipefail
+HERE="$(cd "$(dirname "$0")" && pwd)"
+FIRST_EPOCHS=${FIRST_EPOCHS:-3}
+MAX_EPOCHS=${MAX_EPOCHS:-20}
+mkdir -p "${1:-runs/converge}" && cd "${1:-runs/converge}"
+source "$HERE/large_data.sh"
+train() {  # NAME EPOCHS EXTRA-ARGS...: the run trained to EPOCHS epochs, resumed where it stands
+  local name=$1 epochs=$2; shift 2
+  printf 'train:\n  epochs: %s\n  threads: 1\n  schedule: constant\n' "$epochs" > "models/$name.yaml"
+  log "train $name to epoch $epochs"
+  $T train twp --shards shards/train --val-shards shards/default --out "models/$name" --config "models/$name.yaml" \
+    "$@" $( [ -f "models/$name/trainer.pt" ] && echo --resume ) >> "models/$name.log" 2>&1
+}
+epochs_done() { [ -f "models/$1/log.csv" ] && echo $(( $(wc -l < "models/$1/log.csv") - 1 )) || echo 0; }
+mkdir -p models
+epochs=$FIRST_EPOCHS
+while :; do
+  for name in twp cwp_depth; do [ "$(epochs_done $name)" -gt "$epochs" ] && epochs=$(epochs_done $name); done
+  train twp "$epochs" & twp=$!
+  train cwp_depth "$epochs" --model cwp --rgb none & cwp=$!
+  wait "$twp"; wait "$cwp"
+  "$PY" "$HERE/converged.py" models/twp models/cwp_depth && break
+  [ "$epochs" -ge "$MAX_EPOCHS" ] && { log "not flat after $MAX_EPOCHS epochs"; break; }
+  epochs=$((epochs + 1))
+done
+[ -f tables/default/table1.md ] || $T benchmark predictor --shards shards/default --twp models/twp \
+  --cwp-depth models/cwp_depth --out tables/default
+cat tables/default/table1.md
+log done
