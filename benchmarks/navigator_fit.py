@@ -29,6 +29,11 @@ value read as JSON, else as a string): model changes measured on the same cache.
 - ``no-concepts``: the view features' columns after F_env are zeros (a navigator run with
   ``--view-features``: what the view encoder's concepts add).
 
+Every epoch's row also has the held-out word use (``held_out_word_use_*``, :func:`word_use`): how much
+more likely the teacher's slot is under the decision's own instruction than under another episode's,
+in nats, at the first decisions, the later ones and the teacher's STOPs (``benchmarks/word_use.py``
+scores a trained navigator so).
+
 A navigator that reads its inputs does better with them than without on held-out episodes. One that
 fits its training episodes by heart does better on the training decisions only.
 """
@@ -55,9 +60,10 @@ from trajwp.models.ten import choice_regret
 from trajwp.nav.nav_state import KIND_GHOST, STOP_SLOT, collate_states
 from trajwp.nav.navigator_checkpoint import load_bundle, sized_ten_config, vocabulary_text_config
 from trajwp.run_folder import file_digest
-from trajwp.train.augmentation import paraphrased_pool
+from trajwp.train.augmentation import mismatched_instructions, paraphrased_pool
 from trajwp.train.decision_cache import load_cache
-from trajwp.train.navigator_training import NavigatorTrainConfig, _lr_factor, train_epoch
+from trajwp.train.navigator_epoch import train_epoch, warmup_factor
+from trajwp.train.navigator_training import NavigatorTrainConfig
 
 INPUTS = ("all", "no-words", "no-views", "geometry", "no-concepts")
 STOP_RADIUS = NavigatorTrainConfig.teacher_radius  # metres: the teacher's default, for the distance head's rule
@@ -156,6 +162,36 @@ def decision_scores(model: torch.nn.Module, items: list, first_only: bool = Fals
     return scores
 
 
+def word_use(model: torch.nn.Module, items: list, acting, seed: int = 0) -> dict[str, float]:
+    """How much the model's probability of its teacher's slot rests on the decision's own words: the mean
+    of log p(target | own instruction) - log p(target | another episode's), the other instruction that of
+    the next decision in a seeded shuffle of ``items`` (:func:`trajwp.train.augmentation.mismatched_instructions`,
+    the node features rematched per ``acting``), over the decisions whose episodes differ. ``all``, and
+    by the decision's ``index`` in its episode (``first``: 0; ``later``: 1 on) and where the teacher
+    STOPs (``stop``); 0 where the words change nothing (nats). Also ``p_own`` and ``p_other``, the mean
+    probabilities of the teacher's slot."""
+    order = np.random.default_rng(seed).permutation(len(items))
+    shuffled = [items[i] for i in order]
+    others, differs = mismatched_instructions(shuffled, acting)
+
+    def target_log_p(chosen: list) -> np.ndarray:
+        parts = [
+            torch.log_softmax(out["logits"], 1).gather(1, batch["target"][:, None]).squeeze(1)
+            for batch, out in forward_in_chunks(model, chosen)
+        ]
+        return torch.cat(parts).numpy()
+
+    own, other = target_log_p(shuffled)[differs], target_log_p(others)[differs]
+    ratio = own - other
+    index = np.array([s["index"] for s, _, _ in shuffled])[differs]
+    stop = np.array([s["target"] == STOP_SLOT for s, _, _ in shuffled])[differs]
+    scores = {"p_own": float(np.exp(own).mean()), "p_other": float(np.exp(other).mean())} if len(ratio) else {}
+    for name, mask in (("all", index >= 0), ("first", index == 0), ("later", index > 0), ("stop", stop)):
+        if mask.any():
+            scores[name] = float(ratio[mask].mean())
+    return scores
+
+
 def teacher_margins(items: list, within: tuple[float, ...] = (0.25, 0.5, 1.0)) -> dict[str, float]:
     """How often the teacher's label is a near tie: over the decisions where it moves, the share whose
     second-nearest reachable ghost is at most each of ``within`` metres farther from the goal than its
@@ -192,6 +228,9 @@ def main() -> None:
     parser.add_argument("--feature-dropout", type=float, default=0.0)
     parser.add_argument("--soft-targets", type=float, default=0.0, help="metres (train.soft_targets; 0: off)")
     parser.add_argument("--distance-loss", type=float, default=0.0, help="train.distance_loss (0: off)")
+    parser.add_argument(
+        "--instruction-contrast", type=float, default=0.0, help="train.instruction_contrast's weight (0: off)"
+    )
     parser.add_argument("--no-metric", action="store_true", help="the topological branch alone (faster)")
     parser.add_argument("--threads", type=int, default=1)
     parser.add_argument("--seed", type=int, default=0)
@@ -248,6 +287,7 @@ def main() -> None:
         feature_dropout=args.feature_dropout,
         soft_targets=args.soft_targets,
         distance_loss=args.distance_loss,
+        instruction_contrast=args.instruction_contrast,
         threads=args.threads,
     )
     paraphrases = {}
@@ -259,21 +299,23 @@ def main() -> None:
         paraphrases = write_paraphrases(data, "train", ids, args.paraphrases, args.seed, target, file_digest(split))
     params = [p for p in model.parameters() if p.requires_grad]
     optimiser = torch.optim.AdamW(params, lr=cfg.lr, weight_decay=cfg.weight_decay)
-    schedule = torch.optim.lr_scheduler.LambdaLR(optimiser, _lr_factor)  # the training's own warm-up
+    schedule = torch.optim.lr_scheduler.LambdaLR(optimiser, warmup_factor)  # the training's own warm-up
     rows, encoded = [], {}
     for epoch in range(args.epochs):
         started = time.perf_counter()
         rng = random.Random(epoch)
         pool = paraphrased_pool(train, paraphrases, bundle.vocab, bundle.agent_config, rng, encoded)
-        losses = train_epoch(model, optimiser, schedule, pool, cfg, args.seed + epoch)
+        losses = train_epoch(model, optimiser, schedule, pool, cfg, args.seed + epoch, acting=bundle.agent_config)
         held_out = decision_scores(model, held)
         row = {
             "epoch": epoch + 1,
             "loss": round(losses["loss"], 4),
+            **({"contrast": round(losses["contrast"], 4)} if "contrast" in losses else {}),
             "train_accuracy": round(decision_scores(model, train[:1500])["accuracy"], 3),
             "held_out_accuracy": round(held_out.pop("accuracy"), 3),
             "held_out_first_decision": round(decision_scores(model, held, first_only=True)["accuracy"], 3),
             **{f"held_out_{k}": round(v, 3) for k, v in held_out.items()},
+            **{f"held_out_word_use_{k}": round(v, 3) for k, v in word_use(model, held, bundle.agent_config).items()},
             "seconds": round(time.perf_counter() - started, 1),
         }
         rows.append(row)

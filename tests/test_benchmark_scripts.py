@@ -101,3 +101,56 @@ def test_own_states_tells_stop_a_ghost_proposed_here_and_an_older_one_apart():
     state = {"node_kind": np.array([0, 1, 2, 3, 3]), "slot_ids": np.array([0, 5, 9, 7, 11])}
     kinds = [own_states.slot_kind(state, slot) for slot in (0, 3, 4)]
     assert kinds == ["stop", "older ghost", "ghost proposed here"]
+
+
+class _TextLengthStop(torch.nn.Module):
+    """A stand-in navigator that reads only the words: STOP's logit is the instruction's length / 10 (or
+    0 with ``blind``), every candidate ghost's 0."""
+
+    def __init__(self, blind: bool = False) -> None:
+        super().__init__()
+        self.blind = blind
+
+    def forward(self, batch: dict) -> dict:
+        mask = batch["candidate_mask"]
+        logits = torch.where(mask, torch.zeros(mask.shape), torch.tensor(float("-inf")))
+        logits[:, 0] = 0.0 if self.blind else torch.tensor([len(t) / 10 for t in batch["texts"]])
+        return {"logits": logits}
+
+
+def test_word_use_is_zero_for_a_navigator_blind_to_the_words_and_the_mean_log_ratio_otherwise():
+    from trajwp.nav.navigator import NavigatorActingConfig
+
+    fit = _script("navigator_fit")
+    items = random_states(6)
+    texts = ["go", "walk on past the sofa", "turn left", "stop here now please", "x", "enter the kitchen"]
+    items = [
+        (s | {"episode_id": i // 2, "target": 0 if i % 2 else s["target"]}, texts[i], k)
+        for i, (s, _, k) in enumerate(items)
+    ]
+    items = fit.indexed(items)  # episodes 0, 0, 1, 1, 2, 2: indices 0, 1, 0, 1, 0, 1
+    acting = NavigatorActingConfig()
+    blind = fit.word_use(_TextLengthStop(blind=True), items, acting)
+    assert all(blind[k] == 0.0 for k in ("all", "first", "later", "stop")) and blind["p_own"] == blind["p_other"]
+    scores = fit.word_use(_TextLengthStop(), items, acting)
+    order = np.random.default_rng(0).permutation(6)  # the function's shuffle; each reads the next one's words
+    ratios, stops, firsts = [], [], []
+    for place, i in enumerate(order):
+        j = order[(place + 1) % 6]
+        if items[i][0]["episode_id"] == items[j][0]["episode_id"]:
+            continue  # the same episode's words: not contrasted
+        state = items[i][0]
+        ghosts = int(state["candidate_mask"].sum()) - 1
+
+        def log_p(text: str, state=state, ghosts=ghosts) -> float:
+            stop = len(text) / 10
+            norm = np.log(np.exp(stop) + ghosts)
+            return (stop if state["target"] == 0 else 0.0) - norm
+
+        ratios.append(log_p(items[i][1]) - log_p(items[j][1]))
+        stops.append(state["target"] == 0)
+        firsts.append(state["index"] == 0)
+    ratios, stops, firsts = np.array(ratios), np.array(stops), np.array(firsts)
+    assert abs(scores["all"] - ratios.mean()) < 1e-5
+    assert abs(scores["stop"] - ratios[stops].mean()) < 1e-5
+    assert abs(scores["first"] - ratios[firsts].mean()) < 1e-5 and abs(scores["later"] - ratios[~firsts].mean()) < 1e-5

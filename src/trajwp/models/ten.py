@@ -343,6 +343,21 @@ def navigation_loss(
     return losses
 
 
+def instruction_contrast_loss(
+    logits: torch.Tensor, mismatched_logits: torch.Tensor, target: torch.Tensor, contrasted: torch.Tensor
+) -> torch.Tensor:
+    """How much the teacher's choice ``target`` (B,) fails to be likelier under each decision's own
+    instruction (fused ``logits`` (B, N)) than under another episode's (``mismatched_logits`` (B, N), the
+    same states): the mean of softplus(log p_other(target) - log p_own(target)) over the decisions where
+    ``contrasted`` (B,) bool, log 2 where the words change nothing; zero (with a gradient path) where
+    none is contrasted."""
+    if not contrasted.any():
+        return logits.masked_fill(~torch.isfinite(logits), 0.0).sum() * 0.0
+    own = torch.log_softmax(logits, dim=1).gather(1, target[:, None]).squeeze(1)
+    other = torch.log_softmax(mismatched_logits, dim=1).gather(1, target[:, None]).squeeze(1)
+    return F.softplus(other - own)[contrasted].mean()
+
+
 def goal_distance_error(predicted: torch.Tensor, goal_distance: torch.Tensor) -> dict[str, torch.Tensor]:
     """The goal-distance head's error over the slots the goal can be reached from (finite
     ``goal_distance`` (B, N) metres: STOP and the reachable ghosts; the visited nodes, the unreachable

@@ -9,6 +9,10 @@ training setting (:class:`trajwp.train.navigator_training.NavigatorTrainConfig`)
 - ``paraphrases``: every epoch, each cached decision is read under one of its episode's instructions,
   its own or one of the generator's paraphrases (:mod:`trajwp.data.instruction_paraphrases`), drawn
   at random. This is Fried et al.'s speaker augmentation.
+- ``instruction_contrast``: every training decision is also read under another episode's instruction
+  (:func:`mismatched_instructions`), and the navigator is trained to find its teacher's choice more
+  likely under its own instruction than under that one (:func:`trajwp.models.ten.instruction_contrast_loss`):
+  a choice that the views alone decide earns nothing there, so the words must carry it.
 - ``feature_dropout``: EnvDrop's environmental dropout (Tan et al. 2019). For every decision, a random
   share of the visual feature channels is zeroed: the same channels at every node, and at every
   trajectory point and metric cell. Survivors are scaled by 1 / (1 - p), so that an episode's look
@@ -63,6 +67,32 @@ def paraphrased_pool(
         features = rematched_node_features(state["node_features"], mentioned, acting)
         out.append((state | {"node_features": features}, new_text, tokens))
     return out
+
+
+def mismatched_instructions(
+    items: list[CachedDecision],
+    acting: NavigatorActingConfig,
+    mentioned: dict[str, np.ndarray] | None = None,
+) -> tuple[list[CachedDecision], np.ndarray]:
+    """Each decision of ``items`` under the next decision's instruction (the last under the first's):
+    within a shuffled batch, another episode's, mostly of another scene. The node features are recomputed
+    for it where they read the instruction (:func:`trajwp.nav.navigator.rematched_node_features`).
+    Returns the new decisions and a (len(items),) bool mask, False where the instruction drawn is the
+    decision's own episode's (nothing to contrast). ``mentioned`` keeps each text's named concepts
+    (text -> (len(CONCEPTS),)) from one call to the next."""
+    mentioned = {} if mentioned is None else mentioned
+    out: list[CachedDecision] = []
+    differs = np.zeros(len(items), dtype=bool)
+    for i, (state, _, _) in enumerate(items):
+        other_state, text, tokens = items[(i + 1) % len(items)]
+        differs[i] = int(other_state.get("episode_id", -1)) != int(state.get("episode_id", -2))
+        features = state["node_features"]
+        if acting.instruction_match:
+            if text not in mentioned:
+                mentioned[text] = mentioned_concepts(text)
+            features = rematched_node_features(features, mentioned[text], acting)
+        out.append((state | {"node_features": features}, text, tokens))
+    return out, differs
 
 
 def drop_feature_channels(batch: dict[str, Any], p: float, generator: torch.Generator) -> dict[str, Any]:

@@ -35,7 +35,6 @@ from __future__ import annotations
 
 import json
 import logging
-import math
 import random
 from collections.abc import Callable
 from dataclasses import asdict, dataclass
@@ -56,8 +55,6 @@ from trajwp.models.checkpoint import (
     require_checkpoint_kind,
 )
 from trajwp.models.navigator_config import TENConfig
-from trajwp.models.ten import navigation_loss
-from trajwp.nav.nav_state import collate_states
 from trajwp.nav.navigator import NavigatorActingConfig
 from trajwp.nav.navigator_checkpoint import (
     build_navigator,
@@ -66,10 +63,11 @@ from trajwp.nav.navigator_checkpoint import (
 )
 from trajwp.nav.teacher import teacher_forcing_probability
 from trajwp.run_folder import file_digest, resume_changes, trim_log
-from trajwp.train.augmentation import drop_feature_channels, paraphrased_pool
+from trajwp.train.augmentation import paraphrased_pool
 from trajwp.train.cached_labels import prepare_labels
 from trajwp.train.decision_cache import CacheSettings, build_cache, load_cache
 from trajwp.train.distributed import DistributedContext, barrier, distributed_model, init_distributed
+from trajwp.train.navigator_epoch import train_epoch, warmup_factor
 from trajwp.train.run_files import (
     LOG_FILE,
     TRAINER_STATE,
@@ -110,6 +108,10 @@ class NavigatorTrainConfig:
             (:func:`trajwp.models.ten.goal_distance_error`: every reachable slot's geodesic distance to
             the goal, the agent's own in STOP's slot) added to the cross-entropy; > 0 needs
             ``model.goal_distance_head`` and caches that hold the distances; 0: off.
+        instruction_contrast: the weight of the instruction contrast
+            (:func:`trajwp.models.ten.instruction_contrast_loss`): every training decision is also read
+            under another episode's instruction and the teacher's choice is trained to be likelier under
+            its own (twice the forward passes); 0: off.
         stop_radius: metres, at least ``teacher_radius``; every cached decision whose own geodesic
             distance to the goal (its ``goal_distance`` in STOP's slot) is at most this is labelled STOP
             when the caches are read (:func:`trajwp.train.cached_labels.relabel_stops`): STOP learned
@@ -147,6 +149,7 @@ class NavigatorTrainConfig:
     feature_dropout: float = 0.0
     soft_targets: float = 0.0
     distance_loss: float = 0.0
+    instruction_contrast: float = 0.0
     stop_radius: float | None = None
     val_episodes: int = 20
     val_every: int = 1
@@ -167,6 +170,7 @@ class NavigatorTrainConfig:
         require(0 <= self.feature_dropout < 1, owner, "feature_dropout", self.feature_dropout, "in [0, 1)")
         require(self.soft_targets >= 0, owner, "soft_targets", self.soft_targets, ">= 0 metres")
         require(self.distance_loss >= 0, owner, "distance_loss", self.distance_loss, ">= 0")
+        require(self.instruction_contrast >= 0, owner, "instruction_contrast", self.instruction_contrast, ">= 0")
         require(
             self.stop_radius is None or self.stop_radius >= self.teacher_radius,
             owner,
@@ -182,65 +186,6 @@ class NavigatorTrainConfig:
 
 
 # -- training -------------------------------------------------------------------------------------
-
-
-def _lr_factor(step: int, warmup: int = 50) -> float:
-    """A linear warm-up, then constant (the DAgger rounds go on at the same rate, as ETPNav's)."""
-    return min(1.0, (step + 1) / warmup)
-
-
-def _to_device(batch: dict[str, Any], device: str) -> dict[str, Any]:
-    return {k: v.to(device) if isinstance(v, torch.Tensor) else v for k, v in batch.items()}
-
-
-def train_epoch(
-    model: torch.nn.Module,
-    optimiser: torch.optim.Optimizer,
-    schedule,
-    pool: list[tuple[dict[str, Any], str, np.ndarray]],
-    cfg: NavigatorTrainConfig,
-    epoch_seed: int,
-    ctx: DistributedContext | None = None,
-    progress: Callable[[int, int, dict[str, float]], None] | None = None,
-) -> dict[str, float]:
-    """One epoch over ``pool`` in global batches of ``batch_size`` (each process takes its slice), with
-    ``cfg.feature_dropout``; returns the mean loss and accuracy (of this process's slices)."""
-    ctx = ctx or DistributedContext()
-    order = list(range(len(pool)))
-    random.Random(epoch_seed).shuffle(order)
-    dropout = torch.Generator().manual_seed(epoch_seed)  # the epoch's own: a resumed run draws the same
-    model.train()
-    sums, seen = {"loss": 0.0, "accuracy": 0.0}, 0
-    steps = math.ceil(len(order) / cfg.batch_size)
-    for step in range(steps):
-        chunk = order[step * cfg.batch_size : (step + 1) * cfg.batch_size]
-        if len(chunk) < ctx.world:  # a tail too short to give every process a share: every process skips it
-            continue
-        mine = chunk[ctx.rank :: ctx.world]
-        items = [pool[i] for i in mine]
-        batch = _to_device(
-            drop_feature_channels(
-                collate_states([s for s, _, _ in items], [t for _, t, _ in items], [k for _, _, k in items]),
-                cfg.feature_dropout,
-                dropout,
-            ),
-            cfg.device,
-        )
-        # through the DDP wrapper, if any
-        losses = navigation_loss(
-            model(batch), batch["target"], batch.get("goal_distance"), cfg.soft_targets, cfg.distance_loss
-        )
-        optimiser.zero_grad(set_to_none=True)
-        losses["loss"].backward()
-        torch.nn.utils.clip_grad_norm_(model.parameters(), 1.0)
-        optimiser.step()
-        schedule.step()
-        for key in sums:
-            sums[key] += float(losses[key].detach()) * len(mine)
-        seen += len(mine)
-        if progress:
-            progress(step + 1, steps, {k: v / seen for k, v in sums.items()})
-    return {k: v / max(1, seen) for k, v in sums.items()}
 
 
 @dataclass
@@ -259,6 +204,7 @@ NEWER_TRAIN_FIELDS = {
     "feature_dropout": 0.0,
     "soft_targets": 0.0,
     "distance_loss": 0.0,
+    "instruction_contrast": 0.0,
     "stop_radius": None,
 }
 RUNTIME_SETTINGS = ("train.workers", "train.threads", "train.device")  # where the run works, not what it trains
@@ -518,7 +464,7 @@ def _train_navigator(
         rng = random.Random(f"paraphrases {epoch_seed}")
         return paraphrased_pool(items, paraphrases, vocab, agent_cfg, rng, encoded)
 
-    schedule = torch.optim.lr_scheduler.LambdaLR(optimiser, _lr_factor)
+    schedule = torch.optim.lr_scheduler.LambdaLR(optimiser, warmup_factor)
     if resuming:  # (a new scheduler sets its first step's rate: the saved one's is put back)
         with restoring_state(state_file):
             schedule.load_state_dict(saved["schedule"])
@@ -562,7 +508,9 @@ def _train_navigator(
 
     while run.stage1_epochs < cfg.epochs:
         seed = cfg.seed + run.stage1_epochs
-        losses = train_epoch(model, optimiser, schedule, instructed(pool, seed), cfg, seed, ctx, report("stage1"))
+        losses = train_epoch(
+            model, optimiser, schedule, instructed(pool, seed), cfg, seed, ctx, report("stage1"), agent_cfg
+        )
         run.stage1_epochs += 1
         row = finish_epoch("stage1", run.stage1_epochs, losses, run.stage1_epochs == cfg.epochs)
     for round_index in range(cfg.dagger_rounds):
@@ -585,7 +533,9 @@ def _train_navigator(
         while run.dagger_epoch < cfg.dagger_epochs:
             seed = cfg.seed + 1000 * (round_index + 1) + run.dagger_epoch
             epoch_pool = instructed(pool, seed)
-            losses = train_epoch(model, optimiser, schedule, epoch_pool, cfg, seed, ctx, report(f"dagger{round_index}"))
+            losses = train_epoch(
+                model, optimiser, schedule, epoch_pool, cfg, seed, ctx, report(f"dagger{round_index}"), agent_cfg
+            )
             run.dagger_epoch += 1
             row = finish_epoch(f"dagger{round_index}", run.dagger_epoch, losses, run.dagger_epoch == cfg.dagger_epochs)
         run.dagger_round, run.dagger_epoch = round_index + 1, 0

@@ -1,0 +1,100 @@
+"""One epoch of the navigator's training over cached decisions (:func:`train_epoch`): the shuffle, the
+global batches and each process's slice, environmental dropout, the loss
+(:func:`trajwp.models.ten.navigation_loss`, and with ``instruction_contrast`` the contrast of each
+decision under its own instruction against another episode's) and the optimiser's step. The stages and
+the caches are :mod:`trajwp.train.navigator_training`'s."""
+
+from __future__ import annotations
+
+import math
+import random
+from collections.abc import Callable
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+import torch
+
+from trajwp.errors import TrajwpError
+from trajwp.models.ten import instruction_contrast_loss, navigation_loss
+from trajwp.nav.nav_state import collate_states
+from trajwp.nav.navigator import NavigatorActingConfig
+from trajwp.train.augmentation import CachedDecision, drop_feature_channels, mismatched_instructions
+from trajwp.train.distributed import DistributedContext
+
+if TYPE_CHECKING:
+    from trajwp.train.navigator_training import NavigatorTrainConfig
+
+
+def warmup_factor(step: int, warmup: int = 50) -> float:
+    """A linear warm-up, then constant (the DAgger rounds go on at the same rate, as ETPNav's)."""
+    return min(1.0, (step + 1) / warmup)
+
+
+def _to_device(batch: dict[str, Any], device: str) -> dict[str, Any]:
+    return {k: v.to(device) if isinstance(v, torch.Tensor) else v for k, v in batch.items()}
+
+
+def _collated(items: list[CachedDecision], cfg: NavigatorTrainConfig, dropout: torch.Generator) -> dict[str, Any]:
+    batch = collate_states([s for s, _, _ in items], [t for _, t, _ in items], [k for _, _, k in items])
+    return _to_device(drop_feature_channels(batch, cfg.feature_dropout, dropout), cfg.device)
+
+
+def train_epoch(
+    model: torch.nn.Module,
+    optimiser: torch.optim.Optimizer,
+    schedule,
+    pool: list[CachedDecision],
+    cfg: NavigatorTrainConfig,
+    epoch_seed: int,
+    ctx: DistributedContext | None = None,
+    progress: Callable[[int, int, dict[str, float]], None] | None = None,
+    acting: NavigatorActingConfig | None = None,
+) -> dict[str, float]:
+    """One epoch over ``pool`` in global batches of ``batch_size`` (each process takes its slice), with
+    ``cfg.feature_dropout``; returns the mean loss and accuracy (of this process's slices), and with
+    ``cfg.instruction_contrast`` > 0 the contrast term as ``contrast`` (each slice's decisions read
+    under the next one's instruction, :func:`trajwp.train.augmentation.mismatched_instructions`, whose
+    node features ``acting`` says how to recompute; required then).
+
+    Raises:
+        TrajwpError: ``instruction_contrast`` without ``acting``.
+    """
+    contrast = cfg.instruction_contrast
+    if contrast > 0 and acting is None:
+        raise TrajwpError("train_epoch: instruction_contrast needs the agent's acting settings (acting)")
+    ctx = ctx or DistributedContext()
+    order = list(range(len(pool)))
+    random.Random(epoch_seed).shuffle(order)
+    dropout = torch.Generator().manual_seed(epoch_seed)  # the epoch's own: a resumed run draws the same
+    model.train()
+    sums, seen = {"loss": 0.0, "accuracy": 0.0} | ({"contrast": 0.0} if contrast > 0 else {}), 0
+    mentioned: dict[str, np.ndarray] = {}
+    steps = math.ceil(len(order) / cfg.batch_size)
+    for step in range(steps):
+        chunk = order[step * cfg.batch_size : (step + 1) * cfg.batch_size]
+        if len(chunk) < ctx.world:  # a tail too short to give every process a share: every process skips it
+            continue
+        mine = chunk[ctx.rank :: ctx.world]
+        items = [pool[i] for i in mine]
+        batch = _collated(items, cfg, dropout)
+        out = model(batch)  # through the DDP wrapper, if any
+        losses = navigation_loss(out, batch["target"], batch.get("goal_distance"), cfg.soft_targets, cfg.distance_loss)
+        if contrast > 0:
+            others, differs = mismatched_instructions(items, acting, mentioned)
+            mismatched = model(_collated(others, cfg, dropout))
+            term = instruction_contrast_loss(
+                out["logits"], mismatched["logits"], batch["target"], torch.from_numpy(differs).to(cfg.device)
+            )
+            losses["loss"] = losses["loss"] + contrast * term
+            losses["contrast"] = term.detach()
+        optimiser.zero_grad(set_to_none=True)
+        losses["loss"].backward()
+        torch.nn.utils.clip_grad_norm_(model.parameters(), 1.0)
+        optimiser.step()
+        schedule.step()
+        for key in sums:
+            sums[key] += float(losses[key].detach()) * len(mine)
+        seen += len(mine)
+        if progress:
+            progress(step + 1, steps, {k: v / seen for k, v in sums.items()})
+    return {k: v / max(1, seen) for k, v in sums.items()}
