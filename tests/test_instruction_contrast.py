@@ -11,8 +11,8 @@ import pytest
 import torch
 
 from navigator_states import random_states
-from test_navigator_model import tiny_ten
 from trajwp.errors import TrajwpError
+from trajwp.models.navigator_config import TENConfig, TextConfig
 from trajwp.models.ten import TEN, instruction_contrast_loss
 from trajwp.nav.navigator import NavigatorActingConfig
 from trajwp.sim.view_labels import CONCEPTS, mentioned_concepts
@@ -78,7 +78,10 @@ def test_mismatched_instructions_give_each_decision_the_next_ones_words_and_rema
 def test_train_epoch_adds_the_contrast_only_when_asked_and_needs_the_acting_settings():
     def epoch(weight: float, acting: NavigatorActingConfig | None):
         torch.manual_seed(0)
-        ten = TEN(replace(tiny_ten(), metric_branch=False))
+        config = TENConfig(
+            hidden=16, heads=2, layers=1, node_feature_dim=8, map_feature_dim=6, metric_branch=False, dropout=0.0
+        )
+        ten = TEN(replace(config, text=TextConfig(vocab_size=50)))
         optimiser = torch.optim.SGD(ten.parameters(), lr=0.0)  # no step: both runs score the same model
         schedule = torch.optim.lr_scheduler.LambdaLR(optimiser, lambda s: 1.0)
         cfg = NavigatorTrainConfig(batch_size=4, instruction_contrast=weight)

@@ -9,7 +9,7 @@ from __future__ import annotations
 import math
 import random
 from collections.abc import Callable
-from typing import TYPE_CHECKING, Any
+from typing import Any, Protocol
 
 import numpy as np
 import torch
@@ -21,8 +21,16 @@ from trajwp.nav.navigator import NavigatorActingConfig
 from trajwp.train.augmentation import CachedDecision, drop_feature_channels, mismatched_instructions
 from trajwp.train.distributed import DistributedContext
 
-if TYPE_CHECKING:
-    from trajwp.train.navigator_training import NavigatorTrainConfig
+
+class EpochSettings(Protocol):
+    """What an epoch reads of :class:`trajwp.train.navigator_training.NavigatorTrainConfig`."""
+
+    batch_size: int
+    feature_dropout: float
+    soft_targets: float
+    distance_loss: float
+    instruction_contrast: float
+    device: str
 
 
 def warmup_factor(step: int, warmup: int = 50) -> float:
@@ -34,7 +42,7 @@ def _to_device(batch: dict[str, Any], device: str) -> dict[str, Any]:
     return {k: v.to(device) if isinstance(v, torch.Tensor) else v for k, v in batch.items()}
 
 
-def _collated(items: list[CachedDecision], cfg: NavigatorTrainConfig, dropout: torch.Generator) -> dict[str, Any]:
+def _collated(items: list[CachedDecision], cfg: EpochSettings, dropout: torch.Generator) -> dict[str, Any]:
     batch = collate_states([s for s, _, _ in items], [t for _, t, _ in items], [k for _, _, k in items])
     return _to_device(drop_feature_channels(batch, cfg.feature_dropout, dropout), cfg.device)
 
@@ -44,7 +52,7 @@ def train_epoch(
     optimiser: torch.optim.Optimizer,
     schedule,
     pool: list[CachedDecision],
-    cfg: NavigatorTrainConfig,
+    cfg: EpochSettings,
     epoch_seed: int,
     ctx: DistributedContext | None = None,
     progress: Callable[[int, int, dict[str, float]], None] | None = None,
@@ -54,7 +62,8 @@ def train_epoch(
     ``cfg.feature_dropout``; returns the mean loss and accuracy (of this process's slices), and with
     ``cfg.instruction_contrast`` > 0 the contrast term as ``contrast`` (each slice's decisions read
     under the next one's instruction, :func:`trajwp.train.augmentation.mismatched_instructions`, whose
-    node features ``acting`` says how to recompute; required then).
+    node features ``acting`` says how to recompute; required then), the slice and its mismatched copy
+    in one forward pass of twice the batch.
 
     Raises:
         TrajwpError: ``instruction_contrast`` without ``acting``.
@@ -76,15 +85,18 @@ def train_epoch(
             continue
         mine = chunk[ctx.rank :: ctx.world]
         items = [pool[i] for i in mine]
-        batch = _collated(items, cfg, dropout)
-        out = model(batch)  # through the DDP wrapper, if any
-        losses = navigation_loss(out, batch["target"], batch.get("goal_distance"), cfg.soft_targets, cfg.distance_loss)
+        others, differs = mismatched_instructions(items, acting, mentioned) if contrast > 0 else ([], None)
+        # one forward pass through the DDP wrapper, if any: the decisions, then (contrast) the same
+        # decisions under the other instructions
+        batch = _collated(items + others, cfg, dropout)
+        out = model(batch)
+        mine_out = {k: v[: len(items)] for k, v in out.items()}
+        target, goal_distance = batch["target"][: len(items)], batch.get("goal_distance")
+        goal_distance = None if goal_distance is None else goal_distance[: len(items)]
+        losses = navigation_loss(mine_out, target, goal_distance, cfg.soft_targets, cfg.distance_loss)
         if contrast > 0:
-            others, differs = mismatched_instructions(items, acting, mentioned)
-            mismatched = model(_collated(others, cfg, dropout))
-            term = instruction_contrast_loss(
-                out["logits"], mismatched["logits"], batch["target"], torch.from_numpy(differs).to(cfg.device)
-            )
+            contrasted = torch.from_numpy(differs).to(cfg.device)
+            term = instruction_contrast_loss(mine_out["logits"], out["logits"][len(items) :], target, contrasted)
             losses["loss"] = losses["loss"] + contrast * term
             losses["contrast"] = term.detach()
         optimiser.zero_grad(set_to_none=True)
