@@ -6,7 +6,8 @@
 # one planned that long), and both go on until both have converged (benchmarks/converged.py) or reach
 # MAX_EPOCHS (default 20, the paper's). Then Table 1 on the default benchmark's val_unseen.
 #   bash benchmarks/converge.sh [WORKDIR]   (default runs/converge; ~17 GB of disk, as large.sh)
-# Every step is skipped when its output is there and a killed training resumes from its last
+# Every step is skipped when its output is there, a killed collection resumes at the scenes not yet
+# indexed and a killed training resumes from its last
 # checkpoint (every 500 steps): run it again, in another session too, and it continues. The log of
 # each epoch is models/NAME.log; the curves are models/NAME/log.csv.
 set -euo pipefail
@@ -15,12 +16,10 @@ FIRST_EPOCHS=${FIRST_EPOCHS:-3}
 MAX_EPOCHS=${MAX_EPOCHS:-20}
 mkdir -p "${1:-runs/converge}" && cd "${1:-runs/converge}"
 source "$HERE/large_data.sh"
-train() {  # NAME EPOCHS EXTRA-ARGS...: the run trained to EPOCHS epochs, resumed where it stands
+train() {  # NAME EPOCHS EXTRA-ARGS...: under the constant schedule, its output appended to models/NAME.log
   local name=$1 epochs=$2; shift 2
-  printf 'train:\n  epochs: %s\n  threads: 1\n  schedule: constant\n' "$epochs" > "models/$name.yaml"
   log "train $name to epoch $epochs"
-  $T train twp --shards shards/train --val-shards shards/default --out "models/$name" --config "models/$name.yaml" \
-    "$@" $( [ -f "models/$name/trainer.pt" ] && echo --resume ) >> "models/$name.log" 2>&1
+  train_predictor "$name" "$epochs" constant "$@" >> "models/$name.log" 2>&1
 }
 epochs_done() { [ -f "models/$1/log.csv" ] && echo $(( $(wc -l < "models/$1/log.csv") - 1 )) || echo 0; }
 mkdir -p models

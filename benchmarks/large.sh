@@ -4,7 +4,8 @@
 # tables and Figure 3 on the default benchmark's val_unseen and on the clean benchmark's (run here:
 # src/trajwp/shipped/large, --ckpt shipped:large/twp).
 #   bash benchmarks/large.sh [WORKDIR]   (default runs/large; ~17 GB of disk: shards 2.3 GB, training cache 14 GB)
-# Every step is skipped when its output is there and a killed training resumes from its last
+# Every step is skipped when its output is there, a killed collection resumes at the scenes not yet
+# indexed and a killed training resumes from its last
 # checkpoint (every 500 steps), so a rerun continues. The three trainings run side by side, one thread
 # each (EPOCHS, default 3; the RGB-D CWP RGBD_EPOCHS, default 2); on 2 cores they take ~1.5 h.
 set -euo pipefail
@@ -13,13 +14,11 @@ EPOCHS=${EPOCHS:-3}
 RGBD_EPOCHS=${RGBD_EPOCHS:-2}
 mkdir -p "${1:-runs/large}" && cd "${1:-runs/large}"
 source "$HERE/large_data.sh"
-train() {  # NAME EPOCHS EXTRA-ARGS...
+train() {  # NAME EPOCHS EXTRA-ARGS...: under the default cosine schedule, once
   local name=$1 epochs=$2; shift 2
   [ -f "models/$name/done" ] && return
-  printf 'train:\n  epochs: %s\n  threads: 1\n' "$epochs" > "models/$name.yaml"
   log "train $name"; local start; start=$(date +%s)
-  $T train twp --shards shards/train --val-shards shards/default --out "models/$name" --config "models/$name.yaml" \
-    "$@" $( [ -f "models/$name/trainer.pt" ] && echo --resume ) --json > "models/$name.json"
+  train_predictor "$name" "$epochs" cosine "$@" --json > "models/$name.json"
   echo $(( $(date +%s) - start )) > "models/$name/done"
 }
 mkdir -p models

@@ -85,7 +85,8 @@ def mismatched_instructions(
     differs = np.zeros(len(items), dtype=bool)
     for i, (state, _, _) in enumerate(items):
         other_state, text, tokens = items[(i + 1) % len(items)]
-        differs[i] = int(other_state.get("episode_id", -1)) != int(state.get("episode_id", -2))
+        episode = state.get("episode_id")  # a state without one is taken to differ from every other
+        differs[i] = episode is None or other_state.get("episode_id") != episode
         features = state["node_features"]
         if acting.instruction_match:
             if text not in mentioned:
