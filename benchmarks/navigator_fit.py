@@ -19,6 +19,11 @@ chosen slot is within 0.5 m of the teacher's: a choice that is not the teacher's
 ``--distance-loss W`` adds the goal-distance head (``model.goal_distance_head``) and its regression at
 weight W (``train.distance_loss``).
 
+``--progress-loss W`` adds the sentence-progress head (``model.sentence_progress``) and its
+cross-entropy at weight W (``train.progress_loss``); ``--oracle-progress`` gives the navigator the true
+sentence instead of its prediction, in training and held out: what knowing where the instruction is
+would be worth. Both read the dataset's sentence alignment (``train/train_alignment.json.gz``).
+
 ``--model`` changes a field of the run's TEN config (``step_embedding=true``, ``text.kind=minilm``; the
 value read as JSON, else as a string): model changes measured on the same cache.
 
@@ -60,7 +65,9 @@ from trajwp.models.ten import choice_regret
 from trajwp.nav.nav_state import KIND_GHOST, STOP_SLOT, collate_states
 from trajwp.nav.navigator_checkpoint import load_bundle, sized_ten_config, vocabulary_text_config
 from trajwp.run_folder import file_digest
+from trajwp.sim.episodes import read_split
 from trajwp.train.augmentation import mismatched_instructions, paraphrased_pool
+from trajwp.train.cached_labels import training_alignments, with_progress_targets
 from trajwp.train.decision_cache import load_cache
 from trajwp.train.navigator_epoch import train_epoch, warmup_factor
 from trajwp.train.navigator_training import NavigatorTrainConfig
@@ -162,6 +169,17 @@ def decision_scores(model: torch.nn.Module, items: list, first_only: bool = Fals
     return scores
 
 
+def progress_accuracy(model: torch.nn.Module, items: list) -> float:
+    """The share of ``items`` with a progress target whose predicted sentence (the model's
+    ``progress`` head) carries target mass."""
+    hits = []
+    for batch, out in forward_in_chunks(model, items):
+        known = batch["progress_target"].sum(dim=1) > 0
+        chosen = out["progress"].argmax(dim=1, keepdim=True)
+        hits += (batch["progress_target"].gather(1, chosen).squeeze(1) > 0)[known].tolist()
+    return float(np.mean(hits)) if hits else float("nan")
+
+
 def word_use(model: torch.nn.Module, items: list, acting, seed: int = 0) -> dict[str, float]:
     """How much the model's probability of its teacher's slot rests on the decision's own words: the mean
     of log p(target | own instruction) - log p(target | another episode's), the other instruction that of
@@ -231,6 +249,17 @@ def main() -> None:
     parser.add_argument(
         "--instruction-contrast", type=float, default=0.0, help="train.instruction_contrast's weight (0: off)"
     )
+    parser.add_argument(
+        "--progress-loss",
+        type=float,
+        default=0.0,
+        help="train.progress_loss's weight, with model.sentence_progress (0: off); needs the dataset's alignment",
+    )
+    parser.add_argument(
+        "--oracle-progress",
+        action="store_true",
+        help="the navigator reads the true sentence (progress_focus) in training and held out: an upper bound",
+    )
     parser.add_argument("--no-metric", action="store_true", help="the topological branch alone (faster)")
     parser.add_argument("--threads", type=int, default=1)
     parser.add_argument("--seed", type=int, default=0)
@@ -270,12 +299,16 @@ def main() -> None:
         bundle.ten.config,
         metric_branch=bundle.ten.config.metric_branch and not args.no_metric,
         goal_distance_head=bundle.ten.config.goal_distance_head or args.distance_loss > 0,
+        sentence_progress=bundle.ten.config.sentence_progress or args.progress_loss > 0 or args.oracle_progress,
     )
     try:
         ten_config = sized_ten_config(
             changed_config(ten_config, args.model), bundle.twp, bundle.agent_config.semantic_width
         )
-        ten_config = replace(ten_config, text=vocabulary_text_config(ten_config.text, bundle.vocab.word_list))
+        ten_config = replace(
+            ten_config,
+            text=vocabulary_text_config(ten_config.text, bundle.vocab.word_list, ten_config.sentence_progress),
+        )
     except TrajwpError as error:
         raise SystemExit(f"--model: {error}") from None
     model = build_model("ten", ten_config)
@@ -288,15 +321,23 @@ def main() -> None:
         soft_targets=args.soft_targets,
         distance_loss=args.distance_loss,
         instruction_contrast=args.instruction_contrast,
+        progress_loss=args.progress_loss,
         threads=args.threads,
     )
     paraphrases = {}
+    data = args.data or Path(json.loads((args.run / "run.json").read_text())["recorded"]["data"])
+    split = data / "train" / "train.json.gz"
     if args.paraphrases:
-        data = args.data or Path(json.loads((args.run / "run.json").read_text())["recorded"]["data"])
-        split = data / "train" / "train.json.gz"
         ids = [episode_id for episode_id, _ in training_episodes]
         target = args.run / "fit" / f"paraphrases_{args.paraphrases}_{len(ids)}.json"
         paraphrases = write_paraphrases(data, "train", ids, args.paraphrases, args.seed, target, file_digest(split))
+    labelled = args.progress_loss > 0 or args.oracle_progress
+    if labelled:
+        episodes_read = read_split(split).episodes
+        alignments = training_alignments(data, episodes_read, paraphrases, args.seed)
+        routes = {e.episode_id: (np.asarray(e.reference_path), e.geodesic_distance) for e in episodes_read}
+        end = ten_config.text.sentence_end_token
+        held = with_progress_targets(held, alignments, routes, end, focus=args.oracle_progress)
     params = [p for p in model.parameters() if p.requires_grad]
     optimiser = torch.optim.AdamW(params, lr=cfg.lr, weight_decay=cfg.weight_decay)
     schedule = torch.optim.lr_scheduler.LambdaLR(optimiser, warmup_factor)  # the training's own warm-up
@@ -305,12 +346,16 @@ def main() -> None:
         started = time.perf_counter()
         rng = random.Random(epoch)
         pool = paraphrased_pool(train, paraphrases, bundle.vocab, bundle.agent_config, rng, encoded)
+        if labelled:
+            pool = with_progress_targets(pool, alignments, routes, end, focus=args.oracle_progress)
         losses = train_epoch(model, optimiser, schedule, pool, cfg, args.seed + epoch, acting=bundle.agent_config)
         held_out = decision_scores(model, held)
         row = {
             "epoch": epoch + 1,
             "loss": round(losses["loss"], 4),
             **({"contrast": round(losses["contrast"], 4)} if "contrast" in losses else {}),
+            **{k: round(losses[k], 3) for k in ("progress", "progress_accuracy") if k in losses},
+            **({"held_out_progress_accuracy": round(progress_accuracy(model, held), 3)} if labelled else {}),
             "train_accuracy": round(decision_scores(model, train[:1500])["accuracy"], 3),
             "held_out_accuracy": round(held_out.pop("accuracy"), 3),
             "held_out_first_decision": round(decision_scores(model, held, first_only=True)["accuracy"], 3),

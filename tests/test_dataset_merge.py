@@ -8,6 +8,7 @@ import pytest
 
 from trajwp.data.dataset import DatasetConfig, generate_dataset
 from trajwp.data.dataset_merge import merge_datasets
+from trajwp.data.instruction_alignment import alignment_path, read_alignment
 from trajwp.errors import TrajwpError
 from trajwp.sim.episodes import InstructionVocab, read_split
 
@@ -46,6 +47,9 @@ def test_merge_keeps_the_benchmark_and_numbers_the_others_after_it(small_dataset
     base = {split: read_split(data / split / f"{split}.json.gz") for split in ("train", "val_seen", "val_unseen")}
     more = {split: read_split(other_seed / split / f"{split}.json.gz") for split in ("train", "val_seen")}
     merged = {split: read_split(out / split / f"{split}.json.gz") for split in ("train", "val_seen", "val_unseen")}
+    aligned = {split: read_alignment(alignment_path(out, split)) for split in ("train", "val_seen", "val_unseen")}
+    aligned_more = {split: read_alignment(alignment_path(other_seed, split)) for split in ("train", "val_seen")}
+    assert aligned["val_unseen"] == read_alignment(alignment_path(data, "val_unseen"))
 
     for split in ("train", "val_seen"):
         mine, theirs = len(base[split].episodes), len(more[split].episodes)
@@ -63,6 +67,7 @@ def test_merge_keeps_the_benchmark_and_numbers_the_others_after_it(small_dataset
                 old.reference_path,
             )
             assert merged[split].ground_truth[new.episode_id] == more[split].ground_truth[old.episode_id]
+            assert aligned[split][new.episode_id] == aligned_more[split][old.episode_id]  # sentences to the path
             assert (out / new.scene_id).read_bytes() == (other_seed / old.scene_id).read_bytes()
             assert (out / new.scene_id).with_name("connectivity.json").is_file()
     assert_kept(merged["val_unseen"].episodes, base["val_unseen"].episodes)

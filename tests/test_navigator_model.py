@@ -267,6 +267,12 @@ def test_sentence_embeddings_count_each_words_sentence_from_both_ends_and_follow
     assert vocabulary_text_config(config, words).vocab_size == 5
     with pytest.raises(TrajwpError, match="no"):
         vocabulary_text_config(config, ["<PAD>", "<UNK>", "left"])
+    # the navigator's sentence progress reads the sentence ends too, without sentence embeddings
+    plain_text = TextConfig()
+    assert vocabulary_text_config(plain_text, words).sentence_end_token == plain_text.sentence_end_token
+    assert vocabulary_text_config(plain_text, words, sentence_progress=True).sentence_end_token == 3
+    with pytest.raises(TrajwpError, match=r"model\.sentence_progress needs"):
+        vocabulary_text_config(plain_text, ["<PAD>", "<UNK>", "left"], sentence_progress=True)
 
 
 def test_minilm_from_the_package_folder_without_download(monkeypatch):

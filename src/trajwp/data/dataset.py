@@ -7,6 +7,8 @@ Layout of ``DIR``::
     scenes/apt_NNNN/connectivity.json     their connectivity graphs
     {split}/{split}.json.gz               episodes in the R2R-CE schema
     {split}/{split}_gt.json.gz            the oracle's dense ground truth
+    {split}/{split}_alignment.json.gz     each instruction's sentences' path segments
+                                          (:mod:`trajwp.data.instruction_alignment`)
 
 ``val_seen`` has new episodes in the train scenes; ``val_unseen`` scenes are never in train. The
 vocabulary comes from the train instructions and encodes every split (unseen words become UNK).
@@ -29,6 +31,7 @@ import numpy as np
 from trajwp.atomic import write_bytes_atomic
 from trajwp.data.connectivity import GraphConfig, build_connectivity_graph
 from trajwp.data.episode_generation import GeneratedPath, generate_paths
+from trajwp.data.instruction_alignment import alignment_path, write_alignment
 from trajwp.data.instructions.phrases import INSTRUCTIONS_VERSION
 from trajwp.errors import SceneError, require, require_finite_fields, require_seed
 from trajwp.processes import worker_pool
@@ -235,27 +238,31 @@ def generate_dataset(
                 if progress:
                     progress(len(results))
     results.sort(key=lambda r: r.index)
-    splits: dict[str, tuple[list[Episode], dict[int, GroundTruth]]] = {}
+    splits: dict[str, tuple[list[Episode], dict[int, GroundTruth], dict[int, tuple[int, ...]]]] = {}
     for split in ("val_unseen",) if held_out_only else SPLITS:
         episodes: list[Episode] = []
         truth: dict[int, GroundTruth] = {}
+        alignment: dict[int, tuple[int, ...]] = {}
         trajectories = 0
         for result in results:
             for path in result.paths.get(split, []):
-                for episode in path.episodes:
+                for k, episode in enumerate(path.episodes):
                     eid = len(episodes) + 1
                     episodes.append(_renumber(episode, eid, trajectories + 1))
                     truth[eid] = path.ground_truth
+                    if k < len(path.alignments) and path.alignments[k] is not None:
+                        alignment[eid] = path.alignments[k]
                 trajectories += 1
-        splits[split] = (episodes, truth)
+        splits[split] = (episodes, truth, alignment)
     vocab = vocab or InstructionVocab.build(
         [e.instruction_text for e in splits["val_unseen" if held_out_only else "train"][0]]
     )
     counts = {}
-    for split, (episodes, truth) in splits.items():
+    for split, (episodes, truth, alignment) in splits.items():
         encoded = [_with_tokens(e, vocab) for e in episodes]
         write_split(out / split / f"{split}.json.gz", encoded, vocab)
         write_ground_truth(out / split / f"{split}_gt.json.gz", truth)
+        write_alignment(alignment_path(out, split), alignment)
         counts[split] = len(encoded)
     manifest = {
         "format": DATASET_VERSION,

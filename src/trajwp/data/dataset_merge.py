@@ -26,6 +26,7 @@ from typing import Any
 
 from trajwp.atomic import write_bytes_atomic
 from trajwp.data.dataset import DATASET_VERSION, SPLITS
+from trajwp.data.instruction_alignment import alignment_path, read_alignment, write_alignment
 from trajwp.errors import TrajwpError
 from trajwp.sim.episodes import Episode, GroundTruth, read_split, write_ground_truth, write_split
 
@@ -120,10 +121,13 @@ def merge_datasets(out: str | os.PathLike[str], sources: list[str | os.PathLike[
     for split in SPLITS:
         episodes: list[Episode] = []
         truth: dict[int, GroundTruth] = {}
+        alignment: dict[int, tuple[int, ...]] = {}
         for k, folder in enumerate(folders):
             if (k, split) not in splits:
                 continue
             loaded, prefix = splits[k, split], f"d{k}/" if k else ""
+            source = alignment_path(folder, split)
+            aligned = read_alignment(source) if source.is_file() else {}
             next_id = max((e.episode_id for e in episodes), default=0) + 1
             next_path = max((e.trajectory_id for e in episodes), default=0) + 1
             paths: dict[int, int] = {}  # this source's trajectory ids -> the merged ones
@@ -146,9 +150,12 @@ def merge_datasets(out: str | os.PathLike[str], sources: list[str | os.PathLike[
                 )
                 if episode.episode_id in loaded.ground_truth:
                     truth[episode_id] = loaded.ground_truth[episode.episode_id]
+                if episode.episode_id in aligned:
+                    alignment[episode_id] = aligned[episode.episode_id]
         (out / split).mkdir(parents=True, exist_ok=True)
         write_split(out / split / f"{split}.json.gz", episodes, vocab)
         write_ground_truth(out / split / f"{split}_gt.json.gz", truth)
+        write_alignment(alignment_path(out, split), alignment)
         counts[split] = len(episodes)
         scenes[split] = list(dict.fromkeys(e.scene_id for e in episodes))
     first = manifests[0]

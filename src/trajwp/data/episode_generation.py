@@ -102,6 +102,7 @@ class GeneratedPath:
 
     episodes: list[Episode]
     ground_truth: GroundTruth
+    alignments: tuple[tuple[int, ...] | None, ...] = ()  # per episode, its sentences' path segments
 
 
 def generate_paths(
@@ -162,6 +163,10 @@ def generate_paths(
         n_instructions = 1 + int(rng.choice(3, p=np.asarray(cfg.instruction_weights) / sum(cfg.instruction_weights)))
         # info.geodesic_distance is measured towards the goal, as the metrics measure it.
         geodesic = float(pathfinder.geodesic_distance(start_pos, goal_pos))
+        described = [
+            writer.describe_aligned(graph.positions[route], heading, rng)
+            for _ in range(min(n_instructions, count - episodes))
+        ]
         path_episodes = [
             Episode(
                 episode_id=episodes + k,
@@ -169,13 +174,13 @@ def generate_paths(
                 scene_id=scene_id,
                 start_position=tuple(float(v) for v in start_pos),  # type: ignore[arg-type]
                 start_rotation=tuple(quaternion_from_heading(heading)),  # type: ignore[arg-type]
-                instruction_text=writer.describe(graph.positions[route], heading, rng),
+                instruction_text=text,
                 goals=(Goal(tuple(float(v) for v in goal_pos), cfg.goal_radius),),  # type: ignore[arg-type]
                 reference_path=reference,  # type: ignore[arg-type]
                 geodesic_distance=geodesic,
             )
-            for k in range(min(n_instructions, count - episodes))
+            for k, (text, _, _) in enumerate(described)
         ]
         episodes += len(path_episodes)
-        paths.append(GeneratedPath(path_episodes, truth))
+        paths.append(GeneratedPath(path_episodes, truth, tuple(segments for _, _, segments in described)))
     return paths

@@ -50,10 +50,6 @@ def write_paraphrases(
         TrajwpError: ``out`` holds paraphrases of other settings or is not readable; an episode's scene
             has no rooms to name (a scan without semantics: paraphrases would only name turns).
     """
-    from trajwp.data.instructions.generator import InstructionGenerator
-    from trajwp.sim.episodes import read_split, resolve_scene
-    from trajwp.sim.scene_io import load_scene
-
     out = Path(out)
     settings = {
         "split": split,
@@ -69,24 +65,8 @@ def write_paraphrases(
                 f"{out}: paraphrases written with {saved_settings}, not {settings} (remove the file or use another run)"
             )
         return paraphrases
-    episodes = {e.episode_id: e for e in read_split(Path(data) / split / f"{split}.json.gz").episodes}
-    writer, writer_scene = None, None  # one scene at a time (the split's episodes come scene by scene)
-    paraphrases: dict[int, list[str]] = {}
-    for episode_id in episode_ids:
-        episode = episodes[episode_id]
-        if episode.scene_id != writer_scene:
-            scene_path = resolve_scene(episode.scene_id, Path(data), episode_id)
-            scene = load_scene(scene_path)
-            if not scene.rooms:
-                raise TrajwpError(
-                    f"{scene_path}: train.paraphrases needs scenes with rooms and objects to name (a generated "
-                    "scene's scene.json); this scene has none: set train.paraphrases to 0"
-                )
-            writer, writer_scene = InstructionGenerator(scene), episode.scene_id
-        rng = np.random.default_rng([seed, episode_id])  # the episode's own draws, whatever came before
-        heading = heading_from_quaternion(episode.start_rotation)
-        path = np.asarray(episode.reference_path, np.float64)
-        paraphrases[episode_id] = [writer.describe(path, heading, rng) for _ in range(count)]
+    described = _describe(data, split, episode_ids, count, seed)
+    paraphrases = {k: [text for text, _ in v] for k, v in described.items()}
     document = {"settings": settings, "paraphrases": {str(k): v for k, v in paraphrases.items()}}
     write_bytes_atomic(out, json.dumps(document).encode())
     logger.info("%s: %d instructions more for each of %d episodes", out, count, len(paraphrases))
@@ -109,3 +89,59 @@ def read_paraphrases(path: str | Path) -> tuple[dict, dict[int, list[str]]]:
     if not isinstance(settings, dict):
         raise TrajwpError(f"{path}: field 'settings' is {settings!r}, not an object")
     return settings, paraphrases
+
+
+def _describe(
+    data: str | Path, split: str, episode_ids: list[int], count: int, seed: int
+) -> dict[int, list[tuple[str, tuple[int, ...] | None]]]:
+    """``count`` instructions for each episode's reference path from its start heading, each with its
+    sentences' path segments (:meth:`InstructionGenerator.describe_aligned`), from the episode's own
+    draws (``seed`` and its id)."""
+    from trajwp.data.instructions.generator import InstructionGenerator
+    from trajwp.sim.episodes import read_split, resolve_scene
+    from trajwp.sim.scene_io import load_scene
+
+    episodes = {e.episode_id: e for e in read_split(Path(data) / split / f"{split}.json.gz").episodes}
+    writer, writer_scene = None, None  # one scene at a time (the split's episodes come scene by scene)
+    described: dict[int, list[tuple[str, tuple[int, ...] | None]]] = {}
+    for episode_id in episode_ids:
+        episode = episodes[episode_id]
+        if episode.scene_id != writer_scene:
+            scene_path = resolve_scene(episode.scene_id, Path(data), episode_id)
+            scene = load_scene(scene_path)
+            if not scene.rooms:
+                raise TrajwpError(
+                    f"{scene_path}: train.paraphrases needs scenes with rooms and objects to name (a generated "
+                    "scene's scene.json); this scene has none: set train.paraphrases to 0"
+                )
+            writer, writer_scene = InstructionGenerator(scene), episode.scene_id
+        rng = np.random.default_rng([seed, episode_id])  # the episode's own draws, whatever came before
+        heading = heading_from_quaternion(episode.start_rotation)
+        path = np.asarray(episode.reference_path, np.float64)
+        described[episode_id] = [writer.describe_aligned(path, heading, rng)[::2] for _ in range(count)]
+    return described
+
+
+def paraphrase_alignments(
+    data: str | Path, split: str, paraphrases: dict[int, list[str]], seed: int
+) -> dict[tuple[int, str], tuple[int, ...]]:
+    """(episode id, paraphrase) -> its sentences' path segments, by describing the paths again with the
+    draws that wrote ``paraphrases`` (as :func:`write_paraphrases` did with ``seed``).
+
+    Raises:
+        TrajwpError: a paraphrase is not what the draws write (another seed, dataset or generator
+            version), naming the episode.
+    """
+    count = max((len(v) for v in paraphrases.values()), default=0)
+    described = _describe(data, split, sorted(paraphrases), count, seed)
+    out = {}
+    for episode_id, texts in paraphrases.items():
+        for text, (again, segments) in zip(texts, described[episode_id], strict=False):
+            if text != again:
+                raise TrajwpError(
+                    f"episode {episode_id}: paraphrase {text!r} is not what seed {seed} writes ({again!r}): "
+                    "written by another generator version or dataset"
+                )
+            if segments is not None:
+                out[episode_id, text] = segments
+    return out

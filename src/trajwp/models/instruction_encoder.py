@@ -56,6 +56,13 @@ class _TruncationWarning:
         self.warned = True
 
 
+def token_sentences(ids: torch.Tensor, mask: torch.Tensor, sentence_end: int) -> torch.Tensor:
+    """(B, L) int64: each token's sentence from the instruction's start (0 first; a sentence's
+    ``sentence_end`` token belongs to it), uncapped; ``ids`` and ``mask`` (B, L)."""
+    ends = ((ids == sentence_end) & mask).long()
+    return torch.cumsum(ends, dim=1) - ends
+
+
 class WordTransformerEncoder(nn.Module):
     """Word embeddings + learned positions + a transformer encoder, from scratch.
 
@@ -81,8 +88,7 @@ class WordTransformerEncoder(nn.Module):
         """Each token's sentence (B, L) counted from the instruction's start and from its end (a
         sentence ends with its ``sentence_end`` token, which belongs to it; padding reads 0 from the end),
         both capped at MAX_SENTENCES - 1."""
-        ends = ((ids == self.sentence_end) & mask).long()
-        from_start = torch.cumsum(ends, dim=1) - ends
+        from_start = token_sentences(ids, mask, self.sentence_end)
         last = (mask.sum(dim=1, keepdim=True) - 1).clamp(min=0)
         sentences = from_start.gather(1, last) + 1  # the last real token's sentence, + 1
         from_end = (sentences - 1 - from_start).clamp(min=0)

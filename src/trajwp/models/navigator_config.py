@@ -101,6 +101,14 @@ class TENConfig:
             layer but the last (LXMERT's co-attention), so the next layer's nodes read words conditioned
             on the map, what has been walked included; off: the words are encoded once, as in ETPNav
             (the metric branch reads them so either way). Needs ``layers`` >= 2.
+        sentence_progress: after the first topological layer, the current node's token predicts which
+            sentence of the instruction the agent is carrying out (a distribution over its sentences:
+            attention of the node to each sentence's mean word state), and the later layers read the
+            words marked with it: every word gets a learned "current" embedding times its sentence's
+            probability and a "done" one times the probability that its sentence is already behind.
+            The prediction is trained against the generator's sentence alignment
+            (``train.progress_loss``; :mod:`trajwp.data.instruction_alignment`). Needs the word
+            transformer and ``layers`` >= 2.
         concept_offset: the node features' first concept column (the TWP's F_env width; set by
             :func:`trajwp.nav.navigator_checkpoint.build_navigator` from the TWP).
         dropout: on the residual branches and in the text transformer (0 by default: torch's CPU dropout
@@ -125,6 +133,7 @@ class TENConfig:
     sentence_match: int = 0
     goal_distance_head: bool = False
     text_from_graph: bool = False
+    sentence_progress: bool = False
     concept_offset: int = 0
     dropout: float = 0.0
 
@@ -142,6 +151,15 @@ class TENConfig:
         require(self.concept_offset >= 0, owner, "concept_offset", self.concept_offset, ">= 0")
         if self.text_from_graph:
             require(self.layers >= 2, owner, "layers", self.layers, ">= 2 with text_from_graph (the last reads it)")
+        if self.sentence_progress:
+            require(self.layers >= 2, owner, "layers", self.layers, ">= 2 with sentence_progress (the later read it)")
+            require(
+                self.text.kind == "word",
+                owner,
+                "sentence_progress",
+                self.sentence_progress,
+                f"off unless text.kind is 'word' (its tokens are the sentences'), not {self.text.kind!r}",
+            )
         require(0 <= self.dropout < 1, owner, "dropout", self.dropout, "in [0, 1)")
         for name in ("node_feature_dim", "map_feature_dim"):
             require(getattr(self, name) >= 1, owner, name, getattr(self, name), ">= 1")

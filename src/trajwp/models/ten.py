@@ -25,7 +25,9 @@ y forward):
     traj_points (B, N, P, 2); traj_mask (B, N, P) bool; bev_features (B, G², C); bev_mask (B, G²) bool;
     bev_crossing (B, G², N) points of each node's trajectory per cell; candidate_mask (B, N) bool;
     target (B,) int and goal_distance (B, N) geodesic metres to the goal (training:
-    :meth:`trajwp.nav.teacher.Teacher.goal_distances`).
+    :meth:`trajwp.nav.teacher.Teacher.goal_distances`); with ``sentence_progress``, optionally
+    progress_target (B, S) (training: the sentence each decision carries out, rows of zeros where
+    unknown) and progress_focus (B, S) (replaces the predicted focus: teacher forcing).
 """
 
 from __future__ import annotations
@@ -36,12 +38,13 @@ import torch.nn.functional as F
 from torch import nn
 
 from trajwp.errors import TrajwpError, require
-from trajwp.models.instruction_encoder import build_instruction_encoder
+from trajwp.models.instruction_encoder import MAX_SENTENCES, build_instruction_encoder, token_sentences
 from trajwp.models.navigator_config import TENConfig
 from trajwp.models.trajectory_encoding import TrajectoryEncoder, trajectory_to_cell
 from trajwp.sim.view_labels import CONCEPTS, sentence_mentions
 
 NODE_KINDS = 4  # STOP, visited, current, ghost
+KIND_CURRENT = 2  # the node_kind of the agent's node (trajwp.nav.nav_state's)
 GOAL_DISTANCE_SCALE = 5.0  # metres per unit of the goal-distance head's output
 GOAL_DISTANCE_CAP = 10.0  # metres: farther targets are regressed as this far
 
@@ -168,6 +171,13 @@ class TEN(nn.Module):
         )
         if cfg.text_from_graph:  # none after the last layer: nothing would read it
             self.text_updates = nn.ModuleList([TextFromGraph(d, cfg.heads, cfg.dropout) for _ in range(cfg.layers - 1)])
+        if cfg.sentence_progress:
+            self.progress_query = nn.Linear(d, d)
+            self.progress_key = nn.Linear(d, d)
+            self.sentence_current = nn.Parameter(torch.zeros(d))
+            self.sentence_done = nn.Parameter(torch.zeros(d))
+            for p in (self.sentence_current, self.sentence_done):
+                nn.init.normal_(p, std=0.02)
         self.topo_score = _score_head(d)
         if cfg.goal_distance_head:
             self.goal_distance = _score_head(d)
@@ -251,6 +261,30 @@ class TEN(nn.Module):
         inside = torch.cat([torch.ones_like(inside[:, :1]), inside[:, 1:]], dim=1)
         return logits, inside, x[:, 0]
 
+    def sentence_progress(
+        self, x: torch.Tensor, batch: dict, text: torch.Tensor, text_mask: torch.Tensor
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        """The current node's prediction of the sentence being carried out: logits (B, S) over the
+        instruction's sentences (S = MAX_SENTENCES, later ones pooled into the last; -inf where a
+        sentence is absent), from the node tokens x (B, N, D) and the words (B, L, D); and each word's
+        sentence (B, L)."""
+        ids = batch["tokens"][:, : text.shape[1]]
+        sentence = token_sentences(ids, text_mask, self.config.text.sentence_end_token).clamp(max=MAX_SENTENCES - 1)
+        members = F.one_hot(sentence, MAX_SENTENCES).to(text.dtype) * text_mask[..., None]  # (B, L, S)
+        counts = members.sum(dim=1)  # (B, S)
+        pooled = torch.einsum("bls,bld->bsd", members, text) / counts.clamp(min=1)[..., None]
+        current = ((batch["node_kind"] == KIND_CURRENT).to(x.dtype)[..., None] * x).sum(dim=1)  # (B, D)
+        scale = x.shape[-1] ** -0.5
+        logits = torch.einsum("bd,bsd->bs", self.progress_query(current), self.progress_key(pooled)) * scale
+        return logits.masked_fill(counts == 0, float("-inf")), sentence
+
+    def marked_words(self, words: torch.Tensor, sentence: torch.Tensor, focus: torch.Tensor) -> torch.Tensor:
+        """The words (B, L, D) marked with a focus (B, S) over the sentences: + p(its sentence) x the
+        "current" embedding + p(a later sentence) x the "done" one; ``sentence`` (B, L)."""
+        current = focus.gather(1, sentence)
+        later = (focus.flip(1).cumsum(1).flip(1) - focus).gather(1, sentence)  # p(focus > the word's sentence)
+        return words + current[..., None] * self.sentence_current + later[..., None] * self.sentence_done
+
     # -- forward --------------------------------------------------------------------------------
 
     def forward(self, batch: dict) -> dict[str, torch.Tensor]:
@@ -260,13 +294,21 @@ class TEN(nn.Module):
         x = self.node_embeddings(batch, edges if cfg.trajectory_embedding else None)
         mask = batch["node_mask"]
         words = text
+        progress = None
         for i, layer in enumerate(self.topo_layers):
             x = layer(x, mask, words, text_mask, batch["graph_distance"])
             if cfg.text_from_graph and i < len(self.text_updates):
                 words = self.text_updates[i](words, x, mask)
+            if cfg.sentence_progress and i == 0:
+                progress, sentence = self.sentence_progress(x, batch, text, text_mask)
+                focus = batch.get("progress_focus")
+                focus = torch.softmax(progress, dim=1) if focus is None else focus
+                words = self.marked_words(words, sentence, focus)
         topo = self.topo_score(x).squeeze(-1)
         candidates = batch["candidate_mask"]
         out = {"topo": topo.masked_fill(~candidates, float("-inf"))}
+        if progress is not None:
+            out["progress"] = progress
         if cfg.goal_distance_head:
             out["goal_distance"] = GOAL_DISTANCE_SCALE * self.goal_distance(x).squeeze(-1)
         if cfg.metric_branch:
@@ -379,3 +421,30 @@ def choice_regret(chosen: torch.Tensor, target: torch.Tensor, goal_distance: tor
     teacher's ``target`` (B,), read from ``goal_distance`` (B, N); +inf where the chosen ghost is
     unreachable."""
     return (goal_distance.gather(1, chosen[:, None]) - goal_distance.gather(1, target[:, None])).squeeze(1)
+
+
+def progress_loss(progress: torch.Tensor, progress_target: torch.Tensor) -> dict[str, torch.Tensor]:
+    """The sentence-progress head's soft cross-entropy: ``progress`` logits (B, S) (-inf where a sentence
+    is absent) against ``progress_target`` (B, S) distributions, over the decisions whose target is
+    known (a row of zeros: unknown); ``loss`` and ``accuracy`` (the predicted sentence carries target
+    mass; detached). Zeros, with a gradient path, where no target is known.
+
+    Raises:
+        TrajwpError: a target on a sentence absent from the logits (an alignment that does not match
+            the tokens)."""
+    absent = (progress_target > 0) & ~torch.isfinite(progress)
+    if absent.any():
+        row, sentence = (int(v) for v in absent.nonzero()[0])
+        raise TrajwpError(
+            f"progress target of decision {row} of the batch on sentence {sentence}, which its instruction's tokens "
+            "do not have (the alignment and the sentence-end token disagree)"
+        )
+    known = progress_target.sum(dim=1) > 0
+    if not known.any():
+        zero = progress.masked_fill(~torch.isfinite(progress), 0.0).sum() * 0.0
+        return {"loss": zero, "accuracy": zero.detach()}
+    log_p = torch.log_softmax(progress[known], dim=1)
+    weights = progress_target[known]
+    loss = -torch.where(weights > 0, weights * log_p, torch.zeros_like(log_p)).sum(dim=1).mean()
+    hit = weights.gather(1, progress[known].argmax(dim=1, keepdim=True)).squeeze(1) > 0
+    return {"loss": loss, "accuracy": hit.float().mean().detach()}

@@ -14,6 +14,7 @@ import numpy as np
 import torch
 
 from trajwp.geometry.polar import world_to_egocentric
+from trajwp.models.instruction_encoder import MAX_SENTENCES
 from trajwp.nav.metric_map import MetricMap, grid_crossings
 from trajwp.nav.topo_map import TopologicalMap
 
@@ -104,7 +105,9 @@ def node_steps(slot_ids: np.ndarray, node_kind: np.ndarray) -> np.ndarray:
 
 def collate_states(states: list[dict[str, Any]], texts: list[str], tokens: list[np.ndarray]) -> dict[str, Any]:
     """Pad decisions to one batch of torch tensors (float32 features); ``target`` when the states have one,
-    and ``goal_distance`` (B, N) metres (+inf where padded) when they have theirs."""
+    ``goal_distance`` (B, N) metres (+inf where padded) when they have theirs, and ``progress_target`` and
+    ``progress_focus`` (B, MAX_SENTENCES) when any has its (:mod:`trajwp.data.instruction_alignment`;
+    sentences past the last pooled into it, rows of zeros where a state has none)."""
     b = len(states)
     n = max(len(s["node_kind"]) for s in states)
     p = states[0]["traj_mask"].shape[1]
@@ -146,6 +149,14 @@ def collate_states(states: list[dict[str, Any]], texts: list[str], tokens: list[
     out["texts"] = list(texts)
     if all("target" in s for s in states):
         out["target"] = torch.tensor([int(s["target"]) for s in states], dtype=torch.long)
+    for key in ("progress_target", "progress_focus"):
+        if any(key in s for s in states):
+            out[key] = torch.zeros((b, MAX_SENTENCES))
+            for i, s in enumerate(states):
+                if key in s:
+                    target = np.asarray(s[key], np.float32)
+                    folded = np.append(target[: MAX_SENTENCES - 1], target[MAX_SENTENCES - 1 :].sum())
+                    out[key][i, : min(len(folded), MAX_SENTENCES)] = torch.from_numpy(folded[:MAX_SENTENCES])
     if all("goal_distance" in s for s in states):
         out["goal_distance"] = torch.full((b, n), torch.inf)
         for i, s in enumerate(states):

@@ -98,24 +98,24 @@ def build_navigator(
     if cwp_checkpoint is not None:
         _predictor(cwp_checkpoint, "cwp", "--cwp")
     cfg = sized_ten_config(ten_config or TENConfig(), twp, semantic_width)
-    cfg = replace(cfg, text=vocabulary_text_config(cfg.text, words))
+    cfg = replace(cfg, text=vocabulary_text_config(cfg.text, words, cfg.sentence_progress))
     return build_model("ten", cfg), cfg
 
 
-def vocabulary_text_config(text: TextConfig, words: Sequence[str]) -> TextConfig:
-    """``text`` with the fields the vocabulary ``words`` fixes: its size and, with sentence embeddings,
-    the id of the sentence end ".".
+def vocabulary_text_config(text: TextConfig, words: Sequence[str], sentence_progress: bool = False) -> TextConfig:
+    """``text`` with the fields the vocabulary ``words`` fixes: its size and, with sentence embeddings
+    or the navigator's ``sentence_progress``, the id of the sentence end ".".
 
     Raises:
-        TrajwpError: sentence embeddings with a vocabulary that has no ".".
+        TrajwpError: sentence embeddings or sentence progress with a vocabulary that has no ".".
     """
     text = replace(text, vocab_size=len(words))
-    if not text.sentence_embedding:
+    if not (text.sentence_embedding or sentence_progress):
         return text
     if SENTENCE_END not in words:
+        setting = "model.text.sentence_embedding" if text.sentence_embedding else "model.sentence_progress"
         raise TrajwpError(
-            f"model.text.sentence_embedding needs the sentence end {SENTENCE_END!r} in the vocabulary "
-            f"({len(words)} words), which has none"
+            f"{setting} needs the sentence end {SENTENCE_END!r} in the vocabulary ({len(words)} words), which has none"
         )
     return replace(text, sentence_end_token=list(words).index(SENTENCE_END))
 

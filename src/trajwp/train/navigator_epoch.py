@@ -15,7 +15,7 @@ import numpy as np
 import torch
 
 from trajwp.errors import TrajwpError
-from trajwp.models.ten import instruction_contrast_loss, navigation_loss
+from trajwp.models.ten import instruction_contrast_loss, navigation_loss, progress_loss
 from trajwp.nav.nav_state import collate_states
 from trajwp.nav.navigator import NavigatorActingConfig
 from trajwp.train.augmentation import CachedDecision, drop_feature_channels, mismatched_instructions
@@ -30,6 +30,7 @@ class EpochSettings(Protocol):
     soft_targets: float
     distance_loss: float
     instruction_contrast: float
+    progress_loss: float
     device: str
 
 
@@ -59,7 +60,9 @@ def train_epoch(
     acting: NavigatorActingConfig | None = None,
 ) -> dict[str, float]:
     """One epoch over ``pool`` in global batches of ``batch_size`` (each process takes its slice), with
-    ``cfg.feature_dropout``; returns the mean loss and accuracy (of this process's slices), and with
+    ``cfg.feature_dropout``; returns the mean loss and accuracy (of this process's slices), with
+    ``cfg.progress_loss`` > 0 the sentence-progress term and its accuracy (``progress``,
+    ``progress_accuracy``: :func:`trajwp.models.ten.progress_loss`, the decisions' ``progress_target``), and with
     ``cfg.instruction_contrast`` > 0 the contrast term as ``contrast`` (each slice's decisions read
     under the next one's instruction, :func:`trajwp.train.augmentation.mismatched_instructions`, whose
     node features ``acting`` says how to recompute; required then), the slice and its mismatched copy
@@ -77,6 +80,8 @@ def train_epoch(
     dropout = torch.Generator().manual_seed(epoch_seed)  # the epoch's own: a resumed run draws the same
     model.train()
     sums, seen = {"loss": 0.0, "accuracy": 0.0} | ({"contrast": 0.0} if contrast > 0 else {}), 0
+    if cfg.progress_loss > 0:
+        sums |= {"progress": 0.0, "progress_accuracy": 0.0}
     mentioned: dict[str, np.ndarray] = {}
     steps = math.ceil(len(order) / cfg.batch_size)
     for step in range(steps):
@@ -99,6 +104,15 @@ def train_epoch(
             term = instruction_contrast_loss(mine_out["logits"], out["logits"][len(items) :], target, contrasted)
             losses["loss"] = losses["loss"] + contrast * term
             losses["contrast"] = term.detach()
+        if cfg.progress_loss > 0:
+            if "progress" not in out or "progress_target" not in batch:
+                raise TrajwpError(
+                    "train.progress_loss needs a navigator with sentence_progress and decisions with progress "
+                    "targets (a dataset's sentence alignment)"
+                )
+            term = progress_loss(mine_out["progress"], batch["progress_target"][: len(items)])
+            losses["loss"] = losses["loss"] + cfg.progress_loss * term["loss"]
+            losses["progress"], losses["progress_accuracy"] = term["loss"].detach(), term["accuracy"]
         optimiser.zero_grad(set_to_none=True)
         losses["loss"].backward()
         torch.nn.utils.clip_grad_norm_(model.parameters(), 1.0)

@@ -64,7 +64,7 @@ from trajwp.nav.navigator_checkpoint import (
 from trajwp.nav.teacher import teacher_forcing_probability
 from trajwp.run_folder import file_digest, resume_changes, trim_log
 from trajwp.train.augmentation import paraphrased_pool
-from trajwp.train.cached_labels import prepare_labels
+from trajwp.train.cached_labels import prepare_labels, training_alignments, with_progress_targets
 from trajwp.train.decision_cache import CacheSettings, build_cache, load_cache
 from trajwp.train.distributed import DistributedContext, barrier, distributed_model, init_distributed
 from trajwp.train.navigator_epoch import train_epoch, warmup_factor
@@ -112,6 +112,13 @@ class NavigatorTrainConfig:
             (:func:`trajwp.models.ten.instruction_contrast_loss`): every training decision is also read
             under another episode's instruction and the teacher's choice is trained to be likelier under
             its own (twice the forward passes); 0: off.
+        progress_loss: the weight of the sentence-progress head's cross-entropy
+            (:func:`trajwp.models.ten.progress_loss`): each decision's target is the sentence of its
+            instruction it carries out, from the dataset's sentence alignment
+            (:func:`trajwp.train.cached_labels.with_progress_targets`); > 0 needs
+            ``model.sentence_progress``, caches that hold the goal distances, and a dataset generated with
+            its alignment; 0: off (a navigator with ``sentence_progress`` then learns its focus from the
+            choices alone).
         stop_radius: metres, at least ``teacher_radius``; every cached decision whose own geodesic
             distance to the goal (its ``goal_distance`` in STOP's slot) is at most this is labelled STOP
             when the caches are read (:func:`trajwp.train.cached_labels.relabel_stops`): STOP learned
@@ -150,6 +157,7 @@ class NavigatorTrainConfig:
     soft_targets: float = 0.0
     distance_loss: float = 0.0
     instruction_contrast: float = 0.0
+    progress_loss: float = 0.0
     stop_radius: float | None = None
     val_episodes: int = 20
     val_every: int = 1
@@ -171,6 +179,7 @@ class NavigatorTrainConfig:
         require(self.soft_targets >= 0, owner, "soft_targets", self.soft_targets, ">= 0 metres")
         require(self.distance_loss >= 0, owner, "distance_loss", self.distance_loss, ">= 0")
         require(self.instruction_contrast >= 0, owner, "instruction_contrast", self.instruction_contrast, ">= 0")
+        require(self.progress_loss >= 0, owner, "progress_loss", self.progress_loss, ">= 0")
         require(
             self.stop_radius is None or self.stop_radius >= self.teacher_radius,
             owner,
@@ -205,6 +214,7 @@ NEWER_TRAIN_FIELDS = {
     "soft_targets": 0.0,
     "distance_loss": 0.0,
     "instruction_contrast": 0.0,
+    "progress_loss": 0.0,
     "stop_radius": None,
 }
 RUNTIME_SETTINGS = ("train.workers", "train.threads", "train.device")  # where the run works, not what it trains
@@ -406,6 +416,13 @@ def _train_navigator(
         cfg.distance_loss,
         "0 unless the navigator has model.goal_distance_head",
     )
+    require(
+        cfg.progress_loss == 0 or ten_cfg.sentence_progress,
+        "NavigatorTrainConfig",
+        "progress_loss",
+        cfg.progress_loss,
+        "0 unless the navigator has model.sentence_progress",
+    )
     params = [p for p in ten.parameters() if p.requires_grad]
     optimiser = torch.optim.AdamW(params, lr=cfg.lr, weight_decay=cfg.weight_decay)
     if resuming:
@@ -447,7 +464,8 @@ def _train_navigator(
         for folder in chosen:
             if folder not in loaded:
                 loaded[folder] = load_cache([folder])
-                prepare_labels(folder, loaded[folder], cfg.soft_targets > 0 or cfg.distance_loss > 0, cfg.stop_radius)
+                reads_distances = cfg.soft_targets > 0 or cfg.distance_loss > 0 or cfg.progress_loss > 0
+                prepare_labels(folder, loaded[folder], reads_distances, cfg.stop_radius)
         return [item for folder in chosen for item in loaded[folder]]
 
     pool = pooled(folders)
@@ -456,13 +474,23 @@ def _train_navigator(
     logger.info("stage 1: %d decisions cached (%d new)", len(pool), decisions)
     paraphrases = _paraphrases(data, out, ids, cfg, ctx)
     encoded: dict[str, tuple[np.ndarray, np.ndarray | None]] = {}  # each paraphrase tokenised once a run
+    alignments = (
+        training_alignments(Path(data), train_split.episodes, paraphrases, cfg.seed) if cfg.progress_loss else {}
+    )
+    routes = {
+        e.episode_id: (np.asarray(e.reference_path), e.geodesic_distance)
+        for e in train_split.episodes
+        if e.geodesic_distance and len(e.reference_path) >= 2
+    }
 
     def instructed(items: list[tuple[dict[str, Any], str, np.ndarray]], epoch_seed: int):
-        """The epoch's decisions, each under one of its episode's instructions (``paraphrases``)."""
-        if not paraphrases:
-            return items
-        rng = random.Random(f"paraphrases {epoch_seed}")
-        return paraphrased_pool(items, paraphrases, vocab, agent_cfg, rng, encoded)
+        """The epoch's decisions, each under one of its episode's instructions (``paraphrases``), with
+        their progress targets (``progress_loss``)."""
+        if paraphrases:
+            rng = random.Random(f"paraphrases {epoch_seed}")
+            items = paraphrased_pool(items, paraphrases, vocab, agent_cfg, rng, encoded)
+        end = ten_cfg.text.sentence_end_token
+        return with_progress_targets(items, alignments, routes, end) if cfg.progress_loss else items
 
     schedule = torch.optim.lr_scheduler.LambdaLR(optimiser, warmup_factor)
     if resuming:  # (a new scheduler sets its first step's rate: the saved one's is put back)

@@ -95,46 +95,56 @@ class InstructionGenerator:
         self, nodes: np.ndarray, start_heading: float, rng: np.random.Generator
     ) -> tuple[str, list[Mention]]:
         """The instruction and what each of its landmark phrases refers to."""
+        text, mentions, _ = self.describe_aligned(nodes, start_heading, rng)
+        return text, mentions
+
+    def describe_aligned(
+        self, nodes: np.ndarray, start_heading: float, rng: np.random.Generator
+    ) -> tuple[str, list[Mention], tuple[int, ...] | None]:
+        """The instruction, its mentions and each sentence's path segment (the same draws as
+        :meth:`describe`): sentence k (ended by its ".") describes the walk up to the segment from node
+        ``segments[k]`` to the next (its last clause's); the stop's sentence has ``len(nodes) - 1``, the
+        goal. None where the text's sentences cannot be told apart from its clauses' (a clause with a
+        "." of its own)."""
         xyz = np.asarray(nodes, dtype=np.float64)
         xz, heights = xyz[:, [0, 2]], xyz[:, 1]
         headings = [heading_towards(*(b - a)) for a, b in itertools.pairwise(xz)]
         rooms = [self._room(p) for p in xyz]
         pick = lambda options: options[int(rng.integers(len(options)))]  # noqa: E731
         mentions: list[Mention] = []
-        # (priority, clause): the lowest priorities are dropped first to keep the length
-        clauses: list[tuple[float, str]] = []
+        # (priority, clause, path segment): the lowest priorities are dropped first to keep the length
+        clauses: list[tuple[float, str, int]] = []
 
         first = _turn_word(float(wrap_angle(headings[0] - start_heading)))
         if first:
-            clauses.append((3.0, pick(_SET_OFF[first])))
+            clauses.append((3.0, pick(_SET_OFF[first]), 0))
         if rooms[0] and rooms[1] is not rooms[0]:
-            clauses.append((2.5, pick(_EXIT).format(room=self._room_name(rooms[0], rng))))
+            clauses.append((2.5, pick(_EXIT).format(room=self._room_name(rooms[0], rng)), 0))
         elif not first or rng.random() < 0.4:
             move = pick(_MOVE)
             if rooms[0] and rng.random() < 0.4:
                 move += " " + pick(_THROUGH_ROOM).format(room=self._room_name(rooms[0], rng))
-            clauses.append((1.0, move))
+            clauses.append((1.0, move, 0))
         mentioned: set[int] = set()
         climbing = 0
         for i in range(len(headings)):
             rise = heights[i + 1] - heights[i]
             direction = 0 if abs(rise) < _STAIR_RISE else (1 if rise > 0 else -1)
             if direction and direction != climbing:
-                clauses.append((3.5, pick(_UP_STAIRS if direction > 0 else _DOWN_STAIRS)))  # always kept
+                clauses.append((3.5, pick(_UP_STAIRS if direction > 0 else _DOWN_STAIRS), i))  # always kept
             climbing = direction
             if i > 0:
                 turn = _turn_word(float(wrap_angle(headings[i] - headings[i - 1])))
                 entered = rooms[i] if rooms[i] and rooms[i] is not rooms[i - 1] else None
                 if entered:
-                    clauses.append((2.5, self._entering(rooms[i - 1], entered, turn, rng, pick)))
+                    clauses.append((2.5, self._entering(rooms[i - 1], entered, turn, rng, pick), i))
                 elif turn:
-                    clauses.append(
-                        (2.0, self._turn_phrase(turn, float(wrap_angle(headings[i] - headings[i - 1])), pick))
-                    )
+                    delta = float(wrap_angle(headings[i] - headings[i - 1]))
+                    clauses.append((2.0, self._turn_phrase(turn, delta, pick), i))
                 elif rng.random() < 0.4:
                     length = float(np.linalg.norm(xz[i + 1] - xz[i]))
                     if 2 <= round(length) < len(_NUMBERS):
-                        clauses.append((1.2 + rng.random(), pick(_MOVE_FAR).format(n=_NUMBERS[round(length)])))
+                        clauses.append((1.2 + rng.random(), pick(_MOVE_FAR).format(n=_NUMBERS[round(length)]), i))
             near = self._near(xz[i], xz[i + 1], mentioned, heights[i])
             if not near or rng.random() >= 0.6:
                 continue
@@ -150,17 +160,19 @@ class InstructionGenerator:
                 mentions.append(
                     Mention(second, other[0].object_id, "pass", i, "right" if side == "left" else "left", second_words)
                 )
-                clauses.append((2.0 + rng.random(), pick(_BETWEEN).format(a=phrase, b=second)))
+                clauses.append((2.0 + rng.random(), pick(_BETWEEN).format(a=phrase, b=second), i))
             else:
-                clauses.append((2.0 + rng.random(), pick(_PASS).format(thing=phrase, side=side)))
+                clauses.append((2.0 + rng.random(), pick(_PASS).format(thing=phrase, side=side), i))
         while len(clauses) > _MAX_CLAUSES:
-            clauses.pop(int(np.argmin([p for p, _ in clauses])))
-        kept = [c for _, c in clauses]
+            clauses.pop(int(np.argmin([p for p, _, _ in clauses])))
+        kept = [c for _, c, _ in clauses]
         mentions = [m for m in mentions if any(m.phrase in c for c in kept)]
         stop, stop_mention = self._stop(xz, rooms, rng, pick, float(heights[-1]))
         if stop_mention:
             mentions.append(stop_mention)
-        return self._text(kept, stop, rng, pick), mentions
+        text, sentence_clauses = self._text(kept, stop, rng, pick)
+        segments = [clauses[c][2] if c is not None else len(xz) - 1 for c in sentence_clauses]
+        return text, mentions, tuple(segments) if len(segments) == text.count(".") else None
 
     @staticmethod
     def _turn_phrase(turn: str, delta: float, pick) -> str:
@@ -275,19 +287,27 @@ class InstructionGenerator:
         return pick(_STOP_BARE).format(n=_NUMBERS[metres] if metres < len(_NUMBERS) else str(metres)), None
 
     @staticmethod
-    def _text(clauses: list[str], stop: str, rng, pick) -> str:
-        """Clauses joined into sentences of one or two, then the stop."""
+    def _text(clauses: list[str], stop: str, rng, pick) -> tuple[str, list[int | None]]:
+        """Clauses joined into sentences of one or two, then the stop; and per sentence of the text (each
+        "."), the index of its last clause (a join that ends a sentence leaves the pair's first clause
+        in one and its second in the next; None: the stop)."""
         sentences = []
+        sentence_clauses: list[int | None] = []
         for start in range(0, len(clauses), 2):
             pair = clauses[start : start + 2]
             opener = pick(_OPENER) if start > 0 or rng.random() < 0.3 else ""
             after = sentences[-1].split()[-1] if sentences else ""
             text = _placed(opener, first=start == 0, last=start + 2 >= len(clauses), after=after) + pair[0]
             if len(pair) == 2:
-                text += pick(_JOIN) + pair[1]
+                join = pick(_JOIN)
+                text += join + pair[1]
+                sentence_clauses.extend([start] * min(1, join.count(".")) + [start + 1] * max(1, join.count(".")))
+            else:
+                sentence_clauses.append(start)
             sentences.append(text)
         sentences.append(stop)
-        return " ".join(_capitalise(s) + "." for s in sentences).replace(". .", ".")
+        sentence_clauses.append(None)
+        return " ".join(_capitalise(s) + "." for s in sentences).replace(". .", "."), sentence_clauses
 
 
 def _placed(opener: str, first: bool, last: bool, after: str = "") -> str:
