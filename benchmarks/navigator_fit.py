@@ -3,7 +3,7 @@
     python benchmarks/navigator_fit.py --run RUN [--data DATA] [--holdout 100 | --holdout-ids FIRST:LAST]
         [--epochs 8] [--inputs all]
         [--train-episodes N] [--paraphrases 0] [--feature-dropout 0] [--soft-targets 0] [--distance-loss 0]
-        [--no-metric]
+        [--instruction-contrast 0] [--progress-loss 0 [--forced-progress] | --oracle-progress] [--no-metric]
         [--threads 1] [--json] [--model FIELD=VALUE ...]
 
 Reads the teacher's decisions cached by a ``trajwp train ten`` run (``RUN/cache/expert``) and keeps its
@@ -22,7 +22,9 @@ weight W (``train.distance_loss``).
 ``--progress-loss W`` adds the sentence-progress head (``model.sentence_progress``) and its
 cross-entropy at weight W (``train.progress_loss``); ``--oracle-progress`` gives the navigator the true
 sentence instead of its prediction, in training and held out: what knowing where the instruction is
-would be worth. Both read the dataset's sentence alignment (``train/train_alignment.json.gz``).
+would be worth; ``--forced-progress`` (with ``--progress-loss``) gives it the true sentence in training
+only and its own prediction held out (teacher forcing). They read the dataset's sentence alignment
+(``train/train_alignment.json.gz``).
 
 ``--model`` changes a field of the run's TEN config (``step_embedding=true``, ``text.kind=minilm``; the
 value read as JSON, else as a string): model changes measured on the same cache.
@@ -260,6 +262,11 @@ def main() -> None:
         action="store_true",
         help="the navigator reads the true sentence (progress_focus) in training and held out: an upper bound",
     )
+    parser.add_argument(
+        "--forced-progress",
+        action="store_true",
+        help="the true sentence read in training only (teacher forcing), the predicted one held out; with --progress-loss",
+    )
     parser.add_argument("--no-metric", action="store_true", help="the topological branch alone (faster)")
     parser.add_argument("--threads", type=int, default=1)
     parser.add_argument("--seed", type=int, default=0)
@@ -331,6 +338,8 @@ def main() -> None:
         ids = [episode_id for episode_id, _ in training_episodes]
         target = args.run / "fit" / f"paraphrases_{args.paraphrases}_{len(ids)}.json"
         paraphrases = write_paraphrases(data, "train", ids, args.paraphrases, args.seed, target, file_digest(split))
+    if args.forced_progress and not args.progress_loss:
+        raise SystemExit("--forced-progress: the predicted sentence is read held out; train it with --progress-loss W")
     labelled = args.progress_loss > 0 or args.oracle_progress
     if labelled:
         episodes_read = read_split(split).episodes
@@ -347,7 +356,9 @@ def main() -> None:
         rng = random.Random(epoch)
         pool = paraphrased_pool(train, paraphrases, bundle.vocab, bundle.agent_config, rng, encoded)
         if labelled:
-            pool = with_progress_targets(pool, alignments, routes, end, focus=args.oracle_progress)
+            pool = with_progress_targets(
+                pool, alignments, routes, end, focus=args.oracle_progress or args.forced_progress
+            )
         losses = train_epoch(model, optimiser, schedule, pool, cfg, args.seed + epoch, acting=bundle.agent_config)
         held_out = decision_scores(model, held)
         row = {

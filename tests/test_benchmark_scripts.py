@@ -154,3 +154,24 @@ def test_word_use_is_zero_for_a_navigator_blind_to_the_words_and_the_mean_log_ra
     assert abs(scores["all"] - ratios.mean()) < 1e-5
     assert abs(scores["stop"] - ratios[stops].mean()) < 1e-5
     assert abs(scores["first"] - ratios[firsts].mean()) < 1e-5 and abs(scores["later"] - ratios[~firsts].mean()) < 1e-5
+
+
+class _FirstSentence(torch.nn.Module):
+    """A stand-in navigator whose progress head always names the first sentence."""
+
+    def forward(self, batch: dict) -> dict:
+        progress = torch.full(batch["progress_target"].shape, float("-inf"))
+        progress[:, 0] = 1.0
+        progress[:, 1] = 0.0
+        return {"logits": torch.zeros(batch["candidate_mask"].shape), "progress": progress}
+
+
+def test_the_progress_accuracy_counts_the_decisions_whose_target_holds_the_predicted_sentence():
+    fit = _script("navigator_fit")
+    items = random_states(4)
+    targets = [np.array([1.0, 0.0]), np.array([0.5, 0.5]), np.array([0.0, 1.0]), None]  # the last: unknown
+    items = [
+        (s | {"progress_target": t} if t is not None else s, text, k)
+        for (s, text, k), t in zip(items, targets, strict=True)
+    ]
+    assert abs(fit.progress_accuracy(_FirstSentence(), items) - 2 / 3) < 1e-9
