@@ -130,6 +130,11 @@ def test_eval_nav_teacher_acts_on_the_teachers_choices_under_a_cap(navigator_run
     without = [a for a in args[: args.index("--out")] if a != "--teacher"]
     assert main([*without, "--teacher-errors", "0.5", "--out", str(tmp_path / "without")]) == 2
     assert "teacher_errors" in capsys.readouterr().err
+    kept = tmp_path / "kept"
+    assert main([*args[: args.index("--out")], "--teacher-path-weight", "1", "--out", str(kept)]) == 0
+    assert json.loads((kept / "summary.json").read_text())["config"]["teacher_path_weight"] == 1.0
+    assert main([*without, "--teacher-path-weight", "1", "--out", str(tmp_path / "without_teacher")]) == 2
+    assert "teacher_path_weight" in capsys.readouterr().err
     refused = ["eval", "nav", "--data", str(data), "--split", "val_unseen", "--agent", "oracle", "--teacher"]
     assert main([*refused, "--out", str(tmp_path / "oracle")]) == 2
     assert "teacher" in capsys.readouterr().err

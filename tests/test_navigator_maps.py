@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 from conftest import BOX_ROOM, build_scene
+from trajwp.errors import TrajwpError
 from trajwp.geometry.polar import egocentric_to_world
 from trajwp.nav.actions import DiscreteAction, TrajectoryAction
 from trajwp.nav.controllers import DriveTo, FollowPoints, PlanExecutor, RotateThenForward
@@ -223,6 +224,35 @@ def test_teacher_stops_near_the_goal_and_otherwise_picks_the_geodesically_closes
     assert distances[1] == np.inf
     assert [distances[s] for s in (2, 3)] == pytest.approx([ghosts[int(n)] for n in state["slot_ids"][2:]])
     assert teacher.choose_from(state, distances) == slot
+
+
+def test_a_teacher_with_a_path_weight_keeps_to_the_described_route():
+    x0, z0, x1, z1 = BOX_ROOM
+    pathfinder = PathFinder(build_scene([BOX_ROOM], [(x0, z0), (x1, z0), (x1, z1), (x0, z1)]))
+    goal = np.array([0.0, 0.0, 1.5])
+    route = np.array([[1.5, 0.0, -2.0], [1.5, 0.0, 1.5], [0.0, 0.0, 1.5]])  # north along the east wall, then west
+    topo = TopologicalMap()
+    start = np.array([1.5, -2.0])
+    topo.add_visited(start, np.zeros(2))
+    _, diagonal = topo.add_candidate(_line(np.array([0.5, 0.0]), start), np.zeros(2))  # nearer the goal, off the route
+    _, along = topo.add_candidate(_line(np.array([1.5, 0.0]), start), np.zeros(2))  # on the route
+    state = build_state(topo, MetricMap(np.zeros(2), 1), start, 0.0, 3, 0.5, 12)
+    agent = np.array([1.5, 0.0, -2.0])
+    plain = Teacher(pathfinder, goal)
+    kept = Teacher(pathfinder, goal, reference_path=route, path_weight=2.0)
+    assert state["slot_ids"][plain.choose(state, topo, agent)] == diagonal
+    assert state["slot_ids"][kept.choose(state, topo, agent)] == along
+    distances = kept.goal_distances(state, topo, agent)
+    costs = kept.choice_costs(state, topo, distances)
+    slots = {int(n): s for s, n in enumerate(state["slot_ids"])}
+    assert costs[slots[diagonal]] == pytest.approx(distances[slots[diagonal]] + 2.0 * 1.0)  # 1 m west of the route
+    assert costs[slots[along]] == pytest.approx(distances[slots[along]])
+    assert costs[0] == distances[0] and kept.off_route(np.array([0.75, 0.0, 3.0])) == pytest.approx(1.5)
+    assert plain.choice_costs(state, topo, distances) is distances  # w = 0: ETPNav's teacher
+    with pytest.raises(TrajwpError, match="reference_path"):
+        Teacher(pathfinder, goal, path_weight=1.0)
+    with pytest.raises(TrajwpError, match="path_weight"):
+        Teacher(pathfinder, goal, reference_path=route, path_weight=-1.0)
 
 
 def test_teacher_forcing_probability_decays_as_etpnav():

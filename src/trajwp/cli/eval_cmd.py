@@ -55,6 +55,14 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         help="the navigator agent acts on its teacher's choices (privileged: the ceiling of its candidates)",
     )
     nav.add_argument(
+        "--teacher-path-weight",
+        type=float,
+        default=0.0,
+        metavar="W",
+        help="with --teacher: it keeps to the reference path, each ghost's goal distance plus W x its distance "
+        "from the path (0: the ghost nearest the goal, ETPNav's)",
+    )
+    nav.add_argument(
         "--teacher-errors",
         type=float,
         default=0.0,
@@ -145,6 +153,7 @@ def cmd_nav(args: argparse.Namespace) -> int:
         guidance_substeps=args.guidance_substeps,
         teacher_errors=args.teacher_errors,
         stop_threshold=args.stop_threshold,
+        teacher_path_weight=args.teacher_path_weight,
     )
     bar = progress(desc=f"{args.agent} on {args.split}", unit="episode")
 

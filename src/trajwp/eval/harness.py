@@ -77,6 +77,9 @@ class EvalConfig:
             what a student that errs that often, at random, would reach (in [0, 1)).
         stop_threshold: override the navigator's STOP threshold (None: its run's; see
             :class:`trajwp.nav.navigator.NavigatorActingConfig`), in (0, 1).
+        teacher_path_weight: with ``teacher``, metres of goal distance per metre a ghost lies off the
+            episode's reference path in the teacher's choice (:class:`trajwp.nav.teacher.Teacher`): a
+            teacher that keeps to the described route; 0: ETPNav's.
     """
 
     agent: str = "oracle"
@@ -94,6 +97,7 @@ class EvalConfig:
     guidance_substeps: int | None = None
     teacher_errors: float = 0.0
     stop_threshold: float | None = None
+    teacher_path_weight: float = 0.0
 
     def __post_init__(self) -> None:
         require_finite_fields(self)
@@ -110,6 +114,14 @@ class EvalConfig:
             "EvalConfig",
             "teacher_errors",
             self.teacher_errors,
+            "0 unless the teacher acts (--teacher)",
+        )
+        require(self.teacher_path_weight >= 0, "EvalConfig", "teacher_path_weight", self.teacher_path_weight, ">= 0")
+        require(
+            self.teacher_path_weight == 0 or self.teacher,
+            "EvalConfig",
+            "teacher_path_weight",
+            self.teacher_path_weight,
             "0 unless the teacher acts (--teacher)",
         )
         require(
@@ -161,6 +173,7 @@ def _run_in_worker(
         guidance_substeps=cfg.guidance_substeps,
         teacher_errors=cfg.teacher_errors,
         stop_threshold=cfg.stop_threshold,
+        teacher_path_weight=cfg.teacher_path_weight,
         **agent_kwargs,
     )
     if cfg.agent not in NAVIGATOR_POLICIES:
@@ -358,6 +371,7 @@ def run_identity(cfg: EvalConfig, split_file: Path) -> dict[str, Any]:
         ("oracle_stop", False),
         ("teacher_errors", 0.0),
         ("stop_threshold", None),
+        ("teacher_path_weight", 0.0),
     )
     for name, default in older:  # (settings older runs did not have)
         if settings[name] == default:

@@ -204,6 +204,8 @@ class Navigator:
             (``target``, and each slot's geodesic ``goal_distance``: :meth:`Teacher.goal_distances`).
         seed: the diffusion noise.
         view_encoder: the :class:`trajwp.models.view_encoder.ViewEncoder` (``view_features = "encoder"``).
+        teacher_path_weight: the teacher's weight of the distance from the episode's reference path
+            (:class:`trajwp.nav.teacher.Teacher`; 0: ETPNav's teacher).
     """
 
     def __init__(
@@ -220,6 +222,7 @@ class Navigator:
         teacher_radius: float | None = None,
         seed: int = 0,
         view_encoder=None,
+        teacher_path_weight: float = 0.0,
     ) -> None:
         self.config = cfg = config or NavigatorActingConfig()
         if cfg.candidates == "cwp" and cwp is None:
@@ -232,7 +235,7 @@ class Navigator:
             raise TrajwpError("the navigator needs its vocabulary (a navigator run's vocab.json)")
         self.vocab = vocab
         self.map_grid, self.map_grid_cell, self.max_points = map_grid, map_grid_cell, max_points
-        self.record, self.teacher_radius = record, teacher_radius
+        self.record, self.teacher_radius, self.teacher_path_weight = record, teacher_radius, teacher_path_weight
         self.generator = torch.Generator().manual_seed(seed)
         self.records: list[dict[str, Any]] = []
         self.teacher: Teacher | None = None
@@ -266,7 +269,10 @@ class Navigator:
         self.records = []
         self.decision_log: list[dict[str, Any]] = []
         if self.teacher_radius is not None:
-            self.teacher = Teacher(simulator.pathfinder, episode.goal_position, self.teacher_radius)
+            route = np.asarray(episode.reference_path) if self.teacher_path_weight else None
+            self.teacher = Teacher(
+                simulator.pathfinder, episode.goal_position, self.teacher_radius, route, self.teacher_path_weight
+            )
         if self.config.view_features == "labels":
             scene = getattr(simulator, "scene", None)
             if scene is None or not scene.objects:
@@ -368,7 +374,7 @@ class Navigator:
         state = build_state(self.topo, self.metric, xz, heading, self.map_grid, self.map_grid_cell, self.max_points)
         if self.teacher is not None:
             distances = self.teacher.goal_distances(state, self.topo, self._position)
-            state["target"] = self.teacher.choose_from(state, distances)
+            state["target"] = self.teacher.choose_from(state, self.teacher.choice_costs(state, self.topo, distances))
             state["goal_distance"] = distances.astype(np.float32)
         slot = int(self.policy(state, self.instruction, self.tokens))
         if self.record:

@@ -53,9 +53,15 @@ class NavigatorBundle:
         return navigator_policy(self.ten, self.agent_config.stop_threshold)
 
     def navigator(
-        self, policy: SlotPolicy | None = None, record: bool = False, teacher_radius: float | None = None, seed: int = 0
+        self,
+        policy: SlotPolicy | None = None,
+        record: bool = False,
+        teacher_radius: float | None = None,
+        seed: int = 0,
+        teacher_path_weight: float = 0.0,
     ) -> Navigator:
-        """A navigator over the bundle's predictors (the slot policy: TEN's unless given)."""
+        """A navigator over the bundle's predictors (the slot policy: TEN's unless given; the teacher's
+        path weight: :class:`trajwp.nav.teacher.Teacher`'s)."""
         cfg = self.ten.config
         return Navigator(
             self.twp,
@@ -70,6 +76,7 @@ class NavigatorBundle:
             teacher_radius,
             seed,
             self.view_encoder,
+            teacher_path_weight,
         )
 
 

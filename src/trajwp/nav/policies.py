@@ -191,13 +191,15 @@ def make_policy(
     guidance_substeps: int | None = None,
     teacher_errors: float = 0.0,
     stop_threshold: float | None = None,
+    teacher_path_weight: float = 0.0,
     **kwargs: Any,
 ) -> NavPolicy:
     """A navigation policy by its ``--agent`` name: one of :data:`POLICIES`, or a navigator of
     :data:`NAVIGATOR_POLICIES` loaded from the navigator run ``checkpoint`` (with the TWP's guidance
     (its guided steps, their end, gradient step and substeps) and the decision cap overridden when
     given; with ``teacher``, choosing as its teacher does, or erring at ``teacher_errors`` of its
-    decisions: :func:`erring_teacher_choice`; with ``oracle_stop``, stopping as its teacher does:
+    decisions: :func:`erring_teacher_choice`, keeping to the reference path by ``teacher_path_weight``
+    (:class:`trajwp.nav.teacher.Teacher`); with ``oracle_stop``, stopping as its teacher does:
     :func:`oracle_stop_choice`; ``stop_threshold`` overrides its run's, see
     :class:`trajwp.nav.navigator.NavigatorActingConfig`)."""
     if name in NAVIGATOR_POLICIES:
@@ -208,7 +210,9 @@ def make_policy(
         bundle = _navigator_bundle(name, checkpoint, guidance, max_decisions, stop_threshold)
         if teacher:
             choice = erring_teacher_choice(teacher_errors, seed) if teacher_errors > 0 else teacher_choice
-            return bundle.navigator(choice, teacher_radius=bundle.teacher_radius, seed=seed)
+            return bundle.navigator(
+                choice, teacher_radius=bundle.teacher_radius, seed=seed, teacher_path_weight=teacher_path_weight
+            )
         if oracle_stop:
             return bundle.navigator(oracle_stop_choice(bundle.ten), teacher_radius=bundle.teacher_radius, seed=seed)
         return bundle.navigator(seed=seed)
