@@ -215,8 +215,13 @@ def test_train_epoch_adds_the_progress_term_only_when_asked_and_refuses_without_
     items = _three_sentences(random_states(8))
     plain = epoch(0.0, items)
     assert set(plain) == {"loss", "accuracy"}
-    with pytest.raises(TrajwpError, match="progress_loss needs"):
-        epoch(1.0, items)
+    unlabelled = epoch(1.0, items)  # no decision with a target: the term is zero
+    assert unlabelled["progress"] == 0.0 and unlabelled["loss"] == pytest.approx(plain["loss"])
+    ten = _tiny(sentence_progress=False)
+    optimiser = torch.optim.SGD(ten.parameters(), lr=0.0)
+    schedule = torch.optim.lr_scheduler.LambdaLR(optimiser, lambda s: 1.0)
+    with pytest.raises(TrajwpError, match=r"progress_loss needs a navigator with model\.sentence_progress"):
+        train_epoch(ten, optimiser, schedule, items, NavigatorTrainConfig(batch_size=4, progress_loss=1.0), 0)
     target = np.array([0.0, 1.0, 0.0], np.float32)
     labelled = [(s | {"progress_target": target}, t, k) for s, t, k in items]
     asked = epoch(1.0, labelled)

@@ -105,12 +105,10 @@ def train_epoch(
             losses["loss"] = losses["loss"] + contrast * term
             losses["contrast"] = term.detach()
         if cfg.progress_loss > 0:
-            if "progress" not in out or "progress_target" not in batch:
-                raise TrajwpError(
-                    "train.progress_loss needs a navigator with sentence_progress and decisions with progress "
-                    "targets (a dataset's sentence alignment)"
-                )
-            term = progress_loss(mine_out["progress"], batch["progress_target"][: len(items)])
+            if "progress" not in out:
+                raise TrajwpError("train.progress_loss needs a navigator with model.sentence_progress")
+            targets = batch.get("progress_target", torch.zeros_like(out["progress"]))  # none known: a zero term
+            term = progress_loss(mine_out["progress"], targets[: len(items)])
             losses["loss"] = losses["loss"] + cfg.progress_loss * term["loss"]
             losses["progress"], losses["progress_accuracy"] = term["loss"].detach(), term["accuracy"]
         optimiser.zero_grad(set_to_none=True)
