@@ -69,7 +69,7 @@ from trajwp.nav.navigator_checkpoint import load_bundle, sized_ten_config, vocab
 from trajwp.run_folder import file_digest
 from trajwp.sim.episodes import read_split
 from trajwp.train.augmentation import mismatched_instructions, paraphrased_pool
-from trajwp.train.cached_labels import training_alignments, with_progress_targets
+from trajwp.train.cached_labels import episode_routes, training_alignments, with_progress_targets
 from trajwp.train.decision_cache import load_cache
 from trajwp.train.navigator_epoch import train_epoch, warmup_factor
 from trajwp.train.navigator_training import NavigatorTrainConfig
@@ -344,7 +344,7 @@ def main() -> None:
     if labelled:
         episodes_read = read_split(split).episodes
         alignments = training_alignments(data, episodes_read, paraphrases, args.seed)
-        routes = {e.episode_id: (np.asarray(e.reference_path), e.geodesic_distance) for e in episodes_read}
+        routes = episode_routes(episodes_read)
         end = ten_config.text.sentence_end_token
         held = with_progress_targets(held, alignments, routes, end, focus=args.oracle_progress)
     params = [p for p in model.parameters() if p.requires_grad]

@@ -6,7 +6,6 @@ from __future__ import annotations
 
 import gzip
 import math
-from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -25,7 +24,6 @@ from trajwp.errors import TrajwpError
 from trajwp.models.instruction_encoder import MAX_SENTENCES
 from trajwp.models.navigator_config import TENConfig, TextConfig
 from trajwp.models.ten import TEN, progress_loss
-from trajwp.nav.nav_state import STOP_SLOT
 from trajwp.sim.episodes import read_split, tokenize
 from trajwp.train.cached_labels import with_progress_targets
 from trajwp.train.navigator_epoch import train_epoch
@@ -202,7 +200,6 @@ def test_decisions_get_their_sentence_from_the_alignment_and_the_batch_folds_lon
     # tokens of other sentences than the alignment's (a truncated instruction): no label either
     short = with_progress_targets([(items[0][0], items[0][1], np.array([5, END]))], alignments, {4: (path, 10.0)}, END)
     assert "progress_target" not in short[0][0]
-    assert STOP_SLOT == 0
 
 
 def test_train_epoch_adds_the_progress_term_only_when_asked_and_refuses_without_targets():
@@ -229,7 +226,6 @@ def test_train_epoch_adds_the_progress_term_only_when_asked_and_refuses_without_
     assert asked["loss"] == pytest.approx(plain["loss"] + asked["progress"])  # weight 1
     with pytest.raises(TrajwpError, match="progress_loss"):
         NavigatorTrainConfig(progress_loss=-1.0)
-    assert replace(NavigatorTrainConfig(), progress_loss=0.5).progress_loss == 0.5
 
 
 def test_paraphrases_are_aligned_from_their_own_draws_and_a_missing_alignment_is_named(small_dataset, tmp_path):

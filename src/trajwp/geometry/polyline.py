@@ -39,3 +39,12 @@ def straight_line_path(waypoint: np.ndarray, step: float = 0.25) -> np.ndarray:
     distance = float(np.linalg.norm(waypoint))
     steps = max(1, round(distance / step))
     return waypoint[None, :] * (np.arange(1, steps + 1) / steps)[:, None]
+
+
+def distance_to_polyline(point: np.ndarray, points: np.ndarray) -> float:
+    """The least distance from ``point`` (D,) to the polyline through ``points`` (K, D), K >= 2: to the
+    nearest point of its nearest segment."""
+    a, b = points[:-1], points[1:]
+    along = b - a
+    t = np.clip(((point - a) * along).sum(1) / np.maximum((along * along).sum(1), 1e-12), 0.0, 1.0)
+    return float(np.linalg.norm(a + t[:, None] * along - point, axis=1).min())

@@ -154,9 +154,9 @@ def collate_states(states: list[dict[str, Any]], texts: list[str], tokens: list[
             out[key] = torch.zeros((b, MAX_SENTENCES))
             for i, s in enumerate(states):
                 if key in s:
-                    target = np.asarray(s[key], np.float32)
-                    folded = np.append(target[: MAX_SENTENCES - 1], target[MAX_SENTENCES - 1 :].sum())
-                    out[key][i, : min(len(folded), MAX_SENTENCES)] = torch.from_numpy(folded[:MAX_SENTENCES])
+                    target = torch.as_tensor(np.asarray(s[key], np.float32))
+                    bins = torch.arange(len(target)).clamp(max=MAX_SENTENCES - 1)
+                    out[key][i].index_add_(0, bins, target)
     if all("goal_distance" in s for s in states):
         out["goal_distance"] = torch.full((b, n), torch.inf)
         for i, s in enumerate(states):

@@ -14,6 +14,7 @@ from typing import Any
 import numpy as np
 
 from trajwp.errors import require
+from trajwp.geometry.polyline import distance_to_polyline
 from trajwp.nav.nav_state import KIND_GHOST, STOP_SLOT
 from trajwp.nav.topo_map import TopologicalMap
 from trajwp.sim.protocol import NavigableSpace
@@ -86,10 +87,7 @@ class Teacher:
 
     def off_route(self, point: np.ndarray) -> float:
         """Metres from a world point [x, y, z] to the reference path (its nearest segment)."""
-        a, b = self.route[:-1], self.route[1:]
-        along = b - a
-        t = np.clip(((point - a) * along).sum(1) / np.maximum((along * along).sum(1), 1e-12), 0.0, 1.0)
-        return float(np.linalg.norm(a + t[:, None] * along - point, axis=1).min())
+        return distance_to_polyline(point, self.route)
 
     def choice_costs(self, state: dict[str, Any], topo: TopologicalMap, distances: np.ndarray) -> np.ndarray:
         """(N,) what :meth:`choose_from` minimises over the ghosts: their goal ``distances`` plus

@@ -86,6 +86,17 @@ def training_alignments(
     return out | (paraphrase_alignments(data, "train", paraphrases, seed) if paraphrases else {})
 
 
+def episode_routes(episodes: list[Episode]) -> dict[int, tuple[np.ndarray, float]]:
+    """Episode id -> (reference path (K, 3), geodesic start distance m): what
+    :func:`with_progress_targets` places a decision on (episodes without a geodesic distance or a path
+    of two points are left out)."""
+    return {
+        e.episode_id: (np.asarray(e.reference_path), e.geodesic_distance)
+        for e in episodes
+        if e.geodesic_distance and len(e.reference_path) >= 2
+    }
+
+
 def with_progress_targets(
     items: list[CachedDecision],
     alignments: Alignments,

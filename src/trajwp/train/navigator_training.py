@@ -64,7 +64,7 @@ from trajwp.nav.navigator_checkpoint import (
 from trajwp.nav.teacher import teacher_forcing_probability
 from trajwp.run_folder import file_digest, resume_changes, trim_log
 from trajwp.train.augmentation import paraphrased_pool
-from trajwp.train.cached_labels import prepare_labels, training_alignments, with_progress_targets
+from trajwp.train.cached_labels import episode_routes, prepare_labels, training_alignments, with_progress_targets
 from trajwp.train.decision_cache import CacheSettings, build_cache, load_cache
 from trajwp.train.distributed import DistributedContext, barrier, distributed_model, init_distributed
 from trajwp.train.navigator_epoch import train_epoch, warmup_factor
@@ -477,11 +477,7 @@ def _train_navigator(
     alignments = (
         training_alignments(Path(data), train_split.episodes, paraphrases, cfg.seed) if cfg.progress_loss else {}
     )
-    routes = {
-        e.episode_id: (np.asarray(e.reference_path), e.geodesic_distance)
-        for e in train_split.episodes
-        if e.geodesic_distance and len(e.reference_path) >= 2
-    }
+    routes = episode_routes(train_split.episodes)
 
     def instructed(items: list[tuple[dict[str, Any], str, np.ndarray]], epoch_seed: int):
         """The epoch's decisions, each under one of its episode's instructions (``paraphrases``), with
