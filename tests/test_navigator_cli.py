@@ -372,6 +372,60 @@ def test_a_cache_built_with_other_settings_is_refused_even_linked_and_one_withou
     assert not (legacy / CACHE_RECORD).exists() and "not checked" in caplog.text
 
 
+@pytest.mark.slow
+def test_a_merged_dataset_reuses_the_benchmarks_cache_for_its_first_episodes_and_only_those(
+    navigator_run, tmp_path, capsys
+):
+    """`train ten --cache-from` links the episodes another run cached as this run would record them (a
+    merged dataset's first dataset keeps its ids and tokens) and runs the rest; a file of another
+    episode under the same id is run again, and a cache of other settings is refused, naming the field."""
+    from trajwp.data.dataset import DatasetConfig, generate_dataset
+    from trajwp.data.dataset_merge import merge_datasets
+    from trajwp.sim.episodes import read_split
+    from trajwp.train.decision_cache import CACHE_RECORD, reuse_cached_episodes
+
+    data, root, args = navigator_run
+    expert = root / "run" / "cache" / "expert"
+    cached = sorted(int(f.stem) for f in expert.glob("*.pt"))
+    config = DatasetConfig(
+        train_scenes=1, val_unseen_scenes=1, episodes_per_scene=2, val_seen_per_scene=1, seed=5, two_storey_share=0.0
+    )
+    generate_dataset(tmp_path / "other", config, workers=1)
+    merge_datasets(tmp_path / "merged", [data, tmp_path / "other"])
+    merged_ids = [e.episode_id for e in read_split(tmp_path / "merged" / "train" / "train.json.gz").episodes]
+    assert merged_ids[: len(cached)] == cached  # the benchmark's episodes first, with their ids
+    run = [*args[: args.index("--data")], "--data", str(tmp_path / "merged"), *args[args.index("--data") + 2 :]]
+    for flag, value in (("--episodes", str(len(cached) + 1)), ("--dagger-rounds", "0"), ("--val-episodes", "0")):
+        run[run.index(flag) + 1] = value
+    out = tmp_path / "run"
+    assert main([*run, "--out", str(out), "--cache-from", str(expert)]) == 0
+    mine = out / "cache" / "expert"
+    for episode_id in cached:  # the very files, not a recording of them
+        assert (mine / f"{episode_id}.pt").samefile(expert / f"{episode_id}.pt")
+    new = mine / f"{merged_ids[len(cached)]}.pt"
+    assert new.exists() and not any(new.samefile(f) for f in expert.glob("*.pt"))  # recorded by this run
+    assert (
+        json.loads((mine / CACHE_RECORD).read_text())["split_sha256"]
+        != json.loads((expert / CACHE_RECORD).read_text())["split_sha256"]
+    )
+    record = json.loads((mine / CACHE_RECORD).read_text())
+    vocab = read_split(tmp_path / "merged" / "train" / "train.json.gz").vocab
+    swapped = tmp_path / "swapped"  # another episode's decisions under the first id: not that episode's
+    swapped.mkdir()
+    (swapped / CACHE_RECORD).write_text((expert / CACHE_RECORD).read_text())
+    shutil.copy(expert / f"{cached[1]}.pt", swapped / f"{cached[0]}.pt")
+    target = tmp_path / "target"
+    target.mkdir()
+    assert reuse_cached_episodes([swapped], target, record, str(tmp_path / "merged"), "train", cached, vocab) == 0
+    other = tmp_path / "other_seed_cache"
+    other.mkdir()
+    (other / CACHE_RECORD).write_text(json.dumps(json.loads((expert / CACHE_RECORD).read_text()) | {"seed": 1}))
+    with pytest.raises(TrajwpError, match="built with seed = 1, and this run builds with 0"):
+        reuse_cached_episodes([other], target, record, str(tmp_path / "merged"), "train", cached, vocab)
+    assert main([*run, "--out", str(tmp_path / "missing"), "--cache-from", str(tmp_path / "nothing")]) == 2
+    assert "nothing: not a decision-cache folder (--cache-from)" in capsys.readouterr().err
+
+
 def test_relabel_stops_labels_stop_within_the_radius_and_keeps_every_other_label():
     """Own distances 1.0 (already STOP), 2.0, 2.5 and 3.5 m: at 2.5 m the second and third become STOP,
     the fourth keeps its ghost; a radius below the teacher's is refused."""

@@ -92,6 +92,25 @@ def save_torch_atomic(obj: object, path: str | os.PathLike[str]) -> Path:
     return path
 
 
+def link_or_copy(source: str | os.PathLike[str], target: str | os.PathLike[str]) -> Path:
+    """Hard-link ``source`` as ``target`` or, across file systems, copy it there atomically (beside the
+    target, then ``os.replace``): either way a reader never sees half a file."""
+    target = Path(target)
+    target.parent.mkdir(parents=True, exist_ok=True)
+    try:
+        os.link(source, target)
+    except OSError:
+        fd, tmp = tempfile.mkstemp(dir=target.parent, prefix=f".{target.name}.", suffix=".tmp")
+        os.close(fd)
+        try:
+            shutil.copy2(source, tmp)
+            os.replace(tmp, target)
+        except OSError as exc:
+            Path(tmp).unlink(missing_ok=True)
+            raise naming(exc, target) from exc
+    return target
+
+
 def pid_alive(pid: int) -> bool:
     """Whether a process ``pid`` runs on this machine (a zombie, which writes nothing more, does not)."""
     if pid <= 0:

@@ -149,6 +149,14 @@ def register_ten(commands: argparse._SubParsersAction) -> None:
     ten.add_argument(
         "--workers", type=int_at_least(1), default=None, help="processes running the decision cache's episodes"
     )
+    ten.add_argument(
+        "--cache-from",
+        action="append",
+        default=[],
+        metavar="DIR",
+        help="another run's expert cache (RUN/cache/expert; repeatable): its episodes that this run would record "
+        "the same (a merged dataset's first dataset: same ids, instructions and tokens) are linked, not run again",
+    )
     ten.add_argument("--device", choices=("cpu", "cuda"), default=None)
     ten.add_argument("--seed", type=seed_value, default=None)
     ten.add_argument(
@@ -210,6 +218,7 @@ def cmd_train_ten(args: argparse.Namespace) -> int:
         args.resume,
         advance,
         resolve_checkpoint(args.view_encoder),
+        tuple(args.cache_from),
     )
     bar.close()
     if environment_count("RANK", 0) == 0:  # under torchrun, one process reports

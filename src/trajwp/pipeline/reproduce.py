@@ -40,7 +40,7 @@ from datetime import datetime, timezone
 from pathlib import Path
 from typing import Any
 
-from trajwp.atomic import write_bytes_atomic
+from trajwp.atomic import link_or_copy, write_bytes_atomic
 from trajwp.data.dataset import SPLITS
 from trajwp.errors import TrajwpError
 from trajwp.pipeline import STAGE_NAMES
@@ -188,10 +188,7 @@ def _link_files(source: Path, target: Path) -> None:
     target.mkdir(parents=True, exist_ok=True)
     for file in source.iterdir():
         if file.is_file() and not (target / file.name).exists():
-            try:
-                os.link(file, target / file.name)
-            except OSError:
-                shutil.copy2(file, target / file.name)
+            link_or_copy(file, target / file.name)
 
 
 PREDICTOR_TABLES = ("table1.md", "table2.md", "guidance_steps.md", "sampling.md", "predictor_benchmark.json")

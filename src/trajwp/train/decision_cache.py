@@ -20,7 +20,7 @@ from typing import Any
 import numpy as np
 import torch
 
-from trajwp.atomic import save_torch_atomic, write_bytes_atomic
+from trajwp.atomic import link_or_copy, save_torch_atomic, write_bytes_atomic
 from trajwp.config_fields import config_to_json
 from trajwp.errors import TrajwpError
 from trajwp.models.checkpoint import checkpoint_identity
@@ -170,6 +170,76 @@ def claim_cache(out: Path, record: dict[str, Any], write: bool = True) -> None:
         )
 
 
+REUSE_UNCHECKED = ("split_sha256",)  # a merged dataset's split file differs; its episodes are compared one by one
+START_DISTANCE_TOLERANCE = 1e-3  # metres: the first decision's distance to the goal against the episode's
+
+
+def _same_episode(cached: dict[str, Any], episode: Any, tokens: np.ndarray) -> bool:
+    """Whether a cached episode's file is this episode's: the same instruction and tokens, and the first
+    decision's distance to the goal (STOP's slot) the episode's geodesic distance."""
+    states = cached.get("states") or []
+    if cached.get("text") != episode.instruction_text or not np.array_equal(cached.get("tokens"), tokens):
+        return False
+    if not states or episode.geodesic_distance is None:
+        return False
+    start = float(np.asarray(states[0]["goal_distance"])[0])
+    return abs(start - episode.geodesic_distance) <= START_DISTANCE_TOLERANCE
+
+
+def reuse_cached_episodes(
+    sources: list[Path], out: Path, record: dict[str, Any], data: str, split: str, episode_ids: list[int], vocab: Any
+) -> int:
+    """Link into ``out`` the episodes that other decision caches (``sources``) hold as ``out`` would
+    record them, so that they are not run again: a source's ``cache.json`` must equal ``record``
+    (:func:`cache_record`) in every field but the split file's digest, and each file must hold this
+    split's episode of its id: its instruction, its tokens under ``vocab`` and, at the first decision,
+    the episode's geodesic distance to the goal (within 1 mm). ``dataset merge`` keeps the first
+    dataset's episode ids and token ids, so a navigator's cache of the benchmark serves the merged
+    dataset's first episodes. A source without a record (written before records were kept) has its
+    episodes compared, not its settings, with a warning. Returns the episodes linked.
+
+    Raises:
+        TrajwpError: a source that is not a folder, has an unreadable record, or was built with other
+            predictors or settings (naming the first field that differs).
+    """
+    from trajwp.sim.episodes import read_split
+
+    episodes = {e.episode_id: e for e in read_split(Path(data) / split / f"{split}.json.gz").episodes}
+    wanted = {k: v for k, v in record.items() if k not in REUSE_UNCHECKED}
+    linked = 0
+    for source in sources:
+        if not source.is_dir():
+            raise TrajwpError(f"{source}: not a decision-cache folder (--cache-from)")
+        file = source / CACHE_RECORD
+        if file.exists():
+            try:
+                saved = json.loads(file.read_text())
+            except (OSError, ValueError) as exc:
+                raise TrajwpError(f"{file}: not a readable decision-cache record ({exc})") from exc
+            found = next(differences({k: v for k, v in saved.items() if k not in REUSE_UNCHECKED}, wanted), None)
+            if found:
+                key, was, now = found
+                raise TrajwpError(
+                    f"{source}: this decision cache was built with {key} = {was!r}, and this run builds with "
+                    f"{now!r}: its decisions are not this run's (--cache-from)"
+                )
+        else:
+            logger.warning(
+                "%s: a decision cache without %s: its episodes are compared, not its settings", source, CACHE_RECORD
+            )
+        for episode_id in episode_ids:
+            target, found_file = out / f"{episode_id}.pt", source / f"{episode_id}.pt"
+            if target.exists() or not found_file.exists() or episode_id not in episodes:
+                continue
+            episode = episodes[episode_id]
+            tokens = np.asarray(vocab.encode(episode.instruction_text), np.int64)
+            if _same_episode(read_torch_file(found_file, "decision cache"), episode, tokens):
+                link_or_copy(found_file, target)
+                linked += 1
+    logger.info("%s: %d cached episodes reused from %s", out, linked, ", ".join(map(str, sources)))
+    return linked
+
+
 def build_cache(
     bundle_args: dict[str, Any],
     data: str,
@@ -182,12 +252,18 @@ def build_cache(
     seed: int = 0,
     ten_state: dict[str, torch.Tensor] | None = None,
     ctx: DistributedContext | None = None,
+    reuse: tuple[Path, ...] = (),
 ) -> int:
-    """Cache the labelled decisions of ``episode_ids`` into ``out`` (episodes already there are kept;
+    """Cache the labelled decisions of ``episode_ids`` into ``out`` (episodes already there are kept,
+    and those that the caches ``reuse`` hold as this one would are linked: :func:`reuse_cached_episodes`;
     a folder built with other settings is refused: :func:`claim_cache`)."""
     ctx = ctx or DistributedContext()
     out.mkdir(parents=True, exist_ok=True)
-    claim_cache(out, cache_record(bundle_args, data, split, settings, mode, beta, seed), write=ctx.main)
+    record = cache_record(bundle_args, data, split, settings, mode, beta, seed)
+    claim_cache(out, record, write=ctx.main)
+    if reuse and ctx.main:
+        reuse_cached_episodes(list(reuse), out, record, data, split, episode_ids, bundle_args["vocab"])
+    barrier(ctx)
     mine = episode_ids[ctx.rank :: ctx.world]
     todo = [e for e in mine if not (out / f"{e}.pt").exists()]
     args = (data, split)

@@ -313,9 +313,13 @@ def train_navigator(
     resume: bool = False,
     progress: Callable[[str, int, int, dict[str, float]], None] | None = None,
     view_encoder_checkpoint: str | Path | None = None,
+    cache_from: tuple[str | Path, ...] = (),
 ) -> dict[str, Any]:
     """Train TEN (stage 1, then DAgger); returns the last log row. ``view_encoder_checkpoint``: the
-    frozen view encoder of ``agent_config.view_features = "encoder"``.
+    frozen view encoder of ``agent_config.view_features = "encoder"``. ``cache_from``: other runs'
+    expert caches whose episodes this run's cache would record the same are linked into it instead of
+    run again (:func:`trajwp.train.decision_cache.reuse_cached_episodes`: a merged dataset's first
+    dataset); the decisions, and so the run, are the same either way.
 
     Raises:
         TrajwpError: ``out`` holds a run and ``resume`` is not set; a checkpoint that does not fit.
@@ -357,6 +361,7 @@ def train_navigator(
             resume,
             progress,
             view_encoder_checkpoint,
+            cache_from,
         )
 
 
@@ -371,6 +376,7 @@ def _train_navigator(
     resume: bool,
     progress: Callable[[str, int, int, dict[str, float]], None] | None,
     view_encoder_checkpoint: str | Path | None,
+    cache_from: tuple[str | Path, ...],
 ) -> dict[str, Any]:
     cfg = train_config or NavigatorTrainConfig()
     agent_cfg = agent_config or NavigatorActingConfig()
@@ -455,7 +461,8 @@ def _train_navigator(
         val_agent = "twp" if agent_cfg.guidance else "twp-no-guidance"
     expert = out / "cache" / "expert"
     caching = CacheSettings(cfg.workers, cfg.teacher_radius, cfg.resolution)
-    decisions = build_cache(bundle_args, data, "train", ids, expert, caching, "expert", 1.0, cfg.seed, None, ctx)
+    reuse = tuple(Path(p) for p in cache_from)
+    decisions = build_cache(bundle_args, data, "train", ids, expert, caching, "expert", 1.0, cfg.seed, None, ctx, reuse)
     folders = [expert]
     loaded: dict[Path, list[tuple[dict[str, Any], str, np.ndarray]]] = {}
 
