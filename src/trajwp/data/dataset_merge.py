@@ -9,9 +9,9 @@ The merged folder ``OUT`` is a dataset like any other (``trajwp.data.dataset``'s
     val_unseen/                the first dataset's alone: the held-out scenes of the benchmark
 
 The vocabulary is the first dataset's with the others' new words appended, so the first dataset's
-episodes keep their token ids (and a navigator's decision cache of them stays valid). Datasets of one
-seed hold the same homes under the same indices, and one's held-out scenes would be another's train
-scenes: they are refused.
+episodes keep their token ids (and a navigator's decision cache of them stays valid: ``train ten
+--cache-from``). Datasets of one seed hold the same homes under the same indices, and one's held-out
+scenes would be another's train scenes: they are refused.
 """
 
 from __future__ import annotations
