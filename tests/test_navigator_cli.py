@@ -424,6 +424,7 @@ def test_a_merged_dataset_reuses_the_benchmarks_cache_for_its_first_episodes_and
         reuse_cached_episodes([other], target, record, str(tmp_path / "merged"), "train", cached, vocab)
     assert main([*run, "--out", str(tmp_path / "missing"), "--cache-from", str(tmp_path / "nothing")]) == 2
     assert "nothing: not a decision-cache folder (--cache-from)" in capsys.readouterr().err
+    assert not (tmp_path / "missing").exists()  # refused before the run folder is claimed
 
 
 def test_relabel_stops_labels_stop_within_the_radius_and_keeps_every_other_label():

@@ -330,6 +330,9 @@ def train_navigator(
             require_checkpoint_kind(path, kind, owner)
     if view_encoder_checkpoint:
         require_checkpoint_kind(view_encoder_checkpoint, "view_encoder", "--view-encoder")
+    for folder in cache_from:  # (reuse_cached_episodes checks each again, and its record, once the cache is claimed)
+        if not Path(folder).is_dir():
+            raise TrajwpError(f"{folder}: not a decision-cache folder (--cache-from)")
     train_split = Path(data) / "train" / "train.json.gz"
     identity = {
         "train_split_sha256": file_digest(train_split),
