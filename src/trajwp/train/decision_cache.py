@@ -138,6 +138,23 @@ def cache_record(
     }
 
 
+def _record_difference(
+    file: Path, record: dict[str, Any], advice: str, unchecked: tuple[str, ...] = ()
+) -> tuple[str, Any, Any] | None:
+    """The first (field, saved, wanted) where the cache record ``file`` differs from ``record``, the
+    ``unchecked`` fields left out; None where they agree.
+
+    Raises:
+        TrajwpError: the record cannot be read (``advice`` appended to the message).
+    """
+    try:
+        saved = json.loads(file.read_text())
+    except (OSError, ValueError) as exc:
+        raise TrajwpError(f"{file}: not a readable decision-cache record ({exc}){advice}") from exc
+    kept = {k: v for k, v in saved.items() if k not in unchecked}
+    return next(differences(kept, {k: v for k, v in record.items() if k not in unchecked}), None)
+
+
 def claim_cache(out: Path, record: dict[str, Any], write: bool = True) -> None:
     """Check ``out``'s ``cache.json`` against ``record`` (:func:`cache_record`), writing it (atomically,
     with ``write``) where the folder has none and no decisions yet. A folder of decisions recorded
@@ -155,13 +172,7 @@ def claim_cache(out: Path, record: dict[str, Any], write: bool = True) -> None:
         elif write:
             write_bytes_atomic(file, (json.dumps(record, indent=1, sort_keys=True) + "\n").encode())
         return
-    try:
-        saved = json.loads(file.read_text())
-    except (OSError, ValueError) as exc:
-        raise TrajwpError(
-            f"{file}: not a readable decision-cache record ({exc}); delete {out} to build it again"
-        ) from exc
-    found = next(differences(saved, record), None)
+    found = _record_difference(file, record, f"; delete {out} to build it again")
     if found:
         key, was, now = found
         raise TrajwpError(
@@ -205,18 +216,13 @@ def reuse_cached_episodes(
     from trajwp.sim.episodes import read_split
 
     episodes = {e.episode_id: e for e in read_split(Path(data) / split / f"{split}.json.gz").episodes}
-    wanted = {k: v for k, v in record.items() if k not in REUSE_UNCHECKED}
     linked = 0
     for source in sources:
         if not source.is_dir():
             raise TrajwpError(f"{source}: not a decision-cache folder (--cache-from)")
         file = source / CACHE_RECORD
         if file.exists():
-            try:
-                saved = json.loads(file.read_text())
-            except (OSError, ValueError) as exc:
-                raise TrajwpError(f"{file}: not a readable decision-cache record ({exc})") from exc
-            found = next(differences({k: v for k, v in saved.items() if k not in REUSE_UNCHECKED}, wanted), None)
+            found = _record_difference(file, record, "", REUSE_UNCHECKED)
             if found:
                 key, was, now = found
                 raise TrajwpError(
