@@ -34,7 +34,9 @@ value read as JSON, else as a string): model changes measured on the same cache.
 - ``no-views``: the node features are zeros;
 - ``geometry``: both;
 - ``no-concepts``: the view features' columns after F_env are zeros (a navigator run with
-  ``--view-features``: what the view encoder's concepts add).
+  ``--view-features``: what the view encoder's concepts add);
+- ``no-near``: the near block of the view features and its instruction match are zeros (a run with
+  ``agent: {near_radius: R}``: what knowing the concepts within reach adds).
 
 Every epoch's row also has the held-out word use (``held_out_word_use_*``, :func:`word_use`): how much
 more likely the teacher's slot is under the decision's own instruction than under another episode's,
@@ -65,16 +67,18 @@ from trajwp.models.factory import build_model
 from trajwp.models.navigator_config import TENConfig
 from trajwp.models.ten import choice_regret
 from trajwp.nav.nav_state import KIND_GHOST, STOP_SLOT, collate_states
+from trajwp.nav.navigator import NavigatorActingConfig
 from trajwp.nav.navigator_checkpoint import load_bundle, sized_ten_config, vocabulary_text_config
 from trajwp.run_folder import file_digest
 from trajwp.sim.episodes import read_split
+from trajwp.sim.view_labels import CONCEPTS
 from trajwp.train.augmentation import mismatched_instructions, paraphrased_pool
 from trajwp.train.cached_labels import episode_routes, training_alignments, with_progress_targets
 from trajwp.train.decision_cache import load_cache
 from trajwp.train.navigator_epoch import train_epoch, warmup_factor
 from trajwp.train.navigator_training import NavigatorTrainConfig
 
-INPUTS = ("all", "no-words", "no-views", "geometry", "no-concepts")
+INPUTS = ("all", "no-words", "no-views", "geometry", "no-concepts", "no-near")
 STOP_RADIUS = NavigatorTrainConfig.teacher_radius  # metres: the teacher's default, for the distance head's rule
 
 
@@ -102,10 +106,26 @@ def forward_in_chunks(model: torch.nn.Module, items: list, size: int = 64):
     model.train()
 
 
-def cached_episodes(run: Path, inputs: str, env_width: int) -> list[tuple[int, list]]:
+def near_columns(acting: NavigatorActingConfig, env_width: int) -> list[slice]:
+    """The node-feature columns of the near block (``acting.near_radius``) and of its instruction match,
+    after ``env_width`` F_env columns (the layout of :attr:`NavigatorActingConfig.semantic_width`)."""
+    if acting.near_radius is None:
+        return []
+    width = len(CONCEPTS)
+    columns = [slice(env_width + width, env_width + 2 * width)]
+    if acting.instruction_match:
+        matched = env_width + width * acting.concept_blocks
+        columns.append(slice(matched + width, matched + 2 * width))
+    return columns
+
+
+def cached_episodes(
+    run: Path, inputs: str, env_width: int, acting: NavigatorActingConfig | None = None
+) -> list[tuple[int, list]]:
     """(episode id, its decisions as (state, text, tokens)) of the run's expert cache, with ``inputs``
-    (``env_width``: the node features' F_env columns, before the view features); each state carries its
-    ``index`` in its episode."""
+    (``env_width``: the node features' F_env columns, before the view features; ``acting``: the run's
+    acting config, which ``no-near`` reads); each state carries its ``index`` in its episode."""
+    hidden = near_columns(acting, env_width) if inputs == "no-near" and acting is not None else []
     episodes: dict[int, list] = {}
     for state, text, tokens in indexed(load_cache([run / "cache" / "expert"])):
         if inputs in ("no-words", "geometry"):
@@ -115,6 +135,10 @@ def cached_episodes(run: Path, inputs: str, env_width: int) -> list[tuple[int, l
         if inputs == "no-concepts":
             state["node_features"] = state["node_features"].copy()
             state["node_features"][:, env_width:] = 0
+        if hidden:
+            state["node_features"] = state["node_features"].copy()
+            for columns in hidden:
+                state["node_features"][:, columns] = 0
         episodes.setdefault(state["episode_id"], []).append((state, text, tokens))
     return list(episodes.items())
 
@@ -281,7 +305,9 @@ def main() -> None:
     bundle = load_bundle(args.run)
     if args.inputs == "no-concepts" and bundle.agent_config.view_features == "none":
         raise SystemExit(f"--inputs no-concepts: {args.run} reads no view features")
-    episodes = cached_episodes(args.run, args.inputs, bundle.twp.config.encoder.hidden)
+    if args.inputs == "no-near" and bundle.agent_config.near_radius is None:
+        raise SystemExit(f"--inputs no-near: {args.run} reads no near concepts (agent.near_radius)")
+    episodes = cached_episodes(args.run, args.inputs, bundle.twp.config.encoder.hidden, bundle.agent_config)
     needs_distances = args.soft_targets or args.distance_loss
     if needs_distances and any("goal_distance" not in x[0] for _, decisions in episodes for x in decisions):
         raise SystemExit(

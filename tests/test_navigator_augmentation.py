@@ -122,6 +122,21 @@ def test_rematching_names_what_the_new_instruction_names_and_nothing_without_ins
     assert np.array_equal(bed_named[:, 4 + width + bed], state["node_features"][:, 4 + bed])
 
 
+def test_rematching_with_near_concepts_renames_both_blocks_from_their_own_concepts():
+    """Layout F_env | concepts | near concepts | both times the instruction's: a new instruction's match
+    is each block times what it names, the blocks themselves untouched."""
+    c = len(CONCEPTS)
+    rng = np.random.default_rng(2)
+    features = np.concatenate([rng.normal(size=(3, 4)), rng.random((3, 2 * c)), np.zeros((3, 2 * c))], axis=1)
+    acting = NavigatorActingConfig(view_features="labels", instruction_match=True, near_radius=1.5)
+    sofa_words = mentioned_concepts("stop beside the red sofa")
+    matched = rematched_node_features(features, sofa_words, acting)
+    assert np.array_equal(matched[:, : 4 + 2 * c], features[:, : 4 + 2 * c])
+    assert np.allclose(matched[:, 4 + 2 * c : 4 + 3 * c], features[:, 4 : 4 + c] * sofa_words)
+    assert np.allclose(matched[:, 4 + 3 * c :], features[:, 4 + c : 4 + 2 * c] * sofa_words)
+    assert (matched[:, 4 + 2 * c :] > 0).sum() > 0 and sofa_words.sum() >= 2
+
+
 def test_environmental_dropout_zeroes_the_same_channels_at_every_node_and_scales_the_rest():
     batch = batch_of(random_states(6))
     batch["node_features"] = torch.ones_like(batch["node_features"])

@@ -36,6 +36,7 @@ from trajwp.sim.view_labels import (
     MIN_VIEW_SHARE,
     dominant_rooms,
     mentioned_concepts,
+    near_view_labels,
     object_concepts,
     sentence_mentions,
     view_labels,
@@ -82,6 +83,38 @@ def test_a_view_facing_the_red_sofa_lists_sofa_red_and_velvet(sofa_room):
     assert {"room:bedroom", "wall:lavender", "floor:wooden", "category:floor"} <= behind
     assert "floor:wooden" not in facing
     assert (rooms == ROOM_TYPES.index("bedroom")).all()
+
+
+def test_near_labels_list_the_sofa_beside_the_agent_and_nothing_across_the_room(sofa_room):
+    """Horizontal distances: within 1.2 m view 0 sees the sofa (0.55-0.95 m ahead) and the wall behind it
+    (1 m); view 6, 4 m from the far wall, 1.5 m or more from the side walls and seeing the floor from
+    1.25 m out (the camera 1.25 m up, 45° down at the views' edge), sees nothing that near. Under 0.5 m
+    nothing is near."""
+    panorama = PanoramaRenderer(sofa_room, CameraConfig(resolution=32, threads=1)).render(np.array(POSITION), 0.0)
+    concepts = object_concepts(sofa_room)
+    near = near_view_labels(panorama.semantic, panorama.depth, concepts, 1.2, 90.0)
+    seen = view_labels(panorama.semantic, concepts)
+    assert (near <= seen).all()  # what is near is seen
+    named = {CONCEPTS[i] for i in np.flatnonzero(near[0])}
+    assert {"category:sofa", "colour:red", "material:velvet", "category:wall"} <= named
+    assert near[6].sum() == 0 and seen[6].sum() > 0
+    closer = near_view_labels(panorama.semantic, panorama.depth, concepts, 0.5, 90.0)
+    assert closer.sum() == 0
+    with pytest.raises(ValueError, match="not the same"):
+        near_view_labels(panorama.semantic, panorama.depth[:, :4], concepts, 1.2, 90.0)
+    with pytest.raises(ValueError, match="must be > 0"):
+        near_view_labels(panorama.semantic, panorama.depth, concepts, 0.0, 90.0)
+
+
+def test_near_concepts_are_a_privileged_block_matched_like_the_first():
+    c = len(CONCEPTS)
+    near = NavigatorActingConfig(view_features="labels", instruction_match=True, near_radius=1.5)
+    assert (near.concept_blocks, near.semantic_width) == (2, 4 * c)
+    assert NavigatorActingConfig(view_features="labels", near_radius=1.5).semantic_width == 2 * c
+    assert NavigatorActingConfig(view_features="encoder", instruction_match=True).semantic_width == 2 * c
+    for wrong in ({"view_features": "encoder", "near_radius": 1.5}, {"view_features": "labels", "near_radius": 0.0}):
+        with pytest.raises(TrajwpError, match="near_radius"):
+            NavigatorActingConfig(**wrong)
 
 
 def test_an_object_under_the_view_share_is_not_seen(sofa_room):
@@ -320,9 +353,11 @@ def _tiny_navigator_run(data, folder, agent: dict, model: dict | None = None) ->
 
 
 @pytest.mark.slow
-def test_navigator_node_features_carry_the_views_concepts(small_dataset, tmp_path):
-    """With view_features "labels" the node features are F_env then the views' concepts: a visited
-    node's concept columns are the mean of its 12 views' labels; the decision cache holds what the live
+@pytest.mark.parametrize("near_radius", [None, 2.0])
+def test_navigator_node_features_carry_the_views_concepts(small_dataset, tmp_path, near_radius):
+    """With view_features "labels" the node features are F_env then the views' concepts (with
+    ``near_radius``, then what the views see within it, never more than they see): a visited node's
+    concept columns are the mean of its 12 views' labels; the decision cache holds what the live
     rollout's policy saw (the same logits), its sentences matched against the concepts included."""
     from trajwp.nav.episode_runner import make_simulator, run_episode
     from trajwp.nav.nav_state import collate_states
@@ -331,11 +366,12 @@ def test_navigator_node_features_carry_the_views_concepts(small_dataset, tmp_pat
     from trajwp.train.decision_cache import _save_states, load_cache
 
     data, _ = small_dataset
-    agent = {"view_features": "labels", "instruction_match": True}
+    agent = {"view_features": "labels", "instruction_match": True, "near_radius": near_radius}
+    blocks = 1 if near_radius is None else 2
     args = _tiny_navigator_run(data, tmp_path, agent, {"sentence_match": 3})
     assert main(args) == 0
     bundle = load_bundle(tmp_path / "r")
-    assert bundle.ten.config.node_feature_dim == TINY_TWP.encoder.hidden + 2 * len(CONCEPTS)
+    assert bundle.ten.config.node_feature_dim == TINY_TWP.encoder.hidden + 2 * blocks * len(CONCEPTS)
     assert bundle.ten.config.concept_offset == TINY_TWP.encoder.hidden  # the concepts follow F_env
     episode = read_split(data / "val_unseen" / "val_unseen.json.gz").episodes[0]
     sim = make_simulator(resolve_scene(episode.scene_id, data, episode.episode_id), resolution=32)
@@ -354,8 +390,12 @@ def test_navigator_node_features_carry_the_views_concepts(small_dataset, tmp_pat
     concepts = first["node_features"][1, h : h + c].astype(np.float32)  # slot 1: the first node
     assert concepts.max() <= 1 and concepts.sum() > 0
     assert concepts[CONCEPT_INDEX["category:floor"]] == pytest.approx(1.0, abs=1e-3)  # every view sees the floor
-    named = first["node_features"][:, h + c :].astype(np.float32)  # the concepts the instruction names
-    expected = first["node_features"][:, h : h + c].astype(np.float32) * mentioned_concepts(episode.instruction_text)
+    if near_radius is not None:
+        near = first["node_features"][1, h + c : h + 2 * c].astype(np.float32)
+        assert 0 < near.sum() < concepts.sum() and (near <= concepts + 1e-6).all()
+    named = first["node_features"][:, h + blocks * c :].astype(np.float32)  # the concepts the instruction names
+    words = np.tile(mentioned_concepts(episode.instruction_text), blocks)
+    expected = first["node_features"][:, h : h + blocks * c].astype(np.float32) * words
     assert np.array_equal(named, expected)
     _save_states(tmp_path / "0.pt", navigator.records, navigator.instruction, navigator.tokens)
     cached = load_cache([tmp_path])

@@ -52,7 +52,7 @@ from trajwp.nav.topo_map import TopologicalMap
 from trajwp.sim.config import STOREY_SPACING
 from trajwp.sim.episodes import Episode, EpisodeError, InstructionVocab
 from trajwp.sim.protocol import Simulator
-from trajwp.sim.view_labels import CONCEPTS, mentioned_concepts, object_concepts, view_labels
+from trajwp.sim.view_labels import CONCEPTS, mentioned_concepts, near_view_labels, object_concepts, view_labels
 
 CANDIDATE_SOURCES = ("twp", "cwp")
 VIEW_FEATURES = ("none", "encoder", "labels")
@@ -80,6 +80,11 @@ class NavigatorActingConfig:
         instruction_match: with view features, add each view's concepts that the instruction names
             (:func:`trajwp.sim.view_labels.mentioned_concepts`, times the view's concepts): what a joint
             text-image embedding such as CLIP's gives a navigator from the start.
+        near_radius: with view_features "labels", add a second block of concepts after the first: what
+            each view sees within this many metres along the floor
+            (:func:`trajwp.sim.view_labels.near_view_labels`; the
+            landmark the agent stands beside, the room it is in), matched to the instruction like the
+            first where ``instruction_match``. Privileged, for the diagnosis of STOP (None: no block).
         stop_threshold: STOP exactly where TEN's probability of it (the softmax of its fused logits over
             the state's candidates) is at least this, else the best ghost (None: the largest logit, STOP
             included). Above the largest logit's implicit threshold it trades stops at the goal for fewer
@@ -99,6 +104,7 @@ class NavigatorActingConfig:
     tsdf: TSDFConfig = field(default_factory=TSDFConfig)
     view_features: str = "none"
     instruction_match: bool = False
+    near_radius: float | None = None
     stop_threshold: float | None = None
 
     def __post_init__(self) -> None:
@@ -127,6 +133,13 @@ class NavigatorActingConfig:
             "only with view_features",
         )
         require(
+            self.near_radius is None or (self.view_features == "labels" and self.near_radius > 0),
+            owner,
+            "near_radius",
+            self.near_radius,
+            "None, or > 0 metres with view_features 'labels' (no view encoder is trained for it)",
+        )
+        require(
             self.stop_threshold is None or 0 < self.stop_threshold < 1,
             owner,
             "stop_threshold",
@@ -135,9 +148,18 @@ class NavigatorActingConfig:
         )
 
     @property
+    def concept_blocks(self) -> int:
+        """Blocks of len(CONCEPTS) columns the view features hold before any instruction match: what each
+        view holds, then (with ``near_radius``) what it holds within reach; 0 without view features."""
+        if self.view_features == "none":
+            return 0
+        return 2 if self.near_radius is not None else 1
+
+    @property
     def semantic_width(self) -> int:
-        """Node-feature columns the view features add after F_env (0 without them)."""
-        return 0 if self.view_features == "none" else len(CONCEPTS) * (2 if self.instruction_match else 1)
+        """Node-feature columns the view features add after F_env (0 without them): the concept blocks,
+        then, with ``instruction_match``, each of them times the instruction's concepts."""
+        return len(CONCEPTS) * self.concept_blocks * (2 if self.instruction_match else 1)
 
 
 def rematched_node_features(
@@ -145,16 +167,16 @@ def rematched_node_features(
 ) -> np.ndarray:
     """A state's node features (N, H + semantic_width) as another instruction would have made them, given
     the concepts it names (``mentioned``, (len(CONCEPTS),) from
-    :func:`trajwp.sim.view_labels.mentioned_concepts`): with ``instruction_match``, the last
-    len(CONCEPTS) columns (the views' concepts that the instruction names) are recomputed from the
-    concept columns before them; otherwise the features are the same (nothing else in them reads the
-    instruction). Returns a new array, or ``node_features`` itself."""
+    :func:`trajwp.sim.view_labels.mentioned_concepts`): with ``instruction_match``, the matched half of
+    the view features (the last ``concept_blocks`` x len(CONCEPTS) columns: the views' concepts that the
+    instruction names) is recomputed from the concept blocks before it; otherwise the features are the
+    same (nothing else in them reads the instruction). Returns a new array, or ``node_features`` itself."""
     if not config.instruction_match:
         return node_features
-    width = len(CONCEPTS)
+    width = len(CONCEPTS) * config.concept_blocks
     features = np.array(node_features, copy=True)
     concepts = features[:, -2 * width : -width].astype(np.float32)
-    features[:, -width:] = concepts * mentioned
+    features[:, -width:] = concepts * np.tile(mentioned, config.concept_blocks)
     return features
 
 
@@ -329,13 +351,18 @@ class Navigator:
         if kind == "none":
             return f_env[0]
         if kind == "labels":
-            semantic = view_labels(np.asarray(observation["semantic"]), self._concepts)
+            rendered = np.asarray(observation["semantic"])
+            semantic = view_labels(rendered, self._concepts)
+            if self.config.near_radius is not None:
+                near = near_view_labels(rendered, depth, self._concepts, self.config.near_radius, self.camera.hfov_deg)
+                semantic = np.concatenate([semantic, near], axis=1)
         else:
             with torch.no_grad():
                 semantic = self.view_encoder.concept_probabilities(rgb[0], torch.from_numpy(depth)).numpy()
         semantic = semantic.astype(np.float32)
         if self.config.instruction_match:
-            semantic = np.concatenate([semantic, semantic * self._mentioned], axis=1)
+            matched = semantic * np.tile(self._mentioned, self.config.concept_blocks)
+            semantic = np.concatenate([semantic, matched], axis=1)
         return torch.cat([f_env[0], torch.from_numpy(semantic)], dim=1)
 
     def _propose(

@@ -12,6 +12,7 @@ single-label target :func:`dominant_rooms` gives.
 from __future__ import annotations
 
 import functools
+import math
 import re
 
 import numpy as np
@@ -88,6 +89,31 @@ def view_labels(semantic: np.ndarray, concepts: np.ndarray) -> np.ndarray:
     seen = counts >= MIN_VIEW_SHARE * semantic[0].size
     seen[:, 0] = False  # nothing hit
     return (seen.astype(np.float32) @ concepts.astype(np.float32) > 0).astype(np.float32)
+
+
+def near_view_labels(
+    semantic: np.ndarray, depth: np.ndarray, concepts: np.ndarray, radius: float, hfov_deg: float
+) -> np.ndarray:
+    """(V, len(CONCEPTS)) float32 multi-hot labels of what each view sees within ``radius`` metres of the
+    agent along the floor: the :func:`view_labels` of a (V, N, N) semantic render with every pixel whose
+    horizontal distance is beyond ``radius`` taken as nothing hit. A pixel's horizontal distance is its
+    depth (metres along the optical axis, 0 where nothing was hit: the (V, N, N) ``depth``) times the
+    length of its ray's horizontal part (square views of ``hfov_deg``). The object beside the agent
+    ("stop beside the green ottoman") is in them; one across the room is not. The share that makes an
+    object seen is of the whole view's pixels, as in :func:`view_labels`.
+
+    Raises:
+        ValueError: the two renders' shapes differ, they are not square views, or ``radius`` is not > 0."""
+    if semantic.shape != depth.shape or semantic.ndim != 3 or semantic.shape[1] != semantic.shape[2]:
+        raise ValueError(f"semantic render {semantic.shape} and depth {depth.shape}: not the same (V, N, N) views")
+    if not radius > 0:
+        raise ValueError(f"near radius {radius} m: must be > 0")
+    side = semantic.shape[1]
+    half = math.tan(math.radians(hfov_deg) / 2.0)
+    across = ((np.arange(side) + 0.5) / side * 2.0 - 1.0) * half  # each column's ray, x per metre of depth
+    horizontal = np.asarray(depth) * np.sqrt(1.0 + across**2)[None, None, :]
+    near = np.where(horizontal <= radius, semantic, 0)
+    return view_labels(near, concepts)
 
 
 def dominant_rooms(semantic: np.ndarray, concepts: np.ndarray) -> np.ndarray:
