@@ -336,7 +336,10 @@ def main() -> None:
     )
     try:
         ten_config = sized_ten_config(
-            changed_config(ten_config, args.model), bundle.twp, bundle.agent_config.semantic_width
+            changed_config(ten_config, args.model),
+            bundle.twp,
+            bundle.agent_config.semantic_width,
+            bundle.agent_config.concept_blocks,
         )
         ten_config = replace(
             ten_config,

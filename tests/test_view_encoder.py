@@ -183,6 +183,20 @@ def test_sentence_match_is_each_sentences_mean_and_largest_concept_probability()
     torch.testing.assert_close(match, expected)
 
 
+def test_sentence_match_of_two_blocks_matches_the_near_block_on_its_own():
+    """The second block (what is within reach) is matched after the first: the bed seen far off by node
+    0 gives no near match; node 1 stands beside it."""
+    c = len(CONCEPTS)
+    features = torch.zeros((1, 2, 3 + 2 * c))
+    bed = 3 + CONCEPT_INDEX["category:bed"]
+    features[0, :, bed] = 1.0  # both nodes see the bed
+    features[0, 1, bed + c] = 0.5  # node 1 has it within reach in half its views
+    match = sentence_concept_match(features, ["Stop by the bed."], 1, offset=3, blocks=2)
+    # columns: seen mean, seen largest, near mean, near largest (the one sentence names the bed alone)
+    torch.testing.assert_close(match, torch.tensor([[[1.0, 1.0, 0.0, 0.0], [1.0, 1.0, 0.5, 0.5]]]))
+    torch.testing.assert_close(sentence_concept_match(features, ["Stop by the bed."], 1, offset=3), match[..., :2])
+
+
 def test_a_sentence_matching_navigator_reads_which_sentence_names_what_a_node_sees():
     torch.manual_seed(0)
     config = TENConfig(
@@ -373,6 +387,7 @@ def test_navigator_node_features_carry_the_views_concepts(small_dataset, tmp_pat
     bundle = load_bundle(tmp_path / "r")
     assert bundle.ten.config.node_feature_dim == TINY_TWP.encoder.hidden + 2 * blocks * len(CONCEPTS)
     assert bundle.ten.config.concept_offset == TINY_TWP.encoder.hidden  # the concepts follow F_env
+    assert bundle.ten.config.concept_blocks == blocks  # the sentences are matched against each block
     episode = read_split(data / "val_unseen" / "val_unseen.json.gz").episodes[0]
     sim = make_simulator(resolve_scene(episode.scene_id, data, episode.episode_id), resolution=32)
     live: list[torch.Tensor] = []

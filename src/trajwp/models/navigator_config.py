@@ -111,6 +111,9 @@ class TENConfig:
             transformer and ``layers`` >= 2.
         concept_offset: the node features' first concept column (the TWP's F_env width; set by
             :func:`trajwp.nav.navigator_checkpoint.build_navigator` from the TWP).
+        concept_blocks: the blocks of concepts from ``concept_offset`` on that ``sentence_match``
+            matches, each on its own (2: what the views hold and what they hold within reach, the
+            acting config's ``near_radius``; set by ``build_navigator`` from the acting config).
         dropout: on the residual branches and in the text transformer (0 by default: torch's CPU dropout
             takes about 10 ms per (32, 122, 128) tensor here, half of a training step's time).
     """
@@ -135,6 +138,7 @@ class TENConfig:
     text_from_graph: bool = False
     sentence_progress: bool = False
     concept_offset: int = 0
+    concept_blocks: int = 1
     dropout: float = 0.0
 
     def __post_init__(self) -> None:
@@ -149,6 +153,7 @@ class TENConfig:
         require(self.max_steps >= 1, owner, "max_steps", self.max_steps, ">= 1")
         require(self.sentence_match >= 0, owner, "sentence_match", self.sentence_match, ">= 0 sentences")
         require(self.concept_offset >= 0, owner, "concept_offset", self.concept_offset, ">= 0")
+        require(self.concept_blocks in (1, 2), owner, "concept_blocks", self.concept_blocks, "1 or 2")
         if self.text_from_graph:
             require(self.layers >= 2, owner, "layers", self.layers, ">= 2 with text_from_graph (the last reads it)")
         if self.sentence_progress:

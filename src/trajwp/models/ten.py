@@ -119,16 +119,23 @@ class TextFromGraph(nn.Module):
         return self.norms[1](text + self.drop(self.ffn(text)))
 
 
-def sentence_concept_match(node_features: torch.Tensor, texts: list[str], sentences: int, offset: int) -> torch.Tensor:
-    """(B, N, 2 x sentences): for each of the instructions' last ``sentences`` sentences (the last first,
-    :func:`trajwp.sim.view_labels.sentence_mentions`), the mean and the largest of each node's concept
-    probabilities (``node_features`` (B, N, H) columns ``offset`` onwards, len(CONCEPTS) of them) over
-    the concepts the sentence names; zeros for a sentence that names none."""
-    concepts = node_features[..., offset : offset + len(CONCEPTS)]
+def sentence_concept_match(
+    node_features: torch.Tensor, texts: list[str], sentences: int, offset: int, blocks: int = 1
+) -> torch.Tensor:
+    """(B, N, 2 x sentences x blocks): for each of the instructions' last ``sentences`` sentences (the
+    last first, :func:`trajwp.sim.view_labels.sentence_mentions`), the mean and the largest of each
+    node's concept probabilities (``node_features`` (B, N, H) columns ``offset`` onwards, len(CONCEPTS)
+    of them) over the concepts the sentence names; zeros for a sentence that names none. With
+    ``blocks`` = 2, the same of the next len(CONCEPTS) columns (the concepts within reach) after them."""
     named = torch.from_numpy(np.stack([sentence_mentions(text, sentences) for text in texts]))  # (B, S, C)
-    mean = torch.einsum("bnc,bsc->bns", concepts, named) / named.sum(dim=-1).clamp(min=1)[:, None, :]
-    largest = (concepts[:, :, None, :] * named[:, None]).amax(dim=-1)
-    return torch.cat([mean, largest], dim=-1)
+    counts = named.sum(dim=-1).clamp(min=1)[:, None, :]
+    parts = []
+    for block in range(blocks):
+        start = offset + block * len(CONCEPTS)
+        concepts = node_features[..., start : start + len(CONCEPTS)]
+        parts.append(torch.einsum("bnc,bsc->bns", concepts, named) / counts)
+        parts.append((concepts[:, :, None, :] * named[:, None]).amax(dim=-1))
+    return torch.cat(parts, dim=-1)
 
 
 def _score_head(hidden: int) -> nn.Module:
@@ -155,14 +162,14 @@ class TEN(nn.Module):
             self.node_age = nn.Embedding(cfg.max_steps, d)  # decisions since then (the current node: 0)
         if cfg.sentence_match:
             require(
-                cfg.concept_offset + len(CONCEPTS) <= cfg.node_feature_dim,
+                cfg.concept_offset + cfg.concept_blocks * len(CONCEPTS) <= cfg.node_feature_dim,
                 "TENConfig",
                 "concept_offset",
                 cfg.concept_offset,
-                f"+ {len(CONCEPTS)} concepts within node_feature_dim {cfg.node_feature_dim} (sentence_match needs "
-                "view features)",
+                f"+ {cfg.concept_blocks} x {len(CONCEPTS)} concepts within node_feature_dim {cfg.node_feature_dim} "
+                "(sentence_match needs view features)",
             )
-            self.node_sentence = nn.Linear(2 * cfg.sentence_match, d)
+            self.node_sentence = nn.Linear(2 * cfg.sentence_match * cfg.concept_blocks, d)
         self.uses_trajectories = cfg.trajectory_embedding or (cfg.trajectory_to_cell and cfg.metric_branch)
         if self.uses_trajectories:  # no unused parameters (DistributedDataParallel needs every one used)
             self.trajectory = TrajectoryEncoder(cfg.map_feature_dim, d, cfg.max_trajectory_points, cfg.heads)
@@ -224,8 +231,9 @@ class TEN(nn.Module):
             now = step.max(dim=1, keepdim=True).values  # the current node's: every other was made before
             x = x + self.node_step(step.clamp(max=last)) + self.node_age((now - step).clamp(min=0, max=last))
         if self.config.sentence_match:
+            cfg = self.config
             match = sentence_concept_match(
-                batch["node_features"], batch["texts"], self.config.sentence_match, self.config.concept_offset
+                batch["node_features"], batch["texts"], cfg.sentence_match, cfg.concept_offset, cfg.concept_blocks
             )
             x = x + self.node_sentence(match)
         if edges is not None:

@@ -97,14 +97,15 @@ def build_navigator(
     words: Sequence[str],
     cwp_checkpoint: str | Path | None = None,
     semantic_width: int = 0,
+    concept_blocks: int = 1,
 ) -> tuple[Any, TENConfig]:
-    """A new TEN sized to its TWP (feature widths, horizon), the view features' ``semantic_width``
-    (:attr:`NavigatorActingConfig.semantic_width`) and the dataset's vocabulary ``words``
+    """A new TEN sized to its TWP (feature widths, horizon), the view features' ``semantic_width`` and
+    ``concept_blocks`` (:class:`NavigatorActingConfig`'s) and the dataset's vocabulary ``words``
     (:func:`vocabulary_text_config`)."""
     twp = _predictor(twp_checkpoint, "twp", "--twp")
     if cwp_checkpoint is not None:
         _predictor(cwp_checkpoint, "cwp", "--cwp")
-    cfg = sized_ten_config(ten_config or TENConfig(), twp, semantic_width)
+    cfg = sized_ten_config(ten_config or TENConfig(), twp, semantic_width, concept_blocks)
     cfg = replace(cfg, text=vocabulary_text_config(cfg.text, words, cfg.sentence_progress))
     return build_model("ten", cfg), cfg
 
@@ -127,9 +128,10 @@ def vocabulary_text_config(text: TextConfig, words: Sequence[str], sentence_prog
     return replace(text, sentence_end_token=list(words).index(SENTENCE_END))
 
 
-def sized_ten_config(config: TENConfig, twp: Any, semantic_width: int) -> TENConfig:
-    """``config`` with the widths its TWP's features and the view features' ``semantic_width`` give
-    (the node features, the map's channels, the trajectories' points, the first concept column).
+def sized_ten_config(config: TENConfig, twp: Any, semantic_width: int, concept_blocks: int = 1) -> TENConfig:
+    """``config`` with the widths its TWP's features and the view features' ``semantic_width`` and
+    ``concept_blocks`` give (the node features, the map's channels, the trajectories' points, the first
+    concept column and the blocks the sentence match reads).
 
     Raises:
         TrajwpError: ``sentence_match`` without view features.
@@ -139,16 +141,18 @@ def sized_ten_config(config: TENConfig, twp: Any, semantic_width: int) -> TENCon
             f"model.sentence_match {config.sentence_match} matches sentences against view concepts: it needs "
             "agent.view_features 'encoder' or 'labels'"
         )
-    widths = _feature_widths(twp, semantic_width, config.sentence_match)
+    widths = _feature_widths(twp, semantic_width, config.sentence_match, concept_blocks)
     return replace(config, **widths, max_trajectory_points=twp.config.horizon)
 
 
-def _feature_widths(twp: Any, semantic_width: int, sentence_match: int) -> dict[str, int]:
-    """The TENConfig widths that the TWP's features and the view features' ``semantic_width`` fix."""
+def _feature_widths(twp: Any, semantic_width: int, sentence_match: int, concept_blocks: int) -> dict[str, int]:
+    """The TENConfig widths that the TWP's features and the view features' ``semantic_width`` and
+    ``concept_blocks`` fix."""
     return {
         "node_feature_dim": twp.config.encoder.hidden + semantic_width,
         "map_feature_dim": twp.encoder.map_channels,
         "concept_offset": twp.config.encoder.hidden if sentence_match else 0,
+        "concept_blocks": concept_blocks if sentence_match else 1,
     }
 
 
@@ -228,7 +232,7 @@ def load_bundle(
         with config_in_file(config_path):
             saved_agent = config_from_json(NavigatorActingConfig, data["agent"], "agent")
     acting = agent_config or saved_agent or NavigatorActingConfig()
-    widths = _feature_widths(twp_model, acting.semantic_width, ten_cfg.sentence_match)
+    widths = _feature_widths(twp_model, acting.semantic_width, ten_cfg.sentence_match, acting.concept_blocks)
     for name, width in widths.items():
         if getattr(ten_cfg, name) != width:
             raise TrajwpError(

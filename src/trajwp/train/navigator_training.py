@@ -416,7 +416,12 @@ def _train_navigator(
     else:
         vocab = train_split.vocab  # the navigator's own from now on: it tokenises every instruction's text
         ten, ten_cfg = build_navigator(
-            twp_checkpoint, ten_config, vocab.word_list, cwp_checkpoint, agent_cfg.semantic_width
+            twp_checkpoint,
+            ten_config,
+            vocab.word_list,
+            cwp_checkpoint,
+            agent_cfg.semantic_width,
+            agent_cfg.concept_blocks,
         )
     require(
         cfg.distance_loss == 0 or ten_cfg.goal_distance_head,
