@@ -81,10 +81,10 @@ class NavigatorActingConfig:
             (:func:`trajwp.sim.view_labels.mentioned_concepts`, times the view's concepts): what a joint
             text-image embedding such as CLIP's gives a navigator from the start.
         near_radius: with view_features "labels", add a second block of concepts after the first: what
-            each view sees within this many metres along the floor
-            (:func:`trajwp.sim.view_labels.near_view_labels`; the
-            landmark the agent stands beside, the room it is in), matched to the instruction like the
-            first where ``instruction_match``. Privileged, for the diagnosis of STOP (None: no block).
+            each view sees within this many metres along the floor (the landmark the agent stands
+            beside, the room it is in: :func:`trajwp.sim.view_labels.near_view_labels`), matched to the
+            instruction like the first where ``instruction_match``. Privileged, for the diagnosis of
+            STOP (None: no block).
         stop_threshold: STOP exactly where TEN's probability of it (the softmax of its fused logits over
             the state's candidates) is at least this, else the best ghost (None: the largest logit, STOP
             included). Above the largest logit's implicit threshold it trades stops at the goal for fewer
