@@ -71,7 +71,6 @@ from trajwp.nav.navigator import NavigatorActingConfig
 from trajwp.nav.navigator_checkpoint import load_bundle, sized_ten_config, vocabulary_text_config
 from trajwp.run_folder import file_digest
 from trajwp.sim.episodes import read_split
-from trajwp.sim.view_labels import CONCEPTS
 from trajwp.train.augmentation import mismatched_instructions, paraphrased_pool
 from trajwp.train.cached_labels import episode_routes, training_alignments, with_progress_targets
 from trajwp.train.decision_cache import load_cache
@@ -106,26 +105,13 @@ def forward_in_chunks(model: torch.nn.Module, items: list, size: int = 64):
     model.train()
 
 
-def near_columns(acting: NavigatorActingConfig, env_width: int) -> list[slice]:
-    """The node-feature columns of the near block (``acting.near_radius``) and of its instruction match,
-    after ``env_width`` F_env columns (the layout of :attr:`NavigatorActingConfig.semantic_width`)."""
-    if acting.near_radius is None:
-        return []
-    width = len(CONCEPTS)
-    columns = [slice(env_width + width, env_width + 2 * width)]
-    if acting.instruction_match:
-        matched = env_width + width * acting.concept_blocks
-        columns.append(slice(matched + width, matched + 2 * width))
-    return columns
-
-
 def cached_episodes(
     run: Path, inputs: str, env_width: int, acting: NavigatorActingConfig | None = None
 ) -> list[tuple[int, list]]:
     """(episode id, its decisions as (state, text, tokens)) of the run's expert cache, with ``inputs``
     (``env_width``: the node features' F_env columns, before the view features; ``acting``: the run's
     acting config, which ``no-near`` reads); each state carries its ``index`` in its episode."""
-    hidden = near_columns(acting, env_width) if inputs == "no-near" and acting is not None else []
+    hidden = acting.near_columns(env_width) if inputs == "no-near" and acting is not None else []
     episodes: dict[int, list] = {}
     for state, text, tokens in indexed(load_cache([run / "cache" / "expert"])):
         if inputs in ("no-words", "geometry"):

@@ -177,17 +177,16 @@ def test_the_progress_accuracy_counts_the_decisions_whose_target_holds_the_predi
     assert abs(fit.progress_accuracy(_FirstSentence(), items) - 2 / 3) < 1e-9
 
 
-def test_the_fits_no_near_input_zeroes_the_near_block_and_its_match_only():
+def test_the_near_columns_are_the_near_block_and_its_match_only():
     """Layout F_env | concepts | near | concepts x words | near x words: no-near's columns are the
     second and the fourth block; without a near block there are none."""
     from trajwp.nav.navigator import NavigatorActingConfig
     from trajwp.sim.view_labels import CONCEPTS
 
-    fit = _script("navigator_fit")
     c, env = len(CONCEPTS), 16
     near = NavigatorActingConfig(view_features="labels", instruction_match=True, near_radius=2.0)
-    assert fit.near_columns(near, env) == [slice(env + c, env + 2 * c), slice(env + 3 * c, env + 4 * c)]
+    assert near.near_columns(env) == [slice(env + c, env + 2 * c), slice(env + 3 * c, env + 4 * c)]
     unmatched = NavigatorActingConfig(view_features="labels", near_radius=2.0)
-    assert fit.near_columns(unmatched, env) == [slice(env + c, env + 2 * c)]
-    assert fit.near_columns(NavigatorActingConfig(view_features="labels", instruction_match=True), env) == []
+    assert unmatched.near_columns(env) == [slice(env + c, env + 2 * c)]
+    assert NavigatorActingConfig(view_features="labels", instruction_match=True).near_columns(env) == []
     assert env + 4 * c == env + near.semantic_width  # the blocks fill the view features

@@ -161,6 +161,18 @@ class NavigatorActingConfig:
         then, with ``instruction_match``, each of them times the instruction's concepts."""
         return len(CONCEPTS) * self.concept_blocks * (2 if self.instruction_match else 1)
 
+    def near_columns(self, env_width: int) -> list[slice]:
+        """The node-feature columns of the near block and of its instruction match, after ``env_width``
+        F_env columns (the layout of :attr:`semantic_width`); none without ``near_radius``."""
+        if self.near_radius is None:
+            return []
+        width = len(CONCEPTS)
+        columns = [slice(env_width + width, env_width + 2 * width)]
+        if self.instruction_match:
+            matched = env_width + width * self.concept_blocks
+            columns.append(slice(matched + width, matched + 2 * width))
+        return columns
+
 
 def rematched_node_features(
     node_features: np.ndarray, mentioned: np.ndarray, config: NavigatorActingConfig
@@ -278,7 +290,12 @@ class Navigator:
         self.episode = episode
         self.instruction = episode.instruction_text
         self.tokens = np.asarray(self.vocab.encode(episode.instruction_text), np.int64)
-        self._mentioned = mentioned_concepts(episode.instruction_text) if self.config.instruction_match else None
+        # the instruction's concepts, once per concept block (the match multiplies every block by them)
+        self._mentioned = (
+            np.tile(mentioned_concepts(episode.instruction_text), self.config.concept_blocks)
+            if self.config.instruction_match
+            else None
+        )
         self.camera = simulator.camera
         state = simulator.get_state()
         self.topo = TopologicalMap(self.config.merge_radius)
@@ -361,8 +378,7 @@ class Navigator:
                 semantic = self.view_encoder.concept_probabilities(rgb[0], torch.from_numpy(depth)).numpy()
         semantic = semantic.astype(np.float32)
         if self.config.instruction_match:
-            matched = semantic * np.tile(self._mentioned, self.config.concept_blocks)
-            semantic = np.concatenate([semantic, matched], axis=1)
+            semantic = np.concatenate([semantic, semantic * self._mentioned], axis=1)
         return torch.cat([f_env[0], torch.from_numpy(semantic)], dim=1)
 
     def _propose(
