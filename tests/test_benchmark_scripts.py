@@ -190,3 +190,37 @@ def test_the_near_columns_are_the_near_block_and_its_match_only():
     assert unmatched.near_columns(env) == [slice(env + c, env + 2 * c)]
     assert NavigatorActingConfig(view_features="labels", instruction_match=True).near_columns(env) == []
     assert env + 4 * c == env + near.semantic_width  # the blocks fill the view features
+
+
+def test_the_stop_classifiers_auc_and_offline_success_by_hand():
+    stop_classifier = _script("stop_classifier")
+    positive = np.array([True, False, True, False])
+    assert stop_classifier.roc_auc(np.array([0.9, 0.1, 0.8, 0.2]), positive) == 1.0
+    assert stop_classifier.roc_auc(np.array([0.1, 0.9, 0.2, 0.8]), positive) == 0.0
+    assert stop_classifier.roc_auc(np.array([0.5, 0.5, 0.5, 0.5]), positive) == 0.5  # ties count half
+    # episode 1 fires first at index 1, 2 m from the goal (a success, though index 2 would fail);
+    # episode 2 first at index 0, 5 m away (a failure); episode 3 never: a failure, unresolved
+    rows = [
+        {"episode": 1, "index": 2, "distance": 6.0},
+        {"episode": 1, "index": 0, "distance": 8.0},
+        {"episode": 1, "index": 1, "distance": 2.0},
+        {"episode": 2, "index": 0, "distance": 5.0},
+        {"episode": 2, "index": 1, "distance": 1.0},
+        {"episode": 3, "index": 0, "distance": 1.0},
+    ]
+    score = np.array([0.9, 0.1, 0.6, 0.7, 0.9, 0.2])
+    assert stop_classifier.offline_success(rows, score, 0.5) == (1 / 3, 1 / 3)
+    assert stop_classifier.offline_success(rows, score, 0.15) == (2 / 3, 0.0)  # episode 3 fires at 0.2
+
+
+def test_the_stop_classifier_learns_a_rule_its_figures_hold():
+    stop_classifier = _script("stop_classifier")
+    rng = np.random.default_rng(0)
+    train, test = rng.normal(size=(400, 3)).astype(np.float32), rng.normal(size=(200, 3)).astype(np.float32)
+
+    def rare(x: np.ndarray) -> np.ndarray:  # about 16 % positives, as few as the teacher's STOPs
+        return x[:, 0] > 1.0
+
+    probability = stop_classifier.fit_classifier(train, rare(train), test)
+    assert probability.shape == (200,) and ((probability >= 0) & (probability <= 1)).all()
+    assert stop_classifier.roc_auc(probability, rare(test)) > 0.95

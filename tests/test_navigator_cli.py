@@ -352,7 +352,8 @@ def test_a_cache_built_with_other_settings_is_refused_even_linked_and_one_withou
     record = json.loads((expert / CACHE_RECORD).read_text())
     assert record["twp"] == checkpoint_identity(root / "twp") and record["cwp"] is None
     assert (record["mode"], record["beta"], record["seed"]) == ("expert", 1.0, 0)
-    assert json.loads((root / "run" / "cache" / "dagger_0" / CACHE_RECORD).read_text())["mode"] == "dagger"
+    dagger = json.loads((root / "run" / "cache" / "dagger_0" / CACHE_RECORD).read_text())
+    assert (dagger["mode"], dagger["beta"]) == ("dagger", 0.75)  # train.teacher_base: stage 1 is no iteration
     config = tmp_path / "seed1.yaml"
     config.write_text(yaml.safe_dump(TINY_RUN | {"train": TINY_RUN["train"] | {"seed": 1}}))
     (tmp_path / "seed1" / "cache").mkdir(parents=True)

@@ -19,6 +19,7 @@ from trajwp.nav.teacher import Teacher, teacher_forcing_probability
 from trajwp.nav.topo_map import TopologicalMap
 from trajwp.sim.agent import Action, Agent
 from trajwp.sim.pathfinder import PathFinder
+from trajwp.train.navigator_training import NavigatorTrainConfig
 
 
 def _line(end: np.ndarray, start: np.ndarray | None = None, steps: int = 4) -> np.ndarray:
@@ -259,3 +260,11 @@ def test_teacher_forcing_probability_decays_as_etpnav():
     assert teacher_forcing_probability(0) == pytest.approx(0.75)
     assert teacher_forcing_probability(2999) == pytest.approx(0.75)
     assert teacher_forcing_probability(3000) == pytest.approx(0.75**2)
+    assert teacher_forcing_probability(0, base=0.5) == 0.5 and teacher_forcing_probability(6000, base=0.5) == 0.125
+    assert teacher_forcing_probability(0, base=0.0) == 0.0  # train.teacher_base 0: the student's choices alone
+
+
+@pytest.mark.parametrize("base", [-0.1, 1.0, float("nan")])
+def test_a_teacher_base_outside_0_1_is_refused(base):
+    with pytest.raises(TrajwpError, match="teacher_base"):
+        NavigatorTrainConfig(teacher_base=base)

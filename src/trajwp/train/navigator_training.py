@@ -93,6 +93,10 @@ class NavigatorTrainConfig:
         dagger_episodes: episodes rolled out per round.
         dagger_epochs: epochs over the aggregated states after each round.
         teacher_decay: iterations (decisions) per decay of the teacher-forcing probability (ETPNav's 3000).
+        teacher_base: the teacher-forcing probability of a DAgger round before its first decay, and the
+            factor of each decay (:func:`trajwp.nav.teacher.teacher_forcing_probability`: ETPNav's 0.75;
+            the stage-1 decisions do not count as iterations, so the first round runs at this); 0: every
+            round on the student's own choices alone.
         teacher_radius: the teacher's STOP radius, metres (1.5).
         batch_size: decisions per (global) step.
         lr, weight_decay: AdamW's.
@@ -148,6 +152,7 @@ class NavigatorTrainConfig:
     dagger_episodes: int = 200
     dagger_epochs: int = 3
     teacher_decay: int = 3000
+    teacher_base: float = 0.75
     teacher_radius: float = 1.5
     batch_size: int = 32
     lr: float = 5e-4
@@ -171,6 +176,7 @@ class NavigatorTrainConfig:
         require_finite_fields(self)
         owner = type(self).__name__
         require_seed(owner, self.seed)
+        require(0 <= self.teacher_base < 1, owner, "teacher_base", self.teacher_base, "in [0, 1)")
         require(self.teacher_radius > 0, owner, "teacher_radius", self.teacher_radius, "> 0 metres")
         require(self.weight_decay >= 0, owner, "weight_decay", self.weight_decay, ">= 0")
         for name in ("epochs", "batch_size", "threads", "workers", "val_every"):
@@ -216,6 +222,7 @@ NEWER_TRAIN_FIELDS = {
     "instruction_contrast": 0.0,
     "progress_loss": 0.0,
     "stop_radius": None,
+    "teacher_base": 0.75,
 }
 RUNTIME_SETTINGS = ("train.workers", "train.threads", "train.device")  # where the run works, not what it trains
 # Fields build_navigator derives from the TWP and the train split (which the run's identity already pins).
@@ -558,7 +565,7 @@ def _train_navigator(
         if round_index < run.dagger_round:
             continue
         if run.dagger_epoch == 0:
-            beta = teacher_forcing_probability(run.iterations, cfg.teacher_decay)
+            beta = teacher_forcing_probability(run.iterations, cfg.teacher_decay, cfg.teacher_base)
             rng = np.random.default_rng([cfg.seed, round_index])
             chosen = sorted(rng.choice(ids, size=min(cfg.dagger_episodes, len(ids)), replace=False).tolist())
             state = {k: v.cpu() for k, v in ten.state_dict().items()}
