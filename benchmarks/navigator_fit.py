@@ -3,7 +3,8 @@
     python benchmarks/navigator_fit.py --run RUN [--data DATA] [--holdout 100 | --holdout-ids FIRST:LAST]
         [--epochs 8] [--inputs all]
         [--train-episodes N] [--paraphrases 0] [--feature-dropout 0] [--soft-targets 0] [--distance-loss 0]
-        [--instruction-contrast 0] [--progress-loss 0 [--forced-progress] | --oracle-progress] [--no-metric]
+        [--instruction-contrast 0] [--progress-loss 0 [--forced-progress] | --oracle-progress]
+        [--masked-word-loss 0] [--no-metric]
         [--threads 1] [--json] [--model FIELD=VALUE ...]
 
 Reads the teacher's decisions cached by a ``trajwp train ten`` run (``RUN/cache/expert``) and keeps its
@@ -18,6 +19,10 @@ chosen slot is within 0.5 m of the teacher's: a choice that is not the teacher's
 ``--soft-targets T`` trains toward the teacher's soft targets at T metres (``train.soft_targets``).
 ``--distance-loss W`` adds the goal-distance head (``model.goal_distance_head``) and its regression at
 weight W (``train.distance_loss``).
+
+``--masked-word-loss W`` adds masked language modelling on the map (``model.masked_words``, with
+``text_from_graph``) at weight W (``train.masked_word_loss``, 15 % of the words hidden); each epoch's
+row then has the hidden words' training loss and accuracy.
 
 ``--progress-loss W`` adds the sentence-progress head (``model.sentence_progress``) and its
 cross-entropy at weight W (``train.progress_loss``); ``--oracle-progress`` gives the navigator the true
@@ -277,6 +282,12 @@ def main() -> None:
         action="store_true",
         help="the true sentence read in training only (teacher forcing), the predicted one held out; with --progress-loss",
     )
+    parser.add_argument(
+        "--masked-word-loss",
+        type=float,
+        default=0.0,
+        help="train.masked_word_loss's weight, with model.masked_words and text_from_graph (0: off)",
+    )
     parser.add_argument("--no-metric", action="store_true", help="the topological branch alone (faster)")
     parser.add_argument("--threads", type=int, default=1)
     parser.add_argument("--seed", type=int, default=0)
@@ -319,6 +330,8 @@ def main() -> None:
         metric_branch=bundle.ten.config.metric_branch and not args.no_metric,
         goal_distance_head=bundle.ten.config.goal_distance_head or args.distance_loss > 0,
         sentence_progress=bundle.ten.config.sentence_progress or args.progress_loss > 0 or args.oracle_progress,
+        text_from_graph=bundle.ten.config.text_from_graph or args.masked_word_loss > 0,
+        masked_words=bundle.ten.config.masked_words or args.masked_word_loss > 0,
     )
     try:
         ten_config = sized_ten_config(
@@ -344,6 +357,7 @@ def main() -> None:
         distance_loss=args.distance_loss,
         instruction_contrast=args.instruction_contrast,
         progress_loss=args.progress_loss,
+        masked_word_loss=args.masked_word_loss,
         threads=args.threads,
     )
     paraphrases = {}
@@ -380,7 +394,11 @@ def main() -> None:
             "epoch": epoch + 1,
             "loss": round(losses["loss"], 4),
             **({"contrast": round(losses["contrast"], 4)} if "contrast" in losses else {}),
-            **{k: round(losses[k], 3) for k in ("progress", "progress_accuracy") if k in losses},
+            **{
+                k: round(losses[k], 3)
+                for k in ("progress", "progress_accuracy", "masked_words", "masked_word_accuracy")
+                if k in losses
+            },
             **({"held_out_progress_accuracy": round(progress_accuracy(model, held), 3)} if labelled else {}),
             "train_accuracy": round(decision_scores(model, train[:1500])["accuracy"], 3),
             "held_out_accuracy": round(held_out.pop("accuracy"), 3),

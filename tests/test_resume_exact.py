@@ -127,6 +127,7 @@ def test_train_ten_resume_refuses_another_setting_and_records_an_extension(unbro
         ([*args, "--seed", "5"], "train.seed is 0 there, 5 here"),
         ([*args, "--no-trajectory"], "model.trajectory_embedding is True there, False here"),
         ([*args, "--epochs", "2"], "train.epochs is 1 there, 2 here); it may not grow now: DAgger has begun"),
+        ([*args, "--dagger-episodes", "3"], "train.dagger_episodes is 2 there, 3 here"),  # its round has run
     ]
     capsys.readouterr()
     for argv, message in cases:
@@ -139,6 +140,34 @@ def test_train_ten_resume_refuses_another_setting_and_records_an_extension(unbro
     assert saved["train"]["dagger_rounds"] == 2
     assert saved["resumed"][-1]["changed"] == {"train.dagger_rounds": [1, 2]}
     assert _log(run) == [("stage1", "1"), ("dagger0", "1"), ("dagger1", "1")]
+
+
+def test_a_stage_1_run_goes_on_into_dagger_rounds_of_other_settings_on_the_students_own_choices(
+    unbroken, tmp_path, capsys
+):
+    """Before its first round nothing has read DAgger's settings: a run trained without rounds resumes into
+    rounds of any size, and with ``teacher_base: 0`` every rolled-out decision is the student's."""
+    _, root, args = unbroken
+    run = tmp_path / "stage1"
+    stage1 = [*args[: args.index("--dagger-rounds") + 1], "0", *args[args.index("--dagger-rounds") + 2 :]]
+    stage1 += ["--cache-from", str(root / "unbroken" / "cache" / "expert")]
+    assert main([*stage1, "--out", str(run)]) == 0
+    config = tmp_path / "own.yaml"
+    own = yaml.safe_load(Path(args[args.index("--config") + 1]).read_text())
+    config.write_text(yaml.safe_dump(own | {"train": own["train"] | {"teacher_base": 0.0}}))
+    onward = [*stage1[: stage1.index("--config") + 1], str(config), *stage1[stage1.index("--config") + 2 :]]
+    onward = [*onward, "--dagger-rounds", "1", "--dagger-episodes", "3", "--out", str(run), "--resume"]
+    assert main(onward) == 0, capsys.readouterr().err
+    saved = json.loads((run / "config.json").read_text())
+    assert saved["resumed"][-1]["changed"] == {
+        "train.dagger_episodes": [2, 3],
+        "train.dagger_rounds": [0, 1],
+        "train.teacher_base": [0.75, 0.0],
+    }
+    record = json.loads((run / "cache" / "dagger_0" / "cache.json").read_text())
+    assert (record["mode"], record["beta"]) == ("dagger", 0.0)
+    assert len(list((run / "cache" / "dagger_0").glob("*.pt"))) == 3
+    assert _log(run) == [("stage1", "1"), ("dagger0", "1")]
 
 
 def test_eval_nav_gives_the_same_rows_with_1_or_2_workers_and_an_extended_run(unbroken, tmp_path):

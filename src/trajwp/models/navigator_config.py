@@ -109,6 +109,13 @@ class TENConfig:
             The prediction is trained against the generator's sentence alignment
             (``train.progress_loss``; :mod:`trajwp.data.instruction_alignment`). Needs the word
             transformer and ``layers`` >= 2.
+        masked_words: a head on the words after they have read the graph (``text_from_graph``) that
+            predicts each word's id (B, L, vocab_size logits as ``out["masked_words"]``): masked
+            language modelling conditioned on the map, the cross-modal pretraining task of DUET and
+            ETPNav, trained where ``train.masked_word_loss`` > 0 on the decisions' own instructions
+            with some words hidden (:func:`trajwp.train.augmentation.mask_words`). A landmark's colour
+            or category can be told only from the views, so the words learn to read them. The agent's
+            choice never reads it. Needs ``text_from_graph`` and the word transformer.
         concept_offset: the node features' first concept column (the TWP's F_env width; set by
             :func:`trajwp.nav.navigator_checkpoint.build_navigator` from the TWP).
         concept_blocks: the blocks of concepts from ``concept_offset`` on that ``sentence_match``
@@ -137,6 +144,7 @@ class TENConfig:
     goal_distance_head: bool = False
     text_from_graph: bool = False
     sentence_progress: bool = False
+    masked_words: bool = False
     concept_offset: int = 0
     concept_blocks: int = 1
     dropout: float = 0.0
@@ -165,6 +173,14 @@ class TENConfig:
                 self.sentence_progress,
                 f"off unless text.kind is 'word' (its tokens are the sentences'), not {self.text.kind!r}",
             )
+        require(
+            not self.masked_words or (self.text_from_graph and self.text.kind == "word"),
+            owner,
+            "masked_words",
+            self.masked_words,
+            f"off unless text_from_graph (the words read the graph) and text.kind is 'word' "
+            f"(its ids are the targets), not text_from_graph {self.text_from_graph} and {self.text.kind!r}",
+        )
         require(0 <= self.dropout < 1, owner, "dropout", self.dropout, "in [0, 1)")
         for name in ("node_feature_dim", "map_feature_dim"):
             require(getattr(self, name) >= 1, owner, name, getattr(self, name), ">= 1")

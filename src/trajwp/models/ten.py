@@ -144,7 +144,8 @@ def _score_head(hidden: int) -> nn.Module:
 
 class TEN(nn.Module):
     """The navigator: ``forward(batch)`` gives the fused logits (B, N) over STOP (slot 0) and the
-    ghosts (other slots -inf), and each branch's."""
+    ghosts (other slots -inf), and each branch's; with ``masked_words``, the words' id logits (B, L, V)
+    as ``masked_words``."""
 
     def __init__(self, config: TENConfig | None = None) -> None:
         super().__init__()
@@ -186,6 +187,10 @@ class TEN(nn.Module):
             for p in (self.sentence_current, self.sentence_done):
                 nn.init.normal_(p, std=0.02)
         self.topo_score = _score_head(d)
+        if cfg.masked_words:
+            self.word_prediction = nn.Sequential(
+                nn.Linear(d, d), nn.GELU(), nn.LayerNorm(d), nn.Linear(d, cfg.text.vocab_size)
+            )
         if cfg.goal_distance_head:
             self.goal_distance = _score_head(d)
         if cfg.metric_branch:
@@ -317,6 +322,8 @@ class TEN(nn.Module):
         out = {"topo": topo.masked_fill(~candidates, float("-inf"))}
         if progress is not None:
             out["progress"] = progress
+        if cfg.masked_words:
+            out["masked_words"] = self.word_prediction(words)  # the words after they read the graph
         if cfg.goal_distance_head:
             out["goal_distance"] = GOAL_DISTANCE_SCALE * self.goal_distance(x).squeeze(-1)
         if cfg.metric_branch:
@@ -429,6 +436,21 @@ def choice_regret(chosen: torch.Tensor, target: torch.Tensor, goal_distance: tor
     teacher's ``target`` (B,), read from ``goal_distance`` (B, N); +inf where the chosen ghost is
     unreachable."""
     return (goal_distance.gather(1, chosen[:, None]) - goal_distance.gather(1, target[:, None])).squeeze(1)
+
+
+def masked_word_loss(logits: torch.Tensor, target: torch.Tensor) -> dict[str, torch.Tensor]:
+    """The masked words' cross-entropy: the word-id ``logits`` (B, L', V) of ``out["masked_words"]``
+    against the hidden words' ids ``target`` (B, L) (-1 where a word was not hidden; columns past the
+    encoder's L' are dropped); ``loss`` and ``accuracy`` (the hidden words predicted exactly;
+    detached). Zeros, with a gradient path, where no word was hidden."""
+    target = target[:, : logits.shape[1]]
+    hidden = target >= 0
+    if not hidden.any():
+        zero = logits.sum() * 0.0
+        return {"loss": zero, "accuracy": zero.detach()}
+    chosen = logits[hidden]
+    loss = F.cross_entropy(chosen, target[hidden])
+    return {"loss": loss, "accuracy": (chosen.argmax(dim=1) == target[hidden]).float().mean().detach()}
 
 
 def progress_loss(progress: torch.Tensor, progress_target: torch.Tensor) -> dict[str, torch.Tensor]:

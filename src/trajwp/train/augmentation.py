@@ -17,6 +17,10 @@ training setting (:class:`trajwp.train.navigator_training.NavigatorTrainConfig`)
   share of the visual feature channels is zeroed: the same channels at every node, and at every
   trajectory point and metric cell. Survivors are scaled by 1 / (1 - p), so that an episode's look
   cannot be learned by heart.
+- ``masked_word_loss``: DUET's and ETPNav's masked language modelling. In every training decision some
+  of the instruction's words are hidden (:func:`mask_words`) and the navigator's words, after they
+  have read the graph, predict them (``model.masked_words``): the colour of the landmark passed is
+  in the views, not in the sentence around it.
 """
 
 from __future__ import annotations
@@ -94,6 +98,20 @@ def mismatched_instructions(
             features = rematched_node_features(features, mentioned[text], acting)
         out.append((state | {"node_features": features}, text, tokens))
     return out, differs
+
+
+UNKNOWN_WORD = 1  # the navigator vocabulary's UNK id (PAD is 0): what a hidden word reads as
+
+
+def mask_words(
+    tokens: torch.Tensor, rate: float, generator: torch.Generator, keep: tuple[int, ...] = ()
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """Hide each word of ``tokens`` (B, L) int64 ids with probability ``rate``: (the ids with the hidden
+    words read as UNK, the hidden words' ids (B, L) with -1 elsewhere). PAD, UNK and the ids of
+    ``keep`` (the sentence end) are never hidden. ``rate`` 0 hides nothing."""
+    hideable = (tokens > UNKNOWN_WORD) & ~torch.isin(tokens, torch.tensor(keep, dtype=tokens.dtype))
+    hidden = hideable & (torch.rand(tokens.shape, generator=generator) < rate)
+    return tokens.masked_fill(hidden, UNKNOWN_WORD), torch.where(hidden, tokens, torch.full_like(tokens, -1))
 
 
 def drop_feature_channels(batch: dict[str, Any], p: float, generator: torch.Generator) -> dict[str, Any]:

@@ -1,7 +1,8 @@
 """One epoch of the navigator's training over cached decisions (:func:`train_epoch`): the shuffle, the
 global batches and each process's slice, environmental dropout, the loss
-(:func:`trajwp.models.ten.navigation_loss`, and with ``instruction_contrast`` the contrast of each
-decision under its own instruction against another episode's) and the optimiser's step. The stages and
+(:func:`trajwp.models.ten.navigation_loss`; with ``instruction_contrast`` the contrast of each
+decision under its own instruction against another episode's; with ``masked_word_loss`` the hidden
+words' prediction) and the optimiser's step. The stages and
 the caches are :mod:`trajwp.train.navigator_training`'s."""
 
 from __future__ import annotations
@@ -15,10 +16,10 @@ import numpy as np
 import torch
 
 from trajwp.errors import TrajwpError
-from trajwp.models.ten import instruction_contrast_loss, navigation_loss, progress_loss
+from trajwp.models.ten import instruction_contrast_loss, masked_word_loss, navigation_loss, progress_loss
 from trajwp.nav.nav_state import collate_states
 from trajwp.nav.navigator import NavigatorActingConfig
-from trajwp.train.augmentation import CachedDecision, drop_feature_channels, mismatched_instructions
+from trajwp.train.augmentation import CachedDecision, drop_feature_channels, mask_words, mismatched_instructions
 from trajwp.train.distributed import DistributedContext
 
 
@@ -31,6 +32,8 @@ class EpochSettings(Protocol):
     distance_loss: float
     instruction_contrast: float
     progress_loss: float
+    masked_word_loss: float
+    masked_word_rate: float
     device: str
 
 
@@ -43,9 +46,17 @@ def _to_device(batch: dict[str, Any], device: str) -> dict[str, Any]:
     return {k: v.to(device) if isinstance(v, torch.Tensor) else v for k, v in batch.items()}
 
 
-def _collated(items: list[CachedDecision], cfg: EpochSettings, dropout: torch.Generator) -> dict[str, Any]:
+def _collated(
+    items: list[CachedDecision], cfg: EpochSettings, dropout: torch.Generator, sentence_end: int
+) -> tuple[dict[str, Any], torch.Tensor | None]:
+    """The decisions as a batch on the device, with environmental dropout and, with
+    ``masked_word_loss``, their words hidden (then also the hidden words' ids (B, L), -1 elsewhere)."""
     batch = collate_states([s for s, _, _ in items], [t for _, t, _ in items], [k for _, _, k in items])
-    return _to_device(drop_feature_channels(batch, cfg.feature_dropout, dropout), cfg.device)
+    hidden = None
+    if cfg.masked_word_loss > 0:
+        tokens, hidden = mask_words(batch["tokens"], cfg.masked_word_rate, dropout, (sentence_end,))
+        batch, hidden = batch | {"tokens": tokens}, hidden.to(cfg.device)
+    return _to_device(drop_feature_channels(batch, cfg.feature_dropout, dropout), cfg.device), hidden
 
 
 def train_epoch(
@@ -62,7 +73,9 @@ def train_epoch(
     """One epoch over ``pool`` in global batches of ``batch_size`` (each process takes its slice), with
     ``cfg.feature_dropout``; returns the mean loss and accuracy (of this process's slices), with
     ``cfg.progress_loss`` > 0 the sentence-progress term and its accuracy (``progress``,
-    ``progress_accuracy``: :func:`trajwp.models.ten.progress_loss`, the decisions' ``progress_target``), and with
+    ``progress_accuracy``: :func:`trajwp.models.ten.progress_loss`, the decisions' ``progress_target``), with
+    ``cfg.masked_word_loss`` > 0 the masked words' term and accuracy (``masked_words``,
+    ``masked_word_accuracy``: :func:`trajwp.models.ten.masked_word_loss`), and with
     ``cfg.instruction_contrast`` > 0 the contrast term as ``contrast`` (each slice's decisions read
     under the next one's instruction, :func:`trajwp.train.augmentation.mismatched_instructions`, whose
     node features ``acting`` says how to recompute; required then), the slice and its mismatched copy
@@ -82,6 +95,9 @@ def train_epoch(
     sums, seen = {"loss": 0.0, "accuracy": 0.0} | ({"contrast": 0.0} if contrast > 0 else {}), 0
     if cfg.progress_loss > 0:
         sums |= {"progress": 0.0, "progress_accuracy": 0.0}
+    if cfg.masked_word_loss > 0:
+        sums |= {"masked_words": 0.0, "masked_word_accuracy": 0.0}
+    sentence_end = getattr(model, "module", model).config.text.sentence_end_token  # (DDP wraps the model)
     mentioned: dict[str, np.ndarray] = {}
     steps = math.ceil(len(order) / cfg.batch_size)
     for step in range(steps):
@@ -93,7 +109,7 @@ def train_epoch(
         others, differs = mismatched_instructions(items, acting, mentioned) if contrast > 0 else ([], None)
         # one forward pass through the DDP wrapper, if any: the decisions, then (contrast) the same
         # decisions under the other instructions
-        batch = _collated(items + others, cfg, dropout)
+        batch, hidden_words = _collated(items + others, cfg, dropout, sentence_end)
         out = model(batch)
         mine_out = {k: v[: len(items)] for k, v in out.items()}
         target, goal_distance = batch["target"][: len(items)], batch.get("goal_distance")
@@ -111,6 +127,12 @@ def train_epoch(
             term = progress_loss(mine_out["progress"], targets[: len(items)])
             losses["loss"] = losses["loss"] + cfg.progress_loss * term["loss"]
             losses["progress"], losses["progress_accuracy"] = term["loss"].detach(), term["accuracy"]
+        if cfg.masked_word_loss > 0:
+            if "masked_words" not in out:
+                raise TrajwpError("train.masked_word_loss needs a navigator with model.masked_words")
+            term = masked_word_loss(mine_out["masked_words"], hidden_words[: len(items)])
+            losses["loss"] = losses["loss"] + cfg.masked_word_loss * term["loss"]
+            losses["masked_words"], losses["masked_word_accuracy"] = term["loss"].detach(), term["accuracy"]
         optimiser.zero_grad(set_to_none=True)
         losses["loss"].backward()
         torch.nn.utils.clip_grad_norm_(model.parameters(), 1.0)

@@ -123,6 +123,13 @@ class NavigatorTrainConfig:
             ``model.sentence_progress``, caches that hold the goal distances, and a dataset generated with
             its alignment; 0: off (a navigator with ``sentence_progress`` then learns its focus from the
             choices alone).
+        masked_word_loss: the weight of the masked words' cross-entropy
+            (:func:`trajwp.models.ten.masked_word_loss`): in every training decision each word of the
+            instruction is hidden with probability ``masked_word_rate``
+            (:func:`trajwp.train.augmentation.mask_words`) and the navigator's words, after reading the
+            graph, predict it; > 0 needs ``model.masked_words``. The choice is trained on the same
+            instruction, its hidden words read as UNK (a word dropout at that rate); 0: off.
+        masked_word_rate: the share of the words hidden with ``masked_word_loss`` (BERT's 0.15).
         stop_radius: metres, at least ``teacher_radius``; every cached decision whose own geodesic
             distance to the goal (its ``goal_distance`` in STOP's slot) is at most this is labelled STOP
             when the caches are read (:func:`trajwp.train.cached_labels.relabel_stops`): STOP learned
@@ -140,7 +147,9 @@ class NavigatorTrainConfig:
     A resume (``--resume``) takes the run's settings, from its ``config.json``: a resume whose model,
     train or agent settings differ is refused, naming the first field that differs with its saved and its
     new value; except ``workers``, ``threads`` and ``device`` (where the run works, not what it trains;
-    the weights are exact for the same threads and device), ``dagger_rounds`` when it grows (the rounds
+    the weights are exact for the same threads and device), ``dagger_episodes``, ``dagger_epochs``,
+    ``teacher_decay`` and ``teacher_base`` before the first DAgger round has begun (nothing has read
+    them: a stage-1 run goes on into rounds of any settings), ``dagger_rounds`` when it grows (the rounds
     done are the first rounds of the longer run), and ``epochs`` when it grows before DAgger has begun.
     Those are accepted, written to ``config.json`` and recorded there under ``resumed`` (the run's
     progress at the resume and each field's saved and new value).
@@ -163,6 +172,8 @@ class NavigatorTrainConfig:
     distance_loss: float = 0.0
     instruction_contrast: float = 0.0
     progress_loss: float = 0.0
+    masked_word_loss: float = 0.0
+    masked_word_rate: float = 0.15
     stop_radius: float | None = None
     val_episodes: int = 20
     val_every: int = 1
@@ -186,6 +197,8 @@ class NavigatorTrainConfig:
         require(self.distance_loss >= 0, owner, "distance_loss", self.distance_loss, ">= 0")
         require(self.instruction_contrast >= 0, owner, "instruction_contrast", self.instruction_contrast, ">= 0")
         require(self.progress_loss >= 0, owner, "progress_loss", self.progress_loss, ">= 0")
+        require(self.masked_word_loss >= 0, owner, "masked_word_loss", self.masked_word_loss, ">= 0")
+        require(0 < self.masked_word_rate < 1, owner, "masked_word_rate", self.masked_word_rate, "in (0, 1)")
         require(
             self.stop_radius is None or self.stop_radius >= self.teacher_radius,
             owner,
@@ -223,8 +236,12 @@ NEWER_TRAIN_FIELDS = {
     "progress_loss": 0.0,
     "stop_radius": None,
     "teacher_base": 0.75,
+    "masked_word_loss": 0.0,
+    "masked_word_rate": 0.15,
 }
 RUNTIME_SETTINGS = ("train.workers", "train.threads", "train.device")  # where the run works, not what it trains
+# what only the DAgger rounds read: free to change on a resume before the first round has begun
+DAGGER_SETTINGS = ("train.dagger_episodes", "train.dagger_epochs", "train.teacher_decay", "train.teacher_base")
 # Fields build_navigator derives from the TWP and the train split (which the run's identity already pins).
 DERIVED_MODEL_FIELDS = ("node_feature_dim", "map_feature_dim", "max_trajectory_points", "concept_offset")
 DERIVED_TEXT_FIELDS = ("vocab_size", "sentence_end_token")  # build_navigator's, from the vocabulary
@@ -256,7 +273,9 @@ def _resumed_settings(
         "train.dagger_rounds": None,
     }
     wanted = {"model": model, "train": asdict(cfg), "agent": asdict(agent_cfg)}
-    changed = resume_changes(out, saved, wanted, RUNTIME_SETTINGS, extensible)
+    # DAgger's settings do nothing before its first round: a stage-1 run goes on into any rounds
+    free = RUNTIME_SETTINGS if dagger_begun else (*RUNTIME_SETTINGS, *DAGGER_SETTINGS)
+    changed = resume_changes(out, saved, wanted, free, extensible)
     history = saved_run.get("resumed")
     history = list(history) if isinstance(history, list) else []
     if changed:
