@@ -342,7 +342,9 @@ def main() -> None:
         )
         ten_config = replace(
             ten_config,
-            text=vocabulary_text_config(ten_config.text, bundle.vocab.word_list, ten_config.sentence_progress),
+            text=vocabulary_text_config(
+                ten_config.text, bundle.vocab.word_list, ten_config.sentence_progress, ten_config.masked_words
+            ),
         )
     except TrajwpError as error:
         raise SystemExit(f"--model: {error}") from None

@@ -271,6 +271,9 @@ def test_sentence_embeddings_count_each_words_sentence_from_both_ends_and_follow
     plain_text = TextConfig()
     assert vocabulary_text_config(plain_text, words).sentence_end_token == plain_text.sentence_end_token
     assert vocabulary_text_config(plain_text, words, sentence_progress=True).sentence_end_token == 3
+    assert vocabulary_text_config(plain_text, words, masked_words=True).sentence_end_token == 3  # kept visible
+    with pytest.raises(TrajwpError, match=r"model\.masked_words needs"):
+        vocabulary_text_config(plain_text, ["<PAD>", "<UNK>", "left"], masked_words=True)
     with pytest.raises(TrajwpError, match=r"model\.sentence_progress needs"):
         vocabulary_text_config(plain_text, ["<PAD>", "<UNK>", "left"], sentence_progress=True)
 

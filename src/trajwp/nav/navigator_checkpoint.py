@@ -106,22 +106,31 @@ def build_navigator(
     if cwp_checkpoint is not None:
         _predictor(cwp_checkpoint, "cwp", "--cwp")
     cfg = sized_ten_config(ten_config or TENConfig(), twp, semantic_width, concept_blocks)
-    cfg = replace(cfg, text=vocabulary_text_config(cfg.text, words, cfg.sentence_progress))
+    cfg = replace(cfg, text=vocabulary_text_config(cfg.text, words, cfg.sentence_progress, cfg.masked_words))
     return build_model("ten", cfg), cfg
 
 
-def vocabulary_text_config(text: TextConfig, words: Sequence[str], sentence_progress: bool = False) -> TextConfig:
-    """``text`` with the fields the vocabulary ``words`` fixes: its size and, with sentence embeddings
-    or the navigator's ``sentence_progress``, the id of the sentence end ".".
+def vocabulary_text_config(
+    text: TextConfig, words: Sequence[str], sentence_progress: bool = False, masked_words: bool = False
+) -> TextConfig:
+    """``text`` with the fields the vocabulary ``words`` fixes: its size and, with sentence embeddings,
+    the navigator's ``sentence_progress`` or its ``masked_words`` (which never hides a sentence end),
+    the id of the sentence end ".".
 
     Raises:
-        TrajwpError: sentence embeddings or sentence progress with a vocabulary that has no ".".
+        TrajwpError: one of those with a vocabulary that has no ".".
     """
     text = replace(text, vocab_size=len(words))
-    if not (text.sentence_embedding or sentence_progress):
+    if not (text.sentence_embedding or sentence_progress or masked_words):
         return text
     if SENTENCE_END not in words:
-        setting = "model.text.sentence_embedding" if text.sentence_embedding else "model.sentence_progress"
+        setting = (
+            "model.text.sentence_embedding"
+            if text.sentence_embedding
+            else "model.sentence_progress"
+            if sentence_progress
+            else "model.masked_words"
+        )
         raise TrajwpError(
             f"{setting} needs the sentence end {SENTENCE_END!r} in the vocabulary ({len(words)} words), which has none"
         )
