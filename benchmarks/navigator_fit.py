@@ -80,7 +80,7 @@ from trajwp.train.augmentation import mismatched_instructions, paraphrased_pool
 from trajwp.train.cached_labels import episode_routes, training_alignments, with_progress_targets
 from trajwp.train.decision_cache import load_cache
 from trajwp.train.navigator_epoch import train_epoch, warmup_factor
-from trajwp.train.navigator_training import NavigatorTrainConfig
+from trajwp.train.navigator_train_config import NavigatorTrainConfig
 
 INPUTS = ("all", "no-words", "no-views", "geometry", "no-concepts", "no-near")
 STOP_RADIUS = NavigatorTrainConfig.teacher_radius  # metres: the teacher's default, for the distance head's rule

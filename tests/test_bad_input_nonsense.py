@@ -296,7 +296,7 @@ def test_every_config_refuses_non_finite_floats_at_construction_and_from_files()
 def test_configs_of_other_modules_refuse_non_finite_floats_from_files():
     from trajwp.config_fields import config_from_json
     from trajwp.nav.navigator import NavigatorActingConfig
-    from trajwp.train.navigator_training import NavigatorTrainConfig
+    from trajwp.train.navigator_train_config import NavigatorTrainConfig
     from trajwp.train.predictor_training import TrainConfig
 
     for cls in (TrainConfig, NavigatorTrainConfig, NavigatorActingConfig):

@@ -18,7 +18,7 @@ from trajwp.nav.navigator import NavigatorActingConfig
 from trajwp.sim.view_labels import CONCEPTS, mentioned_concepts
 from trajwp.train.augmentation import mismatched_instructions
 from trajwp.train.navigator_epoch import train_epoch
-from trajwp.train.navigator_training import NavigatorTrainConfig
+from trajwp.train.navigator_train_config import NavigatorTrainConfig
 
 
 def test_the_contrast_is_log_two_where_the_words_change_nothing_and_falls_as_they_favour_the_teacher():

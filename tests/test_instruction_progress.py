@@ -27,7 +27,7 @@ from trajwp.models.ten import TEN, progress_loss
 from trajwp.sim.episodes import read_split, tokenize
 from trajwp.train.cached_labels import with_progress_targets
 from trajwp.train.navigator_epoch import train_epoch
-from trajwp.train.navigator_training import NavigatorTrainConfig
+from trajwp.train.navigator_train_config import NavigatorTrainConfig
 
 END = 3  # the sentence-end token id of the tiny navigators below
 

@@ -16,7 +16,7 @@ from trajwp.models.navigator_config import TENConfig, TextConfig
 from trajwp.models.ten import TEN, masked_word_loss
 from trajwp.train.augmentation import UNKNOWN_WORD, mask_words
 from trajwp.train.navigator_epoch import train_epoch
-from trajwp.train.navigator_training import NavigatorTrainConfig
+from trajwp.train.navigator_train_config import NavigatorTrainConfig
 
 END = 2  # the tiny vocabulary's sentence end
 

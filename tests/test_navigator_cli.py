@@ -432,7 +432,7 @@ def test_relabel_stops_labels_stop_within_the_radius_and_keeps_every_other_label
     """Own distances 1.0 (already STOP), 2.0, 2.5 and 3.5 m: at 2.5 m the second and third become STOP,
     the fourth keeps its ghost; a radius below the teacher's is refused."""
     from trajwp.train.cached_labels import relabel_stops
-    from trajwp.train.navigator_training import NavigatorTrainConfig
+    from trajwp.train.navigator_train_config import NavigatorTrainConfig
 
     items = [
         ({"target": target, "goal_distance": np.array([own, 9.0, 8.0])}, "", None)

@@ -19,7 +19,7 @@ from trajwp.nav.teacher import Teacher, teacher_forcing_probability
 from trajwp.nav.topo_map import TopologicalMap
 from trajwp.sim.agent import Action, Agent
 from trajwp.sim.pathfinder import PathFinder
-from trajwp.train.navigator_training import NavigatorTrainConfig
+from trajwp.train.navigator_train_config import NavigatorTrainConfig
 
 
 def _line(end: np.ndarray, start: np.ndarray | None = None, steps: int = 4) -> np.ndarray:

@@ -324,7 +324,7 @@ def _one_step(rank: int, world: int, port: int, out: str) -> None:
     """One training step of a tiny TEN on 8 fixed states, as rank ``rank`` of ``world`` processes."""
     from trajwp.train.distributed import distributed_model, init_distributed
     from trajwp.train.navigator_epoch import train_epoch
-    from trajwp.train.navigator_training import NavigatorTrainConfig
+    from trajwp.train.navigator_train_config import NavigatorTrainConfig
 
     if world > 1:
         os.environ.update(MASTER_ADDR="127.0.0.1", MASTER_PORT=str(port), WORLD_SIZE=str(world), RANK=str(rank))
@@ -388,7 +388,7 @@ def test_the_navigator_overfits_a_handful_of_episodes_to_success_rate_one(small_
     from trajwp.nav.episode_runner import make_simulator, run_episode
     from trajwp.sim.episodes import read_split, resolve_scene
     from trajwp.train.navigator_epoch import train_epoch
-    from trajwp.train.navigator_training import NavigatorTrainConfig
+    from trajwp.train.navigator_train_config import NavigatorTrainConfig
 
     torch.manual_seed(0)
     data, _ = small_dataset

@@ -174,7 +174,8 @@ def cmd_train_ten(args: argparse.Namespace) -> int:
     from trajwp.models.navigator_config import TENConfig
     from trajwp.models.shipped import resolve_checkpoint
     from trajwp.nav.navigator import NavigatorActingConfig
-    from trajwp.train.navigator_training import NavigatorTrainConfig, train_navigator
+    from trajwp.train.navigator_train_config import NavigatorTrainConfig
+    from trajwp.train.navigator_training import train_navigator
     from trajwp.train.run_files import environment_count
 
     for name, default, least in (("WORLD_SIZE", 1, 1), ("RANK", 0, 0)):

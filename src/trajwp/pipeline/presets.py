@@ -29,7 +29,7 @@ from trajwp.models.predictor_config import CWPConfig, EncoderConfig, TWPConfig
 from trajwp.models.view_encoder import ViewEncoderConfig
 from trajwp.nav.navigator import NavigatorActingConfig
 from trajwp.train.encoder_training import EncoderTrainConfig
-from trajwp.train.navigator_training import NavigatorTrainConfig
+from trajwp.train.navigator_train_config import NavigatorTrainConfig
 from trajwp.train.predictor_training import TrainConfig
 
 FIGURE5_SWEEP = (0, 1, 3, 5, 10)

@@ -4,7 +4,7 @@ Measured on 600 cached train episodes (README, "Where the navigator's gap is"): 
 94 % of its training decisions and 52 % of those of held-out episodes, and a navigator that reads no
 words and no views does as well on the held-out ones (51 %). It fits each episode by what its views
 look like and how its instruction is worded, and reads neither. Two remedies of the field, each a
-training setting (:class:`trajwp.train.navigator_training.NavigatorTrainConfig`):
+training setting (:class:`trajwp.train.navigator_train_config.NavigatorTrainConfig`):
 
 - ``paraphrases``: every epoch, each cached decision is read under one of its episode's instructions,
   its own or one of the generator's paraphrases (:mod:`trajwp.data.instruction_paraphrases`), drawn

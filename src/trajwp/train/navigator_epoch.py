@@ -24,7 +24,7 @@ from trajwp.train.distributed import DistributedContext
 
 
 class EpochSettings(Protocol):
-    """What an epoch reads of :class:`trajwp.train.navigator_training.NavigatorTrainConfig`."""
+    """What an epoch reads of :class:`trajwp.train.navigator_train_config.NavigatorTrainConfig`."""
 
     batch_size: int
     feature_dropout: float
