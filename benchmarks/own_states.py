@@ -97,6 +97,16 @@ def stop_rates(model: torch.nn.Module, items: list, thresholds: list[float | Non
     return rows
 
 
+def round_decisions(run: Path, round_index: int) -> list:
+    """The decisions a run's DAgger round ``round_index`` cached (``RUN/cache/dagger_<round>``), each
+    state with its ``index`` in its episode; exits naming the folder where it holds none."""
+    folder = run / "cache" / f"dagger_{round_index}"
+    decisions = indexed(load_cache([folder]))
+    if not decisions:
+        raise SystemExit(f"{folder}: no cached DAgger decisions")
+    return decisions
+
+
 def _share(flags: list[bool]) -> float:
     return sum(flags) / len(flags) if flags else float("nan")
 
@@ -121,10 +131,7 @@ def main() -> None:
     )
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
-    own_folder = args.run / "cache" / f"dagger_{args.round}"
-    own = indexed(load_cache([own_folder]))
-    if not own:
-        raise SystemExit(f"{own_folder}: no cached DAgger decisions")
+    own = round_decisions(args.run, args.round)
     episodes = {state["episode_id"] for state, _, _ in own}
     expert = [x for x in indexed(load_cache([args.run / "cache" / "expert"])) if x[0]["episode_id"] in episodes]
     model = load_bundle(args.navigator).ten

@@ -35,47 +35,50 @@ import numpy as np
 import torch
 from torch import nn
 
-from navigator_fit import forward_in_chunks, indexed
+from navigator_fit import forward_in_chunks
+from own_states import round_decisions
 from trajwp.models.ten import KIND_CURRENT, sentence_concept_match
 from trajwp.nav.nav_state import STOP_SLOT
 from trajwp.nav.navigator_checkpoint import load_bundle
-from trajwp.train.decision_cache import load_cache
 
 SUCCESS_RADIUS = 3.0  # metres (VLN-CE's)
 MATCHED_SENTENCES = 3
 THRESHOLDS = (0.1, 0.2, 0.3, 0.5, 0.7, 0.9)
+CHUNK = 64  # decisions per forward pass
 
 
 def state_rows(model: torch.nn.Module, items: list, env_width: int) -> list[dict]:
-    """Per cached decision (``env_width``: the node features' F_env columns, before the concepts): its episode, index, teacher label, own goal distance, TEN's p(STOP) and
-    largest-logit choice, the hand figures (12,) and TEN's STOP and current-node tokens (2 D,)."""
+    """Per cached decision: its episode, index, teacher label, own goal distance, TEN's p(STOP) and
+    largest-logit choice, the hand figures (12,) and TEN's STOP and current-node tokens (2 D,)
+    (``env_width``: the node features' F_env columns, before the concepts)."""
     captured: dict[str, torch.Tensor] = {}
     hook = model.topo_score.register_forward_hook(lambda _m, inputs, _o: captured.__setitem__("x", inputs[0]))
+    end = model.config.text.sentence_end_token
     rows = []
     try:
-        starts = range(0, len(items), 64)
-        for start, (batch, out) in zip(starts, forward_in_chunks(model, items), strict=True):
+        starts = range(0, len(items), CHUNK)
+        for start, (batch, out) in zip(starts, forward_in_chunks(model, items, CHUNK), strict=True):
             logits = out["logits"]
             probability = torch.softmax(logits, dim=1)[:, STOP_SLOT]
             ghosts = logits.clone()
             ghosts[:, STOP_SLOT] = -torch.inf
-            best = ghosts.argmax(dim=1)
+            best_ghost, ghost_count = ghosts.max(dim=1), torch.isfinite(ghosts).sum(dim=1)
+            margin = logits[:, STOP_SLOT] - best_ghost.values
+            margin = torch.where(torch.isfinite(margin), margin, 10.0)  # no ghost: STOP is the only choice
             current = (batch["node_kind"] == KIND_CURRENT).float().argmax(dim=1)
             match = sentence_concept_match(batch["node_features"], batch["texts"], MATCHED_SENTENCES, env_width)
-            rows_of = torch.arange(len(best))
-            here, there = match[rows_of, current], match[rows_of, best]
+            rows_of = torch.arange(len(logits))
+            here, there = match[rows_of, current], match[rows_of, best_ghost.indices]
             tokens = torch.cat([captured["x"][:, STOP_SLOT], captured["x"][rows_of, current]], dim=1)
-            end = model.config.text.sentence_end_token
-            for i, (state, _, ids) in enumerate(items[start : start + 64]):
+            for i, (state, _, ids) in enumerate(items[start : start + CHUNK]):
                 sentences = max(1, int((np.asarray(ids) == end).sum()))
-                margin = logits[i, STOP_SLOT] - ghosts[i].max()
                 hand = [
-                    float(margin) if torch.isfinite(margin) else 10.0,  # no ghost: STOP is the only choice
+                    float(margin[i]),
                     float(probability[i]),
                     state["index"] / 15.0,
                     sentences / 6.0,
                     state["index"] / sentences,
-                    float(torch.isfinite(ghosts[i]).sum()) / 10.0,
+                    float(ghost_count[i]) / 10.0,
                     *here[i].tolist(),
                     *there[i].tolist(),
                 ]
@@ -88,7 +91,7 @@ def state_rows(model: torch.nn.Module, items: list, env_width: int) -> list[dict
                         "largest_logit": float(int(logits[i].argmax()) == STOP_SLOT),
                         "ten": float(probability[i]),
                         "hand": np.asarray(hand, np.float32),
-                        "tokens": np.concatenate([tokens[i].numpy(), np.asarray(hand, np.float32)]),
+                        "tokens": tokens[i].numpy(),
                     }
                 )
     finally:
@@ -153,12 +156,9 @@ def main() -> None:
     parser.add_argument("--json", action="store_true")
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
-    folder = args.run / "cache" / f"dagger_{args.round}"
-    items = indexed(load_cache([folder]))
-    if not items:
-        raise SystemExit(f"{folder}: no cached DAgger decisions")
+    items = round_decisions(args.run, args.round)
     if any("goal_distance" not in state for state, _, _ in items):
-        raise SystemExit(f"{folder}: a cache recorded before the teacher kept the goal distances")
+        raise SystemExit(f"{args.run}: a DAgger cache recorded before the teacher kept the goal distances")
     bundle = load_bundle(args.navigator)
     if not bundle.agent_config.instruction_match:
         raise SystemExit(f"{args.navigator}: the hand figures read the view concepts (view_features)")
@@ -167,20 +167,22 @@ def main() -> None:
     held = set(np.random.default_rng(0).choice(episodes, int(len(episodes) * args.holdout), replace=False).tolist())
     train = [row for row in rows if row["episode"] not in held]
     test = [row for row in rows if row["episode"] in held]
-    label = "teacher_stop" if args.label == "teacher" else None
 
     def labels(part: list[dict]) -> np.ndarray:
-        return np.array([row[label] if label else row["distance"] <= SUCCESS_RADIUS for row in part])
+        if args.label == "teacher":
+            return np.array([row["teacher_stop"] for row in part])
+        return np.array([row["distance"] <= SUCCESS_RADIUS for row in part])
+
+    def fitted(figures) -> np.ndarray:  # figures(row) -> (F,): an MLP fitted on train, scored on test
+        return fit_classifier(
+            np.stack([figures(r) for r in train]), labels(train), np.stack([figures(r) for r in test])
+        )
 
     scores = {
         "largest logit": np.array([row["largest_logit"] for row in test]),
         "ten": np.array([row["ten"] for row in test]),
-        "hand": fit_classifier(
-            np.stack([r["hand"] for r in train]), labels(train), np.stack([r["hand"] for r in test])
-        ),
-        "tokens": fit_classifier(
-            np.stack([r["tokens"] for r in train]), labels(train), np.stack([r["tokens"] for r in test])
-        ),
+        "hand": fitted(lambda row: row["hand"]),
+        "tokens": fitted(lambda row: np.concatenate([row["tokens"], row["hand"]])),
     }
     result = {"states": len(rows), "held_out_episodes": len(held), "positives": float(labels(rows).mean())}
     for name, score in scores.items():

@@ -110,9 +110,9 @@ class TENConfig:
             (``train.progress_loss``; :mod:`trajwp.data.instruction_alignment`). Needs the word
             transformer and ``layers`` >= 2.
         masked_words: a head on the words after they have read the graph (``text_from_graph``) that
-            predicts each word's id (B, L, vocab_size logits as ``out["masked_words"]``): masked
-            language modelling conditioned on the map, the cross-modal pretraining task of DUET and
-            ETPNav, trained where ``train.masked_word_loss`` > 0 on the decisions' own instructions
+            predicts each word's id (B, L, vocab_size logits as ``out["masked_words"]``, in training
+            mode only): masked language modelling conditioned on the map, the cross-modal pretraining
+            task of DUET and ETPNav, trained where ``train.masked_word_loss`` > 0 on the decisions' own instructions
             with some words hidden (:func:`trajwp.train.augmentation.mask_words`). A landmark's colour
             or category can be told only from the views, so the words learn to read them. The agent's
             choice never reads it. Needs ``text_from_graph`` and the word transformer.

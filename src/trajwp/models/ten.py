@@ -144,8 +144,8 @@ def _score_head(hidden: int) -> nn.Module:
 
 class TEN(nn.Module):
     """The navigator: ``forward(batch)`` gives the fused logits (B, N) over STOP (slot 0) and the
-    ghosts (other slots -inf), and each branch's; with ``masked_words``, the words' id logits (B, L, V)
-    as ``masked_words``."""
+    ghosts (other slots -inf), and each branch's; with ``masked_words``, in training mode, the words'
+    id logits (B, L, V) as ``masked_words``."""
 
     def __init__(self, config: TENConfig | None = None) -> None:
         super().__init__()
@@ -322,7 +322,7 @@ class TEN(nn.Module):
         out = {"topo": topo.masked_fill(~candidates, float("-inf"))}
         if progress is not None:
             out["progress"] = progress
-        if cfg.masked_words:
+        if cfg.masked_words and self.training:  # training's alone: the agent's choice never reads it
             out["masked_words"] = self.word_prediction(words)  # the words after they read the graph
         if cfg.goal_distance_head:
             out["goal_distance"] = GOAL_DISTANCE_SCALE * self.goal_distance(x).squeeze(-1)

@@ -121,16 +121,15 @@ def vocabulary_text_config(
         TrajwpError: one of those with a vocabulary that has no ".".
     """
     text = replace(text, vocab_size=len(words))
-    if not (text.sentence_embedding or sentence_progress or masked_words):
+    readers = (
+        ("model.text.sentence_embedding", text.sentence_embedding),
+        ("model.sentence_progress", sentence_progress),
+        ("model.masked_words", masked_words),
+    )
+    setting = next((name for name, reads in readers if reads), None)
+    if setting is None:
         return text
     if SENTENCE_END not in words:
-        setting = (
-            "model.text.sentence_embedding"
-            if text.sentence_embedding
-            else "model.sentence_progress"
-            if sentence_progress
-            else "model.masked_words"
-        )
         raise TrajwpError(
             f"{setting} needs the sentence end {SENTENCE_END!r} in the vocabulary ({len(words)} words), which has none"
         )
