@@ -24,6 +24,7 @@ from trajwp.models.navigator_config import TENConfig, TextConfig
 from trajwp.models.predictor_config import CWPConfig, EncoderConfig
 from trajwp.models.ten import TEN
 from trajwp.models.twp import TWP
+from trajwp.models.weights import WEIGHTS_FILE
 from trajwp.nav.nav_state import collate_states
 from trajwp.nav.navigator import NavigatorActingConfig, thresholded_choice
 from trajwp.nav.policies import erring_teacher_choice, oracle_stop_choice
@@ -362,6 +363,14 @@ def test_a_cache_built_with_other_settings_is_refused_even_linked_and_one_withou
     assert main([*seeded, "--out", str(tmp_path / "seed1")]) == 2
     err = capsys.readouterr().err
     assert "this decision cache was built with seed = 0, and this run builds with 1" in err, err
+    # train.cache_seed: a seed sweep on the one cache (its own initialisation, shuffling and draws)
+    shared = tmp_path / "seed1_shared"
+    config.write_text(yaml.safe_dump(TINY_RUN | {"train": TINY_RUN["train"] | {"seed": 1, "cache_seed": 0}}))
+    (shared / "cache").mkdir(parents=True)
+    (shared / "cache" / "expert").symlink_to(expert)
+    assert main([*seeded, "--out", str(shared)]) == 0, capsys.readouterr().err
+    assert json.loads((expert / CACHE_RECORD).read_text())["seed"] == 0  # the cache as it was
+    assert (shared / WEIGHTS_FILE).read_bytes() != (root / "run" / WEIGHTS_FILE).read_bytes()
     # another TWP's weights: the first field that differs is named by its dotted key
     other = record | {"twp": record["twp"] | {"weights_sha256": "0" * 64}}
     with pytest.raises(TrajwpError, match=r"twp\.weights_sha256"):

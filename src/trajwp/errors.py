@@ -60,12 +60,12 @@ def _floats(value: object, where: str):
 MAX_SEED = 2**32 - 1  # numpy's SeedSequence and torch's manual_seed both take [0, 2**32)
 
 
-def require_seed(owner: str, seed: object) -> None:
-    """Config validation of a random seed: an integer in [0, :data:`MAX_SEED`]."""
+def require_seed(owner: str, seed: object, name: str = "seed") -> None:
+    """Config validation of a random seed (the field ``name``): an integer in [0, :data:`MAX_SEED`]."""
     require(
         isinstance(seed, int) and not isinstance(seed, bool) and 0 <= seed <= MAX_SEED,
         owner,
-        "seed",
+        name,
         seed,
         f"an integer in [0, {MAX_SEED}]",
     )

@@ -43,6 +43,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     twp.set_defaults(func=cmd_train)
     register_ten(commands)
     register_encoder(commands)
+    register_ensemble(commands)
 
 
 def _staged_progress(command: str):
@@ -278,4 +279,33 @@ def cmd_train_encoder(args: argparse.Namespace) -> int:
     row = train_view_encoder(args.data, args.out, model_cfg, train_cfg, args.resume, advance)
     bar.close()
     emit(row, args.json, [f"wrote {args.out}: " + ", ".join(f"{k} {v}" for k, v in row.items())])
+    return 0
+
+
+def register_ensemble(commands: argparse._SubParsersAction) -> None:
+    ensemble = commands.add_parser(
+        "ensemble",
+        help="join trained navigators into one that averages their choices",
+        description=(
+            "Writes OUT, a navigator run that --ckpt, 'benchmark nav --agent AGENT=OUT' and 'ship --navigator' "
+            "take like any other: at every decision each member scores STOP and the ghosts and the ensemble "
+            "takes the slot of the largest mean log-probability. The members (two or more 'trajwp train ten' "
+            "runs or their stages/NAME, the first being member 0) must share their TWP, CWP and view encoder "
+            "weights, acting settings and vocabulary: a seed sweep of one recipe, or variants on one cache."
+        ),
+    )
+    ensemble.add_argument(
+        "--navigator", action="append", required=True, metavar="RUN", help="a trained navigator (repeat)"
+    )
+    ensemble.add_argument("--out", required=True, help="the new ensemble's folder (missing or empty)")
+    add_output_arguments(ensemble)
+    ensemble.set_defaults(func=cmd_train_ensemble)
+
+
+def cmd_train_ensemble(args: argparse.Namespace) -> int:
+    from trajwp.nav.navigator_ensemble import write_navigator_ensemble
+
+    out = write_navigator_ensemble(args.navigator, args.out)
+    row = {"out": str(out), "members": len(args.navigator)}
+    emit(row, args.json, [f"wrote {out}: an ensemble of {len(args.navigator)} navigators"])
     return 0

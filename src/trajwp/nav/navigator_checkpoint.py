@@ -185,7 +185,9 @@ def save_navigator(
     return save_checkpoint(folder, "ten", ten, references | (extra or {}))
 
 
-def _resolve(reference: str, folder: Path) -> Path:
+def resolve_predictor(reference: str, folder: Path) -> Path:
+    """A predictor path of a navigator's config: as given where it is a checkpoint from here (or
+    absolute), else relative to the run ``folder``."""
     path = Path(reference)
     if path.is_absolute() or (path / CONFIG_FILE).is_file():
         return path
@@ -232,7 +234,7 @@ def load_bundle(
     if data["model"] != "ten":
         raise TrajwpError(f"--ckpt: {folder} is a {data['model']!r} checkpoint, not a navigator ('ten')")
     config_path = folder / CONFIG_FILE
-    twp_path = _resolve(str(twp or data.get("twp") or ""), folder)
+    twp_path = resolve_predictor(str(twp or data.get("twp") or ""), folder)
     twp_model = _predictor(twp_path, "twp", f"{config_path} field 'twp'")
     ten_cfg = config_from_json(TENConfig, data["config"])
     saved_agent = None
@@ -248,17 +250,23 @@ def load_bundle(
                 f"view_features {acting.view_features!r} gives {width} (the navigator was trained on other features)"
             )
     vocab = read_navigator_vocab(folder, ten_cfg)
+    from trajwp.nav.navigator_ensemble import with_members
+
     _, ten = load_checkpoint(folder)
-    ten.requires_grad_(False)
+    ten = with_members(folder, data, ten.requires_grad_(False))
     cwp_reference = cwp or data.get("cwp")
     cwp_model = (
-        _predictor(_resolve(str(cwp_reference), folder), "cwp", f"{config_path} field 'cwp'") if cwp_reference else None
+        _predictor(resolve_predictor(str(cwp_reference), folder), "cwp", f"{config_path} field 'cwp'")
+        if cwp_reference
+        else None
     )
     view_reference = view_encoder or data.get("view_encoder")
     if acting.view_features == "encoder" and not view_reference:
         raise TrajwpError(f"{config_path}: view_features 'encoder' but no field 'view_encoder' (its checkpoint)")
     view_model = (
-        _predictor(_resolve(str(view_reference), folder), "view_encoder", f"{config_path} field 'view_encoder'")
+        _predictor(
+            resolve_predictor(str(view_reference), folder), "view_encoder", f"{config_path} field 'view_encoder'"
+        )
         if view_reference and acting.view_features == "encoder"
         else None
     )
@@ -290,11 +298,15 @@ def read_navigator_vocab(folder: Path, config: TENConfig) -> InstructionVocab:
 
 
 def navigator_identity(folder: str | Path) -> dict[str, Any]:
-    """What an evaluation records of a navigator run: its checkpoint's and its predictors' hashes."""
+    """What an evaluation records of a navigator run: its checkpoint's, its ensemble members' (if any) and
+    its predictors' hashes."""
+    from trajwp.nav.navigator_ensemble import member_identities
+
     folder = Path(folder)
     data = read_checkpoint_config(folder)
     predictors = {
-        name: checkpoint_identity(_resolve(str(data[name]), folder)) if data.get(name) else None
+        name: checkpoint_identity(resolve_predictor(str(data[name]), folder)) if data.get(name) else None
         for name in ("twp", "cwp", "view_encoder")
     }
-    return checkpoint_identity(folder) | predictors
+    members = member_identities(folder, data)
+    return checkpoint_identity(folder) | predictors | ({"members": members} if members else {})

@@ -20,6 +20,7 @@ from trajwp.models.checkpoint import CONFIG_FILE
 from trajwp.models.shipped import AGENT_MODELS, MODELS, PROVENANCE_FILE, SHIPPED_DIR
 from trajwp.models.weights import WEIGHTS_FILE
 from trajwp.nav.navigator_checkpoint import VOCAB_FILE
+from trajwp.nav.navigator_ensemble import member_folders, weights_digests
 
 SHIPPED_TABLES = ("predictor", "nav")
 
@@ -45,6 +46,7 @@ def _shipped_config(source: Path) -> dict[str, Any]:
         if data.get(key):
             data[key] = f"../{Path(data[key]).name}"
     data.pop("shards", None)  # where it was trained: only a path on the training machine
+    data.pop("ensemble_sources", None)  # where an ensemble's members were copied from: the same
     return data
 
 
@@ -107,12 +109,17 @@ def _staged(target: Path) -> Iterator[Path]:
 
 
 def _ship_model(source: Path, target: Path, half: bool = False) -> str:
-    """Copy a checkpoint's weights and its shipped config into ``target``; the sha256 of its float32
-    weights."""
+    """Copy a checkpoint's weights (a navigator ensemble's members' too) and its shipped config into
+    ``target``; the sha256 of its float32 weights."""
     from trajwp.run_folder import file_digest
 
     _copy_weights(source, target, half)
-    write_bytes_atomic(target / CONFIG_FILE, json.dumps(_shipped_config(source), indent=1).encode())
+    config = _shipped_config(source)
+    for member in member_folders(source, config):
+        copied = target / member.relative_to(source)
+        _copy_weights(member, copied, half)
+        shutil.copy2(member / CONFIG_FILE, copied / CONFIG_FILE)
+    write_bytes_atomic(target / CONFIG_FILE, json.dumps(config, indent=1).encode())
     if (source / VOCAB_FILE).is_file():  # a navigator's own vocabulary
         shutil.copy2(source / VOCAB_FILE, target / VOCAB_FILE)
     return file_digest(source / WEIGHTS_FILE)
@@ -319,8 +326,6 @@ def _check_benchmark(tables: Path, navigators: dict[str, Path]) -> dict[str, Any
             without its navigator among those given, or one run with other weights (a table that would ship
             beside navigators it does not describe).
     """
-    from trajwp.run_folder import file_digest
-
     try:
         record = json.loads((tables / NAV_BENCHMARK_FILE).read_text())
     except (OSError, ValueError) as exc:
@@ -340,10 +345,10 @@ def _check_benchmark(tables: Path, navigators: dict[str, Path]) -> dict[str, Any
                 f"--nav-tables {tables}: its {agent!r} rows were run with {folder}, and no --navigator {own}=RUN "
                 "is shipped with them"
             )
-        if file_digest(Path(folder) / WEIGHTS_FILE) != file_digest(navigators[own] / WEIGHTS_FILE):
+        if weights_digests(folder) != weights_digests(navigators[own]):
             raise TrajwpError(
                 f"--nav-tables {tables}: its {agent!r} rows were run with {folder}, whose weights are not those of "
-                f"--navigator {own}={navigators[own]}"
+                f"--navigator {own}={navigators[own]} (an ensemble's members' included)"
             )
     return record
 

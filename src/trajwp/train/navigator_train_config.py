@@ -66,6 +66,10 @@ class NavigatorTrainConfig:
         resolution: the panorama's side in pixels.
         workers: processes building the caches (and validating).
         seed: initialisation, shuffling, the cached episodes' draws.
+        cache_seed: the draws of the teacher's cached episodes (the expert stage's cache) where they
+            are to differ from ``seed``'s (None: ``seed``). Runs of several seeds on one linked
+            teacher cache (a seed sweep for an ensemble: ``trajwp train ensemble``) set it to the
+            cache's seed, and differ in their initialisation, shuffling, paraphrases and dropout only.
         threads: torch CPU threads of the training (each cached and validation episode runs on one,
             wherever it runs: :func:`trajwp.nav.episode_runner.episode_threads`).
         device: "cpu" or "cuda".
@@ -106,6 +110,7 @@ class NavigatorTrainConfig:
     resolution: int = 128
     workers: int = 2
     seed: int = 0
+    cache_seed: int | None = None
     threads: int = 2
     device: str = "cpu"
 
@@ -113,6 +118,8 @@ class NavigatorTrainConfig:
         require_finite_fields(self)
         owner = type(self).__name__
         require_seed(owner, self.seed)
+        if self.cache_seed is not None:
+            require_seed(owner, self.cache_seed, "cache_seed")
         require(0 <= self.teacher_base < 1, owner, "teacher_base", self.teacher_base, "in [0, 1)")
         require(self.teacher_radius > 0, owner, "teacher_radius", self.teacher_radius, "> 0 metres")
         require(self.weight_decay >= 0, owner, "weight_decay", self.weight_decay, ">= 0")
@@ -150,6 +157,7 @@ NEWER_TRAIN_FIELDS = {
     "teacher_base": 0.75,
     "masked_word_loss": 0.0,
     "masked_word_rate": 0.15,
+    "cache_seed": None,
 }
 RUNTIME_SETTINGS = ("train.workers", "train.threads", "train.device")  # where the run works, not what it trains
 # what only the DAgger rounds read: free to change on a resume before the first round has begun

@@ -355,7 +355,10 @@ def _train_navigator(
     expert = out / "cache" / "expert"
     caching = CacheSettings(cfg.workers, cfg.teacher_radius, cfg.resolution)
     reuse = tuple(Path(p) for p in cache_from)
-    decisions = build_cache(bundle_args, data, "train", ids, expert, caching, "expert", 1.0, cfg.seed, None, ctx, reuse)
+    cache_seed = cfg.seed if cfg.cache_seed is None else cfg.cache_seed
+    decisions = build_cache(
+        bundle_args, data, "train", ids, expert, caching, "expert", 1.0, cache_seed, None, ctx, reuse
+    )
     folders = [expert]
     loaded: dict[Path, list[tuple[dict[str, Any], str, np.ndarray]]] = {}
 
