@@ -22,7 +22,7 @@ from trajwp.models.shipped import SHIPPED_DIR
 from trajwp.models.ten_ensemble import TENEnsemble
 from trajwp.models.weights import WEIGHTS_FILE
 from trajwp.nav.navigator_checkpoint import VOCAB_FILE, load_bundle, navigator_identity
-from trajwp.nav.navigator_ensemble import write_navigator_ensemble
+from trajwp.nav.navigator_ensemble_writer import write_navigator_ensemble
 
 SHIPPED_NAVIGATOR = SHIPPED_DIR / "ten"
 

@@ -303,7 +303,7 @@ def register_ensemble(commands: argparse._SubParsersAction) -> None:
 
 
 def cmd_train_ensemble(args: argparse.Namespace) -> int:
-    from trajwp.nav.navigator_ensemble import write_navigator_ensemble
+    from trajwp.nav.navigator_ensemble_writer import write_navigator_ensemble
 
     out = write_navigator_ensemble(args.navigator, args.out)
     row = {"out": str(out), "members": len(args.navigator)}

@@ -30,6 +30,7 @@ from trajwp.models.checkpoint import (
 from trajwp.models.factory import build_model
 from trajwp.models.navigator_config import TENConfig, TextConfig
 from trajwp.nav.navigator import Navigator, NavigatorActingConfig, SlotPolicy, navigator_policy
+from trajwp.nav.navigator_ensemble import member_identities, with_members
 from trajwp.sim.episodes import InstructionVocab
 
 VOCAB_FILE = "vocab.json"
@@ -250,8 +251,6 @@ def load_bundle(
                 f"view_features {acting.view_features!r} gives {width} (the navigator was trained on other features)"
             )
     vocab = read_navigator_vocab(folder, ten_cfg)
-    from trajwp.nav.navigator_ensemble import with_members
-
     _, ten = load_checkpoint(folder)
     ten = with_members(folder, data, ten.requires_grad_(False))
     cwp_reference = cwp or data.get("cwp")
@@ -300,8 +299,6 @@ def read_navigator_vocab(folder: Path, config: TENConfig) -> InstructionVocab:
 def navigator_identity(folder: str | Path) -> dict[str, Any]:
     """What an evaluation records of a navigator run: its checkpoint's, its ensemble members' (if any) and
     its predictors' hashes."""
-    from trajwp.nav.navigator_ensemble import member_identities
-
     folder = Path(folder)
     data = read_checkpoint_config(folder)
     predictors = {

@@ -12,103 +12,18 @@ encoder (the weights' sha256), with the same acting settings and vocabulary: the
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 from typing import Any
 
 from torch import nn
 
-from trajwp.atomic import write_bytes_atomic
 from trajwp.errors import TrajwpError
 from trajwp.models.checkpoint import CONFIG_FILE, checkpoint_identity, load_checkpoint, read_checkpoint_config
-from trajwp.models.ten_ensemble import TENEnsemble, shared_field_mismatch
+from trajwp.models.ten_ensemble import TENEnsemble
 from trajwp.models.weights import WEIGHTS_FILE
-from trajwp.nav.navigator_checkpoint import VOCAB_FILE, read_navigator_vocab, resolve_predictor
 
 ENSEMBLE_FIELD = "ensemble"
 MEMBERS_FOLDER = "members"
-PREDICTOR_FIELDS = ("twp", "cwp", "view_encoder")
-
-
-def _trained_navigator(folder: Path, what: str) -> dict[str, Any]:
-    """A ``trajwp train ten`` navigator folder's config (an ensemble's is refused: members are single)."""
-    if not (folder / CONFIG_FILE).is_file():
-        raise TrajwpError(f"{what} {folder}: not a navigator run (no {CONFIG_FILE}); train one with 'trajwp train ten'")
-    data = read_checkpoint_config(folder)
-    if data["model"] != "ten" or "agent" not in data:
-        raise TrajwpError(f"{what} {folder}: a {data['model']!r} checkpoint, not a trained navigator ('ten')")
-    if data.get(ENSEMBLE_FIELD):
-        raise TrajwpError(f"{what} {folder}: already an ensemble; give its members' run folders instead")
-    return data
-
-
-def _predictor_digests(folder: Path, data: dict[str, Any]) -> dict[str, str | None]:
-    from trajwp.run_folder import file_digest
-
-    return {
-        key: file_digest(resolve_predictor(str(data[key]), folder) / WEIGHTS_FILE) if data.get(key) else None
-        for key in PREDICTOR_FIELDS
-    }
-
-
-def _first_agent_difference(first: dict[str, Any], other: dict[str, Any]) -> str | None:
-    for key in sorted(set(first) | set(other)):
-        if first.get(key) != other.get(key):
-            return f"agent.{key}: {first.get(key)!r} vs {other.get(key)!r}"
-    return None
-
-
-def write_navigator_ensemble(members: list[str | Path], out: str | Path) -> Path:
-    """Write the ensemble of the trained navigators ``members`` (run folders or their ``stages/NAME``;
-    the first is member 0) into the new folder ``out``; member 0's ``config.json`` is written last, so
-    a folder without it is an unfinished write, never a navigator.
-
-    Raises:
-        TrajwpError: fewer than two members, ``out`` already holding something, a member that is not a
-            trained navigator or is an ensemble, or two that differ in their predictors' weights, acting
-            settings, vocabulary or state layout (the member and the field named). Nothing is written then.
-    """
-    folders = [Path(member) for member in members]
-    if len(folders) < 2:
-        raise TrajwpError(f"--navigator: an ensemble needs at least two navigators, got {len(folders)}")
-    out = Path(out)
-    if out.exists() and (not out.is_dir() or any(out.iterdir())):
-        raise TrajwpError(f"--out {out}: exists and is not an empty folder (nothing was written)")
-    configs = [_trained_navigator(folder, f"--navigator {i}:") for i, folder in enumerate(folders)]
-    digests = [_predictor_digests(folder, data) for folder, data in zip(folders, configs, strict=True)]
-    models = [load_checkpoint(folder, expect=("ten",))[1] for folder in folders]
-    vocabs = [read_navigator_vocab(folder, model.config) for folder, model in zip(folders, models, strict=True)]
-    for i in range(1, len(folders)):
-        what = f"--navigator {i}: {folders[i]} does not choose on member 0's ({folders[0]}) states"
-        for key in PREDICTOR_FIELDS:
-            if digests[i][key] != digests[0][key]:
-                raise TrajwpError(f"{what}: its {key} weights differ (sha256 {digests[i][key]} vs {digests[0][key]})")
-        difference = _first_agent_difference(configs[0]["agent"], configs[i]["agent"])
-        if difference:
-            raise TrajwpError(f"{what}: {difference}")
-        if vocabs[i].word_list != vocabs[0].word_list:
-            raise TrajwpError(f"{what}: its {VOCAB_FILE} is another vocabulary")
-        mismatch = shared_field_mismatch(models[0].config, models[i].config)
-        if mismatch:
-            raise TrajwpError(f"{what}: config.{mismatch}")
-    out.mkdir(parents=True, exist_ok=True)
-    references = []
-    for i, (folder, data) in enumerate(zip(folders[1:], configs[1:], strict=True), start=1):
-        member = out / MEMBERS_FOLDER / str(i)
-        write_bytes_atomic(member / WEIGHTS_FILE, (folder / WEIGHTS_FILE).read_bytes())  # a copy: never a link
-        own = {key: value for key, value in data.items() if key not in PREDICTOR_FIELDS}
-        write_bytes_atomic(member / CONFIG_FILE, json.dumps(own, indent=1).encode())
-        references.append(f"{MEMBERS_FOLDER}/{i}")
-    for name in (WEIGHTS_FILE, VOCAB_FILE):
-        write_bytes_atomic(out / name, (folders[0] / name).read_bytes())
-    head = dict(configs[0])
-    for key in PREDICTOR_FIELDS:
-        if head.get(key):
-            head[key] = str(resolve_predictor(str(head[key]), folders[0]).resolve())
-    head[ENSEMBLE_FIELD] = references
-    head["ensemble_sources"] = [str(folder.resolve()) for folder in folders]
-    write_bytes_atomic(out / CONFIG_FILE, json.dumps(head, indent=1).encode())
-    return out
 
 
 def member_folders(folder: Path, data: dict[str, Any]) -> list[Path]:
@@ -172,5 +87,4 @@ __all__ = [
     "member_identities",
     "weights_digests",
     "with_members",
-    "write_navigator_ensemble",
 ]
