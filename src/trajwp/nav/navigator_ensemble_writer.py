@@ -4,16 +4,20 @@ one run folder of the layout :mod:`trajwp.nav.navigator_ensemble` reads."""
 from __future__ import annotations
 
 import json
+from dataclasses import asdict
 from pathlib import Path
 from typing import Any
 
 from trajwp.atomic import write_bytes_atomic
+from trajwp.config_fields import config_from_json
 from trajwp.errors import TrajwpError
 from trajwp.models.checkpoint import CONFIG_FILE, load_checkpoint, read_checkpoint_config
 from trajwp.models.ten_ensemble import shared_field_mismatch
 from trajwp.models.weights import WEIGHTS_FILE
-from trajwp.nav.navigator_checkpoint import VOCAB_FILE, read_navigator_vocab, resolve_predictor
+from trajwp.nav.navigator import NavigatorActingConfig
+from trajwp.nav.navigator_checkpoint import VOCAB_FILE, navigator_identity, read_navigator_vocab, resolve_predictor
 from trajwp.nav.navigator_ensemble import ENSEMBLE_FIELD, MEMBERS_FOLDER
+from trajwp.run_folder import differences
 
 PREDICTOR_FIELDS = ("twp", "cwp", "view_encoder")
 
@@ -30,20 +34,12 @@ def _trained_navigator(folder: Path, what: str) -> dict[str, Any]:
     return data
 
 
-def _predictor_digests(folder: Path, data: dict[str, Any]) -> dict[str, str | None]:
-    from trajwp.run_folder import file_digest
-
-    return {
-        key: file_digest(resolve_predictor(str(data[key]), folder) / WEIGHTS_FILE) if data.get(key) else None
-        for key in PREDICTOR_FIELDS
-    }
-
-
-def _first_agent_difference(first: dict[str, Any], other: dict[str, Any]) -> str | None:
-    for key in sorted(set(first) | set(other)):
-        if first.get(key) != other.get(key):
-            return f"agent.{key}: {first.get(key)!r} vs {other.get(key)!r}"
-    return None
+def _acting_difference(first: dict[str, Any], other: dict[str, Any]) -> str | None:
+    """The first acting setting two members' ``agent`` records differ in, read as
+    :class:`NavigatorActingConfig` (so a field one record lacks takes its default): "agent.NAME: a vs b"."""
+    parsed = [asdict(config_from_json(NavigatorActingConfig, agent, "agent")) for agent in (first, other)]
+    difference = next(differences(*parsed, "agent."), None)
+    return None if difference is None else f"{difference[0]}: {difference[1]!r} vs {difference[2]!r}"
 
 
 def write_navigator_ensemble(members: list[str | Path], out: str | Path) -> Path:
@@ -63,15 +59,18 @@ def write_navigator_ensemble(members: list[str | Path], out: str | Path) -> Path
     if out.exists() and (not out.is_dir() or any(out.iterdir())):
         raise TrajwpError(f"--out {out}: exists and is not an empty folder (nothing was written)")
     configs = [_trained_navigator(folder, f"--navigator {i}:") for i, folder in enumerate(folders)]
-    digests = [_predictor_digests(folder, data) for folder, data in zip(folders, configs, strict=True)]
+    identities = [navigator_identity(folder) for folder in folders]
     models = [load_checkpoint(folder, expect=("ten",))[1] for folder in folders]
     vocabs = [read_navigator_vocab(folder, model.config) for folder, model in zip(folders, models, strict=True)]
     for i in range(1, len(folders)):
         what = f"--navigator {i}: {folders[i]} does not choose on member 0's ({folders[0]}) states"
         for key in PREDICTOR_FIELDS:
-            if digests[i][key] != digests[0][key]:
-                raise TrajwpError(f"{what}: its {key} weights differ (sha256 {digests[i][key]} vs {digests[0][key]})")
-        difference = _first_agent_difference(configs[0]["agent"], configs[i]["agent"])
+            theirs, ours = (
+                identity[key] and identity[key]["weights_sha256"] for identity in (identities[i], identities[0])
+            )
+            if theirs != ours:
+                raise TrajwpError(f"{what}: its {key} weights differ (sha256 {theirs} vs {ours})")
+        difference = _acting_difference(configs[0]["agent"], configs[i]["agent"])
         if difference:
             raise TrajwpError(f"{what}: {difference}")
         if vocabs[i].word_list != vocabs[0].word_list:
