@@ -30,7 +30,7 @@ from trajwp.models.ten import (
 )
 from trajwp.models.trajectory_encoding import TrajectoryEncoder
 from trajwp.models.twp import TWP
-from trajwp.nav.navigator import Navigator, navigator_policy
+from trajwp.nav.navigator import Navigator, TENSlotPolicy
 from trajwp.nav.navigator_checkpoint import vocabulary_text_config
 
 
@@ -425,5 +425,5 @@ def test_the_navigator_overfits_a_handful_of_episodes_to_success_rate_one(small_
             break
     ten.eval()
     for episode in episodes:
-        student = ShortestPathProposals(twp, navigator_policy(ten), vocab=split.vocab, map_grid=5)
+        student = ShortestPathProposals(twp, TENSlotPolicy(ten), vocab=split.vocab, map_grid=5)
         assert run_episode(sim, student, episode, None)["sr"] == 1.0

@@ -6,6 +6,7 @@ import argparse
 
 from trajwp.cli import predictor_cmd
 from trajwp.cli.common import add_output_arguments, emit, int_at_least, progress, resolution_value, seed_value
+from trajwp.nav.actions import STOP_RULES
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -85,6 +86,14 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "best ghost (default its run's: the largest logit)",
     )
     nav.add_argument(
+        "--stop-rule",
+        choices=STOP_RULES,
+        default=None,
+        help="where the navigator stops once it chooses STOP or reaches its cap: here, or best_visited: at "
+        "the visited node where its probability of STOP was largest, walking back to it (DUET's and "
+        "ETPNav's rule; default its run's)",
+    )
+    nav.add_argument(
         "--max-decisions", type=int_at_least(1), default=None, help="the navigator's decision cap (default its run's)"
     )
     nav.add_argument("--episodes", type=int_at_least(1), default=None, help="only the first N episodes")
@@ -154,6 +163,7 @@ def cmd_nav(args: argparse.Namespace) -> int:
         teacher_errors=args.teacher_errors,
         stop_threshold=args.stop_threshold,
         teacher_path_weight=args.teacher_path_weight,
+        stop_rule=args.stop_rule,
     )
     bar = progress(desc=f"{args.agent} on {args.split}", unit="episode")
 

@@ -31,6 +31,7 @@ from trajwp.atomic import write_bytes_atomic
 from trajwp.data.subsets import evenly_spaced
 from trajwp.errors import require, require_finite_fields, require_seed
 from trajwp.eval.collision_sites import collision_sites
+from trajwp.nav.actions import STOP_RULES
 from trajwp.nav.episode_runner import (
     BACKENDS,
     UnrunnableEpisode,
@@ -80,6 +81,8 @@ class EvalConfig:
         teacher_path_weight: with ``teacher``, metres of goal distance per metre a ghost lies off the
             episode's reference path in the teacher's choice (:class:`trajwp.nav.teacher.Teacher`): a
             teacher that keeps to the described route; 0: ETPNav's.
+        stop_rule: override the navigator's stop rule (None: its run's; see
+            :class:`trajwp.nav.navigator.NavigatorActingConfig`).
     """
 
     agent: str = "oracle"
@@ -98,6 +101,7 @@ class EvalConfig:
     teacher_errors: float = 0.0
     stop_threshold: float | None = None
     teacher_path_weight: float = 0.0
+    stop_rule: str | None = None
 
     def __post_init__(self) -> None:
         require_finite_fields(self)
@@ -139,7 +143,15 @@ class EvalConfig:
             self.stop_threshold,
             "None with teacher or oracle_stop (they do not stop on TEN's STOP)",
         )
-        for name in ("teacher", "max_decisions", "oracle_stop", "guidance_step", "guidance_substeps", "stop_threshold"):
+        require(
+            self.stop_rule is None or self.stop_rule in STOP_RULES,
+            "EvalConfig",
+            "stop_rule",
+            self.stop_rule,
+            f"one of {STOP_RULES} or None",
+        )
+        overrides = ("guidance_step", "guidance_substeps", "stop_threshold", "stop_rule")
+        for name in ("teacher", "max_decisions", "oracle_stop", *overrides):
             value = getattr(self, name)
             navigator = self.agent in NAVIGATOR_POLICIES
             require(value in (False, None) or navigator, "EvalConfig", name, value, "used with a navigator agent only")
@@ -174,6 +186,7 @@ def _run_in_worker(
         teacher_errors=cfg.teacher_errors,
         stop_threshold=cfg.stop_threshold,
         teacher_path_weight=cfg.teacher_path_weight,
+        stop_rule=cfg.stop_rule,
         **agent_kwargs,
     )
     if cfg.agent not in NAVIGATOR_POLICIES:
@@ -318,6 +331,7 @@ def evaluate(
         cfg.guidance_step,
         cfg.guidance_substeps,
         stop_threshold=cfg.stop_threshold,
+        stop_rule=cfg.stop_rule,
     )
     unknown = unknown_word_share(policy, chosen)
     scenes = Path(scenes_dir) if scenes_dir else data
@@ -372,6 +386,7 @@ def run_identity(cfg: EvalConfig, split_file: Path) -> dict[str, Any]:
         ("teacher_errors", 0.0),
         ("stop_threshold", None),
         ("teacher_path_weight", 0.0),
+        ("stop_rule", None),
     )
     for name, default in older:  # (settings older runs did not have)
         if settings[name] == default:

@@ -19,6 +19,10 @@ import numpy as np
 from trajwp.sim.agent import Action
 from trajwp.sim.protocol import Simulator
 
+# Where a navigator stops once it chooses STOP or reaches its decision cap: where it stands, or at the
+# visited node of its largest STOP probability (:class:`trajwp.nav.navigator.NavigatorActingConfig`).
+STOP_RULES = ("here", "best_visited")
+
 
 @dataclass(frozen=True)
 class DiscreteAction:

@@ -43,7 +43,7 @@ from trajwp.geometry.polar import egocentric_to_world, polar_bin_of
 from trajwp.geometry.polyline import straight_line_path
 from trajwp.geometry.tsdf import TSDFConfig, build_tsdf
 from trajwp.models.twp import TWP, view_of_direction
-from trajwp.nav.actions import STOP, NavAction
+from trajwp.nav.actions import STOP, STOP_RULES, NavAction
 from trajwp.nav.controllers import DriveTo, FollowPoints, PlanExecutor
 from trajwp.nav.metric_map import MetricMap
 from trajwp.nav.nav_state import STOP_SLOT, build_state, collate_states
@@ -89,6 +89,11 @@ class NavigatorActingConfig:
             the state's candidates) is at least this, else the best ghost (None: the largest logit, STOP
             included). Above the largest logit's implicit threshold it trades stops at the goal for fewer
             early ones; below it, the other way.
+        stop_rule: where the navigator stops once TEN chooses STOP or the decision cap is reached: "here",
+            or "best_visited" (DUET's and ETPNav's rule): it walks along the executed edges to the visited
+            node where TEN's probability of STOP was largest (:class:`TENSlotPolicy`), the node it
+            stands on included (scored at the cap too, one decision past it), and stops there. A policy
+            that scores no STOP (the teacher, ``--oracle-stop``) stops where it is under either rule.
     """
 
     candidates: str = "twp"
@@ -106,10 +111,12 @@ class NavigatorActingConfig:
     instruction_match: bool = False
     near_radius: float | None = None
     stop_threshold: float | None = None
+    stop_rule: str = "here"
 
     def __post_init__(self) -> None:
         require_finite_fields(self)
         owner = type(self).__name__
+        require(self.stop_rule in STOP_RULES, owner, "stop_rule", self.stop_rule, f"one of {STOP_RULES}")
         require(
             self.candidates in CANDIDATE_SOURCES, owner, "candidates", self.candidates, f"one of {CANDIDATE_SOURCES}"
         )
@@ -211,14 +218,22 @@ def thresholded_choice(logits: torch.Tensor, stop_threshold: float | None) -> in
     return int(ghosts.argmax()) if torch.isfinite(ghosts).any() else STOP_SLOT
 
 
-def navigator_policy(ten, stop_threshold: float | None = None) -> SlotPolicy:
+class TENSlotPolicy:
     """The slot policy that picks the slot of TEN's largest fused logit, or with ``stop_threshold``, STOP
-    by its probability (:func:`thresholded_choice`)."""
+    by its probability (:func:`thresholded_choice`).
 
-    def choose(state: dict[str, Any], instruction: str, tokens: np.ndarray) -> int:
-        return thresholded_choice(navigator_logits(ten, state, instruction, tokens), stop_threshold)
+    ``stop_probability`` is the softmax probability of STOP at the last state it chose in: DUET's and
+    ETPNav's node stop score, which the ``best_visited`` stop rule compares across the visited nodes.
+    """
 
-    return choose
+    def __init__(self, ten, stop_threshold: float | None = None) -> None:
+        self.ten, self.stop_threshold = ten, stop_threshold
+        self.stop_probability: float | None = None
+
+    def __call__(self, state: dict[str, Any], instruction: str, tokens: np.ndarray) -> int:
+        logits = navigator_logits(self.ten, state, instruction, tokens)
+        self.stop_probability = float(torch.softmax(logits, dim=0)[STOP_SLOT])
+        return thresholded_choice(logits, self.stop_threshold)
 
 
 class Navigator:
@@ -227,7 +242,7 @@ class Navigator:
 
     Args:
         twp: the predictor whose panorama encoder gives the navigator's features.
-        policy: the slot policy, which picks a slot of a state; see :func:`navigator_policy`.
+        policy: the slot policy, which picks a slot of a state; see :class:`TENSlotPolicy`.
         config: acting settings.
         vocab: the navigator's own vocabulary: each instruction's text is tokenised with it (an episode
             file's ``instruction_tokens`` index that file's vocabulary, not the navigator's).
@@ -302,6 +317,8 @@ class Navigator:
         self._start_height = float(state.position[1])
         self._maps: dict[int, MetricMap] = {}
         self.decisions = 0
+        self.stop_scores: dict[int, float] = {}  # visited node id -> TEN's probability of STOP there
+        self._stopping = False  # walking to the visited node it stops at (stop_rule "best_visited")
         self._plan = PlanExecutor()
         self._last_path: np.ndarray | None = None
         self._position = state.position.copy()
@@ -401,8 +418,11 @@ class Navigator:
 
     def _decide(self, observation: dict[str, Any], xz: np.ndarray, heading: float) -> bool:
         """One decision: True for STOP, else the chosen ghost's moves are queued on the plan."""
+        if self._stopping:
+            return True
         self.decisions += 1
-        if self.decisions > self.config.max_decisions:
+        capped = self.decisions > self.config.max_decisions
+        if capped and not self._stops_at_best():
             return True
         f_env, spatial, depth, rgb = self._encode(observation)
         views = self.view_node_features(observation, f_env, depth, rgb)
@@ -420,7 +440,11 @@ class Navigator:
             state["target"] = self.teacher.choose_from(state, self.teacher.choice_costs(state, self.topo, distances))
             state["goal_distance"] = distances.astype(np.float32)
         slot = int(self.policy(state, self.instruction, self.tokens))
-        if self.record:
+        if isinstance(self.policy, TENSlotPolicy):
+            self.stop_scores[self.topo.current] = self.policy.stop_probability
+        if capped:  # the decision past the cap only scores the node it stands on: it stops
+            slot = STOP_SLOT
+        elif self.record:
             self.records.append(state)
         self.decision_log.append(
             {
@@ -431,7 +455,7 @@ class Navigator:
             }
         )
         if slot == STOP_SLOT:
-            return True
+            return self._stop()
         ghost_id = int(state["slot_ids"][slot])
         route, front = self.topo.route_to_ghost(ghost_id)
         back = [self.topo.edge_path(a, b) for a, b in itertools.pairwise(route)]
@@ -446,4 +470,26 @@ class Navigator:
             self._plan.extend([DriveTo(trajectory[-1])])
         else:
             self._plan.extend([FollowPoints(np.vstack([back_points, trajectory]))])
+        return False
+
+    def _stops_at_best(self) -> bool:
+        """Whether the ``best_visited`` rule applies: it is the rule, and the policy scores STOP."""
+        return self.config.stop_rule == "best_visited" and isinstance(self.policy, TENSlotPolicy)
+
+    def _stop(self) -> bool:
+        """STOP is chosen: True to stop where the agent stands. Under the ``best_visited`` rule, where
+        another visited node has a larger STOP score than this one, the walk there along the executed
+        edges is queued instead (the decision's ``trajectory``, all of it ``walk_back``) and the agent
+        stops on arrival."""
+        here = self.topo.current
+        if not self._stops_at_best() or here not in self.stop_scores:
+            return True
+        best = max(self.stop_scores, key=self.stop_scores.__getitem__)
+        if self.stop_scores[best] <= self.stop_scores[here]:
+            return True
+        route = self.topo.route_between_visited(here, best)
+        walk = np.vstack([self.topo.edge_path(a, b) for a, b in itertools.pairwise(route)])
+        self.decision_log[-1] |= {"trajectory": walk.round(3).tolist(), "walk_back": len(walk)}
+        self._plan.extend([FollowPoints(walk)])
+        self._stopping = True
         return False

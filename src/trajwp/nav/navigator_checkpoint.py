@@ -29,7 +29,7 @@ from trajwp.models.checkpoint import (
 )
 from trajwp.models.factory import build_model
 from trajwp.models.navigator_config import TENConfig, TextConfig
-from trajwp.nav.navigator import Navigator, NavigatorActingConfig, SlotPolicy, navigator_policy
+from trajwp.nav.navigator import Navigator, NavigatorActingConfig, SlotPolicy, TENSlotPolicy
 from trajwp.nav.navigator_ensemble import member_identities, with_members
 from trajwp.sim.episodes import InstructionVocab
 
@@ -51,7 +51,7 @@ class NavigatorBundle:
 
     def policy(self) -> SlotPolicy:
         """The slot policy of the run's TEN, with its acting config's STOP threshold."""
-        return navigator_policy(self.ten, self.agent_config.stop_threshold)
+        return TENSlotPolicy(self.ten, self.agent_config.stop_threshold)
 
     def navigator(
         self,

@@ -151,18 +151,15 @@ _BUNDLES: dict[tuple, Any] = {}
 GUIDANCE_OVERRIDES = ("guidance_steps", "guidance_end", "guidance_step", "guidance_substeps")
 
 
-def _navigator_bundle(
-    name: str, checkpoint: str, guidance: dict[str, Any], max_decisions: int | None, stop_threshold: float | None
-):
+def _navigator_bundle(name: str, checkpoint: str, guidance: dict[str, Any], given: dict[str, Any]):
     """The bundle of a navigator, loaded once per process and kept; ``guidance`` holds a value (None: the
-    TWP's) for each of the :data:`GUIDANCE_OVERRIDES` fields of its acting config; ``max_decisions`` and
-    ``stop_threshold`` override the run's when given."""
+    TWP's) for each of the :data:`GUIDANCE_OVERRIDES` fields of its acting config; ``given`` holds
+    ``max_decisions``, ``stop_threshold`` and ``stop_rule``, each overriding the run's when not None."""
     from trajwp.nav.navigator_checkpoint import load_bundle
 
-    key = (name, str(checkpoint), tuple(guidance.items()), max_decisions, stop_threshold)
+    key = (name, str(checkpoint), tuple(guidance.items()), tuple(given.items()))
     if key not in _BUNDLES:
         bundle = load_bundle(checkpoint)
-        given = {"max_decisions": max_decisions, "stop_threshold": stop_threshold}
         overrides = {field_name: value for field_name, value in given.items() if value is not None}
         acting = replace(bundle.agent_config, **guidance, **NAVIGATOR_POLICIES[name], **overrides)
         ten = bundle.ten.config
@@ -192,6 +189,7 @@ def make_policy(
     teacher_errors: float = 0.0,
     stop_threshold: float | None = None,
     teacher_path_weight: float = 0.0,
+    stop_rule: str | None = None,
     **kwargs: Any,
 ) -> NavPolicy:
     """A navigation policy by its ``--agent`` name: one of :data:`POLICIES`, or a navigator of
@@ -200,14 +198,15 @@ def make_policy(
     given; with ``teacher``, choosing as its teacher does, or erring at ``teacher_errors`` of its
     decisions: :func:`erring_teacher_choice`, keeping to the reference path by ``teacher_path_weight``
     (:class:`trajwp.nav.teacher.Teacher`); with ``oracle_stop``, stopping as its teacher does:
-    :func:`oracle_stop_choice`; ``stop_threshold`` overrides its run's, see
+    :func:`oracle_stop_choice`; ``stop_threshold`` and ``stop_rule`` override its run's, see
     :class:`trajwp.nav.navigator.NavigatorActingConfig`)."""
     if name in NAVIGATOR_POLICIES:
         if checkpoint is None:
             raise TrajwpError(f"agent {name!r} needs --ckpt: a navigator run folder of 'trajwp train ten'")
         given = (guidance_steps, guidance_end, guidance_step, guidance_substeps)
         guidance = dict(zip(GUIDANCE_OVERRIDES, given, strict=True))
-        bundle = _navigator_bundle(name, checkpoint, guidance, max_decisions, stop_threshold)
+        given = {"max_decisions": max_decisions, "stop_threshold": stop_threshold, "stop_rule": stop_rule}
+        bundle = _navigator_bundle(name, checkpoint, guidance, given)
         if teacher:
             choice = erring_teacher_choice(teacher_errors, seed) if teacher_errors > 0 else teacher_choice
             return bundle.navigator(
@@ -216,7 +215,8 @@ def make_policy(
         if oracle_stop:
             return bundle.navigator(oracle_stop_choice(bundle.ten), teacher_radius=bundle.teacher_radius, seed=seed)
         return bundle.navigator(seed=seed)
-    for flag, used in (("--teacher", teacher), ("--oracle-stop", oracle_stop), ("--stop-threshold", stop_threshold)):
+    flags = (("--teacher", teacher), ("--oracle-stop", oracle_stop), ("--stop-threshold", stop_threshold))
+    for flag, used in (*flags, ("--stop-rule", stop_rule)):
         if used:
             raise TrajwpError(
                 f"{flag}: agent {name!r} is not a navigator (choose from {', '.join(NAVIGATOR_POLICIES)})"

@@ -59,6 +59,9 @@ class GhostNode:
     height: float = 0.0
 
 
+REPEATED_POINT = 1e-6  # metres: an executed path's point this near the one before it repeats it
+
+
 class TopologicalMap:
     """Visited and ghost nodes over one episode; node ids are unique across both kinds.
 
@@ -104,14 +107,15 @@ class TopologicalMap:
     def edge_path(self, a: int, b: int) -> np.ndarray:
         """World points (k, 2) from visited node ``a`` to visited node ``b`` along their edge (``a`` left
         out): the executed path (reversed when walked backwards), or the straight segment, densified to
-        0.25 m steps."""
+        0.25 m steps. A point that repeats the one before it is left out: every point is a move."""
         data = self.graph.edges[a, b]
         path = data.get("path")
         if path is None:  # an edge added by a candidate landing on a visited node: its straight segment
             path = np.stack([self.visited[a].position, self.visited[b].position])
         elif data.get("start") != a:
             path = path[::-1]
-        return np.asarray(densify_polyline(path, 0.25))[1:]
+        points = np.asarray(densify_polyline(path, 0.25))
+        return points[1:][np.linalg.norm(np.diff(points, axis=0), axis=1) > REPEATED_POINT]
 
     def remove_ghost(self, ghost_id: int) -> GhostNode:
         """Take a ghost off the map (it was reached, or given up)."""
@@ -195,6 +199,11 @@ class TopologicalMap:
         finite = out[np.isfinite(out)]
         out[~np.isfinite(out)] = (finite.max() if finite.size else 0.0) + 1.0
         return out
+
+    def route_between_visited(self, start: int, end: int) -> list[int]:
+        """The visited nodes from ``start`` to ``end`` (both included) along the shortest walk over the
+        executed edges between visited nodes."""
+        return nx.dijkstra_path(self.graph.subgraph(self.visited), start, end, weight="weight")
 
     def route_to_ghost(self, ghost_id: int) -> tuple[list[int], int]:
         """The visited nodes to walk from the current node to the front of ``ghost_id`` that is nearest
