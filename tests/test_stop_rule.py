@@ -52,10 +52,10 @@ class ScriptedStops(TENSlotPolicy):
         return first_ghost(state) if choice else 0
 
 
-def walk(box_room, policy, stop_rule: str, max_decisions: int = 15, record: bool = False):
+def walk(box_room, policy, stop_rule: str, max_decisions: int = 15, record: bool = False, start=START):
     """The episode's row, the navigator, and the agent's final floor position (x, z)."""
     sim = EmbeddedSimulator(box_room, camera=CameraConfig(resolution=16, threads=1))
-    episode = Episode(1, 1, "box", START, tuple(quaternion_from_heading(0.0)), INSTRUCTION, goals=(Goal((0, 0, -2)),))
+    episode = Episode(1, 1, "box", start, tuple(quaternion_from_heading(0.0)), INSTRUCTION, goals=(Goal((0, 0, -2)),))
     navigator = StraightAhead(
         TWP(TINY_TWP).eval(),
         policy,
@@ -90,6 +90,15 @@ def test_best_visited_walks_back_along_the_executed_edges_to_the_likeliest_stop(
     assert math.isclose(row["path_length"], 4.0, abs_tol=0.05)  # 2 m out and 2 m back
     # the walk back pairs with its decision: its collisions (none here) count as walking back
     assert collision_sites([row])["unpaired"] == 0
+
+
+def test_a_walk_back_retraces_the_positions_passed_not_the_trajectory_that_ran_into_the_wall(box_room):
+    start = (0.0, 0.0, -1.8)  # the metre ahead ends 0.3 m beyond the wall at z = -2.5
+    row, _, final = walk(box_room, ScriptedStops([1, 0], [0.6, 0.1]), "best_visited", start=start)
+    out, back = [a for a in row["actions"] if isinstance(a, dict)]
+    assert out.get("collided"), "the trajectory out must run into the wall"
+    assert not back.get("collided") and collision_sites([row])["walk_back"] == 0
+    np.testing.assert_allclose(final, [start[0], start[2]], atol=0.02)
 
 
 def test_best_visited_stays_where_its_stop_is_the_likeliest(box_room):

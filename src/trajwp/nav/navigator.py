@@ -10,8 +10,9 @@ to the metric map, builds the navigator state and lets its slot policy pick a sl
 - STOP ends the episode;
 - a ghost proposed at the current node: its own truncated trajectory is executed with ``move_along``
   (every point one low-level step: planning = control);
-- an older ghost: the agent first walks back along the executed edges of the graph to the ghost's
-  front node, then executes the ghost's trajectory from there.
+- an older ghost: the agent first walks back along the executed edges of the graph (the positions it
+  passed, the simulator's ``path``) to the ghost's front node, then executes the ghost's trajectory
+  from there.
 
 With node-centric candidates (``candidates = "cwp"``) the straight line to the waypoint is the
 candidate's trajectory for the map and the navigator, and ETPNav's rotate-then-forward controller
@@ -320,7 +321,8 @@ class Navigator:
         self.stop_scores: dict[int, float] = {}  # visited node id -> TEN's probability of STOP there
         self._stopping = False  # walking to the visited node it stops at (stop_rule "best_visited")
         self._plan = PlanExecutor()
-        self._last_path: np.ndarray | None = None
+        self._simulator = simulator  # its path: the positions the agent passed, the edges' executed paths
+        self._path_start = 0  # the index in simulator.path of the position of the last decision
         self._position = state.position.copy()
         self.records = []
         self.decision_log: list[dict[str, Any]] = []
@@ -427,7 +429,10 @@ class Navigator:
         f_env, spatial, depth, rgb = self._encode(observation)
         views = self.view_node_features(observation, f_env, depth, rgb)
         self.metric.add_panorama(spatial[0].numpy(), depth, xz, heading, self.camera.hfov_deg)
-        self.topo.add_visited(xz, views.mean(dim=0).numpy(), self._last_path, height=float(self._position[1]))
+        passed = self._simulator.path[self._path_start :]
+        self._path_start += len(passed) - 1
+        executed = np.asarray(passed, np.float64)[:, [0, 2]]
+        self.topo.add_visited(xz, views.mean(dim=0).numpy(), executed, height=float(self._position[1]))
         candidates_world = []
         for points, direction_bin in self._propose(observation, f_env, depth, rgb):
             world = egocentric_to_world(points, xz, heading)
@@ -462,8 +467,7 @@ class Navigator:
         back_points = np.vstack(back) if back else np.zeros((0, 2))
         trajectory = self.topo.ghosts[ghost_id].trajectories[front]
         self.topo.remove_ghost(ghost_id)
-        self._last_path = np.vstack([xz[None], back_points, trajectory])
-        self.decision_log[-1]["trajectory"] = self._last_path[1:].round(3).tolist()
+        self.decision_log[-1]["trajectory"] = np.vstack([back_points, trajectory]).round(3).tolist()
         self.decision_log[-1]["walk_back"] = len(back_points)  # its first points retrace executed edges
         if self.config.candidates == "cwp":
             self._plan.extend([FollowPoints(back_points)] if len(back_points) else [])

@@ -60,6 +60,8 @@ class GhostNode:
 
 
 REPEATED_POINT = 1e-6  # metres: an executed path's point this near the one before it repeats it
+WALK_STEP = 0.25  # metres: the longest move of a walk along an edge (VLN-CE's forward step)
+WALK_STEP_SLACK = 1e-3  # metres: a move that long, within the simulator's rounding, is one move
 
 
 class TopologicalMap:
@@ -86,7 +88,8 @@ class TopologicalMap:
         self, position: np.ndarray, embedding: np.ndarray, path: np.ndarray | None = None, height: float = 0.0
     ) -> int:
         """The agent decided at ``position`` (2,) on a floor at ``height``: a new visited node, made
-        current, with an edge to the previous current node along the executed ``path`` (k, 2) when given."""
+        current, with an edge to the previous current node along the executed ``path`` (k, 2) world
+        [x, z], the positions the agent passed since it (when given; else the straight segment)."""
         node_id = self._new_id()
         self.visited[node_id] = VisitedNode(
             node_id, np.asarray(position, np.float64), np.asarray(embedding), float(height)
@@ -106,15 +109,13 @@ class TopologicalMap:
 
     def edge_path(self, a: int, b: int) -> np.ndarray:
         """World points (k, 2) from visited node ``a`` to visited node ``b`` along their edge (``a`` left
-        out): the executed path (reversed when walked backwards), or the straight segment, densified to
-        0.25 m steps. A point that repeats the one before it is left out: every point is a move."""
+        out): the edge's path (the positions the agent passed, or the trajectory of a candidate that
+        landed on ``b``), reversed when walked backwards, densified to :data:`WALK_STEP` steps (a segment
+        that long within :data:`WALK_STEP_SLACK`, as the agent's own moves are, is one). A point that repeats
+        the one before it is left out: every point is a move."""
         data = self.graph.edges[a, b]
-        path = data.get("path")
-        if path is None:  # an edge added by a candidate landing on a visited node: its straight segment
-            path = np.stack([self.visited[a].position, self.visited[b].position])
-        elif data.get("start") != a:
-            path = path[::-1]
-        points = np.asarray(densify_polyline(path, 0.25))
+        path = data["path"] if data["start"] == a else data["path"][::-1]
+        points = np.asarray(densify_polyline(path, WALK_STEP + WALK_STEP_SLACK))
         return points[1:][np.linalg.norm(np.diff(points, axis=0), axis=1) > REPEATED_POINT]
 
     def remove_ghost(self, ghost_id: int) -> GhostNode:
@@ -142,8 +143,10 @@ class TopologicalMap:
         self._distances = None
         visited = self._nearest(self.visited, end, height)
         if visited is not None and visited[1] <= self.merge_radius:
-            if visited[0] != self.current:
-                self.graph.add_edge(self.current, visited[0], weight=max(length, 1e-3))
+            if visited[0] != self.current and not self.graph.has_edge(self.current, visited[0]):
+                # walked back along the candidate's own trajectory; an executed edge stays as it was walked
+                path = np.vstack([self.visited[self.current].position[None], trajectory])
+                self.graph.add_edge(self.current, visited[0], weight=max(length, 1e-3), path=path, start=self.current)
             return "edge", visited[0]
         ghost = self._nearest(self.ghosts, end, height)
         if ghost is not None and ghost[1] <= self.merge_radius:
