@@ -22,6 +22,7 @@ from trajwp.models.shipped import SHIPPED_DIR
 from trajwp.models.ten_ensemble import TENEnsemble
 from trajwp.models.weights import WEIGHTS_FILE
 from trajwp.nav.navigator_checkpoint import VOCAB_FILE, load_bundle, navigator_identity
+from trajwp.nav.navigator_ensemble import ENSEMBLE_FIELD
 from trajwp.nav.navigator_ensemble_writer import write_navigator_ensemble
 
 SHIPPED_NAVIGATOR = SHIPPED_DIR / "ten"
@@ -65,9 +66,11 @@ def test_members_that_read_other_states_are_refused():
 
 
 def _member(folder: Path, seed: int, agent_changes: dict | None = None) -> Path:
-    """A copy of the shipped navigator with its weights perturbed by ``seed`` (0: as shipped), its
-    predictors named by absolute path, its acting settings changed by ``agent_changes``."""
+    """A single navigator: a copy of the shipped navigator's member 0 with its weights perturbed by
+    ``seed`` (0: as shipped), its predictors named by absolute path, its acting settings changed by
+    ``agent_changes``."""
     data = json.loads((SHIPPED_NAVIGATOR / CONFIG_FILE).read_text())
+    data = {key: value for key, value in data.items() if key not in (ENSEMBLE_FIELD, "ensemble_sources")}
     _, ten = load_checkpoint(SHIPPED_NAVIGATOR)
     if seed:
         generator = torch.Generator().manual_seed(seed)

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import json
 import os
+import shutil
 import signal
 import subprocess
 import sys
@@ -115,13 +116,15 @@ def test_another_preset_or_seed_in_the_folder_is_refused(tiny_reproduction, caps
 def test_killed_in_a_stage_and_restarted_it_ends_with_the_same_tables(tiny_reproduction, tmp_path):
     reference, record, _ = tiny_reproduction
     out = tmp_path / "killed"
+    shutil.copytree(reference, out)  # the stages before the navigator's are the reference's own
+    marker = out / "models" / "ten" / "log.csv"  # the navigator's expert stage is done, DAgger under way
+    marker.unlink()
     process = subprocess.Popen(
-        [sys.executable, "-m", "trajwp.cli.main", "reproduce", "--preset", "tiny", "--out", str(out)],
+        [sys.executable, "-m", "trajwp.cli.main", "reproduce", "--preset", "tiny", "--out", str(out), "--from", "ten"],
         start_new_session=True,
         stdout=subprocess.DEVNULL,
         stderr=subprocess.PIPE,
     )
-    marker = out / "models" / "ten" / "log.csv"  # the navigator's expert stage is done, DAgger under way
     try:
         deadline = time.monotonic() + 300
         while not marker.is_file():

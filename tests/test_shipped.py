@@ -150,7 +150,7 @@ def test_the_repositorys_checkpoints_and_the_demo(tmp_path, capsys):
     provenance = json.loads((SHIPPED_DIR / "PROVENANCE.json").read_text())
     assert provenance["preset"] == "small" and "commit" in provenance
     size = sum(f.stat().st_size for f in SHIPPED_DIR.rglob("*") if f.is_file())
-    assert size <= 40 * 2**20
+    assert size <= 80 * 2**20  # float32: three navigators of three members, the predictors, the large set
     large = json.loads((SHIPPED_DIR / "large" / "PROVENANCE.json").read_text())["models"]
     for name in ("twp", "cwp_depth", "cwp_rgbd"):  # the predictors of benchmarks/large.sh, as trained
         assert file_digest(SHIPPED_DIR / "large" / name / "model.safetensors") == large[name]["float32_sha256"]

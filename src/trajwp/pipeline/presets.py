@@ -142,7 +142,7 @@ def _tiny() -> ReproducePreset:
         encoder_train=EncoderTrainConfig(
             panoramas_per_scene=2, val_panoramas_per_scene=1, epochs=1, resolution=32, workers=1
         ),
-        predictor_samples=16,
+        predictor_samples=8,
         nav_episodes=2,
         nav_resolution=32,
         sweep=(0, 3),
