@@ -1,5 +1,5 @@
-"""Where the navigator stops: here, or at the visited node of its largest STOP probability (DUET's and
-ETPNav's ``best_visited`` rule), on a straight walk down the analytic box room."""
+"""Where the navigator stops: here, or at the visited node of its largest STOP probability (DUET's
+``best_visited`` rule), and how it walks back, on a straight walk down the analytic box room."""
 
 from __future__ import annotations
 

@@ -90,8 +90,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         choices=STOP_RULES,
         default=None,
         help="where the navigator stops once it chooses STOP or reaches its cap: here, or best_visited: at "
-        "the visited node where its probability of STOP was largest, walking back to it (DUET's and "
-        "ETPNav's rule; default its run's)",
+        "the visited node where its probability of STOP was largest, walking back to it (DUET's rule; "
+        "default its run's)",
     )
     nav.add_argument(
         "--max-decisions", type=int_at_least(1), default=None, help="the navigator's decision cap (default its run's)"

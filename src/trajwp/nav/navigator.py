@@ -91,7 +91,7 @@ class NavigatorActingConfig:
             included). Above the largest logit's implicit threshold it trades stops at the goal for fewer
             early ones; below it, the other way.
         stop_rule: where the navigator stops once TEN chooses STOP or the decision cap is reached: "here",
-            or "best_visited" (DUET's and ETPNav's rule): it walks along the executed edges to the visited
+            or "best_visited" (DUET's rule): it walks along the executed edges to the visited
             node where TEN's probability of STOP was largest (:class:`TENSlotPolicy`), the node it
             stands on included (scored at the cap too, one decision past it), and stops there. A policy
             that scores no STOP (the teacher, ``--oracle-stop``) stops where it is under either rule.
