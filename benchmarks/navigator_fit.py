@@ -4,7 +4,7 @@
         [--epochs 8] [--inputs all]
         [--train-episodes N] [--paraphrases 0] [--feature-dropout 0] [--soft-targets 0] [--distance-loss 0]
         [--instruction-contrast 0] [--progress-loss 0 [--forced-progress] | --oracle-progress]
-        [--masked-word-loss 0] [--no-metric]
+        [--masked-word-loss 0] [--masked-word-kind any|concepts] [--no-metric]
         [--threads 1] [--json] [--model FIELD=VALUE ...]
 
 Reads the teacher's decisions cached by a ``trajwp train ten`` run (``RUN/cache/expert``) and keeps its
@@ -21,7 +21,8 @@ chosen slot is within 0.5 m of the teacher's: a choice that is not the teacher's
 weight W (``train.distance_loss``).
 
 ``--masked-word-loss W`` adds masked language modelling on the map (``model.masked_words``, with
-``text_from_graph``) at weight W (``train.masked_word_loss``, 15 % of the words hidden); each epoch's
+``text_from_graph``) at weight W (``train.masked_word_loss``, 15 % of the words hidden; with
+``--masked-word-kind concepts`` 15 % of the concept words, each with all its mentions); each epoch's
 row then has the hidden words' training loss and accuracy.
 
 ``--progress-loss W`` adds the sentence-progress head (``model.sentence_progress``) and its
@@ -80,7 +81,7 @@ from trajwp.train.augmentation import mismatched_instructions, paraphrased_pool
 from trajwp.train.cached_labels import episode_routes, training_alignments, with_progress_targets
 from trajwp.train.decision_cache import load_cache
 from trajwp.train.navigator_epoch import train_epoch, warmup_factor
-from trajwp.train.navigator_train_config import NavigatorTrainConfig
+from trajwp.train.navigator_train_config import MASKED_WORD_KINDS, NavigatorTrainConfig
 
 INPUTS = ("all", "no-words", "no-views", "geometry", "no-concepts", "no-near")
 STOP_RADIUS = NavigatorTrainConfig.teacher_radius  # metres: the teacher's default, for the distance head's rule
@@ -288,6 +289,12 @@ def main() -> None:
         default=0.0,
         help="train.masked_word_loss's weight, with model.masked_words and text_from_graph (0: off)",
     )
+    parser.add_argument(
+        "--masked-word-kind",
+        choices=MASKED_WORD_KINDS,
+        default="any",
+        help="train.masked_word_kind: any word alone, or the concept words with every mention (default any)",
+    )
     parser.add_argument("--no-metric", action="store_true", help="the topological branch alone (faster)")
     parser.add_argument("--threads", type=int, default=1)
     parser.add_argument("--seed", type=int, default=0)
@@ -360,6 +367,7 @@ def main() -> None:
         instruction_contrast=args.instruction_contrast,
         progress_loss=args.progress_loss,
         masked_word_loss=args.masked_word_loss,
+        masked_word_kind=args.masked_word_kind,
         threads=args.threads,
     )
     paraphrases = {}
@@ -390,7 +398,10 @@ def main() -> None:
             pool = with_progress_targets(
                 pool, alignments, routes, end, focus=args.oracle_progress or args.forced_progress
             )
-        losses = train_epoch(model, optimiser, schedule, pool, cfg, args.seed + epoch, acting=bundle.agent_config)
+        seed = args.seed + epoch
+        losses = train_epoch(
+            model, optimiser, schedule, pool, cfg, seed, acting=bundle.agent_config, words=bundle.vocab.word_list
+        )
         held_out = decision_scores(model, held)
         row = {
             "epoch": epoch + 1,

@@ -14,7 +14,7 @@ from navigator_states import batch_of, random_states
 from trajwp.errors import TrajwpError
 from trajwp.models.navigator_config import TENConfig, TextConfig
 from trajwp.models.ten import TEN, masked_word_loss
-from trajwp.train.augmentation import UNKNOWN_WORD, mask_words
+from trajwp.train.augmentation import UNKNOWN_WORD, concept_words, mask_words
 from trajwp.train.navigator_epoch import train_epoch
 from trajwp.train.navigator_train_config import NavigatorTrainConfig
 
@@ -50,6 +50,44 @@ def test_mask_words_hides_words_only_and_gives_their_ids_back():
     assert torch.equal(again, masked)  # the generator's draws: a resumed epoch hides the same words
     unchanged, none = mask_words(tokens, 0.0, torch.Generator().manual_seed(0), (END,))
     assert torch.equal(unchanged, tokens) and (none == -1).all()
+
+
+def test_the_concept_words_are_the_words_of_the_concepts_names():
+    words = ["<pad>", "<unk>", ".", "the", "red", "sofa", "kitchen", "island", "walk", "left", "wall"]
+    assert concept_words(words).tolist() == [False] * 4 + [True] * 4 + [False, False, True]
+
+
+def test_concept_masking_hides_a_concept_word_with_every_mention_and_nothing_else():
+    words = ["<pad>", "<unk>", ".", "the", "red", "sofa", "by", "wall"]
+    red, sofa, wall = 4, 5, 7
+    row = [3, red, sofa, 6, 3, red, wall, END, 0]  # "the red sofa by the red wall ." and a PAD
+    tokens = torch.tensor([row] * 2000)
+    whole = concept_words(words)
+    masked, hidden = mask_words(tokens, 0.5, torch.Generator().manual_seed(0), (END,), whole)
+    was_hidden = hidden >= 0
+    assert not was_hidden[:, [0, 3, 4, 7, 8]].any()  # "the", "by", the sentence end and PAD: never
+    assert torch.equal(was_hidden[:, 1], was_hidden[:, 5])  # both mentions of "red", always together
+    assert (masked[was_hidden] == UNKNOWN_WORD).all() and (hidden[was_hidden] == tokens[was_hidden]).all()
+    for column in (1, 2, 6):  # each concept word at the rate asked (three binomial standard deviations)
+        assert abs(float(was_hidden[:, column].float().mean()) - 0.5) < 0.034
+    # the words are drawn apart: "red" and "sofa" hidden together about a quarter of the time
+    assert abs(float((was_hidden[:, 1] & was_hidden[:, 2]).float().mean()) - 0.25) < 0.03
+    unchanged, none = mask_words(tokens, 0.0, torch.Generator().manual_seed(0), (END,), whole)
+    assert torch.equal(unchanged, tokens) and (none == -1).all()
+
+
+def test_a_masked_word_kind_that_is_not_one_or_concepts_without_the_vocabulary_is_refused():
+    with pytest.raises(TrajwpError, match="masked_word_kind"):
+        NavigatorTrainConfig(masked_word_kind="nouns")
+    ten = _tiny()
+    optimiser = torch.optim.SGD(ten.parameters(), lr=0.0)
+    schedule = torch.optim.lr_scheduler.LambdaLR(optimiser, lambda s: 1.0)
+    cfg = NavigatorTrainConfig(batch_size=4, masked_word_loss=1.0, masked_word_kind="concepts")
+    with pytest.raises(TrajwpError, match="vocabulary"):
+        train_epoch(ten, optimiser, schedule, random_states(4), cfg, 0)
+    every_word_a_concept = ["red"] * ten.config.text.vocab_size
+    done = train_epoch(ten, optimiser, schedule, random_states(4), cfg, 0, words=every_word_a_concept)
+    assert math.isfinite(done["masked_words"]) and done["masked_words"] > 0
 
 
 def test_masked_word_loss_is_the_cross_entropy_of_the_hidden_words_by_hand():

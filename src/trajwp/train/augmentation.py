@@ -20,7 +20,8 @@ training setting (:class:`trajwp.train.navigator_train_config.NavigatorTrainConf
 - ``masked_word_loss``: DUET's and ETPNav's masked language modelling. In every training decision some
   of the instruction's words are hidden (:func:`mask_words`) and the navigator's words, after they
   have read the graph, predict them (``model.masked_words``): the colour of the landmark passed is
-  in the views, not in the sentence around it.
+  in the views, not in the sentence around it. With ``masked_word_kind: concepts`` only the words
+  that name what views hold are hidden, each with all its mentions (:func:`concept_words`).
 """
 
 from __future__ import annotations
@@ -33,7 +34,7 @@ import torch
 
 from trajwp.nav.navigator import NavigatorActingConfig, rematched_node_features
 from trajwp.sim.episodes import InstructionVocab
-from trajwp.sim.view_labels import mentioned_concepts
+from trajwp.sim.view_labels import CONCEPTS, mentioned_concepts
 
 CachedDecision = tuple[dict[str, Any], str, np.ndarray]  # (state, instruction, tokens)
 
@@ -103,14 +104,35 @@ def mismatched_instructions(
 UNKNOWN_WORD = 1  # the navigator vocabulary's UNK id (PAD is 0): what a hidden word reads as
 
 
+def concept_words(word_list: list[str]) -> torch.Tensor:
+    """(len(word_list),) bool: the vocabulary's words that are a whole word of a concept's name
+    (:data:`trajwp.sim.view_labels.CONCEPTS`: "sofa", "red", "island" of "kitchen island"): what the
+    views can tell, and ``masked_word_kind: concepts`` hides."""
+    names = {word for concept in CONCEPTS for word in concept.split(":", 1)[1].split()}
+    return torch.tensor([word in names for word in word_list], dtype=torch.bool)
+
+
 def mask_words(
-    tokens: torch.Tensor, rate: float, generator: torch.Generator, keep: tuple[int, ...] = ()
+    tokens: torch.Tensor,
+    rate: float,
+    generator: torch.Generator,
+    keep: tuple[int, ...] = (),
+    whole_words: torch.Tensor | None = None,
 ) -> tuple[torch.Tensor, torch.Tensor]:
-    """Hide each word of ``tokens`` (B, L) int64 ids with probability ``rate``: (the ids with the hidden
-    words read as UNK, the hidden words' ids (B, L) with -1 elsewhere). PAD, UNK and the ids of
-    ``keep`` (the sentence end) are never hidden. ``rate`` 0 hides nothing."""
+    """Hide words of ``tokens`` (B, L) int64 ids: (the ids with the hidden words read as UNK, the hidden
+    words' ids (B, L) with -1 elsewhere). PAD, UNK and the ids of ``keep`` (the sentence end) are never
+    hidden; ``rate`` 0 hides nothing.
+
+    Without ``whole_words`` each word is hidden with probability ``rate`` (BERT's and DUET's). With it,
+    a (V,) bool table over the vocabulary (:func:`concept_words`), only its words are hidden, a word
+    and every other mention of it in the row together with probability ``rate``: no mention is left
+    to tell it from the text, so only the views can."""
     hideable = (tokens > UNKNOWN_WORD) & ~torch.isin(tokens, torch.tensor(keep, dtype=tokens.dtype))
-    hidden = hideable & (torch.rand(tokens.shape, generator=generator) < rate)
+    if whole_words is None:
+        hidden = hideable & (torch.rand(tokens.shape, generator=generator) < rate)
+    else:
+        drawn = torch.rand((tokens.shape[0], len(whole_words)), generator=generator) < rate  # (B, V)
+        hidden = hideable & whole_words[tokens] & drawn.gather(1, tokens)
     return tokens.masked_fill(hidden, UNKNOWN_WORD), torch.where(hidden, tokens, torch.full_like(tokens, -1))
 
 

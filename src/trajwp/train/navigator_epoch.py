@@ -19,7 +19,13 @@ from trajwp.errors import TrajwpError
 from trajwp.models.ten import instruction_contrast_loss, masked_word_loss, navigation_loss, progress_loss
 from trajwp.nav.nav_state import collate_states
 from trajwp.nav.navigator import NavigatorActingConfig
-from trajwp.train.augmentation import CachedDecision, drop_feature_channels, mask_words, mismatched_instructions
+from trajwp.train.augmentation import (
+    CachedDecision,
+    concept_words,
+    drop_feature_channels,
+    mask_words,
+    mismatched_instructions,
+)
 from trajwp.train.distributed import DistributedContext
 
 
@@ -34,6 +40,7 @@ class EpochSettings(Protocol):
     progress_loss: float
     masked_word_loss: float
     masked_word_rate: float
+    masked_word_kind: str
     device: str
 
 
@@ -47,14 +54,20 @@ def _to_device(batch: dict[str, Any], device: str) -> dict[str, Any]:
 
 
 def _collated(
-    items: list[CachedDecision], cfg: EpochSettings, dropout: torch.Generator, sentence_end: int
+    items: list[CachedDecision],
+    cfg: EpochSettings,
+    dropout: torch.Generator,
+    sentence_end: int,
+    whole_words: torch.Tensor | None,
 ) -> tuple[dict[str, Any], torch.Tensor | None]:
     """The decisions as a batch on the device, with environmental dropout and, with
-    ``masked_word_loss``, their words hidden (then also the hidden words' ids (B, L), -1 elsewhere)."""
+    ``masked_word_loss``, their words hidden (then also the hidden words' ids (B, L), -1 elsewhere;
+    only the words of ``whole_words``, each with its every mention, where it is given)."""
     batch = collate_states([s for s, _, _ in items], [t for _, t, _ in items], [k for _, _, k in items])
     hidden = None
     if cfg.masked_word_loss > 0:
-        tokens, hidden = mask_words(batch["tokens"], cfg.masked_word_rate, dropout, (sentence_end,))
+        rate = cfg.masked_word_rate
+        tokens, hidden = mask_words(batch["tokens"], rate, dropout, (sentence_end,), whole_words)
         batch, hidden = batch | {"tokens": tokens}, hidden.to(cfg.device)
     return _to_device(drop_feature_channels(batch, cfg.feature_dropout, dropout), cfg.device), hidden
 
@@ -69,6 +82,7 @@ def train_epoch(
     ctx: DistributedContext | None = None,
     progress: Callable[[int, int, dict[str, float]], None] | None = None,
     acting: NavigatorActingConfig | None = None,
+    words: list[str] | None = None,
 ) -> dict[str, float]:
     """One epoch over ``pool`` in global batches of ``batch_size`` (each process takes its slice), with
     ``cfg.feature_dropout``; returns the mean loss and accuracy (of this process's slices), with
@@ -79,14 +93,21 @@ def train_epoch(
     ``cfg.instruction_contrast`` > 0 the contrast term as ``contrast`` (each slice's decisions read
     under the next one's instruction, :func:`trajwp.train.augmentation.mismatched_instructions`, whose
     node features ``acting`` says how to recompute; required then), the slice and its mismatched copy
-    in one forward pass of twice the batch.
+    in one forward pass of twice the batch. ``words``: the navigator's vocabulary, which
+    ``masked_word_kind`` "concepts" reads the concept words from.
 
     Raises:
-        TrajwpError: ``instruction_contrast`` without ``acting``.
+        TrajwpError: ``instruction_contrast`` without ``acting``, ``masked_word_kind`` "concepts"
+            without ``words``.
     """
     contrast = cfg.instruction_contrast
     if contrast > 0 and acting is None:
         raise TrajwpError("train_epoch: instruction_contrast needs the agent's acting settings (acting)")
+    whole_words = None
+    if cfg.masked_word_loss > 0 and cfg.masked_word_kind == "concepts":
+        if words is None:
+            raise TrajwpError("train_epoch: masked_word_kind 'concepts' needs the navigator's vocabulary (words)")
+        whole_words = concept_words(words)
     ctx = ctx or DistributedContext()
     order = list(range(len(pool)))
     random.Random(epoch_seed).shuffle(order)
@@ -109,7 +130,7 @@ def train_epoch(
         others, differs = mismatched_instructions(items, acting, mentioned) if contrast > 0 else ([], None)
         # one forward pass through the DDP wrapper, if any: the decisions, then (contrast) the same
         # decisions under the other instructions
-        batch, hidden_words = _collated(items + others, cfg, dropout, sentence_end)
+        batch, hidden_words = _collated(items + others, cfg, dropout, sentence_end, whole_words)
         out = model(batch)
         mine_out = {k: v[: len(items)] for k, v in out.items()}
         target, goal_distance = batch["target"][: len(items)], batch.get("goal_distance")

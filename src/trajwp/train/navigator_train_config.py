@@ -7,6 +7,8 @@ from dataclasses import dataclass
 
 from trajwp.errors import require, require_finite_fields, require_seed
 
+MASKED_WORD_KINDS = ("any", "concepts")  # which words masked_word_loss hides
+
 
 @dataclass(frozen=True)
 class NavigatorTrainConfig:
@@ -56,6 +58,10 @@ class NavigatorTrainConfig:
             graph, predict it; > 0 needs ``model.masked_words``. The choice is trained on the same
             instruction, its hidden words read as UNK (a word dropout at that rate); 0: off.
         masked_word_rate: the share of the words hidden with ``masked_word_loss`` (BERT's 0.15).
+        masked_word_kind: which words ``masked_word_loss`` hides: "any" (each word alone, BERT's and
+            DUET's) or "concepts" (only the words that name what views hold, each with every mention of
+            it in the instruction: :func:`trajwp.train.augmentation.concept_words`; a word the
+            sentence repeats cannot then be read from the sentence).
         stop_radius: metres, at least ``teacher_radius``; every cached decision whose own geodesic
             distance to the goal (its ``goal_distance`` in STOP's slot) is at most this is labelled STOP
             when the caches are read (:func:`trajwp.train.cached_labels.relabel_stops`): STOP learned
@@ -104,6 +110,7 @@ class NavigatorTrainConfig:
     progress_loss: float = 0.0
     masked_word_loss: float = 0.0
     masked_word_rate: float = 0.15
+    masked_word_kind: str = "any"
     stop_radius: float | None = None
     val_episodes: int = 20
     val_every: int = 1
@@ -132,6 +139,8 @@ class NavigatorTrainConfig:
         require(self.progress_loss >= 0, owner, "progress_loss", self.progress_loss, ">= 0")
         require(self.masked_word_loss >= 0, owner, "masked_word_loss", self.masked_word_loss, ">= 0")
         require(0 < self.masked_word_rate < 1, owner, "masked_word_rate", self.masked_word_rate, "in (0, 1)")
+        kinds = MASKED_WORD_KINDS
+        require(self.masked_word_kind in kinds, owner, "masked_word_kind", self.masked_word_kind, f"one of {kinds}")
         require(
             self.stop_radius is None or self.stop_radius >= self.teacher_radius,
             owner,
@@ -157,6 +166,7 @@ NEWER_TRAIN_FIELDS = {
     "teacher_base": 0.75,
     "masked_word_loss": 0.0,
     "masked_word_rate": 0.15,
+    "masked_word_kind": "any",
     "cache_seed": None,
 }
 RUNTIME_SETTINGS = ("train.workers", "train.threads", "train.device")  # where the run works, not what it trains

@@ -435,8 +435,9 @@ def _train_navigator(
 
     while run.stage1_epochs < cfg.epochs:
         seed = cfg.seed + run.stage1_epochs
+        epoch_pool = instructed(pool, seed)
         losses = train_epoch(
-            model, optimiser, schedule, instructed(pool, seed), cfg, seed, ctx, report("stage1"), agent_cfg
+            model, optimiser, schedule, epoch_pool, cfg, seed, ctx, report("stage1"), agent_cfg, vocab.word_list
         )
         run.stage1_epochs += 1
         row = finish_epoch("stage1", run.stage1_epochs, losses, run.stage1_epochs == cfg.epochs)
@@ -460,8 +461,9 @@ def _train_navigator(
         while run.dagger_epoch < cfg.dagger_epochs:
             seed = cfg.seed + 1000 * (round_index + 1) + run.dagger_epoch
             epoch_pool = instructed(pool, seed)
+            stage = f"dagger{round_index}"
             losses = train_epoch(
-                model, optimiser, schedule, epoch_pool, cfg, seed, ctx, report(f"dagger{round_index}"), agent_cfg
+                model, optimiser, schedule, epoch_pool, cfg, seed, ctx, report(stage), agent_cfg, vocab.word_list
             )
             run.dagger_epoch += 1
             row = finish_epoch(f"dagger{round_index}", run.dagger_epoch, losses, run.dagger_epoch == cfg.dagger_epochs)
