@@ -22,7 +22,7 @@ from trajwp.models.shipped import SHIPPED_DIR
 from trajwp.models.ten_ensemble import TENEnsemble
 from trajwp.models.weights import WEIGHTS_FILE
 from trajwp.nav.navigator_checkpoint import VOCAB_FILE, load_bundle, navigator_identity
-from trajwp.nav.navigator_ensemble import ENSEMBLE_FIELD
+from trajwp.nav.navigator_ensemble import ENSEMBLE_FIELD, SOURCES_FIELD
 from trajwp.nav.navigator_ensemble_writer import write_navigator_ensemble
 
 SHIPPED_NAVIGATOR = SHIPPED_DIR / "ten"
@@ -70,7 +70,7 @@ def _member(folder: Path, seed: int, agent_changes: dict | None = None) -> Path:
     ``seed`` (0: as shipped), its predictors named by absolute path, its acting settings changed by
     ``agent_changes``."""
     data = json.loads((SHIPPED_NAVIGATOR / CONFIG_FILE).read_text())
-    data = {key: value for key, value in data.items() if key not in (ENSEMBLE_FIELD, "ensemble_sources")}
+    data = {key: value for key, value in data.items() if key not in (ENSEMBLE_FIELD, SOURCES_FIELD)}
     _, ten = load_checkpoint(SHIPPED_NAVIGATOR)
     if seed:
         generator = torch.Generator().manual_seed(seed)
@@ -131,7 +131,7 @@ def test_the_ensemble_ships_with_its_members(members, tmp_path):
     _ship_model(out, shipped_set / "ten")
     shipped = json.loads((shipped_set / "ten" / CONFIG_FILE).read_text())
     assert shipped["twp"] == "../twp" and shipped["view_encoder"] == "../encoder"
-    assert "ensemble_sources" not in shipped and shipped["ensemble"] == ["members/1"]
+    assert SOURCES_FIELD not in shipped and shipped["ensemble"] == ["members/1"]
     assert (shipped_set / "ten" / "members" / "1" / WEIGHTS_FILE).read_bytes() == (
         members[1] / WEIGHTS_FILE
     ).read_bytes()

@@ -23,6 +23,7 @@ from trajwp.models.ten_ensemble import TENEnsemble
 from trajwp.models.weights import WEIGHTS_FILE
 
 ENSEMBLE_FIELD = "ensemble"
+SOURCES_FIELD = "ensemble_sources"  # where the writer copied the members from (not shipped)
 MEMBERS_FOLDER = "members"
 
 
@@ -83,6 +84,7 @@ def member_identities(folder: Path, data: dict[str, Any]) -> list[dict[str, str]
 
 __all__ = [
     "ENSEMBLE_FIELD",
+    "SOURCES_FIELD",
     "member_folders",
     "member_identities",
     "weights_digests",

@@ -16,7 +16,7 @@ from trajwp.models.ten_ensemble import shared_field_mismatch
 from trajwp.models.weights import WEIGHTS_FILE
 from trajwp.nav.navigator import NavigatorActingConfig
 from trajwp.nav.navigator_checkpoint import VOCAB_FILE, navigator_identity, read_navigator_vocab, resolve_predictor
-from trajwp.nav.navigator_ensemble import ENSEMBLE_FIELD, MEMBERS_FOLDER
+from trajwp.nav.navigator_ensemble import ENSEMBLE_FIELD, MEMBERS_FOLDER, SOURCES_FIELD
 from trajwp.run_folder import differences
 
 PREDICTOR_FIELDS = ("twp", "cwp", "view_encoder")
@@ -93,7 +93,7 @@ def write_navigator_ensemble(members: list[str | Path], out: str | Path) -> Path
         if head.get(key):
             head[key] = str(resolve_predictor(str(head[key]), folders[0]).resolve())
     head[ENSEMBLE_FIELD] = references
-    head["ensemble_sources"] = [str(folder.resolve()) for folder in folders]
+    head[SOURCES_FIELD] = [str(folder.resolve()) for folder in folders]
     write_bytes_atomic(out / CONFIG_FILE, json.dumps(head, indent=1).encode())
     return out
 

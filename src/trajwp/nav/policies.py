@@ -203,8 +203,8 @@ def make_policy(
     if name in NAVIGATOR_POLICIES:
         if checkpoint is None:
             raise TrajwpError(f"agent {name!r} needs --ckpt: a navigator run folder of 'trajwp train ten'")
-        given = (guidance_steps, guidance_end, guidance_step, guidance_substeps)
-        guidance = dict(zip(GUIDANCE_OVERRIDES, given, strict=True))
+        guided = (guidance_steps, guidance_end, guidance_step, guidance_substeps)
+        guidance = dict(zip(GUIDANCE_OVERRIDES, guided, strict=True))
         given = {"max_decisions": max_decisions, "stop_threshold": stop_threshold, "stop_rule": stop_rule}
         bundle = _navigator_bundle(name, checkpoint, guidance, given)
         if teacher:
@@ -215,8 +215,13 @@ def make_policy(
         if oracle_stop:
             return bundle.navigator(oracle_stop_choice(bundle.ten), teacher_radius=bundle.teacher_radius, seed=seed)
         return bundle.navigator(seed=seed)
-    flags = (("--teacher", teacher), ("--oracle-stop", oracle_stop), ("--stop-threshold", stop_threshold))
-    for flag, used in (*flags, ("--stop-rule", stop_rule)):
+    flags = (
+        ("--teacher", teacher),
+        ("--oracle-stop", oracle_stop),
+        ("--stop-threshold", stop_threshold),
+        ("--stop-rule", stop_rule),
+    )
+    for flag, used in flags:
         if used:
             raise TrajwpError(
                 f"{flag}: agent {name!r} is not a navigator (choose from {', '.join(NAVIGATOR_POLICIES)})"

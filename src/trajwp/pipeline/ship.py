@@ -20,7 +20,7 @@ from trajwp.models.checkpoint import CONFIG_FILE
 from trajwp.models.shipped import AGENT_MODELS, MODELS, PROVENANCE_FILE, SHIPPED_DIR
 from trajwp.models.weights import WEIGHTS_FILE
 from trajwp.nav.navigator_checkpoint import VOCAB_FILE
-from trajwp.nav.navigator_ensemble import member_folders, weights_digests
+from trajwp.nav.navigator_ensemble import SOURCES_FIELD, member_folders, weights_digests
 
 SHIPPED_TABLES = ("predictor", "nav")
 
@@ -46,7 +46,7 @@ def _shipped_config(source: Path) -> dict[str, Any]:
         if data.get(key):
             data[key] = f"../{Path(data[key]).name}"
     data.pop("shards", None)  # where it was trained: only a path on the training machine
-    data.pop("ensemble_sources", None)  # where an ensemble's members were copied from: the same
+    data.pop(SOURCES_FIELD, None)  # where an ensemble's members were copied from: the same
     return data
 
 
