@@ -4,7 +4,8 @@
         [--epochs 8] [--inputs all]
         [--train-episodes N] [--paraphrases 0] [--feature-dropout 0] [--soft-targets 0] [--distance-loss 0]
         [--instruction-contrast 0] [--progress-loss 0 [--forced-progress] | --oracle-progress]
-        [--masked-word-loss 0] [--masked-word-kind any|concepts] [--no-metric]
+        [--masked-word-loss 0] [--masked-word-kind any|concepts] [--branch-epochs 0 [--branch-weight 1]]
+        [--no-metric]
         [--threads 1] [--json] [--model FIELD=VALUE ...]
 
 Reads the teacher's decisions cached by a ``trajwp train ten`` run (``RUN/cache/expert``) and keeps its
@@ -31,6 +32,12 @@ sentence instead of its prediction, in training and held out: what knowing where
 would be worth; ``--forced-progress`` (with ``--progress-loss``) gives it the true sentence in training
 only and its own prediction held out (teacher forcing). They read the dataset's sentence alignment
 (``train/train_alignment.json.gz``).
+
+``--branch-epochs E`` trains a navigator that reads neither words nor views for E epochs first
+(:mod:`trajwp.train.branch_points`) and prints, every epoch, the held-out accuracy on its errors there
+(``held_out_branch_points``: the decisions where geometry alone does not tell the teacher's choice);
+``--branch-weight W`` weighs its errors on the training decisions W in the loss (``train.branch_weight``:
+Just Train Twice).
 
 ``--model`` changes a field of the run's TEN config (``step_embedding=true``, ``text.kind=minilm``; the
 value read as JSON, else as a string): model changes measured on the same cache.
@@ -78,6 +85,7 @@ from trajwp.nav.navigator_checkpoint import load_bundle, sized_ten_config, vocab
 from trajwp.run_folder import file_digest
 from trajwp.sim.episodes import read_split
 from trajwp.train.augmentation import mismatched_instructions, paraphrased_pool
+from trajwp.train.branch_points import geometry_navigator, weigh_decisions, wrong_decisions
 from trajwp.train.cached_labels import episode_routes, training_alignments, with_progress_targets
 from trajwp.train.decision_cache import load_cache
 from trajwp.train.navigator_epoch import train_epoch, warmup_factor
@@ -295,6 +303,18 @@ def main() -> None:
         default="any",
         help="train.masked_word_kind: any word alone, or the concept words with every mention (default any)",
     )
+    parser.add_argument(
+        "--branch-epochs",
+        type=int,
+        default=0,
+        help="train a geometry-only navigator this many epochs first and score the held-out branch points (0: off)",
+    )
+    parser.add_argument(
+        "--branch-weight",
+        type=float,
+        default=1.0,
+        help="train.branch_weight: the branch points' loss weight, with --branch-epochs (1: off)",
+    )
     parser.add_argument("--no-metric", action="store_true", help="the topological branch alone (faster)")
     parser.add_argument("--threads", type=int, default=1)
     parser.add_argument("--seed", type=int, default=0)
@@ -386,6 +406,23 @@ def main() -> None:
         routes = episode_routes(episodes_read)
         end = ten_config.text.sentence_end_token
         held = with_progress_targets(held, alignments, routes, end, focus=args.oracle_progress)
+    held_branch = []
+    if args.branch_epochs:
+        geometry = geometry_navigator(train, ten_config, cfg, args.branch_epochs, args.seed, cfg.lr)
+        wrong = wrong_decisions(geometry, train)
+        if args.branch_weight > 1:
+            weigh_decisions(train, wrong, args.branch_weight)
+        held_branch = [x for x, hard in zip(held, wrong_decisions(geometry, held), strict=True) if hard]
+        branch_counts = {
+            "train": int(wrong.sum()),
+            "of": len(train),
+            "held_out": len(held_branch),
+            "of_held": len(held),
+        }
+        if not args.json:
+            print(json.dumps({"branch_points": branch_counts}), flush=True)
+    elif args.branch_weight > 1:
+        raise SystemExit("--branch-weight: the branch points are found by --branch-epochs E (> 0)")
     params = [p for p in model.parameters() if p.requires_grad]
     optimiser = torch.optim.AdamW(params, lr=cfg.lr, weight_decay=cfg.weight_decay)
     schedule = torch.optim.lr_scheduler.LambdaLR(optimiser, warmup_factor)  # the training's own warm-up
@@ -416,6 +453,11 @@ def main() -> None:
             "train_accuracy": round(decision_scores(model, train[:1500])["accuracy"], 3),
             "held_out_accuracy": round(held_out.pop("accuracy"), 3),
             "held_out_first_decision": round(decision_scores(model, held, first_only=True)["accuracy"], 3),
+            **(
+                {"held_out_branch_points": round(decision_scores(model, held_branch)["accuracy"], 3)}
+                if held_branch
+                else {}
+            ),
             **{f"held_out_{k}": round(v, 3) for k, v in held_out.items()},
             **{f"held_out_word_use_{k}": round(v, 3) for k, v in word_use(model, held, bundle.agent_config).items()},
             "seconds": round(time.perf_counter() - started, 1),

@@ -363,9 +363,12 @@ def navigation_loss(
     goal_distance: torch.Tensor | None = None,
     soft_targets: float = 0.0,
     distance_loss: float = 0.0,
+    weight: torch.Tensor | None = None,
 ) -> dict[str, torch.Tensor]:
     """Cross-entropy of the fused logits (B, N) to the teacher: to its slots ``target`` (B,), or with
     ``soft_targets`` > 0 (metres) to :func:`soft_teacher_targets` of ``goal_distance`` (B, N); with
+    ``weight`` (B,), the decisions' mean weighted by it (each decision's cross-entropy times its weight,
+    over the weights' sum: :mod:`trajwp.train.branch_points`); with
     ``distance_loss`` > 0, plus that weight times :func:`goal_distance_error` of the model's
     ``out["goal_distance"]`` (its ``goal_distance_head``), reported as ``distance_error``. Also
     the accuracy (the teacher's slot chosen) and, with ``goal_distance``, the regret: the mean of how
@@ -378,9 +381,10 @@ def navigation_loss(
             raise TrajwpError("soft_targets needs the decisions' goal_distance (a cache recorded with it)")
         weights = soft_teacher_targets(target, goal_distance, soft_targets)
         log_p = torch.log_softmax(logits, dim=1)
-        loss = -torch.where(weights > 0, weights * log_p, torch.zeros_like(log_p)).sum(dim=1).mean()
+        each = -torch.where(weights > 0, weights * log_p, torch.zeros_like(log_p)).sum(dim=1)
     else:
-        loss = F.cross_entropy(logits, target)
+        each = F.cross_entropy(logits, target, reduction="none")
+    loss = each.mean() if weight is None else (weight * each).sum() / weight.sum()
     chosen = logits.argmax(dim=1)
     accuracy = (chosen == target).float().mean()
     losses = {"loss": loss, "accuracy": accuracy.detach()}

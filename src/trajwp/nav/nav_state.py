@@ -107,7 +107,8 @@ def collate_states(states: list[dict[str, Any]], texts: list[str], tokens: list[
     """Pad decisions to one batch of torch tensors (float32 features); ``target`` when the states have one,
     ``goal_distance`` (B, N) metres (+inf where padded) when they have theirs, and ``progress_target`` and
     ``progress_focus`` (B, MAX_SENTENCES) when any has its (:mod:`trajwp.data.instruction_alignment`;
-    sentences past the last pooled into it, rows of zeros where a state has none)."""
+    sentences past the last pooled into it, rows of zeros where a state has none), and ``loss_weight``
+    (B,) when any has its (:mod:`trajwp.train.branch_points`; 1 where a state has none)."""
     b = len(states)
     n = max(len(s["node_kind"]) for s in states)
     p = states[0]["traj_mask"].shape[1]
@@ -157,6 +158,8 @@ def collate_states(states: list[dict[str, Any]], texts: list[str], tokens: list[
                     target = torch.as_tensor(np.asarray(s[key], np.float32))
                     bins = torch.arange(len(target)).clamp(max=MAX_SENTENCES - 1)
                     out[key][i].index_add_(0, bins, target)
+    if any("loss_weight" in s for s in states):
+        out["loss_weight"] = torch.tensor([float(s.get("loss_weight", 1.0)) for s in states])
     if all("goal_distance" in s for s in states):
         out["goal_distance"] = torch.full((b, n), torch.inf)
         for i, s in enumerate(states):

@@ -135,7 +135,9 @@ def train_epoch(
         mine_out = {k: v[: len(items)] for k, v in out.items()}
         target, goal_distance = batch["target"][: len(items)], batch.get("goal_distance")
         goal_distance = None if goal_distance is None else goal_distance[: len(items)]
-        losses = navigation_loss(mine_out, target, goal_distance, cfg.soft_targets, cfg.distance_loss)
+        weight = batch.get("loss_weight")
+        weight = None if weight is None else weight[: len(items)]
+        losses = navigation_loss(mine_out, target, goal_distance, cfg.soft_targets, cfg.distance_loss, weight)
         if contrast > 0:
             contrasted = torch.from_numpy(differs).to(cfg.device)
             term = instruction_contrast_loss(mine_out["logits"], out["logits"][len(items) :], target, contrasted)

@@ -62,6 +62,11 @@ class NavigatorTrainConfig:
             DUET's) or "concepts" (only the words that name what views hold, each with every mention of
             it in the instruction: :func:`trajwp.train.augmentation.concept_words`; a word the
             sentence repeats cannot then be read from the sentence).
+        branch_weight: the loss weight of the branch points (:mod:`trajwp.train.branch_points`, Just Train
+            Twice): the stage-1 decisions that a navigator reading neither words nor views, trained
+            ``branch_epochs`` epochs on them first, gets wrong weigh this much, every other one 1; they
+            keep it in the DAgger rounds, whose own decisions weigh 1. 1: off.
+        branch_epochs: the geometry-only navigator's epochs, with ``branch_weight`` above 1.
         stop_radius: metres, at least ``teacher_radius``; every cached decision whose own geodesic
             distance to the goal (its ``goal_distance`` in STOP's slot) is at most this is labelled STOP
             when the caches are read (:func:`trajwp.train.cached_labels.relabel_stops`): STOP learned
@@ -111,6 +116,8 @@ class NavigatorTrainConfig:
     masked_word_loss: float = 0.0
     masked_word_rate: float = 0.15
     masked_word_kind: str = "any"
+    branch_weight: float = 1.0
+    branch_epochs: int = 2
     stop_radius: float | None = None
     val_episodes: int = 20
     val_every: int = 1
@@ -130,7 +137,8 @@ class NavigatorTrainConfig:
         require(0 <= self.teacher_base < 1, owner, "teacher_base", self.teacher_base, "in [0, 1)")
         require(self.teacher_radius > 0, owner, "teacher_radius", self.teacher_radius, "> 0 metres")
         require(self.weight_decay >= 0, owner, "weight_decay", self.weight_decay, ">= 0")
-        for name in ("epochs", "batch_size", "threads", "workers", "val_every"):
+        require(self.branch_weight >= 1, owner, "branch_weight", self.branch_weight, ">= 1 (1: off)")
+        for name in ("epochs", "batch_size", "threads", "workers", "val_every", "branch_epochs"):
             require(getattr(self, name) > 0, owner, name, getattr(self, name), "> 0")
         require(0 <= self.feature_dropout < 1, owner, "feature_dropout", self.feature_dropout, "in [0, 1)")
         require(self.soft_targets >= 0, owner, "soft_targets", self.soft_targets, ">= 0 metres")
@@ -167,6 +175,8 @@ NEWER_TRAIN_FIELDS = {
     "masked_word_loss": 0.0,
     "masked_word_rate": 0.15,
     "masked_word_kind": "any",
+    "branch_weight": 1.0,
+    "branch_epochs": 2,
     "cache_seed": None,
 }
 RUNTIME_SETTINGS = ("train.workers", "train.threads", "train.device")  # where the run works, not what it trains

@@ -64,6 +64,7 @@ from trajwp.nav.navigator_checkpoint import (
 from trajwp.nav.teacher import teacher_forcing_probability
 from trajwp.run_folder import file_digest, resume_changes, trim_log
 from trajwp.train.augmentation import paraphrased_pool
+from trajwp.train.branch_points import BRANCH_POINTS_FILE, read_or_find_branch_points, weigh_decisions
 from trajwp.train.cached_labels import episode_routes, prepare_labels, training_alignments, with_progress_targets
 from trajwp.train.decision_cache import CacheSettings, build_cache, load_cache
 from trajwp.train.distributed import DistributedContext, barrier, distributed_model, init_distributed
@@ -375,6 +376,14 @@ def _train_navigator(
     if not pool:
         raise TrajwpError(f"{expert}: the teacher produced no decisions to learn from")
     logger.info("stage 1: %d decisions cached (%d new)", len(pool), decisions)
+    if cfg.branch_weight > 1:
+        record = out / BRANCH_POINTS_FILE
+        if ctx.main:
+            read_or_find_branch_points(record, pool, ten_cfg, cfg)
+        barrier(ctx)
+        wrong = read_or_find_branch_points(record, pool, ten_cfg, cfg)
+        weigh_decisions(pool, wrong, cfg.branch_weight)  # the expert cache's states: DAgger keeps them weighed
+        logger.info("stage 1: %d of the decisions are branch points, weight %g", int(wrong.sum()), cfg.branch_weight)
     paraphrases = _paraphrases(data, out, ids, cfg, ctx)
     encoded: dict[str, tuple[np.ndarray, np.ndarray | None]] = {}  # each paraphrase tokenised once a run
     alignments = (
