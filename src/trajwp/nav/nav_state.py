@@ -20,6 +20,7 @@ from trajwp.nav.topo_map import TopologicalMap
 
 STOP_SLOT = 0
 KIND_STOP, KIND_VISITED, KIND_CURRENT, KIND_GHOST = 0, 1, 2, 3
+LOSS_WEIGHT = "loss_weight"  # a cached state's weight in the training loss (1 where absent)
 
 
 def ghost_trajectory(topo: TopologicalMap, ghost_id: int) -> tuple[np.ndarray, np.ndarray | None]:
@@ -158,8 +159,8 @@ def collate_states(states: list[dict[str, Any]], texts: list[str], tokens: list[
                     target = torch.as_tensor(np.asarray(s[key], np.float32))
                     bins = torch.arange(len(target)).clamp(max=MAX_SENTENCES - 1)
                     out[key][i].index_add_(0, bins, target)
-    if any("loss_weight" in s for s in states):
-        out["loss_weight"] = torch.tensor([float(s.get("loss_weight", 1.0)) for s in states])
+    if any(LOSS_WEIGHT in s for s in states):
+        out[LOSS_WEIGHT] = torch.tensor([float(s.get(LOSS_WEIGHT, 1.0)) for s in states])
     if all("goal_distance" in s for s in states):
         out["goal_distance"] = torch.full((b, n), torch.inf)
         for i, s in enumerate(states):

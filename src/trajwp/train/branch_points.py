@@ -25,7 +25,7 @@ from trajwp.atomic import write_bytes_atomic
 from trajwp.errors import TrajwpError
 from trajwp.models.factory import build_model
 from trajwp.models.navigator_config import TENConfig
-from trajwp.nav.nav_state import collate_states
+from trajwp.nav.nav_state import LOSS_WEIGHT, collate_states
 from trajwp.train.augmentation import UNKNOWN_WORD, CachedDecision
 from trajwp.train.navigator_epoch import EpochSettings, train_epoch, warmup_factor
 from trajwp.train.navigator_train_config import NavigatorTrainConfig
@@ -33,7 +33,6 @@ from trajwp.train.navigator_train_config import NavigatorTrainConfig
 logger = logging.getLogger(__name__)
 
 BRANCH_POINTS_FILE = "branch_points.json"  # in the run folder: the errors found, for a resume
-LOSS_WEIGHT = "loss_weight"  # a cached state's weight in the loss (1 where absent)
 VISUAL_FIELDS = ("node_features", "traj_features", "bev_features")  # what a state holds of the views
 
 

@@ -17,7 +17,7 @@ import torch
 
 from trajwp.errors import TrajwpError
 from trajwp.models.ten import instruction_contrast_loss, masked_word_loss, navigation_loss, progress_loss
-from trajwp.nav.nav_state import collate_states
+from trajwp.nav.nav_state import LOSS_WEIGHT, collate_states
 from trajwp.nav.navigator import NavigatorActingConfig
 from trajwp.train.augmentation import (
     CachedDecision,
@@ -135,7 +135,7 @@ def train_epoch(
         mine_out = {k: v[: len(items)] for k, v in out.items()}
         target, goal_distance = batch["target"][: len(items)], batch.get("goal_distance")
         goal_distance = None if goal_distance is None else goal_distance[: len(items)]
-        weight = batch.get("loss_weight")
+        weight = batch.get(LOSS_WEIGHT)
         weight = None if weight is None else weight[: len(items)]
         losses = navigation_loss(mine_out, target, goal_distance, cfg.soft_targets, cfg.distance_loss, weight)
         if contrast > 0:

@@ -378,10 +378,9 @@ def _train_navigator(
     logger.info("stage 1: %d decisions cached (%d new)", len(pool), decisions)
     if cfg.branch_weight > 1:
         record = out / BRANCH_POINTS_FILE
-        if ctx.main:
-            read_or_find_branch_points(record, pool, ten_cfg, cfg)
-        barrier(ctx)
-        wrong = read_or_find_branch_points(record, pool, ten_cfg, cfg)
+        wrong = read_or_find_branch_points(record, pool, ten_cfg, cfg) if ctx.main else None
+        barrier(ctx)  # (the main process found and wrote them; the others read them)
+        wrong = read_or_find_branch_points(record, pool, ten_cfg, cfg) if wrong is None else wrong
         weigh_decisions(pool, wrong, cfg.branch_weight)  # the expert cache's states: DAgger keeps them weighed
         logger.info("stage 1: %d of the decisions are branch points, weight %g", int(wrong.sum()), cfg.branch_weight)
     paraphrases = _paraphrases(data, out, ids, cfg, ctx)
