@@ -152,16 +152,17 @@ GUIDANCE_OVERRIDES = ("guidance_steps", "guidance_end", "guidance_step", "guidan
 
 
 def _navigator_bundle(name: str, checkpoint: str, guidance: dict[str, Any], given: dict[str, Any]):
-    """The bundle of a navigator, loaded once per process and kept; ``guidance`` holds a value (None: the
-    TWP's) for each of the :data:`GUIDANCE_OVERRIDES` fields of its acting config; ``given`` holds
-    ``max_decisions``, ``stop_threshold`` and ``stop_rule``, each overriding the run's when not None."""
+    """The bundle of a navigator, loaded once per process and kept; ``guidance`` holds a value for each of
+    the :data:`GUIDANCE_OVERRIDES` fields of its acting config and ``given`` one for ``max_decisions``,
+    ``stop_threshold`` and ``stop_rule``: each overrides the run's own setting when not None (where the
+    run's is None too, the TWP's guidance applies)."""
     from trajwp.nav.navigator_checkpoint import load_bundle
 
     key = (name, str(checkpoint), tuple(guidance.items()), tuple(given.items()))
     if key not in _BUNDLES:
         bundle = load_bundle(checkpoint)
-        overrides = {field_name: value for field_name, value in given.items() if value is not None}
-        acting = replace(bundle.agent_config, **guidance, **NAVIGATOR_POLICIES[name], **overrides)
+        overrides = {field_name: value for field_name, value in (guidance | given).items() if value is not None}
+        acting = replace(bundle.agent_config, **NAVIGATOR_POLICIES[name], **overrides)
         ten = bundle.ten.config
         if name == "twp-no-ten" and (ten.trajectory_embedding or ten.trajectory_to_cell):
             raise TrajwpError(
