@@ -490,6 +490,22 @@ def test_eval_overrides_the_guidance_of_its_navigator_and_not_of_the_shared_twp(
 
 
 @pytest.mark.slow
+def test_eval_keeps_the_guidance_its_navigator_run_acts_with_unless_told_otherwise(navigator_run, tmp_path):
+    from trajwp.nav.policies import make_policy
+
+    _, root, _ = navigator_run
+    run = tmp_path / "ten_steps"
+    shutil.copytree(root / "run", run, ignore=shutil.ignore_patterns("cache", "stages"))
+    config = json.loads((run / "config.json").read_text())
+    config["agent"] |= {"guidance_step": 5.0, "guidance_substeps": 10}
+    (run / "config.json").write_text(json.dumps(config))
+    own = make_policy("twp", checkpoint=str(run))
+    assert (own.guidance.step, own.guidance.substeps) == (5.0, 10)
+    told = make_policy("twp", checkpoint=str(run), guidance_step=2.0)
+    assert (told.guidance.step, told.guidance.substeps) == (2.0, 10)  # the run's substeps kept
+
+
+@pytest.mark.slow
 def test_train_ten_under_torchrun_with_two_gloo_processes(navigator_run, tmp_path):
     import subprocess
     import sys

@@ -194,9 +194,9 @@ def make_policy(
     **kwargs: Any,
 ) -> NavPolicy:
     """A navigation policy by its ``--agent`` name: one of :data:`POLICIES`, or a navigator of
-    :data:`NAVIGATOR_POLICIES` loaded from the navigator run ``checkpoint`` (with the TWP's guidance
-    (its guided steps, their end, gradient step and substeps) and the decision cap overridden when
-    given; with ``teacher``, choosing as its teacher does, or erring at ``teacher_errors`` of its
+    :data:`NAVIGATOR_POLICIES` loaded from the navigator run ``checkpoint``, acting as the run says (with
+    the guidance (its guided steps, their end, gradient step and substeps) and the decision cap
+    overridden when given; with ``teacher``, choosing as its teacher does, or erring at ``teacher_errors`` of its
     decisions: :func:`erring_teacher_choice`, keeping to the reference path by ``teacher_path_weight``
     (:class:`trajwp.nav.teacher.Teacher`); with ``oracle_stop``, stopping as its teacher does:
     :func:`oracle_stop_choice`; ``stop_threshold`` and ``stop_rule`` override its run's, see
