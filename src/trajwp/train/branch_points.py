@@ -27,7 +27,7 @@ from trajwp.models.factory import build_model
 from trajwp.models.navigator_config import TENConfig
 from trajwp.nav.nav_state import LOSS_WEIGHT, collate_states
 from trajwp.train.augmentation import UNKNOWN_WORD, CachedDecision
-from trajwp.train.navigator_epoch import EpochSettings, train_epoch, warmup_factor
+from trajwp.train.navigator_epoch import EpochSettings, batch_to_device, train_epoch, warmup_factor
 from trajwp.train.navigator_train_config import NavigatorTrainConfig
 
 logger = logging.getLogger(__name__)
@@ -76,7 +76,7 @@ def wrong_decisions(model: torch.nn.Module, items: list[CachedDecision], size: i
         for start in range(0, len(items), size):
             chunk = [geometry_only(item) for item in items[start : start + size]]
             batch = collate_states([s for s, _, _ in chunk], [t for _, t, _ in chunk], [k for _, _, k in chunk])
-            batch = {k: v.to(device) if isinstance(v, torch.Tensor) else v for k, v in batch.items()}
+            batch = batch_to_device(batch, device)
             wrong.append((model(batch)["logits"].argmax(dim=1) != batch["target"]).cpu().numpy())
     return np.concatenate(wrong)
 

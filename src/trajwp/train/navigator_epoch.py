@@ -49,7 +49,8 @@ def warmup_factor(step: int, warmup: int = 50) -> float:
     return min(1.0, (step + 1) / warmup)
 
 
-def _to_device(batch: dict[str, Any], device: str) -> dict[str, Any]:
+def batch_to_device(batch: dict[str, Any], device: str | torch.device) -> dict[str, Any]:
+    """``batch`` with its tensors on ``device`` (the texts and other values as they are)."""
     return {k: v.to(device) if isinstance(v, torch.Tensor) else v for k, v in batch.items()}
 
 
@@ -69,7 +70,7 @@ def _collated(
         rate = cfg.masked_word_rate
         tokens, hidden = mask_words(batch["tokens"], rate, dropout, (sentence_end,), whole_words)
         batch, hidden = batch | {"tokens": tokens}, hidden.to(cfg.device)
-    return _to_device(drop_feature_channels(batch, cfg.feature_dropout, dropout), cfg.device), hidden
+    return batch_to_device(drop_feature_channels(batch, cfg.feature_dropout, dropout), cfg.device), hidden
 
 
 def train_epoch(
