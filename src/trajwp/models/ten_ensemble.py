@@ -5,7 +5,7 @@ one vocabulary) and each gives its distribution over STOP and the ghosts. The en
 mean of the members' log-probabilities, the log of their normalised geometric mean (a product of
 experts): its argmax is the slot the members agree on most, and a slot any member rules out (-inf,
 not a candidate) stays ruled out. Runs of one recipe differ by up to 8 points of SR between training
-seeds (README, "Stopping"); averaging their choices is the usual cure for that variance.
+seeds (docs/experiments.md, "Stopping"); averaging their choices is the usual cure for that variance.
 """
 
 from __future__ import annotations

@@ -5,7 +5,7 @@
 - ``small``: the default benchmark (70 scenes, seed 0), the predictors at the paper's settings (6
   epochs on the default collection), the view encoder, and the navigators on every train episode
   (2,160) for 4 epochs, reading the view encoder's concepts, with paraphrased instructions and
-  environmental dropout (issue 24's recipe: the README's "The navigator on the view encoder's
+  environmental dropout (issue 24's recipe: docs/experiments.md, "The navigator on the view encoder's
   concepts"); Tables 3-4 on every episode, Figure 5 on 48. No DAgger round: on this benchmark three
   rounds left val_unseen SR where the teacher's episodes put it (26.9, 26.1, 30.8, 28.6 %, every
   figure inside the others' intervals) and cost about 50 minutes. The shipped checkpoints

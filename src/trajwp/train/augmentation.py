@@ -1,6 +1,6 @@
 """What keeps the navigator from fitting its training episodes instead of learning to follow them.
 
-Measured on 600 cached train episodes (README, "Where the navigator's gap is"): the navigator fits
+Measured on 600 cached train episodes (docs/experiments.md, "Where the navigator's gap is"): the navigator fits
 94 % of its training decisions and 52 % of those of held-out episodes, and a navigator that reads no
 words and no views does as well on the held-out ones (51 %). It fits each episode by what its views
 look like and how its instruction is worded, and reads neither. Two remedies of the field, each a
