@@ -132,6 +132,8 @@ def test_ship_navigators_replaces_the_navigators_and_tables_of_the_set_they_were
         settings = provenance["stages"][name]["settings"]
         assert settings["train"] == json.loads((navigators[agent] / "config.json").read_text())["train"]
         assert "stage1" in provenance["stages"][name]["log"]  # the run's log.csv
+        trained_on = provenance["stages"][name]["train_split_sha256"]  # the split it learned from, recorded
+        assert trained_on == file_digest(run / "data" / "train" / "train.json.gz")
     assert json.loads((target / "ten_cwp" / "config.json").read_text())["cwp"] == "../cwp_depth"
     shipped_tables = json.loads((target / "tables" / "nav" / "nav_benchmark.json").read_text())
     assert shipped_tables["agents"]["twp-no-guidance"] == "shipped:ten"  # not a path on the training machine

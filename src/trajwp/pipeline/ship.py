@@ -378,7 +378,8 @@ def ship_navigators(
 
     Returns:
         The new provenance: each navigator's float32 sha256 and, under ``stages``, its model, training
-        and acting settings, its training log, the commit that ships it and when.
+        and acting settings, the sha256 of the train split it learned from, its training log, the commit
+        that ships it and when.
 
     Raises:
         TrajwpError: ``target`` is not a set ship wrote, or a navigator or the tables do not belong together
@@ -403,6 +404,7 @@ def ship_navigators(
             config = configs[agent]
             provenance["stages"][name] = {
                 "settings": {"model": config["config"], "train": config["train"], "agent": config["agent"]},
+                "train_split_sha256": config.get("train_split_sha256"),  # None: trained before navigators kept it
                 "commit": commit,
                 "shipped": shipped,
                 "log": _training_log(folder),

@@ -286,7 +286,9 @@ def _train_navigator(
     history: list[dict[str, Any]] = []
     if resume and (out / CONFIG_FILE).is_file():  # the run's own settings (a resume may change a few)
         history = _resumed_settings(out, run, ten_config or TENConfig(), cfg, agent_cfg)
-    extra = {"train": asdict(cfg)} | ({"resumed": history} if history else {})
+    split_digest = file_digest(Path(data) / "train" / "train.json.gz")  # the split it learns from, kept with it
+    extra = {"train": asdict(cfg), "train_split_sha256": split_digest}
+    extra |= {"resumed": history} if history else {}
     if ctx.main:  # the rows of the epochs the state holds (a kill between a row and the state repeats none)
         trim_log(out / LOG_FILE, lambda row: _logged_epoch_done(row, run), ("stage", "epoch"))
     if resuming:  # the run's own navigator, with the weights saved with its optimiser
