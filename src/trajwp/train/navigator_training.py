@@ -156,7 +156,7 @@ def _logged_epoch_done(row: dict[str, str], run: _Progress) -> bool:
 
 
 def _paraphrases(
-    data: str, out: Path, ids: list[int], cfg: NavigatorTrainConfig, ctx: DistributedContext
+    data: str, out: Path, ids: list[int], cfg: NavigatorTrainConfig, ctx: DistributedContext, split_digest: str
 ) -> dict[int, list[str]]:
     """The run's paraphrases of its train episodes (``cfg.paraphrases`` each; written once by rank 0 to
     ``OUT/cache/paraphrases.json``); empty without them."""
@@ -164,8 +164,7 @@ def _paraphrases(
         return {}
     path = out / "cache" / PARAPHRASES_FILE
     if ctx.main:
-        digest = file_digest(Path(data) / "train" / "train.json.gz")
-        write_paraphrases(data, "train", ids, cfg.paraphrases, cfg.seed, path, digest)
+        write_paraphrases(data, "train", ids, cfg.paraphrases, cfg.seed, path, split_digest)
     barrier(ctx)
     return read_paraphrases(path)[1]
 
@@ -385,7 +384,7 @@ def _train_navigator(
         wrong = read_or_find_branch_points(record, pool, ten_cfg, cfg) if wrong is None else wrong
         weigh_decisions(pool, wrong, cfg.branch_weight)  # the expert cache's states: DAgger keeps them weighed
         logger.info("stage 1: %d of the decisions are branch points, weight %g", int(wrong.sum()), cfg.branch_weight)
-    paraphrases = _paraphrases(data, out, ids, cfg, ctx)
+    paraphrases = _paraphrases(data, out, ids, cfg, ctx, split_digest)
     encoded: dict[str, tuple[np.ndarray, np.ndarray | None]] = {}  # each paraphrase tokenised once a run
     alignments = (
         training_alignments(Path(data), train_split.episodes, paraphrases, cfg.seed) if cfg.progress_loss else {}
