@@ -20,7 +20,7 @@ from trajwp.cli.main import main
 from trajwp.errors import TrajwpError
 from trajwp.models.checkpoint import load_checkpoint, save_checkpoint
 from trajwp.models.navigator_config import TENConfig, TextConfig
-from trajwp.models.ten import TEN, sentence_concept_match
+from trajwp.models.ten import KIND_CURRENT, TEN, sentence_concept_match
 from trajwp.models.twp import TWP
 from trajwp.models.view_encoder import ViewEncoder, ViewEncoderConfig
 from trajwp.nav.nav_state import collate_states
@@ -223,6 +223,41 @@ def test_a_sentence_matching_navigator_reads_which_sentence_names_what_a_node_se
     assert not torch.allclose(ten(batch)["logits"], ten(swapped)["logits"], equal_nan=True)
     with pytest.raises(TrajwpError, match="concept_offset"):
         TEN(replace(config, concept_offset=9))  # the concepts would run past the node features
+
+
+def test_a_stop_token_that_reads_the_current_node_is_the_stop_token_given_its_views():
+    """With stop_reads_current, STOP's embedding is the one it would get with the current node's view
+    features (and their match to the sentences) in its own slot; every other slot is untouched."""
+    torch.manual_seed(0)
+    config = TENConfig(
+        text=TextConfig(vocab_size=50, layers=1),
+        hidden=32,
+        node_feature_dim=8 + len(CONCEPTS),
+        map_feature_dim=6,
+        layers=1,
+        metric_grid=5,
+        sentence_match=2,
+        concept_offset=8,
+    )
+    plain = TEN(config).eval()
+    reading = TEN(replace(config, stop_reads_current=True)).eval()
+    reading.load_state_dict(plain.state_dict())  # no parameter of its own
+    states = random_states(2)
+    for state, _, _ in states:
+        state["node_features"] = np.concatenate(
+            [state["node_features"], np.zeros((len(state["node_kind"]), len(CONCEPTS)), np.float16)], axis=1
+        )
+        state["node_features"][:, 8 + CONCEPT_INDEX["category:bed"]] = np.linspace(0, 1, len(state["node_kind"]))
+    texts, tokens = ["Pass the sofa. Stop by the bed."] * 2, [k for _, _, k in states]
+    batch = collate_states([s for s, _, _ in states], texts, tokens)
+    given = collate_states([s for s, _, _ in states], texts, tokens)
+    current = (batch["node_kind"] == KIND_CURRENT).float().argmax(dim=1)
+    given["node_features"][:, 0] = given["node_features"][torch.arange(2), current]
+    with torch.no_grad():
+        read = reading.node_embeddings(batch, None)
+        torch.testing.assert_close(read, plain.node_embeddings(given, None))
+        assert not torch.allclose(read[:, 0], plain.node_embeddings(batch, None)[:, 0])  # the flag does it
+        torch.testing.assert_close(read[:, 1:], plain.node_embeddings(batch, None)[:, 1:])
 
 
 def test_concept_measures_by_hand():

@@ -116,6 +116,10 @@ class TENConfig:
             with some words hidden (:func:`trajwp.train.augmentation.mask_words`). A landmark's colour
             or category can be told only from the views, so the words learn to read them. The agent's
             choice never reads it. Needs ``text_from_graph`` and the word transformer.
+        stop_reads_current: the STOP token starts from the current node's view embedding (its visual
+            features and, with ``sentence_match``, its match to the sentences) instead of the
+            features of no view, so that what the agent stands beside is in the STOP score's own token
+            rather than one attention away (DUET and ETPNav score STOP from a learned token; off).
         concept_offset: the node features' first concept column (the TWP's F_env width; set by
             :func:`trajwp.nav.navigator_checkpoint.build_navigator` from the TWP).
         concept_blocks: the blocks of concepts from ``concept_offset`` on that ``sentence_match``
@@ -145,6 +149,7 @@ class TENConfig:
     text_from_graph: bool = False
     sentence_progress: bool = False
     masked_words: bool = False
+    stop_reads_current: bool = False
     concept_offset: int = 0
     concept_blocks: int = 1
     dropout: float = 0.0

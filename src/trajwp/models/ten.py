@@ -229,18 +229,22 @@ class TEN(nn.Module):
         position = batch["node_position"]
         distance = torch.linalg.norm(position[..., :2], dim=-1, keepdim=True)
         geometry = torch.cat([position[..., :2] / 5.0, distance / 5.0, position[..., 2:3] / 10.0], dim=-1)
-        x = self.node_visual(batch["node_features"]) + self.node_kind(batch["node_kind"]) + self.node_position(geometry)
-        if self.config.step_embedding:
-            last = self.config.max_steps - 1
-            step = batch["node_step"]
-            now = step.max(dim=1, keepdim=True).values  # the current node's: every other was made before
-            x = x + self.node_step(step.clamp(max=last)) + self.node_age((now - step).clamp(min=0, max=last))
+        views = self.node_visual(batch["node_features"])
         if self.config.sentence_match:
             cfg = self.config
             match = sentence_concept_match(
                 batch["node_features"], batch["texts"], cfg.sentence_match, cfg.concept_offset, cfg.concept_blocks
             )
-            x = x + self.node_sentence(match)
+            views = views + self.node_sentence(match)
+        if self.config.stop_reads_current:
+            current = (batch["node_kind"] == KIND_CURRENT).to(views.dtype)[..., None]  # (B, N, 1): one per row
+            views = torch.cat([(current * views).sum(dim=1, keepdim=True), views[:, 1:]], dim=1)
+        x = views + self.node_kind(batch["node_kind"]) + self.node_position(geometry)
+        if self.config.step_embedding:
+            last = self.config.max_steps - 1
+            step = batch["node_step"]
+            now = step.max(dim=1, keepdim=True).values  # the current node's: every other was made before
+            x = x + self.node_step(step.clamp(max=last)) + self.node_age((now - step).clamp(min=0, max=last))
         if edges is not None:
             x = x + edges  # v̂_node = v_node + e_τ
         return self.node_norm(x)
