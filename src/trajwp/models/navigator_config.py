@@ -119,7 +119,8 @@ class TENConfig:
         stop_reads_current: the STOP token starts from the current node's view embedding (its visual
             features and, with ``sentence_match``, its match to the sentences) instead of the
             features of no view, so that what the agent stands beside is in the STOP score's own token
-            rather than one attention away (DUET and ETPNav score STOP from a learned token; off).
+            rather than one attention away (DUET and ETPNav score STOP from a learned token; off: it
+            did not stop better, docs/experiments.md).
         concept_offset: the node features' first concept column (the TWP's F_env width; set by
             :func:`trajwp.nav.navigator_checkpoint.build_navigator` from the TWP).
         concept_blocks: the blocks of concepts from ``concept_offset`` on that ``sentence_match``
