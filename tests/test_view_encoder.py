@@ -197,9 +197,9 @@ def test_sentence_match_of_two_blocks_matches_the_near_block_on_its_own():
     torch.testing.assert_close(sentence_concept_match(features, ["Stop by the bed."], 1, offset=3), match[..., :2])
 
 
-def test_a_sentence_matching_navigator_reads_which_sentence_names_what_a_node_sees():
-    torch.manual_seed(0)
-    config = TENConfig(
+def _sentence_matching_config() -> TENConfig:
+    """A tiny navigator matching its last two sentences against 8 F_env columns and the concepts."""
+    return TENConfig(
         text=TextConfig(vocab_size=50, layers=1),
         hidden=32,
         node_feature_dim=8 + len(CONCEPTS),
@@ -209,6 +209,11 @@ def test_a_sentence_matching_navigator_reads_which_sentence_names_what_a_node_se
         sentence_match=2,
         concept_offset=8,
     )
+
+
+def test_a_sentence_matching_navigator_reads_which_sentence_names_what_a_node_sees():
+    torch.manual_seed(0)
+    config = _sentence_matching_config()
     ten = TEN(config).eval()
     states = random_states(2)
     for state, _, _ in states:
@@ -229,16 +234,7 @@ def test_a_stop_token_that_reads_the_current_node_is_the_stop_token_given_its_vi
     """With stop_reads_current, STOP's embedding is the one it would get with the current node's view
     features (and their match to the sentences) in its own slot; every other slot is untouched."""
     torch.manual_seed(0)
-    config = TENConfig(
-        text=TextConfig(vocab_size=50, layers=1),
-        hidden=32,
-        node_feature_dim=8 + len(CONCEPTS),
-        map_feature_dim=6,
-        layers=1,
-        metric_grid=5,
-        sentence_match=2,
-        concept_offset=8,
-    )
+    config = _sentence_matching_config()
     plain = TEN(config).eval()
     reading = TEN(replace(config, stop_reads_current=True)).eval()
     reading.load_state_dict(plain.state_dict())  # no parameter of its own
