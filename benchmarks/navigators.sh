@@ -30,9 +30,10 @@ model: {step_embedding: true}
 agent: {view_features: encoder, instruction_match: true}'
 echo "${RECIPE/SEED/}" > cfg/full_enc.yaml
 for k in 1 2; do echo "${RECIPE/SEED/, seed: $k, cache_seed: 0}" > "cfg/s$k.yaml"; done
-BASE=(--data "$DATA" --twp shipped --view-encoder shipped:encoder --epochs 4 --dagger-rounds 0 --val-episodes 0
-  --workers 2)
-trained() { [ -f "$1/stages/stage1/model.safetensors" ] && [ "$(tail -n 1 "$1/log.csv" | cut -d, -f2)" = 4 ]; }
+EPOCHS=4
+BASE=(--data "$DATA" --twp shipped --view-encoder shipped:encoder --epochs "$EPOCHS" --dagger-rounds 0
+  --val-episodes 0 --workers 2)
+trained() { [ -f "$1/stages/stage1/model.safetensors" ] && [ "$(tail -n 1 "$1/log.csv" | cut -d, -f2)" = "$EPOCHS" ]; }
 seed_config() { [ -z "$1" ] && echo cfg/full_enc.yaml || echo "cfg/s${1#_s}.yaml"; }  # "" _s1 _s2
 train() {  # OUT CONFIG CACHE-OF EXTRA-ARGS...: one navigator, reusing the teacher cache of CACHE-OF where given
   local out=$1 config=$2 cache_of=$3; shift 3
